@@ -1,0 +1,1 @@
+"""DAQ drivers: the NI USB-6212 through nidaqmx and a mock of it. Depends on nothing in labapp."""

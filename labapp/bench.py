@@ -1,0 +1,53 @@
+"""Benchmark of the signal chain: compression plus every estimator for one 196-sample window.
+
+Figures, not assertions: the median time per capture over single captures, and the
+throughput for a batch, both on one core (scipy.fft with one worker, no threads).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from labapp.config import RangingConfig
+from labapp.ranging import PulseCompressor, default_runs, estimate_distances
+
+
+def synthetic_windows(comp: PulseCompressor, n: int, seed: int = 0) -> np.ndarray:
+    """Windows with a direct path, two echoes and noise at random distances in the coverage."""
+    rng = np.random.default_rng(seed)
+    t = comp.wake_delay_s + np.arange(comp.n_rx) / comp.fs_hz
+    d = rng.uniform(0.3, 9.0, size=(n, 1))
+    delays = np.concatenate([d, d + rng.uniform(0.2, 2.0, (n, 1)), d + rng.uniform(1, 4, (n, 1))],
+                            axis=1) / comp.sound_speed_mps
+    gains = np.array([1.0, 0.6, 0.3])
+    echoes = comp.chirp.real(t[None, None, :] - delays[:, :, None])
+    return np.einsum("k,nkt->nt", gains, echoes) + 0.1 * rng.standard_normal((n, comp.n_rx))
+
+
+def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str, Any]:
+    comp = PulseCompressor.from_config(RangingConfig.paper())
+    runs = default_runs()
+    windows = synthetic_windows(comp, max(repeats, batch))
+    estimate_distances(comp, windows[0], runs, refine)  # warm caches (weights, FFT plans)
+    per_capture = []
+    for w in windows[:repeats]:
+        t0 = time.perf_counter()
+        estimate_distances(comp, w, runs, refine)
+        per_capture.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    estimate_distances(comp, windows[:batch], runs, refine)
+    batch_s = time.perf_counter() - t0
+    return {
+        "estimator_runs": len(runs),
+        "window_samples": comp.n_rx,
+        "refine": refine,
+        "repeats": repeats,
+        "per_capture_ms_median": 1e3 * statistics.median(per_capture),
+        "per_capture_ms_p95": 1e3 * float(np.percentile(per_capture, 95)),
+        "batch": batch,
+        "captures_per_s": batch / batch_s,
+    }

@@ -1,0 +1,97 @@
+"""The `labapp` command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict
+from typing import Any
+
+from labapp import __version__, bench
+from labapp.config import ConfigError
+from labapp.ranging.estimators import REGISTRY, EstimatorRun
+
+
+def _estimator_rows() -> list[dict[str, Any]]:
+    rows = []
+    for est in REGISTRY.values():
+        sets = []
+        for params in est.default_params:
+            entry: dict[str, Any] = {"label": EstimatorRun(est, params).label, **asdict(params)}
+            if hasattr(params, "half_life_s"):
+                entry["half_life_s"] = params.half_life_s
+            sets.append(entry)
+        rows.append({"id": est.id, "version": est.version, "description": est.description,
+                     "parameters": est.parameters(), "default_sets": sets})
+    return rows
+
+
+def cmd_estimators(args: argparse.Namespace) -> int:
+    rows = _estimator_rows()
+    if args.json:
+        print(json.dumps({"estimators": rows}, indent=2, default=str))
+        return 0
+    for row in rows:
+        print(f"{row['id']}  (v{row['version']})  {row['description']}")
+        for p in row["parameters"]:
+            print(f"    {p['name']}: {p['type']} = {p['default']!r}")
+        print(f"    runs: {', '.join(s['label'] for s in row['default_sets'])}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    result = bench.run(repeats=args.repeats, batch=args.batch, refine=args.refine)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"compression + {result['estimator_runs']} estimator runs, "
+          f"{result['window_samples']}-sample window, one core"
+          f"{', sub-sample refinement' if result['refine'] else ''}:")
+    print(f"  per capture: median {result['per_capture_ms_median']:.3f} ms, "
+          f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures")
+    print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s")
+    return 0
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number of at least 1, with a message that says so."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a whole number >= 1")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="labapp", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"labapp {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("estimators", help="list every registered estimator and its parameters")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_estimators)
+
+    p = sub.add_parser("bench", help="time compression plus every estimator per capture")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--repeats", type=positive_int, default=300, help="single captures timed")
+    p.add_argument("--batch", type=positive_int, default=1000, help="captures in the batch run")
+    p.add_argument("--refine", action="store_true", help="include sub-sample refinement")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"labapp: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

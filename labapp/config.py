@@ -1,0 +1,210 @@
+"""Typed, frozen configuration of a ranging set-up, validated where it enters.
+
+Every check raises :class:`ConfigError` with one sentence that names the field, the value
+and what is allowed, so a user can fix a TOML file or a GUI field without reading code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from labapp.waveforms import speed_of_sound_mps
+
+MIN_WINDOW_SAMPLES = 8
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of its allowed range (the message says which)."""
+
+
+def _require(ok: bool, name: str, value: object, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{name} = {value!r} is not allowed: {allowed}.")
+
+
+def _positive(name: str, value: float) -> None:
+    _require(math.isfinite(value) and value > 0, name, value, "it must be a positive number")
+
+
+@dataclass(frozen=True)
+class ChirpConfig:
+    """The transmitted linear chirp and how the DAQ drives the amplifier with it."""
+
+    f_start_hz: float = 45_000.0
+    f_stop_hz: float = 25_000.0
+    duration_s: float = 0.030
+    amplitude_v: float = 2.5
+    offset_v: float = 2.5
+
+    def __post_init__(self) -> None:
+        _positive("chirp.f_start_hz", self.f_start_hz)
+        _positive("chirp.f_stop_hz", self.f_stop_hz)
+        _positive("chirp.duration_s", self.duration_s)
+        _require(self.f_stop_hz != self.f_start_hz, "chirp.f_stop_hz", self.f_stop_hz,
+                 "it must differ from chirp.f_start_hz (a tone has no bandwidth to compress)")
+        _require(
+            math.isfinite(self.amplitude_v) and self.amplitude_v >= 0,
+            "chirp.amplitude_v", self.amplitude_v, "it must be zero or positive",
+        )
+        _require(math.isfinite(self.offset_v), "chirp.offset_v", self.offset_v,
+                 "it must be a finite number")
+
+    @property
+    def f_max_hz(self) -> float:
+        return max(self.f_start_hz, self.f_stop_hz)
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Receive window length and wake-up instant (T_A - T0); None means the standard scenario."""
+
+    tau_rx_s: float = 0.001
+    wake_delay_s: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive("timing.tau_rx_s", self.tau_rx_s)
+        if self.wake_delay_s is not None:
+            _positive("timing.wake_delay_s", self.wake_delay_s)
+
+
+@dataclass(frozen=True)
+class AcquisitionConfig:
+    """Sample rates of the receiver (AI) and transmitter (AO), and the emulated node ADC."""
+
+    ai_rate_hz: float = 196_000.0
+    ao_rate_hz: float = 250_000.0
+    adc_bits: int = 12
+    adc_min_v: float = -1.0
+    adc_max_v: float = 1.0
+
+    def __post_init__(self) -> None:
+        _positive("acquisition.ai_rate_hz", self.ai_rate_hz)
+        _positive("acquisition.ao_rate_hz", self.ao_rate_hz)
+        _require(
+            isinstance(self.adc_bits, int) and 1 <= self.adc_bits <= 24,
+            "acquisition.adc_bits", self.adc_bits, "it must be a whole number from 1 to 24",
+        )
+        _require(
+            math.isfinite(self.adc_min_v) and math.isfinite(self.adc_max_v)
+            and self.adc_max_v > self.adc_min_v,
+            "acquisition.adc_max_v", self.adc_max_v,
+            f"it must be a finite voltage above acquisition.adc_min_v ({self.adc_min_v} V)",
+        )
+
+
+@dataclass(frozen=True)
+class EnvironmentConfig:
+    """Air conditions; sound_speed_mps overrides the speed derived from temperature."""
+
+    temperature_c: float = 20.0
+    relative_humidity_pct: float = 50.0
+    pressure_kpa: float = 101.325
+    sound_speed_mps: float | None = None
+
+    def __post_init__(self) -> None:
+        _require(
+            math.isfinite(self.temperature_c) and -40.0 <= self.temperature_c <= 60.0,
+            "environment.temperature_c", self.temperature_c, "it must be from -40 to 60 C",
+        )
+        _require(
+            math.isfinite(self.relative_humidity_pct)
+            and 0.0 <= self.relative_humidity_pct <= 100.0,
+            "environment.relative_humidity_pct", self.relative_humidity_pct,
+            "it must be from 0 to 100 %",
+        )
+        _positive("environment.pressure_kpa", self.pressure_kpa)
+        if self.sound_speed_mps is not None:
+            _require(
+                math.isfinite(self.sound_speed_mps) and 250.0 <= self.sound_speed_mps <= 400.0,
+                "environment.sound_speed_mps", self.sound_speed_mps,
+                "it must be from 250 to 400 m/s (air), or left out to derive it from temperature",
+            )
+
+    @property
+    def resolved_sound_speed_mps(self) -> float:
+        if self.sound_speed_mps is not None:
+            return self.sound_speed_mps
+        return speed_of_sound_mps(self.temperature_c)
+
+
+@dataclass(frozen=True)
+class RangingConfig:
+    """Everything the signal chain needs to turn a receive window into a distance."""
+
+    chirp: ChirpConfig = field(default_factory=ChirpConfig)
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    acquisition: AcquisitionConfig = field(default_factory=AcquisitionConfig)
+    environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
+
+    def __post_init__(self) -> None:
+        for rate_name, rate in (("acquisition.ai_rate_hz", self.acquisition.ai_rate_hz),
+                                ("acquisition.ao_rate_hz", self.acquisition.ao_rate_hz)):
+            nyquist = rate / 2.0
+            for f_name in ("f_start_hz", "f_stop_hz"):
+                f = getattr(self.chirp, f_name)
+                _require(
+                    f < nyquist, f"chirp.{f_name}", f,
+                    f"it must be below the Nyquist frequency of {rate_name} ({nyquist:g} Hz)",
+                )
+        _require(
+            self.timing.tau_rx_s < self.chirp.duration_s, "timing.tau_rx_s", self.timing.tau_rx_s,
+            f"it must be shorter than chirp.duration_s ({self.chirp.duration_s} s)",
+        )
+        n_rx = self.window_samples
+        _require(
+            n_rx >= MIN_WINDOW_SAMPLES, "timing.tau_rx_s", self.timing.tau_rx_s,
+            f"the window must hold at least {MIN_WINDOW_SAMPLES} samples at "
+            f"{self.acquisition.ai_rate_hz:g} S/s (it holds {n_rx})",
+        )
+
+    @property
+    def wake_delay_s(self) -> float:
+        """T_A - T0: given, or the standard scenario (end of chirp minus tau_rx)."""
+        if self.timing.wake_delay_s is not None:
+            return self.timing.wake_delay_s
+        return self.chirp.duration_s - self.timing.tau_rx_s
+
+    @property
+    def window_samples(self) -> int:
+        return round(self.timing.tau_rx_s * self.acquisition.ai_rate_hz)
+
+    @property
+    def sound_speed_mps(self) -> float:
+        return self.environment.resolved_sound_speed_mps
+
+    @classmethod
+    def paper(cls) -> RangingConfig:
+        """The configuration of the paper's simulations: 196 kHz, 340 m/s, standard scenario."""
+        return cls(environment=EnvironmentConfig(sound_speed_mps=340.0))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RangingConfig:
+        """Build from nested mappings (parsed TOML/JSON); unknown keys are errors, not ignored."""
+        sections = {f.name: f.type for f in dataclasses.fields(cls)}
+        _require_known("", data, sections)
+        parts = {}
+        for name, section_cls in (("chirp", ChirpConfig), ("timing", TimingConfig),
+                                  ("acquisition", AcquisitionConfig),
+                                  ("environment", EnvironmentConfig)):
+            values = data.get(name, {})
+            if not isinstance(values, Mapping):
+                raise ConfigError(f"{name} = {values!r} is not allowed: it must be a table.")
+            known = {f.name: None for f in dataclasses.fields(section_cls)}
+            _require_known(f"{name}.", values, known)
+            parts[name] = section_cls(**values)
+        return cls(**parts)
+
+
+def _require_known(prefix: str, values: Mapping[str, Any], known: Mapping[str, Any]) -> None:
+    for key in values:
+        if key not in known:
+            raise ConfigError(
+                f"{prefix}{key} is not a known setting: allowed are {', '.join(sorted(known))}."
+            )

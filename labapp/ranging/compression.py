@@ -1,0 +1,155 @@
+"""Pulse compression: one FFT correlation of the receive window against the chirp.
+
+Layout (reference.md section 2, generalised). The reference is the chirp sampled on the
+receiver's own grid, t_j = T_A + (j - n0) / fs for j = 0 .. n_ref - 1, so reference sample n0
+is the wake-up instant; with the paper's numbers (fs = 196 kHz, T_A = 29 ms) t_j = j / fs
+exactly and n_ref = 5881. The correlation at lag m (samples) is
+
+    R(m) = sum_k w[k] z*[n0 + k - m],   distance d = m c / fs,
+
+over every lag with overlap plus one zero guard lag at each end: m = n0 - n_ref .. n0 + n_rx.
+The authors' MATLAB index (xcorr of a zero-padded 30 ms record, 11761 lags) is x = m + n_ref,
+which runs 5684 .. 11761 in their configuration, and x = 5881 + d fs / c.
+
+z is the analytic chirp exp(j phase), so Re R is the authors' real correlation and |R| its
+analytic envelope, from one complex FFT.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import scipy.fft
+
+from labapp.config import RangingConfig
+from labapp.waveforms import Chirp
+
+
+class PulseCompressor:
+    """Correlates receive windows with the chirp and maps lags to distances."""
+
+    def __init__(self, chirp: Chirp, fs_hz: float, wake_delay_s: float, n_rx: int,
+                 sound_speed_mps: float) -> None:
+        self.chirp = chirp
+        self.fs_hz = float(fs_hz)
+        self.wake_delay_s = float(wake_delay_s)
+        self.n_rx = int(n_rx)
+        self.sound_speed_mps = float(sound_speed_mps)
+        self.n0 = round(self.wake_delay_s * self.fs_hz)
+        self.n_ref = math.floor(chirp.duration_s * self.fs_hz + 1e-9) + 1
+        # Shift the grid by the fraction of a sample that T_A * fs leaves, so that lag 0 is
+        # exactly zero delay on the receiver's clock.
+        t_ref = self.wake_delay_s + (np.arange(self.n_ref) - self.n0) / self.fs_hz
+        self.reference = chirp.analytic(t_ref)
+        self.lags = np.arange(self.n0 - self.n_ref, self.n0 + self.n_rx + 1)
+        self.distance_m = self.lags * self.sound_speed_mps / self.fs_hz
+        self.paper_index = self.lags + self.n_ref
+        self.nfft = scipy.fft.next_fast_len(self.n_ref + self.n_rx + 1, real=True)
+        self._gather = (self.lags - self.n0) % self.nfft
+        self._ref_fft = np.conj(scipy.fft.fft(self.reference, self.nfft))
+        self._ref_rfft = np.conj(scipy.fft.rfft(self.reference.real, self.nfft))
+        self._cache: dict[Any, np.ndarray] = {}
+
+    @classmethod
+    def from_config(cls, config: RangingConfig, fs_hz: float | None = None,
+                    sound_speed_mps: float | None = None) -> PulseCompressor:
+        """Compressor for a configuration; fs_hz lets processing use the device's true rate."""
+        c = config.chirp
+        fs = config.acquisition.ai_rate_hz if fs_hz is None else fs_hz
+        return cls(
+            Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs, config.wake_delay_s,
+            round(config.timing.tau_rx_s * fs),
+            config.sound_speed_mps if sound_speed_mps is None else sound_speed_mps,
+        )
+
+    def samples_for_distance(self, distance_m: float) -> int:
+        """A distance expressed in lags on this compressor's grid (at least 1)."""
+        return max(1, round(distance_m * self.fs_hz / self.sound_speed_mps))
+
+    def cached(self, key: Any, build: Callable[[], np.ndarray]) -> np.ndarray:
+        """Per-layout cache for estimator weights, so they are built once per compressor."""
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+    def _check(self, windows: np.ndarray) -> np.ndarray:
+        w = np.asarray(windows, dtype=float)
+        if w.shape[-1] != self.n_rx:
+            raise ValueError(
+                f"window length = {w.shape[-1]} samples is not allowed: this set-up expects "
+                f"{self.n_rx} samples ({self.n_rx / self.fs_hz * 1e3:g} ms at {self.fs_hz:g} S/s)."
+            )
+        return w
+
+    def correlate(self, windows: np.ndarray) -> np.ndarray:
+        """Real correlation R over the lag axis, for one window (n_rx,) or a batch (n, n_rx)."""
+        w = self._check(windows)
+        spec = scipy.fft.rfft(w, self.nfft, axis=-1) * self._ref_rfft
+        return scipy.fft.irfft(spec, self.nfft, axis=-1)[..., self._gather]
+
+    def correlate_analytic(self, windows: np.ndarray) -> np.ndarray:
+        """Complex correlation with the analytic chirp: real part R, modulus the envelope."""
+        w = self._check(windows)
+        spec = scipy.fft.fft(w, self.nfft, axis=-1) * self._ref_fft
+        return scipy.fft.ifft(spec, self.nfft, axis=-1)[..., self._gather]
+
+    def profile(self, window: np.ndarray) -> DistanceProfile:
+        w = self._check(window)
+        if w.ndim != 1:
+            raise ValueError(f"window shape = {w.shape} is not allowed: profile() takes one.")
+        return DistanceProfile(self, w, self.correlate_analytic(w))
+
+    def quadrature_envelope(self, window: np.ndarray, lags: np.ndarray) -> np.ndarray:
+        """Exact envelope at the given lags: the norm of the window's projection on the chirp.
+
+        |R| of the analytic correlation carries a small error where the window's negative
+        frequencies leak in (up to 3 mm on the peak); projecting on span{cos, sin} of the
+        reference segment with its own Gram matrix removes it, so a noise-free echo peaks at
+        its true delay exactly.
+        """
+        lags = np.asarray(lags)
+        idx = self.n0 + np.arange(self.n_rx)[None, :] - lags[:, None]
+        inside = (idx >= 0) & (idx < self.n_ref)
+        z = np.where(inside, self.reference[np.clip(idx, 0, self.n_ref - 1)], 0.0)
+        cos, sin = z.real, z.imag
+        bc, bs = cos @ window, sin @ window
+        gcc = np.einsum("ij,ij->i", cos, cos)
+        gss = np.einsum("ij,ij->i", sin, sin)
+        gcs = np.einsum("ij,ij->i", cos, sin)
+        det = gcc * gss - gcs * gcs
+        with np.errstate(divide="ignore", invalid="ignore"):
+            energy = (gss * bc * bc - 2 * gcs * bc * bs + gcc * bs * bs) / det
+        return np.sqrt(np.where(det > 0, np.maximum(energy, 0.0), 0.0))
+
+
+@dataclass(frozen=True)
+class DistanceProfile:
+    """One window's compression result on the distance axis."""
+
+    compressor: PulseCompressor
+    window: np.ndarray
+    analytic: np.ndarray
+
+    @property
+    def distance_m(self) -> np.ndarray:
+        return self.compressor.distance_m
+
+    @property
+    def correlation(self) -> np.ndarray:
+        """The real correlation R (the authors' xcorr)."""
+        return self.analytic.real
+
+    @cached_property
+    def magnitude(self) -> np.ndarray:
+        """|R|, what every estimator of the paper works on."""
+        return np.abs(self.analytic.real)
+
+    @cached_property
+    def envelope(self) -> np.ndarray:
+        """The analytic envelope |R + j H(R)|."""
+        return np.abs(self.analytic)

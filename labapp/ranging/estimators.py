@@ -1,0 +1,284 @@
+"""Every estimator of the paper, registered under stable ids with typed parameters.
+
+Each estimator picks one lag of |R| (or of its peak envelope) per window; it is a pure function
+of the compression result. Pickers take a batch, magnitude shape (n, L), and several parameter
+sets at once (so shared work, such as find_peaks for a PPF sweep, is done once), and return
+indices into the profile of shape (n_sets, n), -1 where there is nothing to pick. Definitions
+follow the authors' scripts (reference.md section 2), written on the profile's layout so that
+they hold for any sample rate, wake-up time and sound speed, and equal the scripts at the MATLAB
+indices.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, fields
+from functools import cache, cached_property
+from typing import Any, Literal
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.signal import find_peaks
+
+from labapp.config import ConfigError
+from labapp.ranging.compression import PulseCompressor
+
+PAPER_FS_HZ = 196_000.0
+PAPER_C_MPS = 340.0
+
+
+def _paper_samples_m(samples: int) -> float:
+    """A lag count of the authors' 196 kHz, 340 m/s set-up as a distance, so it scales with fs."""
+    return samples * PAPER_C_MPS / PAPER_FS_HZ
+
+
+def _check_range(name: str, value: float, lo: float, hi: float, allowed: str) -> None:
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ConfigError(f"{name} = {value!r} is not allowed: {allowed}.")
+
+
+@dataclass(frozen=True)
+class NoParams:
+    pass
+
+
+@dataclass(frozen=True)
+class LinearWindowParams:
+    slope: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_range("window-linear.slope", self.slope, 0.0, 2.0,
+                     "it must be from 0 to 2 (the paper keeps it <= 1: steeper windows turn "
+                     "negative and cap the range)")
+
+
+@dataclass(frozen=True)
+class ExponentialWindowParams:
+    """base is the per-sample factor at the authors' 196 kS/s; the window decays in time."""
+
+    base: float = 0.9995
+
+    def __post_init__(self) -> None:
+        _check_range("window-exponential.base", self.base, 1e-6, 1.0 - 1e-12,
+                     "it must be between 0 and 1 (exclusive)")
+
+    @property
+    def half_life_s(self) -> float:
+        return math.log(2.0) / -math.log(self.base) / PAPER_FS_HZ
+
+
+@dataclass(frozen=True)
+class PeakProminenceParams:
+    ppf: float = 0.65
+    min_peak_distance_m: float = _paper_samples_m(300)
+
+    def __post_init__(self) -> None:
+        _check_range("peak-prominence.ppf", self.ppf, 1e-9, 1.0,
+                     "it must be a fraction of the largest prominence, above 0 and at most 1")
+        _check_range("peak-prominence.min_peak_distance_m", self.min_peak_distance_m, 1e-6, 100,
+                     "it must be a positive distance in metres")
+
+
+@dataclass(frozen=True)
+class DeltaPeakParams:
+    variant: Literal["score", "largest-rise"] = "score"
+    envelope_span_m: float = _paper_samples_m(49)
+    min_peak_distance_m: float = _paper_samples_m(196)
+
+    def __post_init__(self) -> None:
+        if self.variant not in ("score", "largest-rise"):
+            raise ConfigError(f"delta-peak.variant = {self.variant!r} is not allowed: "
+                              "it must be 'score' or 'largest-rise'.")
+        for name in ("envelope_span_m", "min_peak_distance_m"):
+            _check_range(f"delta-peak.{name}", getattr(self, name), 1e-6, 100,
+                         "it must be a positive distance in metres")
+
+
+Picker = Callable[[np.ndarray, PulseCompressor, Sequence[Any]], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Estimator:
+    id: str
+    version: int
+    description: str
+    params_type: type
+    default_params: tuple[Any, ...]
+    pick: Picker
+
+    def parameters(self) -> list[dict[str, Any]]:
+        return [{"name": f.name, "type": str(f.type), "default": f.default}
+                for f in fields(self.params_type)]
+
+
+@dataclass(frozen=True)
+class EstimatorRun:
+    """An estimator with one parameter set: one column of results."""
+
+    estimator: Estimator
+    params: Any
+
+    @cached_property
+    def label(self) -> str:
+        """Stable column name: the id, with the swept parameter and any non-default one."""
+        default = self.estimator.params_type()
+        keys = _LABEL_KEYS.get(self.estimator.id, ())
+        shown = {k: v for k, v in asdict(self.params).items()
+                 if k in keys or v != getattr(default, k)}
+        if not shown:
+            return self.estimator.id
+        return f"{self.estimator.id}[{','.join(f'{k}={_fmt(v)}' for k, v in shown.items())}]"
+
+
+_LABEL_KEYS = {
+    "window-linear": ("slope",),
+    "window-exponential": ("base",),
+    "peak-prominence": ("ppf",),
+    "delta-peak": ("variant",),
+}
+
+
+def _fmt(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+# --- pickers: (magnitude (n, L), compressor, parameter sets) -> indices (n_sets, n) -----------
+
+def pick_maximum(mag: np.ndarray, comp: PulseCompressor, sets: Sequence[NoParams]) -> np.ndarray:
+    return np.tile(np.argmax(mag, axis=-1), (len(sets), 1))
+
+
+def _x(comp: PulseCompressor) -> tuple[np.ndarray, float, float]:
+    x = comp.paper_index.astype(float)
+    return x, x[0], x[-1]
+
+
+def linear_window(comp: PulseCompressor, slope: float) -> np.ndarray:
+    """w = 1 - k x / x_hi (authors: 1 - k x / 11761)."""
+    x, _, hi = _x(comp)
+    return 1.0 - slope * x / hi
+
+
+def quadratic_window(comp: PulseCompressor, sign: int) -> np.ndarray:
+    """Positive: ((x_hi - x)/(x_hi - x_lo))^2; negative: 1 - ((x - x_lo)/(x_hi - x_lo))^2."""
+    x, lo, hi = _x(comp)
+    if sign > 0:
+        return ((hi - x) / (hi - lo)) ** 2
+    return 1.0 - ((x - lo) / (hi - lo)) ** 2
+
+
+def exponential_window(comp: PulseCompressor, base: float) -> np.ndarray:
+    """w = a^(x - x_lo) at 196 kS/s; at other rates the same decay per second."""
+    x, lo, _ = _x(comp)
+    return np.exp((x - lo) * math.log(base) * PAPER_FS_HZ / comp.fs_hz)
+
+
+def _windowed(weights: Callable[[PulseCompressor, Any], np.ndarray]) -> Picker:
+    def pick(mag: np.ndarray, comp: PulseCompressor, sets: Sequence[Any]) -> np.ndarray:
+        stacked = comp.cached((weights, tuple(sets)),
+                              lambda: np.stack([weights(comp, p) for p in sets]))
+        return np.stack([np.argmax(mag * w, axis=-1) for w in stacked])
+    return pick
+
+
+def pick_peak_prominence(mag: np.ndarray, comp: PulseCompressor,
+                         sets: Sequence[PeakProminenceParams]) -> np.ndarray:
+    """First peak whose prominence is at least ppf times the largest (peaks >= 300 lags apart)."""
+    out = np.full((len(sets), mag.shape[0]), -1)
+    for distance_m in {p.min_peak_distance_m for p in sets}:
+        distance = comp.samples_for_distance(distance_m)
+        chosen = [j for j, p in enumerate(sets) if p.min_peak_distance_m == distance_m]
+        for i, row in enumerate(mag):
+            peaks, props = find_peaks(row, distance=distance, prominence=0.0)
+            if not peaks.size:
+                continue
+            prom = props["prominences"]
+            for j in chosen:
+                out[j, i] = peaks[np.argmax(prom >= sets[j].ppf * prom.max())]
+    return out
+
+
+def peak_envelope(row: np.ndarray, span: int) -> np.ndarray:
+    """MATLAB envelope(x, span, 'peak'), upper: a not-a-knot spline through peaks >= span apart."""
+    n = row.size
+    peaks = find_peaks(row, distance=span)[0] if n > span + 1 else np.array([], dtype=int)
+    knots = peaks if peaks.size >= 2 else np.concatenate(([0], peaks, [n - 1]))
+    return CubicSpline(knots, row[knots])(np.arange(n))
+
+
+def pick_delta_peak(mag: np.ndarray, comp: PulseCompressor,
+                    sets: Sequence[DeltaPeakParams]) -> np.ndarray:
+    """Peaks of the peak envelope; score = height + rise from the previous peak, or the rise.
+
+    The profile starts at a zero guard lag, so the first peak's rise is its own height.
+    """
+    out = np.full((len(sets), mag.shape[0]), -1)
+    for i, row in enumerate(mag):
+        found: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+        for j, p in enumerate(sets):
+            key = (p.envelope_span_m, p.min_peak_distance_m)
+            if key not in found:
+                env = peak_envelope(row, comp.samples_for_distance(p.envelope_span_m))
+                spacing = comp.samples_for_distance(p.min_peak_distance_m)
+                peaks = find_peaks(env, distance=spacing)[0]
+                found[key] = (peaks, env[peaks])
+            peaks, heights = found[key]
+            if peaks.size:
+                rise = np.diff(heights, prepend=0.0)
+                score = heights + rise if p.variant == "score" else rise
+                out[j, i] = peaks[np.argmax(score)]
+    return out
+
+
+REGISTRY: dict[str, Estimator] = {
+    e.id: e
+    for e in (
+        Estimator("maximum", 1, "argmax of |R|", NoParams, (NoParams(),), pick_maximum),
+        Estimator(
+            "window-linear", 1, "argmax of |R| (1 - k x / x_hi)", LinearWindowParams,
+            tuple(LinearWindowParams(k) for k in (0.25, 0.5, 1.0, 2.0)),
+            _windowed(lambda comp, p: linear_window(comp, p.slope)),
+        ),
+        Estimator(
+            "window-quadratic-pos", 1, "argmax of |R| ((x_hi - x) / (x_hi - x_lo))^2",
+            NoParams, (NoParams(),), _windowed(lambda comp, p: quadratic_window(comp, +1)),
+        ),
+        Estimator(
+            "window-quadratic-neg", 1, "argmax of |R| (1 - ((x - x_lo) / (x_hi - x_lo))^2)",
+            NoParams, (NoParams(),), _windowed(lambda comp, p: quadratic_window(comp, -1)),
+        ),
+        Estimator(
+            "window-exponential", 1, "argmax of |R| a^(x - x_lo), a per sample at 196 kS/s",
+            ExponentialWindowParams,
+            tuple(ExponentialWindowParams(a) for a in (0.99, 0.995, 0.999, 0.9995)),
+            _windowed(lambda comp, p: exponential_window(comp, p.base)),
+        ),
+        Estimator(
+            "peak-prominence", 1,
+            "first peak of |R| with prominence >= ppf * the largest (find_peaks, 300-lag spacing)",
+            PeakProminenceParams, (PeakProminenceParams(),), pick_peak_prominence,
+        ),
+        Estimator(
+            "delta-peak", 1,
+            "peak of the peak envelope of |R| with the largest height + rise (or rise alone)",
+            DeltaPeakParams, (DeltaPeakParams("score"), DeltaPeakParams("largest-rise")),
+            pick_delta_peak,
+        ),
+    )
+}
+
+
+def get(estimator_id: str) -> Estimator:
+    try:
+        return REGISTRY[estimator_id]
+    except KeyError:
+        raise ConfigError(f"estimator = {estimator_id!r} is not allowed: known estimators are "
+                          f"{', '.join(REGISTRY)}.") from None
+
+
+@cache
+def default_runs(ids: tuple[str, ...] = ()) -> tuple[EstimatorRun, ...]:
+    """'Every estimator': each registered id (or those given) with each default parameter set."""
+    chosen = [get(i) for i in ids] if ids else list(REGISTRY.values())
+    return tuple(EstimatorRun(e, p) for e in chosen for p in e.default_params)

@@ -1,0 +1,34 @@
+import json
+
+import pytest
+
+from labapp.cli import main
+from labapp.ranging import REGISTRY
+
+
+def run_json(capsys, *argv):
+    assert main(list(argv)) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_estimators_json_lists_every_registered_id_with_parameters(capsys):
+    out = run_json(capsys, "estimators", "--json")
+    ids = [row["id"] for row in out["estimators"]]
+    assert ids == list(REGISTRY)
+    exp = next(r for r in out["estimators"] if r["id"] == "window-exponential")
+    assert [s["base"] for s in exp["default_sets"]] == [0.99, 0.995, 0.999, 0.9995]
+    assert exp["default_sets"][2]["half_life_s"] == pytest.approx(3.53e-3, abs=1e-5)
+    assert all("version" in r and "parameters" in r for r in out["estimators"])
+
+
+def test_bench_json_reports_the_figures(capsys):
+    out = run_json(capsys, "bench", "--json", "--repeats", "3", "--batch", "4")
+    assert out["per_capture_ms_median"] > 0 and out["captures_per_s"] > 0
+    assert out["estimator_runs"] == 14 and out["window_samples"] == 196
+
+
+def test_bad_count_is_one_sentence_and_exit_2(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["bench", "--repeats", "0"])
+    assert exit_info.value.code == 2
+    assert "'0' is not allowed: give a whole number >= 1" in capsys.readouterr().err
