@@ -12,6 +12,7 @@ from typing import Any
 from labapp import __version__, bench
 from labapp.config import ConfigError
 from labapp.ranging.estimators import REGISTRY, EstimatorRun
+from labapp.simulate import cli as simulate_cli
 
 
 def _estimator_rows() -> list[dict[str, Any]]:
@@ -81,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=positive_int, default=1000, help="captures in the batch run")
     p.add_argument("--refine", action="store_true", help="include sub-sample refinement")
     p.set_defaults(func=cmd_bench)
+
+    simulate_cli.add_parser(sub)
     return parser
 
 
@@ -91,6 +94,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"labapp: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("\nlabapp: interrupted; nothing more was written.", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -34,7 +34,11 @@ class PulseCompressor:
     """Correlates receive windows with the chirp and maps lags to distances."""
 
     def __init__(self, chirp: Chirp, fs_hz: float, wake_delay_s: float, n_rx: int,
-                 sound_speed_mps: float) -> None:
+                 sound_speed_mps: float,
+                 front_end: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+        """front_end: the receiver's known complex response H(f); the reference then becomes
+        the chirp as that front end shapes it, H(f_inst) exp(j phase), a matched filter whose
+        peak stays at the true delay despite the front end's group delay."""
         self.chirp = chirp
         self.fs_hz = float(fs_hz)
         self.wake_delay_s = float(wake_delay_s)
@@ -46,6 +50,10 @@ class PulseCompressor:
         # exactly zero delay on the receiver's clock.
         t_ref = self.wake_delay_s + (np.arange(self.n_ref) - self.n0) / self.fs_hz
         self.reference = chirp.analytic(t_ref)
+        if front_end is not None:
+            inside = chirp.support(t_ref)
+            self.reference = self.reference * np.where(
+                inside, front_end(chirp.instantaneous_frequency_hz(t_ref)), 0.0)
         self.lags = np.arange(self.n0 - self.n_ref, self.n0 + self.n_rx + 1)
         self.distance_m = self.lags * self.sound_speed_mps / self.fs_hz
         self.paper_index = self.lags + self.n_ref

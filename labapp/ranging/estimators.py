@@ -107,6 +107,10 @@ class Estimator:
     default_params: tuple[Any, ...]
     pick: Picker
 
+    def __reduce__(self) -> tuple[Callable[[str], Estimator], tuple[str]]:
+        """Pickle by id (for worker processes): the registry entry is the estimator."""
+        return get, (self.id,)
+
     def parameters(self) -> list[dict[str, Any]]:
         return [{"name": f.name, "type": str(f.type), "default": f.default}
                 for f in fields(self.params_type)]

@@ -44,3 +44,20 @@ def cdf_points(errors_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     errors = np.asarray(errors_m, dtype=float).ravel()
     valid = np.sort(errors[np.isfinite(errors)])
     return valid, np.arange(1, valid.size + 1) / max(errors.size, 1)
+
+
+def epanechnikov_kde(samples: np.ndarray, grid: np.ndarray,
+                     bandwidth: float | None = None) -> np.ndarray:
+    """Kernel density with the Epanechnikov kernel, as MATLAB's ksdensity (the paper's plot).
+
+    The kernel is scaled to unit variance, 3 / (4 sqrt 5) (1 - z^2 / 5) on |z| < sqrt 5, so the
+    default bandwidth, ksdensity's normal-reference rule sigma (4 / 3n)^(1/5) with sigma from
+    the median absolute deviation (robust to cycle-slip side peaks), fits it.
+    """
+    x = np.asarray(samples, dtype=float).ravel()
+    if bandwidth is None:
+        sigma = np.median(np.abs(x - np.median(x))) / 0.6745
+        bandwidth = float(sigma * (4.0 / (3.0 * x.size)) ** 0.2) or 1e-6
+    z = (np.asarray(grid, dtype=float)[:, None] - x[None, :]) / bandwidth
+    kernel = np.where(z * z < 5.0, 0.75 / np.sqrt(5.0) * (1.0 - z * z / 5.0), 0.0)
+    return kernel.sum(axis=1) / (x.size * bandwidth)

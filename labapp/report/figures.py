@@ -1,0 +1,139 @@
+"""Figure builders shared by the headless reports (and later the GUI's export).
+
+Each function turns data into a matplotlib Figure (no pyplot, so no global state and no
+display); `save` writes it. Errors are shown on a log scale from 1 mm, where centimetre work and
+metre-sized outliers are both visible.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+
+from labapp.ranging.stats import cdf_points
+
+ERROR_NORM = (1e-3, 10.0)
+
+
+def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",)) -> list[Path]:
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for fmt in formats:
+        path = stem.parent / f"{stem.name}.{fmt}"
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+        paths.append(path)
+    return paths
+
+
+def _cell_edges(centres: np.ndarray) -> np.ndarray:
+    c = np.unique(centres)
+    if c.size == 1:
+        return np.array([c[0] - 0.05, c[0] + 0.05])
+    mid = (c[:-1] + c[1:]) / 2
+    return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
+
+
+def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, title: str,
+                   source_xy: Sequence[float] | None = None, columns: int = 4) -> Figure:
+    """|error| over a regular grid of points, one panel per estimator, one shared colour scale.
+
+    points_xy: (n, 2) positions; the values are placed on the grid their coordinates span.
+    """
+    xs, ys = np.unique(points_xy[:, 0]), np.unique(points_xy[:, 1])
+    labels = list(errors)
+    rows = -(-len(labels) // columns)
+    cols = min(columns, len(labels))
+    fig = Figure(figsize=(3.4 * cols, 2.6 * rows + 0.6), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    norm = LogNorm(*ERROR_NORM)
+    mesh = None
+    for ax, label in zip(axes.ravel(), labels, strict=False):
+        grid = np.full((ys.size, xs.size), np.nan)
+        ix, iy = np.searchsorted(xs, points_xy[:, 0]), np.searchsorted(ys, points_xy[:, 1])
+        grid[iy, ix] = np.clip(errors[label], ERROR_NORM[0], None)
+        mesh = ax.pcolormesh(_cell_edges(xs), _cell_edges(ys), grid, norm=norm, cmap="viridis")
+        if source_xy is not None:
+            ax.plot(*source_xy[:2], marker="*", color="red", markersize=10)
+        ax.set_title(label, fontsize=8)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(labels):]:
+        ax.set_visible(False)
+    if mesh is not None:
+        fig.colorbar(mesh, ax=axes, label="|error| (m)", shrink=0.8)
+    fig.suptitle(title)
+    return fig
+
+
+def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
+    """Empirical CDF of |error| per estimator; failed estimates keep a curve below 1."""
+    fig = Figure(figsize=(7.0, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for label, err in errors.items():
+        x, f = cdf_points(err)
+        ax.step(np.clip(x, ERROR_NORM[0], None), f, where="post", label=label, linewidth=1.2)
+    ax.set_xscale("log")
+    ax.set_xlim(*ERROR_NORM)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("|error| (m)")
+    ax.set_ylabel("fraction of estimates")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(title)
+    return fig
+
+
+def distribution_figure(samples: np.ndarray, true_m: float, normal: tuple[float, float],
+                        kde: tuple[np.ndarray, np.ndarray], title: str) -> Figure:
+    """Histogram of estimates with the normal fit and the Epanechnikov kernel density."""
+    from scipy.stats import norm
+
+    fig = Figure(figsize=(7.0, 4.0), layout="constrained")
+    ax = fig.subplots()
+    grid, density = kde
+    ax.hist(samples, bins=240, range=(grid[0], grid[-1]), density=True, color="0.75",
+            label="estimates")
+    ax.plot(grid, norm.pdf(grid, *normal), label=f"normal fit (sigma {normal[1] * 1e3:.1f} mm)")
+    ax.plot(grid, density, label="Epanechnikov kernel density")
+    ax.axvline(true_m, color="red", linestyle="--", label="true distance")
+    ax.set_xlim(grid[0], grid[-1])
+    ax.set_xlabel("estimated distance (m)")
+    ax.set_ylabel("density (1/m)")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return fig
+
+
+def ppf_curves_figure(ppf: np.ndarray, curves: Mapping[str, np.ndarray], title: str) -> Figure:
+    fig = Figure(figsize=(7.0, 4.0), layout="constrained")
+    ax = fig.subplots()
+    for name, values in curves.items():
+        ax.plot(ppf, values, label=name)
+    ax.set_xlabel("peak prominence factor (fraction of the largest prominence)")
+    ax.set_ylabel("|error| (m)")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    return fig
+
+
+def ppf_fit_figure(snr_db: np.ndarray, optimal: np.ndarray, band: np.ndarray,
+                   fit: tuple[np.ndarray, np.ndarray] | None, title: str) -> Figure:
+    """Optimal PPF per SNR, the band of PPFs within 0.25 m of the best P95, and the fit."""
+    fig = Figure(figsize=(7.0, 4.0), layout="constrained")
+    ax = fig.subplots()
+    ax.errorbar(snr_db, optimal, yerr=[optimal - band[:, 0], band[:, 1] - optimal], fmt="o",
+                capsize=4, label="optimal PPF (min P95), band: P95 within 0.25 m")
+    if fit is not None:
+        ax.plot(*fit, label="exponential fit")
+    ax.set_xlabel("SNR (dB)")
+    ax.set_ylabel("PPF")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    return fig

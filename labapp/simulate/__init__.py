@@ -1,0 +1,1 @@
+"""The paper's simulation studies, reproduced in 'paper' and 'physical' mode."""

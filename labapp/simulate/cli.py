@@ -1,0 +1,151 @@
+"""`labapp simulate STUDY`: the paper's simulation studies from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from labapp.report import figures
+from labapp.simulate.scene import Grid
+from labapp.simulate.studies import (
+    StudyOptions,
+    StudyResult,
+    ppf_sweep_study,
+    room_study,
+    snr_sweep_study,
+    windows_study,
+)
+
+
+def _montecarlo(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from labapp.simulate.montecarlo import MONTE_CARLO_RECEIVER, montecarlo_study
+
+    receiver = tuple(args.receiver) if args.receiver else MONTE_CARLO_RECEIVER
+    return montecarlo_study(options, draws=args.draws, receiver=receiver)
+
+
+STUDIES: dict[str, Callable[[StudyOptions, argparse.Namespace], StudyResult]] = {
+    "montecarlo": _montecarlo,
+    "room": lambda o, a: room_study(o),
+    "snr-sweep": lambda o, a: snr_sweep_study(o),
+    "ppf-sweep": lambda o, a: ppf_sweep_study(o, repeats=a.ppf_draws),
+    "windows": lambda o, a: windows_study(o),
+}
+
+
+def _adc_bits(text: str) -> int | None:
+    if text == "none":
+        return None
+    try:
+        bits = int(text)
+    except ValueError:
+        bits = 0
+    if not 1 <= bits <= 24:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give 1..24 or 'none'")
+    return bits
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a whole number >= 1")
+    return value
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="run one of the paper's simulation studies, or all "
+                                        "of them into docs/reproduction.md ('report')")
+    p.add_argument("study", choices=[*STUDIES, "report"])
+    p.add_argument("--mode", choices=["paper", "physical"], default="physical",
+                   help="paper: the authors' simplifications; physical (default): exact")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, help="write CSV tables and PNG figures here")
+    p.add_argument("--json", action="store_true", help="machine-readable results on stdout")
+    p.add_argument("--workers", type=_count, help="processes (default: 2 or the core count)")
+    p.add_argument("--snr-reference", choices=["window", "paper"], default="window",
+                   help="window: signal power of the window (default); paper: the authors' "
+                        "awgn convention, for comparison only")
+    p.add_argument("--adc-bits", type=_adc_bits, default=-1,
+                   help="node ADC resolution, or 'none' (default: none in paper mode, 12)")
+    p.add_argument("--refine", action="store_true", help="sub-sample refinement of every pick")
+    p.add_argument("--alpha", type=float, nargs="+", help="wall absorption(s), in [0, 1)")
+    p.add_argument("--snr", type=float, nargs="+", help="SNR values in dB")
+    p.add_argument("--room", type=float, nargs=3, metavar=("LX", "LY", "LZ"))
+    p.add_argument("--source", type=float, nargs=3, metavar=("X", "Y", "Z"))
+    p.add_argument("--grid", type=float, nargs=6,
+                   metavar=("X0", "Y0", "Z", "PITCH", "COLS", "ROWS"))
+    p.add_argument("--receiver", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="montecarlo receiver (default: 1.553 m from the source)")
+    p.add_argument("--max-reflections", type=int,
+                   help="diagnostic: cap the reflection order (default: every audible path)")
+    p.add_argument("--draws", type=_count, default=10_000, help="montecarlo noise draws")
+    p.add_argument("--ppf-draws", type=_count, default=3,
+                   help="ppf-sweep noise draws per receiver and SNR")
+    p.set_defaults(func=run)
+
+
+def options_from(args: argparse.Namespace) -> StudyOptions:
+    kwargs: dict[str, Any] = {}
+    if args.room:
+        kwargs["room_size_m"] = tuple(args.room)
+    if args.source:
+        kwargs["source_xyz"] = tuple(args.source)
+    if args.grid:
+        x0, y0, z, pitch, cols, rows = args.grid
+        kwargs["grid"] = Grid(x0, y0, z, pitch, int(cols), int(rows))
+    return StudyOptions(
+        mode=args.mode, seed=args.seed, workers=args.workers, snr_reference=args.snr_reference,
+        adc_bits=args.adc_bits, refine=args.refine, max_reflections=args.max_reflections,
+        alphas=tuple(args.alpha) if args.alpha else None,
+        snr_db=tuple(args.snr) if args.snr else None, **kwargs)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.study == "report":
+        from labapp.simulate.report import write_report
+
+        path = write_report(Path(args.out or "docs"), seed=args.seed, workers=args.workers)
+        print(f"wrote {path}")
+        return 0
+    result = STUDIES[args.study](options_from(args), args)
+    if args.out:
+        for path in write_outputs(result, args.out):
+            print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(_finite(result.data), indent=1))
+    else:
+        for name, table in result.tables.items():
+            print(f"\n{name} ({result.mode} mode, metres)")
+            print(table.to_string(float_format=lambda v: f"{v:.4f}"))
+    return 0
+
+
+def write_outputs(result: StudyResult, out: Path) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, table in result.tables.items():
+        path = out / f"{result.mode}_{name}.csv"
+        table.to_csv(path)
+        written.append(path)
+    for name, build in result.figures.items():
+        written += figures.save(build(), out / f"{result.mode}_{name}")
+    return written
+
+
+def _finite(value: Any) -> Any:
+    """JSON without NaN: failed statistics become null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value

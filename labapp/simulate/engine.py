@@ -1,0 +1,168 @@
+"""Batch processing for the simulation studies: noise, ADC, compression, estimators, on 2 cores.
+
+Work is cut into batches, each carrying its own seed (spawned from the study seed), so results
+do not depend on how many workers ran them or in which order. Workers ignore Ctrl-C; the parent
+cancels what has not started and stops cleanly.
+"""
+
+from __future__ import annotations
+
+import atexit
+import multiprocessing
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TextIO
+
+import numpy as np
+
+from labapp.acoustics.noise import SnrReference, add_noise, noise_sigma
+from labapp.acoustics.transducers import BandPass
+from labapp.ranging import PulseCompressor, estimate_distances
+from labapp.ranging.estimators import EstimatorRun
+from labapp.waveforms import Chirp, quantize
+
+
+@dataclass(frozen=True)
+class Processing:
+    """What a receiver does with a window: ADC, compression (matched to its front end), runs."""
+
+    chirp: Chirp
+    fs_hz: float
+    wake_delay_s: float
+    n_rx: int
+    sound_speed_mps: float
+    front_end: BandPass | None
+    runs: tuple[EstimatorRun, ...]
+    refine: bool = False
+    adc_bits: int | None = None
+    adc_full_scale_v: float | None = None
+
+    def compressor(self) -> PulseCompressor:
+        return _compressor(self.chirp, self.fs_hz, self.wake_delay_s, self.n_rx,
+                           self.sound_speed_mps, self.front_end)
+
+
+@lru_cache(maxsize=16)
+def _compressor(chirp: Chirp, fs_hz: float, wake_delay_s: float, n_rx: int, c: float,
+                front_end: BandPass | None) -> PulseCompressor:
+    return PulseCompressor(chirp, fs_hz, wake_delay_s, n_rx, c,
+                           front_end.response if front_end else None)
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Noise-free windows, each drawn `repeats` times with noise at snr_db (None: no noise)."""
+
+    clean: np.ndarray
+    snr_db: float | None = None
+    repeats: int = 1
+    seed: int = 0
+    snr_reference: SnrReference = "window"
+
+
+def process(processing: Processing, batch: Batch) -> dict[str, np.ndarray]:
+    """Estimates per run label, (n_windows * repeats,) ordered window-major."""
+    windows = np.repeat(np.atleast_2d(batch.clean), batch.repeats, axis=0)
+    if batch.snr_db is not None:
+        windows = add_noise(windows, batch.snr_db, np.random.default_rng(batch.seed),
+                            batch.snr_reference)
+    if processing.adc_bits is not None:
+        fs = processing.adc_full_scale_v
+        windows = quantize(windows, processing.adc_bits, -fs, fs).volts
+    return estimate_distances(processing.compressor(), windows, processing.runs,
+                              processing.refine)
+
+
+def full_scale_v(clean: np.ndarray, snr_db: Sequence[float | None],
+                 reference: SnrReference = "window") -> float:
+    """A fixed ADC range for a study: the loudest clean sample plus 4 sigma of the worst noise."""
+    worst = max((float(noise_sigma(clean, s, reference).max()) for s in snr_db if s is not None),
+                default=0.0)
+    return float(np.abs(clean).max() + 4.0 * worst)
+
+
+def seeds(seed: int, n: int) -> list[int]:
+    """n independent batch seeds from one study seed."""
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
+
+
+class Progress:
+    """A one-line progress bar on stderr, redrawn at most twice a second."""
+
+    def __init__(self, total: int, label: str, stream: TextIO | None = None) -> None:
+        self.total, self.label, self.done = total, label, 0
+        self.stream = stream if stream is not None else sys.stderr
+        self.start = self._last = time.monotonic()
+
+    def advance(self, n: int = 1) -> None:
+        self.done += n
+        now = time.monotonic()
+        if now - self._last >= 0.5 or self.done >= self.total:
+            self._last = now
+            frac = self.done / max(self.total, 1)
+            bar = "#" * int(30 * frac)
+            end = "\n" if self.done >= self.total else ""
+            self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% "
+                              f"{now - self.start:6.1f} s{end}")
+            self.stream.flush()
+
+
+def default_workers() -> int:
+    return min(2, os.cpu_count() or 1)
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """One pool per worker count, kept for the whole command (workers start once)."""
+    if workers not in _POOLS:
+        # spawn, not fork: forking a process whose BLAS/FFT threads exist can deadlock the child
+        _POOLS[workers] = ProcessPoolExecutor(
+            max_workers=workers, initializer=_ignore_sigint,
+            mp_context=multiprocessing.get_context("spawn"))
+    return _POOLS[workers]
+
+
+@atexit.register
+def shutdown_pools() -> None:
+    """Stop the workers; what has not started is cancelled (Ctrl-C and normal exit alike)."""
+    while _POOLS:
+        _POOLS.popitem()[1].shutdown(wait=True, cancel_futures=True)
+
+
+def run_batches(processing: Processing, batches: Sequence[Batch], label: str,
+                workers: int | None = None,
+                fn: Callable[[Processing, Batch], dict[str, np.ndarray]] = process,
+                ) -> list[dict[str, np.ndarray]]:
+    """fn(processing, batch) for every batch, in order, with a progress bar."""
+    workers = default_workers() if workers is None else workers
+    progress = Progress(len(batches), label)
+    if workers <= 1 or len(batches) <= 1:
+        results = []
+        for b in batches:
+            results.append(fn(processing, b))
+            progress.advance()
+        return results
+    out: list[dict[str, np.ndarray] | None] = [None] * len(batches)
+    futures = {_pool(workers).submit(fn, processing, b): k for k, b in enumerate(batches)}
+    try:
+        for fut in as_completed(futures):
+            out[futures[fut]] = fut.result()
+            progress.advance()
+    except BaseException:
+        for fut in futures:
+            fut.cancel()
+        shutdown_pools()
+        raise
+    return out  # type: ignore[return-value]

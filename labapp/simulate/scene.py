@@ -1,0 +1,116 @@
+"""The paper's simulation set-ups (reference.md section 2) and how each mode realises them."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from labapp.acoustics import AcousticChannel, ChannelModel, Mode, ShoeboxRoom
+from labapp.acoustics.transducers import BandPass
+from labapp.config import ConfigError, EnvironmentConfig
+from labapp.ranging.estimators import EstimatorRun, PeakProminenceParams, default_runs
+from labapp.simulate.engine import Processing
+from labapp.waveforms import Chirp
+
+ROOM_SIZE_M = (6.0, 4.0, 2.5)
+SOURCE_XYZ = (2.95, 1.90, 1.00)
+ALPHAS = (0.05, 0.3, 0.9)
+MONTE_CARLO_RECEIVER = (4.50, 2.00, 1.00)  # grid cell (15, 0): 1.5532 m from the source
+MONTE_CARLO_ALPHA = 0.9
+MONTE_CARLO_SNR_DB = (20.0, 10.0, 6.0, 3.0, 1.0, 0.0)
+MONTE_CARLO_TOP_HZ = (35e3, 45e3, 55e3, 65e3, 75e3)
+SWEEP_ALPHA = 0.3
+SWEEP_SNR_DB = (0.1, 1.0, 3.0, 6.0, 10.0, 20.0, 60.0)
+SIMULATION_PPF = 0.63  # the authors' PPF in their simulations (0.65 on measurements)
+FS_HZ = 196_000.0
+TAU_RX_S = 0.001
+WAKE_DELAY_S = 0.029
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A rectangular microphone grid: cols along x from x0, rows along y from y0, at height z."""
+
+    x0: float = 3.0
+    y0: float = 2.0
+    z: float = 1.0
+    pitch_m: float = 0.1
+    cols: int = 30
+    rows: int = 20
+
+    def __post_init__(self) -> None:
+        if not (self.cols >= 1 and self.rows >= 1 and math.isfinite(self.pitch_m)
+                and self.pitch_m > 0):
+            raise ConfigError(f"grid = {self.cols} x {self.rows} at pitch {self.pitch_m} m is "
+                              "not allowed: it needs at least one column and row and a pitch > 0.")
+
+    def points(self) -> np.ndarray:
+        """(cols * rows, 3), column-major: index = col * rows + row."""
+        i, j = np.meshgrid(np.arange(self.cols), np.arange(self.rows), indexing="ij")
+        return np.stack([self.x0 + self.pitch_m * i.ravel(), self.y0 + self.pitch_m * j.ravel(),
+                         np.full(i.size, self.z)], axis=1)
+
+
+def environment(mode: Mode) -> EnvironmentConfig:
+    """paper: 340 m/s as the authors fixed it; physical: 20 C, 50 % RH (343.2 m/s)."""
+    if mode == "paper":
+        return EnvironmentConfig(sound_speed_mps=340.0)
+    return EnvironmentConfig(temperature_c=20.0, relative_humidity_pct=50.0)
+
+
+def simulation_runs() -> tuple[EstimatorRun, ...]:
+    """Every estimator, plus peak prominence at the authors' simulation PPF."""
+    base = default_runs()
+    pp = next(r for r in base if r.estimator.id == "peak-prominence")
+    return (*base, EstimatorRun(pp.estimator, PeakProminenceParams(ppf=SIMULATION_PPF)))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One simulated room and chirp in one mode: the channel and the matching processing."""
+
+    mode: Mode
+    alpha: float
+    chirp: Chirp = field(default_factory=Chirp)
+    room_size_m: tuple[float, float, float] = ROOM_SIZE_M
+    source_xyz: tuple[float, float, float] = SOURCE_XYZ
+    max_reflections: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.alpha) and 0.0 <= self.alpha < 1.0):
+            raise ConfigError(f"alpha = {self.alpha!r} is not allowed: it must be in [0, 1).")
+        ChannelModel.of(self.mode)
+
+    @property
+    def model(self) -> ChannelModel:
+        model = ChannelModel.of(self.mode)
+        if model.front_end is not None:  # the front end is built for the chirp it receives
+            lo = min(self.chirp.f_start_hz, self.chirp.f_stop_hz)
+            hi = max(self.chirp.f_start_hz, self.chirp.f_stop_hz)
+            model = ChannelModel(model.mode, model.integer_delays, model.air_absorption,
+                                 BandPass(lo, hi))
+        return model
+
+    def channel(self) -> AcousticChannel:
+        return AcousticChannel(ShoeboxRoom.uniform(self.room_size_m, self.alpha),
+                               np.array(self.source_xyz), self.chirp, self.model,
+                               environment(self.mode), max_reflections=self.max_reflections)
+
+    def distances_m(self, receivers: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.atleast_2d(receivers) - np.array(self.source_xyz), axis=1)
+
+    @staticmethod
+    def sample_times_s() -> np.ndarray:
+        return WAKE_DELAY_S + np.arange(round(TAU_RX_S * FS_HZ)) / FS_HZ
+
+    def clean_windows(self, receivers: np.ndarray, analytic: bool = False) -> np.ndarray:
+        return self.channel().windows(receivers, self.sample_times_s(), analytic)
+
+    def processing(self, runs: tuple[EstimatorRun, ...], refine: bool = False,
+                   adc_bits: int | None = None, adc_full_scale_v: float | None = None
+                   ) -> Processing:
+        return Processing(self.chirp, FS_HZ, WAKE_DELAY_S, round(TAU_RX_S * FS_HZ),
+                          environment(self.mode).resolved_sound_speed_mps, self.model.front_end,
+                          runs, refine, adc_bits, adc_full_scale_v)
