@@ -51,3 +51,18 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "batch": batch,
         "captures_per_s": batch / batch_s,
     }
+
+
+def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str, Any]:
+    """Wall time of the room study (3 rooms x 600 receivers, every estimator) and of the full
+    Monte Carlo table (5 chirps x 6 SNRs x 10,000 draws)."""
+    from labapp.simulate.montecarlo import montecarlo_study
+    from labapp.simulate.studies import StudyOptions, room_study
+
+    options = StudyOptions(mode=mode, workers=workers)  # type: ignore[arg-type]
+    t0 = time.perf_counter()
+    room_study(options)
+    t1 = time.perf_counter()
+    montecarlo_study(options)
+    t2 = time.perf_counter()
+    return {"mode": mode, "room_study_s": t1 - t0, "montecarlo_s": t2 - t1}

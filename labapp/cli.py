@@ -44,6 +44,8 @@ def cmd_estimators(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     result = bench.run(repeats=args.repeats, batch=args.batch, refine=args.refine)
+    if args.studies:
+        result["studies"] = [bench.run_studies(mode) for mode in ("paper", "physical")]
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -53,6 +55,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"  per capture: median {result['per_capture_ms_median']:.3f} ms, "
           f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures")
     print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s")
+    for study in result.get("studies", []):
+        print(f"  {study['mode']} mode: room study (3 rooms x 600 receivers, every estimator) "
+              f"{study['room_study_s']:.1f} s; Monte Carlo (5 x 6 x 10,000) "
+              f"{study['montecarlo_s']:.1f} s")
     return 0
 
 
@@ -81,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=positive_int, default=300, help="single captures timed")
     p.add_argument("--batch", type=positive_int, default=1000, help="captures in the batch run")
     p.add_argument("--refine", action="store_true", help="include sub-sample refinement")
+    p.add_argument("--studies", action="store_true",
+                   help="also time the room study and the full Monte Carlo in both modes")
     p.set_defaults(func=cmd_bench)
 
     simulate_cli.add_parser(sub)

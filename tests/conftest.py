@@ -24,3 +24,21 @@ def direct_path():
 @pytest.fixture(scope="session")
 def paper_comp() -> PulseCompressor:
     return PulseCompressor.from_config(RangingConfig.paper())
+
+
+def pytest_addoption(parser):
+    parser.addoption("--daq-device", default=None,
+                     help="NI device name (e.g. Dev1) for the hardware tests; skipped without it")
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "hardware: needs a real USB-6212 (--daq-device NAME)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--daq-device"):
+        return
+    skip = pytest.mark.skip(reason="no --daq-device given: hardware tests need a USB-6212")
+    for item in items:
+        if "hardware" in item.keywords:
+            item.add_marker(skip)

@@ -65,12 +65,15 @@ class PulseCompressor:
 
     @classmethod
     def from_config(cls, config: RangingConfig, fs_hz: float | None = None,
-                    sound_speed_mps: float | None = None) -> PulseCompressor:
-        """Compressor for a configuration; fs_hz lets processing use the device's true rate."""
+                    sound_speed_mps: float | None = None,
+                    wake_delay_s: float | None = None) -> PulseCompressor:
+        """Compressor for a configuration; fs_hz and wake_delay_s let processing use the
+        device's true sample rate and trigger instant instead of the requested ones."""
         c = config.chirp
         fs = config.acquisition.ai_rate_hz if fs_hz is None else fs_hz
         return cls(
-            Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs, config.wake_delay_s,
+            Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs,
+            config.wake_delay_s if wake_delay_s is None else wake_delay_s,
             round(config.timing.tau_rx_s * fs),
             config.sound_speed_mps if sound_speed_mps is None else sound_speed_mps,
         )
