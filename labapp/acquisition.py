@@ -7,8 +7,6 @@ instant become the compressor that processes it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from drivers.base import CaptureRecord, MeasurementConfig, TriggerMode
@@ -46,14 +44,7 @@ def measurement_config(config: RangingConfig, device: str, trigger: TriggerMode 
         rx_device=rx_device, loopback_channel=loopback_channel, timeout_s=timeout_s, pfi=pfi)
 
 
-def compressor_for(config: RangingConfig, record: CaptureRecord,
-                   front_end: Callable[[np.ndarray], np.ndarray] | None = None
-                   ) -> PulseCompressor:
-    """Processing on the device's true clock: read-back AI rate, actual trigger instant, and
-    (when known) the receiver front end's response as a matched reference."""
-    comp = PulseCompressor.from_config(config, fs_hz=record.ai_rate_hz,
+def compressor_for(config: RangingConfig, record: CaptureRecord) -> PulseCompressor:
+    """Processing on the device's true clock: read-back AI rate and actual trigger instant."""
+    return PulseCompressor.from_config(config, fs_hz=record.ai_rate_hz,
                                        wake_delay_s=record.trigger_instant_s)
-    if front_end is None:
-        return comp
-    return PulseCompressor(comp.chirp, comp.fs_hz, comp.wake_delay_s, comp.n_rx,
-                           comp.sound_speed_mps, front_end)

@@ -9,8 +9,9 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from typing import Any
 
-from labapp import __version__, bench
-from labapp.config import ConfigError
+from drivers.base import DaqError
+from labapp import __version__, bench, commands
+from labapp.errors import UserError
 from labapp.ranging.estimators import REGISTRY, EstimatorRun
 from labapp.simulate import cli as simulate_cli
 
@@ -92,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     simulate_cli.add_parser(sub)
+    commands.add_parsers(sub)
     return parser
 
 
@@ -99,7 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except ConfigError as exc:
+    except (UserError, DaqError) as exc:
         print(f"labapp: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -12,12 +12,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from labapp.errors import UserError
 from labapp.waveforms import speed_of_sound_mps
 
 MIN_WINDOW_SAMPLES = 8
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A configuration value is out of its allowed range (the message says which)."""
 
 
@@ -73,15 +74,27 @@ class TimingConfig:
 
 @dataclass(frozen=True)
 class AcquisitionConfig:
-    """Sample rates of the receiver (AI) and transmitter (AO), and the emulated node ADC."""
+    """Sample rates of the receiver (AI) and transmitter (AO), the emulated node ADC, and the
+    receiver's band-pass (front_end_band_hz): when given, the chirp is correlated as that
+    band-pass shapes it, a matched filter that removes its group delay (about 22 us, 7.6 mm,
+    for the paper's 25..45 kHz front end)."""
 
     ai_rate_hz: float = 196_000.0
     ao_rate_hz: float = 250_000.0
     adc_bits: int = 12
     adc_min_v: float = -1.0
     adc_max_v: float = 1.0
+    front_end_band_hz: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.front_end_band_hz is not None:
+            band = tuple(self.front_end_band_hz)
+            object.__setattr__(self, "front_end_band_hz", band)
+            _require(
+                len(band) == 2 and all(math.isfinite(f) for f in band) and 0 < band[0] < band[1],
+                "acquisition.front_end_band_hz", self.front_end_band_hz,
+                "give [low, high] in Hz with 0 < low < high, or leave it out",
+            )
         _positive("acquisition.ai_rate_hz", self.ai_rate_hz)
         _positive("acquisition.ao_rate_hz", self.ao_rate_hz)
         _require(

@@ -9,12 +9,11 @@ from drivers.base import USB_6212, AcquisitionError, TriggerTimeoutError
 from drivers.mock import FaultPlan, MockUSB6212
 from labapp.acoustics import AcousticChannel, ChannelModel, ShoeboxRoom
 from labapp.acoustics.microphone import RoomMicrophone
-from labapp.acoustics.transducers import BandPass
 from labapp.acquisition import chirp_of, compressor_for, measurement_config
-from labapp.config import RangingConfig
+from labapp.config import AcquisitionConfig, RangingConfig
 from labapp.ranging import default_runs, estimate_distances
 
-CFG = RangingConfig()
+CFG = RangingConfig(acquisition=AcquisitionConfig(front_end_band_hz=(25e3, 45e3)))
 SPEAKER = np.array([3.05, 2.20, 1.00])
 MIC = (1.20, 0.90, 1.00)
 
@@ -27,7 +26,7 @@ def room_mic(alpha=0.9, reflections=None, noise_v=0.0):
 
 
 def refined(record):
-    comp = compressor_for(CFG, record, BandPass().response)  # matched to the mic's front end
+    comp = compressor_for(CFG, record)  # matched to the mic's 25..45 kHz front end
     return estimate_distances(comp, record.samples_v, default_runs(("maximum",)), True)[
         "maximum"][0]
 

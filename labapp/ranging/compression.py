@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import scipy.fft
 
+from labapp.acoustics.transducers import BandPass
 from labapp.config import RangingConfig
 from labapp.waveforms import Chirp
 
@@ -71,11 +72,13 @@ class PulseCompressor:
         device's true sample rate and trigger instant instead of the requested ones."""
         c = config.chirp
         fs = config.acquisition.ai_rate_hz if fs_hz is None else fs_hz
+        band = config.acquisition.front_end_band_hz
         return cls(
             Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs,
             config.wake_delay_s if wake_delay_s is None else wake_delay_s,
             round(config.timing.tau_rx_s * fs),
             config.sound_speed_mps if sound_speed_mps is None else sound_speed_mps,
+            BandPass(*band).response if band else None,
         )
 
     def samples_for_distance(self, distance_m: float) -> int:

@@ -24,7 +24,7 @@ def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",)) -> list[Pat
     paths = []
     for fmt in formats:
         path = stem.parent / f"{stem.name}.{fmt}"
-        fig.savefig(path, dpi=120, bbox_inches="tight")
+        fig.savefig(path, dpi=120)  # constrained layout already fits; "tight" draws twice
         paths.append(path)
     return paths
 
@@ -47,7 +47,8 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     labels = list(errors)
     rows = -(-len(labels) // columns)
     cols = min(columns, len(labels))
-    fig = Figure(figsize=(3.4 * cols, 2.6 * rows + 0.6), layout="constrained")
+    size = (5.2, 4.2) if len(labels) == 1 else (3.4 * cols, 2.6 * rows + 0.6)
+    fig = Figure(figsize=size, layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
     norm = LogNorm(*ERROR_NORM)
     mesh = None
@@ -58,7 +59,9 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
         mesh = ax.pcolormesh(_cell_edges(xs), _cell_edges(ys), grid, norm=norm, cmap="viridis")
         if source_xy is not None:
             ax.plot(*source_xy[:2], marker="*", color="red", markersize=10)
-        ax.set_title(label, fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("x (m)", fontsize=8)
+        ax.set_ylabel("y (m)", fontsize=8)
         ax.set_aspect("equal")
         ax.tick_params(labelsize=7)
     for ax in axes.ravel()[len(labels):]:

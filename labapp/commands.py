@@ -1,0 +1,175 @@
+"""`labapp record | replay | import | export | info`: sessions from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
+from labapp.session.store import SessionError, SessionStore
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "sessions" / "paper-room.toml"
+DEFAULT_REPLAY_OUT = Path("out")
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("record", help="record a grid session (mock DAQ or a USB-6212)")
+    dev = p.add_mutually_exclusive_group()
+    dev.add_argument("--mock", action="store_true", help="the mock DAQ in a simulated room")
+    dev.add_argument("--device", help="NI device name, e.g. Dev1")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+                   help="set-up TOML (default: sessions/paper-room.toml)")
+    p.add_argument("--out", type=Path, help="new session file")
+    p.add_argument("--resume", type=Path, metavar="SESSION",
+                   help="continue an interrupted or failed session")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("replay", help="run the estimators on recorded sessions")
+    p.add_argument("sessions", type=Path, nargs="+")
+    p.add_argument("--estimators", nargs="+", metavar="ID", help="estimator ids (default: all)")
+    p.add_argument("--adc-bits", type=int, help="emulate a node ADC of this resolution")
+    p.add_argument("--sound-speed", type=float, help="override the speed of sound (m/s)")
+    p.add_argument("--refine", action="store_true", help="sub-sample refinement of each pick")
+    p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
+                   help="folder for the CSV tables and PNG/SVG figures (default: out/)")
+    p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("import", help="make a session from an NPZ bundle or a MATLAB folder")
+    p.add_argument("source", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=cmd_import)
+
+    p = sub.add_parser("export", help="write a session as CSV, NPZ (the bundle) or HDF5")
+    p.add_argument("session", type=Path)
+    p.add_argument("--format", choices=["csv", "npz", "hdf5"], required=True)
+    p.add_argument("--out", type=Path, help="output file (default: beside the session)")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("info", help="what a session holds, its status and configuration")
+    p.add_argument("session", type=Path)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_info)
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from labapp.record import (
+        TerminalProgress,
+        build_driver,
+        create_session,
+        procedure_for,
+        resume_session,
+        terminal_confirm,
+    )
+    from labapp.setup import load_setup
+
+    if args.resume:
+        store, setup = resume_session(args.resume)
+    else:
+        if args.out is None:
+            raise SessionError("record needs --out SESSION (a new file) or --resume SESSION.")
+        setup = load_setup(args.config)
+        if args.device:
+            setup = replace(setup, device=replace(setup.device, kind="nidaq", name=args.device))
+        elif args.mock:
+            setup = replace(setup, device=replace(setup.device, kind="mock"))
+        store = create_session(setup, args.out)
+    with store:
+        procedure = procedure_for(setup, store, build_driver(setup), TerminalProgress(),
+                                  terminal_confirm)
+        try:
+            state = procedure.run()
+        except KeyboardInterrupt:
+            store.set_status("aborted", "interrupted from the keyboard")
+            raise
+        print(f"\n{store.path}: {store.status().status}, {store.count()} captures")
+    return 0 if state == "finished" else 1
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    runs = replay_runs(args.estimators)
+    labels = [r.label for r in runs]
+    results, tables = [], []
+    for path in args.sessions:
+        session = Session.load(path)
+        frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine)
+        stats = statistics(frame, labels)
+        write_outputs(session, frame, stats, labels, args.out)
+        results.append({"session": session.name, "status": session.status.status,
+                        "estimators": _stats_json(stats)})
+        tables.append(stats.assign(session=session.name).reset_index())
+    if len(tables) > 1:
+        import pandas as pd
+
+        pd.concat(tables).set_index(["session", "estimator"]).to_csv(args.out / "compare.csv")
+    if args.json:
+        print(json.dumps(results[0] if len(results) == 1 else {"sessions": results}, indent=1))
+    else:
+        for table in tables:
+            name = table["session"].iloc[0]
+            print(f"\n{name} (|error| in metres)")
+            print(table.drop(columns="session").set_index("estimator").to_string(
+                float_format=lambda v: f"{v:.4f}"))
+        print(f"\ntables and figures in {args.out}/", file=sys.stderr)
+    return 0
+
+
+def _stats_json(stats: Any) -> dict[str, Any]:
+    out = {}
+    for label, row in stats.iterrows():
+        out[label] = {k: (int(v) if k.startswith("n") else (None if v != v else float(v)))
+                      for k, v in row.items()}
+    return out
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from labapp.session.bundle import import_mat_folder, import_npz
+
+    importer = import_mat_folder if args.source.is_dir() else import_npz
+    with importer(args.source, args.out) as store:
+        print(f"{store.path}: {store.count()} captures imported")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from labapp.session.bundle import export_csv, export_hdf5, export_npz
+
+    session = Session.load(args.session)
+    suffix = {"csv": ".csv", "npz": ".npz", "hdf5": ".h5"}[args.format]
+    out = args.out or args.session.with_suffix(suffix)
+    writer = {"csv": export_csv, "npz": export_npz, "hdf5": export_hdf5}[args.format]
+    print(f"wrote {writer(session, out)}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    with SessionStore.open(args.session) as store:
+        status = store.status()
+        meta = store.all_meta()
+        points = store.points()
+        info = {"session": str(args.session), "status": status.status,
+                "reason": status.reason, "captures": store.count(),
+                "superseded": store.count(include_superseded=True) - store.count(),
+                "points": len(points),
+                "repetitions": meta.get("setup", {}).get("session", {}).get("repetitions"),
+                "events": len(store.events()), "software": meta.get("software"),
+                "setup": meta.get("setup")}
+    if args.json:
+        print(json.dumps(info, indent=1))
+        return 0
+    print(f"{info['session']}: {status.status}" + (f" ({status.reason})" if status.reason
+                                                     else ""))
+    print(f"  {info['captures']} captures at {info['points']} points, "
+          f"{info['repetitions']} repetition(s) each; {info['superseded']} superseded")
+    setup = info["setup"] or {}
+    r = setup.get("ranging", {})
+    print(f"  chirp {r.get('chirp')}\n  timing {r.get('timing')}\n  acquisition "
+          f"{r.get('acquisition')}\n  environment {r.get('environment')}")
+    print(f"  room {setup.get('room')}\n  speaker {setup.get('speaker')}\n  device "
+          f"{setup.get('device')}")
+    return 0

@@ -1,0 +1,212 @@
+"""The grid measurement run: a Qt-free state machine that emits events.
+
+It visits the grid's points in order, takes `repetitions` windows at each, stores every window
+the moment it is acquired and reports what happened through `on_event`. Commands (pause,
+resume, abort, skip, redo) may come from another thread (the GUI's) and take effect at safe
+points, between captures. A device fault stops the run with its one-sentence reason, AO back
+at 0 V and the session resumable; resuming skips every (point, repetition) already stored.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from drivers.base import BaseDriver, CaptureRecord, DaqError, MeasurementConfig
+from labapp.acquisition import compressor_for
+from labapp.config import RangingConfig
+from labapp.geometry import Point
+from labapp.ranging import estimate_distances
+from labapp.ranging.estimators import EstimatorRun, default_runs
+from labapp.session.store import SessionStore
+
+State = Literal["idle", "running", "paused", "finished", "failed", "aborted"]
+Confirm = Literal["capture", "skip", "abort"]
+
+
+@dataclass(frozen=True)
+class PointStarted:
+    point: Point
+    position: int
+    total: int
+    instruction: str
+
+
+@dataclass(frozen=True)
+class CaptureDone:
+    point: Point
+    repetition: int
+    record: CaptureRecord
+    estimates_m: dict[str, float]
+    true_distance_m: float
+    captured: int
+    total: int
+
+
+@dataclass(frozen=True)
+class PointDone:
+    point: Point
+
+
+@dataclass(frozen=True)
+class Paused:
+    pass
+
+
+@dataclass(frozen=True)
+class Resumed:
+    pass
+
+
+@dataclass(frozen=True)
+class Finished:
+    status: Literal["completed", "aborted"]
+    captured: int
+
+
+@dataclass(frozen=True)
+class Failed:
+    reason: str
+
+
+Event = PointStarted | CaptureDone | PointDone | Paused | Resumed | Finished | Failed
+
+
+def instruction(point: Point) -> str:
+    return (f"Move the microphone to ({point.x:.2f}, {point.y:.2f}, {point.z:.2f}) m and "
+            "press Capture")
+
+
+@dataclass
+class GridProcedure:
+    store: SessionStore
+    driver: BaseDriver
+    config: RangingConfig
+    measurement: MeasurementConfig
+    points: list[Point]
+    repetitions: int
+    true_distance_m: dict[int, float]
+    on_event: Callable[[Event], None] = lambda event: None
+    move: Callable[[Point], None] | None = None
+    confirm: Callable[[Point], Confirm] | None = None
+    runs: tuple[EstimatorRun, ...] = field(default_factory=default_runs)
+
+    def __post_init__(self) -> None:
+        self.state: State = "idle"
+        self._lock = threading.Lock()
+        self._resume = threading.Event()
+        self._resume.set()
+        self._abort = self._skip = False
+        self._redo: list[int] = []
+
+    # --- commands (any thread) ---------------------------------------------------------
+
+    def pause(self) -> None:
+        self._resume.clear()
+
+    def resume(self) -> None:
+        self._resume.set()
+
+    def abort(self) -> None:
+        self._abort = True
+        self._resume.set()
+
+    def skip(self) -> None:
+        """Leave the rest of the current point's repetitions; logged in the session."""
+        self._skip = True
+
+    def redo(self, point_index: int) -> None:
+        """Take a point again after the current one; its earlier windows are kept, superseded."""
+        with self._lock:
+            self._redo.append(point_index)
+
+    # --- the run -----------------------------------------------------------------------
+
+    def total(self) -> int:
+        return len(self.points) * self.repetitions
+
+    def run(self) -> State:
+        """Run to the end, to an abort or to a fault; returns the final state."""
+        self.state = "running"
+        self.store.set_status("running")
+        try:
+            self.driver.configure(self.measurement)
+            queue = list(self.points)
+            position = 0
+            while queue:
+                point = queue.pop(0)
+                position += 1
+                if self._visit(point, position) == "abort" or self._abort:
+                    return self._finish("aborted")
+                with self._lock:
+                    redo, self._redo = self._redo, []
+                for idx in redo:
+                    self.store.supersede(idx)
+                    queue[:0] = [p for p in self.points if p.index == idx]
+            return self._finish("completed")
+        except DaqError as exc:
+            self.state = "failed"
+            self.store.set_status("failed", str(exc))
+            self.on_event(Failed(str(exc)))
+            return self.state
+        except BaseException as exc:
+            self.state = "failed"
+            self.store.set_status("failed", f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            self.driver.close()
+
+    def _finish(self, status: Literal["completed", "aborted"]) -> State:
+        self.state = "finished" if status == "completed" else "aborted"
+        self.store.set_status(status, "" if status == "completed" else "stopped by the operator")
+        self.on_event(Finished(status, self.store.count()))
+        return self.state
+
+    def _visit(self, point: Point, position: int) -> Confirm:
+        done = self.store.done()
+        todo = [r for r in range(self.repetitions) if (point.index, r) not in done]
+        if not todo:
+            return "capture"
+        self.on_event(PointStarted(point, position, len(self.points), instruction(point)))
+        if self.move is not None:
+            self.move(point)
+        if self.confirm is not None:
+            answer = self.confirm(point)
+            if answer != "capture":
+                if answer == "skip":
+                    self.store.log_event("skip", str(point.index))
+                return answer
+        for rep in todo:
+            if not self._safe_point():
+                return "abort"
+            if self._skip:
+                self._skip = False
+                self.store.log_event("skip", str(point.index))
+                break
+            record = self.driver.capture()
+            self.store.add_capture(point.index, rep, record)
+            self.on_event(CaptureDone(point, rep, record, self._estimate(record),
+                                      self.true_distance_m[point.index], self.store.count(),
+                                      self.total()))
+        self.on_event(PointDone(point))
+        return "capture"
+
+    def _safe_point(self) -> bool:
+        """Between captures: wait while paused; False when aborted."""
+        if not self._resume.is_set():
+            self.state = "paused"
+            self.on_event(Paused())
+            self._resume.wait()
+            if not self._abort:
+                self.state = "running"
+                self.on_event(Resumed())
+        return not self._abort
+
+    def _estimate(self, record: CaptureRecord) -> dict[str, float]:
+        est = estimate_distances(compressor_for(self.config, record), record.samples_v,
+                                 self.runs)
+        return {k: float(np.asarray(v)[0]) for k, v in est.items()}

@@ -1,0 +1,117 @@
+"""Replay: every estimator over a recorded session's windows, into the paper's tables and figures.
+
+Each window is processed on its own capture's clock (read-back AI rate, actual trigger
+instant). ADC emulation (--adc-bits) and a sound-speed override are processing steps; the
+stored windows are never changed.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from labapp.config import RangingConfig
+from labapp.ranging import PulseCompressor, error_table, estimate_distances
+from labapp.ranging.estimators import EstimatorRun, default_runs
+from labapp.ranging.stats import absolute_errors
+from labapp.report import figures
+from labapp.session.store import Captures, SessionStore, Status
+from labapp.setup import SessionSetup, setup_from_dict
+from labapp.waveforms import quantize
+
+
+@dataclass
+class Session:
+    name: str
+    path: Path
+    setup: SessionSetup
+    status: Status
+    points: pd.DataFrame
+    captures: Captures
+
+    @classmethod
+    def load(cls, path: Path) -> Session:
+        with SessionStore.open(path) as store:
+            points = pd.DataFrame(store.points(),
+                                  columns=["point", "x", "y", "z", "true_distance_m", "label"])
+            return cls(Path(path).stem, Path(path), setup_from_dict(store.meta("setup")),
+                       store.status(), points.set_index("point"), store.captures())
+
+
+def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> RangingConfig:
+    if sound_speed_mps is None:
+        return setup.ranging
+    env = replace(setup.ranging.environment, sound_speed_mps=sound_speed_mps)
+    return replace(setup.ranging, environment=env)
+
+
+def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
+              sound_speed_mps: float | None = None, refine: bool = False) -> pd.DataFrame:
+    """One row per capture: point, position, truth, repetition, one column per run label."""
+    config = processing_config(session.setup, sound_speed_mps)
+    cap = session.captures
+    windows = cap.windows
+    if adc_bits is not None:
+        acq = config.acquisition
+        windows = quantize(windows, adc_bits, acq.adc_min_v, acq.adc_max_v).volts
+    columns = {run.label: np.full(len(cap.ids), np.nan) for run in runs}
+    clocks = np.stack([cap.ai_rate_hz, cap.trigger_instant_s], axis=1)
+    for rate, instant in np.unique(clocks, axis=0) if len(cap.ids) else []:
+        rows = np.flatnonzero((clocks[:, 0] == rate) & (clocks[:, 1] == instant))
+        comp = PulseCompressor.from_config(config, fs_hz=float(rate),
+                                           wake_delay_s=float(instant))
+        for label, values in estimate_distances(comp, windows[rows], runs, refine).items():
+            columns[label][rows] = values
+    pts = session.points.loc[cap.point_idx]
+    frame = pd.DataFrame({"capture": cap.ids, "point": cap.point_idx,
+                          "repetition": cap.repetition, "x": pts["x"].to_numpy(),
+                          "y": pts["y"].to_numpy(), "z": pts["z"].to_numpy(),
+                          "true_distance_m": pts["true_distance_m"].to_numpy(), **columns})
+    return frame
+
+
+def statistics(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
+    return error_table({k: frame[k].to_numpy() for k in labels},
+                       frame["true_distance_m"].to_numpy())
+
+
+def point_errors(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
+    """Mean |error| per grid point (over its repetitions), for the heatmaps."""
+    errors = frame[["point", "x", "y"]].copy()
+    for k in labels:
+        errors[k] = absolute_errors(frame[k], frame["true_distance_m"])
+    return errors.groupby("point").mean()
+
+
+def safe_name(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._=-]+", "_", label).strip("_")
+
+
+def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
+                  labels: Sequence[str], out: Path, formats: Sequence[str] = ("png", "svg")
+                  ) -> list[Path]:
+    """Per-capture CSV, statistics CSV, one heatmap per estimator and the CDF of all."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / f"{session.name}_captures.csv", out / f"{session.name}_statistics.csv"]
+    frame.to_csv(written[0], index=False)
+    stats.to_csv(written[1])
+    per_point = point_errors(frame, labels)
+    xy = per_point[["x", "y"]].to_numpy()
+    speaker = session.setup.speaker.position_m
+    for label in labels:
+        fig = figures.heatmap_panels({label: per_point[label].to_numpy()}, xy,
+                                     f"{session.name}: mean |error| per point", speaker, 1)
+        written += figures.save(fig, out / f"{session.name}_heatmap_{safe_name(label)}", formats)
+    errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
+    written += figures.save(figures.cdf_figure(errors, f"{session.name}: CDF of |error|"),
+                            out / f"{session.name}_cdf", formats)
+    return written
+
+
+def replay_runs(ids: Sequence[str] | None) -> tuple[EstimatorRun, ...]:
+    return default_runs(tuple(ids) if ids else ())

@@ -1,0 +1,270 @@
+"""Import and export of recordings: the NPZ bundle, MATLAB folders, CSV and HDF5.
+
+The NPZ bundle (docs/formats.md) is both an export and an import format, so the two
+round-trip. Every problem with a bundle (a missing key, a wrong shape, a NaN) is one sentence
+naming the key; a session is only created once the whole bundle has passed.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.base import CaptureRecord
+from labapp.config import ConfigError
+from labapp.replay import Session
+from labapp.session.store import SessionError, SessionStore
+
+REQUIRED = ("samples", "fs_hz", "mic_xyz", "speaker_xyz", "chirp_f_start_hz", "chirp_f_stop_hz",
+            "chirp_duration_s", "wake_delay_s")
+OPTIONAL = ("point_index", "room_xyz", "adc_bits", "sound_speed_mps", "temperature_c")
+UNKNOWN_ROOM_MARGIN_M = 1.0
+
+
+def _refuse_existing(path: Path) -> None:
+    if Path(path).exists():
+        raise SessionError(f"{path} already exists: choose another --out (nothing is "
+                           "overwritten).")
+
+
+def _scalar(bundle: dict[str, np.ndarray], key: str) -> float:
+    value = np.asarray(bundle[key], dtype=float)
+    if value.size != 1 or not math.isfinite(float(value)):
+        raise SessionError(f"bundle key {key!r} = {bundle[key]!r} is not allowed: it must be "
+                           "one finite number.")
+    return float(value)
+
+
+def check_bundle(bundle: dict[str, np.ndarray]) -> None:
+    missing = [k for k in REQUIRED if k not in bundle]
+    if missing:
+        raise SessionError(f"bundle is missing key(s) {', '.join(missing)}: a bundle needs "
+                           f"{', '.join(REQUIRED)} and sound_speed_mps or temperature_c.")
+    if "sound_speed_mps" not in bundle and "temperature_c" not in bundle:
+        raise SessionError("bundle is missing key sound_speed_mps or temperature_c: one of them "
+                           "sets the speed of sound.")
+    samples = np.asarray(bundle["samples"])
+    if samples.ndim != 2 or samples.shape[0] < 1 or samples.shape[1] < 8:
+        raise SessionError(f"bundle key 'samples' has shape {samples.shape}: it must be "
+                           "[n_captures, n_samples] with n_samples >= 8.")
+    if not np.all(np.isfinite(samples.astype(float))):
+        raise SessionError("bundle key 'samples' holds NaN or infinite values: every sample "
+                           "must be a finite voltage.")
+    n = samples.shape[0]
+    shapes = {"mic_xyz": (n, 3), "speaker_xyz": (3,)}
+    if "point_index" in bundle:
+        shapes["point_index"] = (n,)
+    if "room_xyz" in bundle:
+        shapes["room_xyz"] = (3,)
+    for key, shape in shapes.items():
+        value = np.asarray(bundle[key], dtype=float)
+        if value.shape != shape:
+            raise SessionError(f"bundle key {key!r} has shape {value.shape}: it must be {shape}.")
+        if not np.all(np.isfinite(value)):
+            raise SessionError(f"bundle key {key!r} holds NaN or infinite values.")
+    for key in ("fs_hz", "chirp_f_start_hz", "chirp_f_stop_hz", "chirp_duration_s",
+                "wake_delay_s", *(k for k in ("sound_speed_mps", "temperature_c", "adc_bits")
+                                  if k in bundle)):
+        _scalar(bundle, key)
+
+
+def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The set-up a bundle implies (geometry from its coordinates; room from room_xyz or the
+    points' bounding box plus a margin, marked unknown)."""
+    fs = _scalar(bundle, "fs_hz")
+    samples = np.asarray(bundle["samples"])
+    mic = np.asarray(bundle["mic_xyz"], dtype=float)
+    speaker = np.asarray(bundle["speaker_xyz"], dtype=float)
+    index = (np.asarray(bundle["point_index"], dtype=int) if "point_index" in bundle
+             else _index_by_position(mic))
+    points = {}
+    for i, xyz in zip(index, mic, strict=True):
+        points.setdefault(int(i), [int(i), *map(float, xyz), f"p{int(i)}"])
+    environment: dict[str, Any] = {}
+    if "sound_speed_mps" in bundle:
+        environment["sound_speed_mps"] = _scalar(bundle, "sound_speed_mps")
+    if "temperature_c" in bundle:
+        environment["temperature_c"] = _scalar(bundle, "temperature_c")
+    acquisition: dict[str, Any] = {"ai_rate_hz": fs}
+    if "adc_bits" in bundle:
+        acquisition["adc_bits"] = int(_scalar(bundle, "adc_bits"))
+    if "room_xyz" in bundle:
+        room_size, notes = [float(v) for v in bundle["room_xyz"]], ""
+    else:
+        corner = np.maximum(mic.max(axis=0), speaker) + UNKNOWN_ROOM_MARGIN_M
+        room_size, notes = corner.tolist(), "room size unknown (bundle had no room_xyz)"
+    return {
+        "ranging": {
+            "chirp": {"f_start_hz": _scalar(bundle, "chirp_f_start_hz"),
+                      "f_stop_hz": _scalar(bundle, "chirp_f_stop_hz"),
+                      "duration_s": _scalar(bundle, "chirp_duration_s")},
+            "timing": {"tau_rx_s": samples.shape[1] / fs,
+                       "wake_delay_s": _scalar(bundle, "wake_delay_s")},
+            "acquisition": acquisition, "environment": environment},
+        "room": {"size_m": room_size, "absorption": 0.3},
+        "speaker": {"position_m": speaker.tolist(), "directivity": "omni"},
+        "grid": {"order": "row-wise", "points": list(points.values())},
+        "session": {"repetitions": int(np.bincount(index - index.min()).max()),
+                    "notes": notes},
+        "device": {"kind": "mock", "name": "import"},
+    }
+
+
+def _index_by_position(mic: np.ndarray) -> np.ndarray:
+    """Captures at the same position belong to one point (repetitions)."""
+    _, index = np.unique(np.round(mic, 6), axis=0, return_inverse=True)
+    return index.ravel()
+
+
+def import_npz(source: Path, out: Path) -> SessionStore:
+    _refuse_existing(out)
+    try:
+        with np.load(source, allow_pickle=False) as npz:
+            bundle = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError) as exc:
+        raise SessionError(f"{source} is not a readable NPZ bundle ({exc}).") from None
+    check_bundle(bundle)
+    return _store_bundle(bundle, out, f"imported from {source}")
+
+
+def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str) -> SessionStore:
+    from labapp.record import create_session
+    from labapp.setup import setup_from_dict
+
+    data = setup_dict_from_bundle(bundle)
+    try:
+        setup = setup_from_dict(data)
+    except ConfigError as exc:
+        raise SessionError(f"bundle does not describe a valid set-up: {exc}") from None
+    store = create_session(setup, out)
+    store.set_meta("origin", origin)
+    fs, wake = _scalar(bundle, "fs_hz"), _scalar(bundle, "wake_delay_s")
+    mic = np.asarray(bundle["mic_xyz"], dtype=float)
+    index = (np.asarray(bundle["point_index"], dtype=int) if "point_index" in bundle
+             else _index_by_position(mic))
+    seen: dict[int, int] = {}
+    for k, window in enumerate(np.asarray(bundle["samples"], dtype=float)):
+        rep = seen.get(int(index[k]), 0)
+        seen[int(index[k])] = rep + 1
+        store.add_capture(int(index[k]), rep, CaptureRecord(
+            window, fs, 0.0, "import", wake, 0.0, 0.0, "import"))
+    store.set_status("completed", origin)
+    return store
+
+
+def export_npz(session: Session, out: Path) -> Path:
+    """The session as an NPZ bundle (the import format: export then import round-trips)."""
+    _refuse_existing(out)
+    r = session.setup.ranging
+    cap = session.captures
+    rates = np.unique(cap.ai_rate_hz)
+    instants = np.unique(cap.trigger_instant_s)
+    if rates.size > 1 or instants.size > 1:
+        raise SessionError(f"session {session.name} has captures on different clocks: the "
+                           "bundle format holds one fs_hz and one wake_delay_s.")
+    pts = session.points.loc[cap.point_idx]
+    env: dict[str, float] = {}
+    if r.environment.sound_speed_mps is not None:
+        env["sound_speed_mps"] = r.environment.sound_speed_mps
+    else:
+        env["temperature_c"] = r.environment.temperature_c
+    np.savez(out, samples=cap.windows, fs_hz=rates[0], mic_xyz=pts[["x", "y", "z"]].to_numpy(),
+             speaker_xyz=np.asarray(session.setup.speaker.position_m),
+             chirp_f_start_hz=r.chirp.f_start_hz, chirp_f_stop_hz=r.chirp.f_stop_hz,
+             chirp_duration_s=r.chirp.duration_s, wake_delay_s=instants[0],
+             point_index=cap.point_idx, room_xyz=np.asarray(session.setup.room.size_m),
+             adc_bits=r.acquisition.adc_bits, **env)
+    return Path(out)
+
+
+def export_csv(session: Session, out: Path) -> Path:
+    """One row per capture: point, repetition, position, truth, clocks, then the samples."""
+    _refuse_existing(out)
+    cap = session.captures
+    pts = session.points.loc[cap.point_idx]
+    with open(out, "x", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["capture", "point", "repetition", "x", "y", "z", "true_distance_m",
+                    "ai_rate_hz", "trigger_instant_s",
+                    *(f"s{k}" for k in range(cap.windows.shape[1]))])
+        for k in range(len(cap.ids)):
+            p = pts.iloc[k]
+            w.writerow([cap.ids[k], cap.point_idx[k], cap.repetition[k], p.x, p.y, p.z,
+                        p.true_distance_m, cap.ai_rate_hz[k], cap.trigger_instant_s[k],
+                        *(repr(float(v)) for v in cap.windows[k])])
+    return Path(out)
+
+
+def export_hdf5(session: Session, out: Path) -> Path:
+    import json
+
+    import h5py
+
+    _refuse_existing(out)
+    cap = session.captures
+    with h5py.File(out, "x") as f:
+        f.attrs["setup"] = json.dumps(session.setup.to_dict())
+        f.attrs["status"] = session.status.status
+        for name in ("ids", "point_idx", "repetition", "acquired_at", "ai_rate_hz",
+                     "ao_rate_hz", "trigger_instant_s"):
+            f.create_dataset(f"captures/{name}", data=getattr(cap, name))
+        f.create_dataset("captures/windows_v", data=cap.windows)
+        pts = session.points.reset_index()
+        for col in ("point", "x", "y", "z", "true_distance_m"):
+            f.create_dataset(f"points/{col}", data=pts[col].to_numpy())
+    return Path(out)
+
+
+def import_mat_folder(folder: Path, out: Path) -> SessionStore:
+    """A folder of .mat files (one 196-sample window each), points.csv and setup.toml.
+
+    points.csv: columns file, x, y, z (metres) and optionally point. setup.toml: fs_hz,
+    chirp_f_start_hz, chirp_f_stop_hz, chirp_duration_s, wake_delay_s, speaker_xyz, and
+    sound_speed_mps or temperature_c (optionally room_xyz, adc_bits).
+    """
+    from scipy.io import loadmat
+
+    _refuse_existing(out)
+    folder = Path(folder)
+    for name in ("points.csv", "setup.toml"):
+        if not (folder / name).is_file():
+            raise SessionError(f"{folder} has no {name}: a MATLAB import folder needs "
+                               "points.csv, setup.toml and the .mat files points.csv names.")
+    try:
+        setup = tomllib.loads((folder / "setup.toml").read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SessionError(f"{folder / 'setup.toml'} is not valid TOML: {exc}.") from None
+    with open(folder / "points.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    windows, mic, index = [], [], []
+    for i, row in enumerate(rows):
+        try:
+            path = folder / row["file"]
+            xyz = [float(row[k]) for k in ("x", "y", "z")]
+        except (KeyError, ValueError):
+            raise SessionError(f"points.csv row {i + 2} = {row!r} is not allowed: it needs "
+                               "file, x, y and z columns.") from None
+        try:
+            arrays = [v for k, v in loadmat(path).items() if not k.startswith("__")]
+        except (OSError, ValueError) as exc:
+            raise SessionError(f"{path} could not be read as a .mat file ({exc}).") from None
+        vectors = [np.asarray(a, dtype=float).ravel() for a in arrays
+                   if np.asarray(a).size >= 8 and np.issubdtype(np.asarray(a).dtype, np.number)]
+        if len(vectors) != 1:
+            raise SessionError(f"{path} holds {len(vectors)} numeric arrays: it must hold "
+                               "exactly one window.")
+        windows.append(vectors[0])
+        mic.append(xyz)
+        index.append(int(row["point"]) if row.get("point") else i)
+    if len({w.size for w in windows}) > 1:
+        raise SessionError(f"{folder}: the .mat windows differ in length; they must match.")
+    bundle = {k: np.asarray(v) for k, v in setup.items()}
+    bundle.update(samples=np.array(windows), mic_xyz=np.array(mic),
+                  point_index=np.array(index))
+    check_bundle(bundle)
+    return _store_bundle(bundle, out, f"imported from {folder}")

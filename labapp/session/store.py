@@ -1,0 +1,297 @@
+"""The session store: one SQLite file per session, durable the moment a window is acquired.
+
+WAL journal, synchronous=FULL and one transaction per capture: a crash loses at most the
+capture in flight. The file is self-describing (the whole set-up, software and device, the
+read-back rates of every capture, run status with reason) and marked with an application id,
+so that a foreign or damaged file is recognised and named instead of half-read. Readers open
+it read-only while a recording goes on. Captures are never overwritten: a redone point's
+earlier windows are marked superseded and kept.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sqlite3
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.base import CaptureRecord
+from labapp.errors import UserError
+
+APPLICATION_ID = 0x4C414231  # "LAB1"
+SCHEMA_VERSION = 1
+SQLITE_MAGIC = b"SQLite format 3\x00"
+STATUSES = ("running", "completed", "aborted", "failed", "interrupted")
+
+SCHEMA_V1 = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE status_log (
+    id INTEGER PRIMARY KEY, at REAL NOT NULL, status TEXT NOT NULL
+        CHECK (status IN ('running', 'completed', 'aborted', 'failed', 'interrupted')),
+    reason TEXT NOT NULL DEFAULT '', pid INTEGER, host TEXT);
+CREATE TABLE points (
+    idx INTEGER PRIMARY KEY, x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL,
+    true_distance_m REAL NOT NULL, label TEXT NOT NULL DEFAULT '');
+CREATE TABLE captures (
+    id INTEGER PRIMARY KEY, point_idx INTEGER NOT NULL REFERENCES points(idx),
+    repetition INTEGER NOT NULL, acquired_at REAL NOT NULL, ai_rate_hz REAL NOT NULL,
+    ao_rate_hz REAL NOT NULL, trigger TEXT NOT NULL, trigger_instant_s REAL NOT NULL,
+    device TEXT NOT NULL, n_samples INTEGER NOT NULL, samples BLOB NOT NULL, loopback BLOB,
+    status TEXT NOT NULL DEFAULT '{}', superseded INTEGER NOT NULL DEFAULT 0);
+CREATE INDEX captures_point ON captures(point_idx, repetition);
+CREATE TABLE events (id INTEGER PRIMARY KEY, at REAL NOT NULL, kind TEXT NOT NULL,
+                     detail TEXT NOT NULL DEFAULT '');
+CREATE TABLE rt60_log (id INTEGER PRIMARY KEY, at REAL NOT NULL, data TEXT NOT NULL);
+CREATE TABLE power_log (id INTEGER PRIMARY KEY, at REAL NOT NULL, data TEXT NOT NULL);
+"""
+MIGRATIONS: dict[int, str] = {}  # version n -> SQL bringing it to n + 1
+
+
+class SessionError(UserError):
+    """A session file that cannot be used as asked (the message says why)."""
+
+
+@dataclass(frozen=True)
+class Status:
+    status: str
+    reason: str
+    at: float
+
+
+def _pid_alive(pid: int | None, host: str | None) -> bool:
+    if pid is None or host != socket.gethostname():
+        return True  # another machine: cannot tell, assume it is still going
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class SessionStore:
+    def __init__(self, path: Path, conn: sqlite3.Connection, writable: bool) -> None:
+        self.path, self.conn, self.writable = path, conn, writable
+
+    # --- opening -----------------------------------------------------------------------
+
+    @classmethod
+    def create(cls, path: Path, meta: dict[str, Any]) -> SessionStore:
+        """A new session file; an existing file is never overwritten."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            raise SessionError(f"session {path} already exists: choose another --out, or "
+                               "resume it with --resume.") from None
+        os.close(fd)
+        conn = sqlite3.connect(path, isolation_level=None)
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=FULL")
+        conn.execute(f"PRAGMA application_id={APPLICATION_ID}")
+        conn.executescript("BEGIN;" + SCHEMA_V1 + f"PRAGMA user_version={SCHEMA_VERSION};COMMIT;")
+        store = cls(path, conn, True)
+        with store._transaction():
+            for key, value in meta.items():
+                store._set_meta(key, value)
+        return store
+
+    @classmethod
+    def open(cls, path: Path, writable: bool = False) -> SessionStore:
+        """Open and check a session: its kind, its schema and its integrity."""
+        path = Path(path)
+        try:
+            with open(path, "rb") as fh:
+                head = fh.read(100)
+        except FileNotFoundError:
+            raise SessionError(f"session {path} does not exist.") from None
+        except IsADirectoryError:
+            raise SessionError(f"session {path} is a folder, not a session file.") from None
+        if not head.startswith(SQLITE_MAGIC):
+            raise SessionError(f"{path} is not a labapp session: it is not an SQLite file.")
+        if len(head) < 100:
+            raise SessionError(f"{path} is truncated: its SQLite header is incomplete.")
+        uri = f"file:{path.resolve()}" + ("" if writable else "?mode=ro")
+        try:
+            conn = sqlite3.connect(uri, uri=True, isolation_level=None)
+            app_id = conn.execute("PRAGMA application_id").fetchone()[0]
+            if app_id != APPLICATION_ID:
+                conn.close()
+                raise SessionError(f"{path} is an SQLite file but not a labapp session.")
+            check = conn.execute("PRAGMA quick_check").fetchone()[0]
+            version = conn.execute("PRAGMA user_version").fetchone()[0]
+        except sqlite3.DatabaseError as exc:
+            raise SessionError(f"{path} is damaged and cannot be read ({exc}); the captures "
+                               "committed before the damage may be recoverable with "
+                               "sqlite3 '.recover'.") from None
+        if check != "ok":
+            conn.close()
+            raise SessionError(f"{path} is damaged: SQLite integrity check says {check!r}.")
+        if version > SCHEMA_VERSION:
+            conn.close()
+            raise SessionError(f"{path} was written by a newer labapp (schema {version}, this "
+                               f"one reads up to {SCHEMA_VERSION}): update labapp.")
+        store = cls(path, conn, writable)
+        if version < SCHEMA_VERSION:
+            store._migrate(version)
+        return store
+
+    def _migrate(self, version: int) -> None:
+        if not self.writable:
+            raise SessionError(f"{self.path} has schema {version}: open it once for writing "
+                               f"(labapp record --resume) to migrate it to {SCHEMA_VERSION}.")
+        with self._transaction():
+            for v in range(version, SCHEMA_VERSION):
+                self.conn.executescript(MIGRATIONS[v])
+            self.conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def __enter__(self) -> SessionStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _transaction(self) -> _Transaction:
+        return _Transaction(self.conn)
+
+    # --- metadata ----------------------------------------------------------------------
+
+    def _set_meta(self, key: str, value: Any) -> None:
+        self.conn.execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)",
+                          (key, json.dumps(value)))
+
+    def set_meta(self, key: str, value: Any) -> None:
+        with self._transaction():
+            self._set_meta(key, value)
+
+    def meta(self, key: str, default: Any = None) -> Any:
+        row = self.conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return json.loads(row[0]) if row else default
+
+    def all_meta(self) -> dict[str, Any]:
+        return {k: json.loads(v) for k, v in self.conn.execute("SELECT key, value FROM meta")}
+
+    # --- status and events -------------------------------------------------------------
+
+    def set_status(self, status: str, reason: str = "") -> None:
+        if status not in STATUSES:
+            raise ValueError(f"status = {status!r} is not one of {STATUSES}")
+        with self._transaction():
+            self.conn.execute(
+                "INSERT INTO status_log(at, status, reason, pid, host) VALUES (?, ?, ?, ?, ?)",
+                (time.time(), status, reason, os.getpid(), socket.gethostname()))
+
+    def status(self) -> Status:
+        """The run status; 'running' whose recorder process is gone reads as 'interrupted'."""
+        row = self.conn.execute("SELECT status, reason, at, pid, host FROM status_log "
+                                "ORDER BY id DESC LIMIT 1").fetchone()
+        if row is None:
+            return Status("running", "no status recorded", 0.0)
+        status, reason, at, pid, host = row
+        if status == "running" and not _pid_alive(pid, host):
+            return Status("interrupted", "the recording process stopped without closing the "
+                                         "session", at)
+        return Status(status, reason, at)
+
+    def log_event(self, kind: str, detail: str = "") -> None:
+        with self._transaction():
+            self.conn.execute("INSERT INTO events(at, kind, detail) VALUES (?, ?, ?)",
+                              (time.time(), kind, detail))
+
+    def events(self) -> list[tuple[float, str, str]]:
+        return list(self.conn.execute("SELECT at, kind, detail FROM events ORDER BY id"))
+
+    # --- points and captures -----------------------------------------------------------
+
+    def add_points(self, rows: Iterable[tuple[int, float, float, float, float, str]]) -> None:
+        with self._transaction():
+            self.conn.executemany("INSERT INTO points(idx, x, y, z, true_distance_m, label) "
+                                  "VALUES (?, ?, ?, ?, ?, ?)", list(rows))
+
+    def points(self) -> list[tuple[int, float, float, float, float, str]]:
+        return list(self.conn.execute("SELECT idx, x, y, z, true_distance_m, label FROM points "
+                                      "ORDER BY idx"))
+
+    def add_capture(self, point_idx: int, repetition: int, record: CaptureRecord) -> int:
+        """Store one window as acquired, in its own transaction; returns its id."""
+        samples = np.ascontiguousarray(record.samples_v, dtype="<f8")
+        loop = (None if record.loopback_v is None
+                else np.ascontiguousarray(record.loopback_v, dtype="<f8").tobytes())
+        with self._transaction():
+            cur = self.conn.execute(
+                "INSERT INTO captures(point_idx, repetition, acquired_at, ai_rate_hz, "
+                "ao_rate_hz, trigger, trigger_instant_s, device, n_samples, samples, loopback, "
+                "status) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (point_idx, repetition, record.finished_at, record.ai_rate_hz,
+                 record.ao_rate_hz, record.trigger, record.trigger_instant_s, record.device,
+                 samples.size, samples.tobytes(), loop, json.dumps(record.status)))
+        return int(cur.lastrowid or 0)
+
+    def supersede(self, point_idx: int) -> None:
+        """Redo a point: its earlier windows stay in the file, marked superseded."""
+        with self._transaction():
+            self.conn.execute("UPDATE captures SET superseded = 1 WHERE point_idx = ?",
+                              (point_idx,))
+            self.conn.execute("INSERT INTO events(at, kind, detail) VALUES (?, 'redo', ?)",
+                              (time.time(), str(point_idx)))
+
+    def done(self) -> set[tuple[int, int]]:
+        """(point, repetition) pairs with a current window."""
+        return set(self.conn.execute("SELECT point_idx, repetition FROM captures "
+                                     "WHERE superseded = 0"))
+
+    def count(self, include_superseded: bool = False) -> int:
+        where = "" if include_superseded else " WHERE superseded = 0"
+        return int(self.conn.execute(f"SELECT COUNT(*) FROM captures{where}").fetchone()[0])
+
+    def captures(self) -> Captures:
+        """Every current window with its per-capture clocks, in acquisition order."""
+        rows = list(self.conn.execute(
+            "SELECT c.id, c.point_idx, c.repetition, c.acquired_at, c.ai_rate_hz, "
+            "c.ao_rate_hz, c.trigger, c.trigger_instant_s, c.n_samples, c.samples "
+            "FROM captures c WHERE c.superseded = 0 ORDER BY c.id"))
+        lengths = {r[8] for r in rows}
+        if len(lengths) > 1:
+            raise SessionError(f"{self.path} mixes window lengths {sorted(lengths)}: replay "
+                               "needs one window length per session.")
+        n = lengths.pop() if lengths else 0
+        windows = np.array([np.frombuffer(r[9], dtype="<f8") for r in rows]).reshape(-1, n)
+        col = lambda k, t=float: np.array([r[k] for r in rows], dtype=t)  # noqa: E731
+        return Captures(col(0, int), col(1, int), col(2, int), col(3), col(4), col(5),
+                        np.array([r[6] for r in rows]), col(7), windows)
+
+
+@dataclass(frozen=True)
+class Captures:
+    ids: np.ndarray
+    point_idx: np.ndarray
+    repetition: np.ndarray
+    acquired_at: np.ndarray
+    ai_rate_hz: np.ndarray
+    ao_rate_hz: np.ndarray
+    trigger: np.ndarray
+    trigger_instant_s: np.ndarray
+    windows: np.ndarray
+
+
+class _Transaction:
+    def __init__(self, conn: sqlite3.Connection) -> None:
+        self.conn = conn
+
+    def __enter__(self) -> None:
+        self.conn.execute("BEGIN IMMEDIATE")
+
+    def __exit__(self, exc_type: object, *rest: object) -> None:
+        self.conn.execute("COMMIT" if exc_type is None else "ROLLBACK")
