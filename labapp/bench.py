@@ -66,3 +66,37 @@ def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str,
     montecarlo_study(options)
     t2 = time.perf_counter()
     return {"mode": mode, "room_study_s": t1 - t0, "montecarlo_s": t2 - t1}
+
+
+def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
+    """Record a paper-room session with the mock DAQ (captures/s), then replay it with every
+    estimator: the processing alone, and with the tables and figures written."""
+    import tempfile
+    from dataclasses import replace
+    from pathlib import Path
+
+    from labapp.commands import DEFAULT_CONFIG
+    from labapp.record import build_driver, create_session, procedure_for
+    from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
+    from labapp.setup import load_setup
+
+    setup = load_setup(DEFAULT_CONFIG)
+    setup = replace(setup, repetitions=points_reps[1])
+    runs = replay_runs(None)
+    labels = [r.label for r in runs]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.labapp"
+        t0 = time.perf_counter()
+        with create_session(setup, path) as store:
+            procedure_for(setup, store, build_driver(setup), lambda e: None).run()
+            n = store.count()
+        t1 = time.perf_counter()
+        session = Session.load(path)
+        frame = estimates(session, runs)
+        stats = statistics(frame, labels)
+        t2 = time.perf_counter()
+        files = write_outputs(session, frame, stats, labels, Path(tmp) / "out")
+        t3 = time.perf_counter()
+    return {"captures": n, "record_captures_per_s": n / (t1 - t0),
+            "replay_processing_s": t2 - t1, "replay_with_outputs_s": t3 - t1,
+            "replay_files": len(files)}

@@ -47,6 +47,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     result = bench.run(repeats=args.repeats, batch=args.batch, refine=args.refine)
     if args.studies:
         result["studies"] = [bench.run_studies(mode) for mode in ("paper", "physical")]
+    if args.sessions:
+        result["sessions"] = bench.run_sessions()
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -56,6 +58,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"  per capture: median {result['per_capture_ms_median']:.3f} ms, "
           f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures")
     print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s")
+    if "sessions" in result:
+        s = result["sessions"]
+        print(f"  mock recording: {s['record_captures_per_s']:.0f} captures/s; replay of "
+              f"{s['captures']} captures with every estimator: {s['replay_processing_s']:.2f} s, "
+              f"{s['replay_with_outputs_s']:.1f} s writing its {s['replay_files']} tables and "
+              "figures")
     for study in result.get("studies", []):
         print(f"  {study['mode']} mode: room study (3 rooms x 600 receivers, every estimator) "
               f"{study['room_study_s']:.1f} s; Monte Carlo (5 x 6 x 10,000) "
@@ -90,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refine", action="store_true", help="include sub-sample refinement")
     p.add_argument("--studies", action="store_true",
                    help="also time the room study and the full Monte Carlo in both modes")
+    p.add_argument("--sessions", action="store_true",
+                   help="also time mock recording and the replay of a 63 x 10 session")
     p.set_defaults(func=cmd_bench)
 
     simulate_cli.add_parser(sub)

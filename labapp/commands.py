@@ -149,6 +149,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     with SessionStore.open(args.session) as store:
+        store.verify()
         status = store.status()
         meta = store.all_meta()
         points = store.points()

@@ -6,6 +6,7 @@ import platform
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -82,7 +83,9 @@ def resume_session(path: Path) -> tuple[SessionStore, SessionSetup]:
     if status.status == "completed":
         store.close()
         raise SessionError(f"session {path} is already complete: nothing to resume.")
-    return store, setup_from_dict(store.meta("setup"))
+    setup = setup_from_dict(store.meta("setup"))
+    # injected faults belong to the run that asked for them, not to its resumption
+    return store, replace(setup, mock=replace(setup.mock, faults={}))
 
 
 def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,

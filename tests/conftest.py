@@ -42,3 +42,38 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(skip)
+
+
+SMALL_SETUP = """
+[ranging.acquisition]
+front_end_band_hz = [25000.0, 45000.0]
+[room]
+size_m = [6.0, 4.27, 3.41]
+absorption = [0.10, 0.10, 0.10, 0.10, 0.05, 0.60]
+[speaker]
+position_m = [3.05, 2.20, 1.00]
+directivity = "quasi-omni"
+[grid]
+x_m = [2.66, 2.04, 1.42]
+y_m = [2.13, 1.52]
+z_m = 1.0
+[session]
+repetitions = {repetitions}
+[device]
+name = "MockDev1"
+[mock]
+noise_v = 0.002
+realtime = {realtime}
+{extra}
+"""
+
+
+@pytest.fixture
+def small_setup(tmp_path):
+    """Write a 3 x 2 grid set-up TOML; returns a function taking repetitions, realtime, extra."""
+    def write(repetitions=2, realtime=False, extra="", name="small.toml"):
+        path = tmp_path / name
+        path.write_text(SMALL_SETUP.format(repetitions=repetitions,
+                                           realtime=str(realtime).lower(), extra=extra))
+        return path
+    return write

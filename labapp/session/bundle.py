@@ -22,7 +22,8 @@ from labapp.session.store import SessionError, SessionStore
 
 REQUIRED = ("samples", "fs_hz", "mic_xyz", "speaker_xyz", "chirp_f_start_hz", "chirp_f_stop_hz",
             "chirp_duration_s", "wake_delay_s")
-OPTIONAL = ("point_index", "room_xyz", "adc_bits", "sound_speed_mps", "temperature_c")
+OPTIONAL = ("point_index", "room_xyz", "adc_bits", "sound_speed_mps", "temperature_c",
+            "front_end_band_hz")
 UNKNOWN_ROOM_MARGIN_M = 1.0
 
 
@@ -61,6 +62,8 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
         shapes["point_index"] = (n,)
     if "room_xyz" in bundle:
         shapes["room_xyz"] = (3,)
+    if "front_end_band_hz" in bundle:
+        shapes["front_end_band_hz"] = (2,)
     for key, shape in shapes.items():
         value = np.asarray(bundle[key], dtype=float)
         if value.shape != shape:
@@ -93,6 +96,8 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
     acquisition: dict[str, Any] = {"ai_rate_hz": fs}
     if "adc_bits" in bundle:
         acquisition["adc_bits"] = int(_scalar(bundle, "adc_bits"))
+    if "front_end_band_hz" in bundle:
+        acquisition["front_end_band_hz"] = [float(f) for f in bundle["front_end_band_hz"]]
     if "room_xyz" in bundle:
         room_size, notes = [float(v) for v in bundle["room_xyz"]], ""
     else:
@@ -168,7 +173,9 @@ def export_npz(session: Session, out: Path) -> Path:
         raise SessionError(f"session {session.name} has captures on different clocks: the "
                            "bundle format holds one fs_hz and one wake_delay_s.")
     pts = session.points.loc[cap.point_idx]
-    env: dict[str, float] = {}
+    env: dict[str, Any] = {}
+    if r.acquisition.front_end_band_hz is not None:
+        env["front_end_band_hz"] = np.asarray(r.acquisition.front_end_band_hz)
     if r.environment.sound_speed_mps is not None:
         env["sound_speed_mps"] = r.environment.sound_speed_mps
     else:
@@ -178,7 +185,7 @@ def export_npz(session: Session, out: Path) -> Path:
              chirp_f_start_hz=r.chirp.f_start_hz, chirp_f_stop_hz=r.chirp.f_stop_hz,
              chirp_duration_s=r.chirp.duration_s, wake_delay_s=instants[0],
              point_index=cap.point_idx, room_xyz=np.asarray(session.setup.room.size_m),
-             adc_bits=r.acquisition.adc_bits, **env)
+             adc_bits=r.acquisition.adc_bits, **env)  # optional keys last
     return Path(out)
 
 

@@ -1,8 +1,10 @@
 """The session store: one SQLite file per session, durable the moment a window is acquired.
 
 WAL journal, synchronous=FULL and one transaction per capture: a crash loses at most the
-capture in flight. The file is self-describing (the whole set-up, software and device, the
-read-back rates of every capture, run status with reason) and marked with an application id,
+capture in flight. Each window carries a CRC-32, so damage inside the sample data (which
+SQLite's own checks cannot see) is found when the window is read. The file is
+self-describing (the whole set-up, software and device, the read-back rates of every
+capture, run status with reason) and marked with an application id,
 so that a foreign or damaged file is recognised and named instead of half-read. Readers open
 it read-only while a recording goes on. Captures are never overwritten: a redone point's
 earlier windows are marked superseded and kept.
@@ -15,6 +17,7 @@ import os
 import socket
 import sqlite3
 import time
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +46,8 @@ CREATE TABLE captures (
     id INTEGER PRIMARY KEY, point_idx INTEGER NOT NULL REFERENCES points(idx),
     repetition INTEGER NOT NULL, acquired_at REAL NOT NULL, ai_rate_hz REAL NOT NULL,
     ao_rate_hz REAL NOT NULL, trigger TEXT NOT NULL, trigger_instant_s REAL NOT NULL,
-    device TEXT NOT NULL, n_samples INTEGER NOT NULL, samples BLOB NOT NULL, loopback BLOB,
+    device TEXT NOT NULL, n_samples INTEGER NOT NULL, samples BLOB NOT NULL,
+    crc32 INTEGER NOT NULL, loopback BLOB,
     status TEXT NOT NULL DEFAULT '{}', superseded INTEGER NOT NULL DEFAULT 0);
 CREATE INDEX captures_point ON captures(point_idx, repetition);
 CREATE TABLE events (id INTEGER PRIMARY KEY, at REAL NOT NULL, kind TEXT NOT NULL,
@@ -78,6 +82,10 @@ def _pid_alive(pid: int | None, host: str | None) -> bool:
 
 
 class SessionStore:
+    """One connection to a session file. It may be handed to another thread (the GUI runs the
+    procedure off its own thread) but is used by one thread at a time; other readers open
+    their own read-only store."""
+
     def __init__(self, path: Path, conn: sqlite3.Connection, writable: bool) -> None:
         self.path, self.conn, self.writable = path, conn, writable
 
@@ -89,12 +97,12 @@ class SessionStore:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
             raise SessionError(f"session {path} already exists: choose another --out, or "
                                "resume it with --resume.") from None
         os.close(fd)
-        conn = sqlite3.connect(path, isolation_level=None)
+        conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
         conn.execute("PRAGMA journal_mode=WAL")
         conn.execute("PRAGMA synchronous=FULL")
         conn.execute(f"PRAGMA application_id={APPLICATION_ID}")
@@ -122,7 +130,7 @@ class SessionStore:
             raise SessionError(f"{path} is truncated: its SQLite header is incomplete.")
         uri = f"file:{path.resolve()}" + ("" if writable else "?mode=ro")
         try:
-            conn = sqlite3.connect(uri, uri=True, isolation_level=None)
+            conn = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False)
             app_id = conn.execute("PRAGMA application_id").fetchone()[0]
             if app_id != APPLICATION_ID:
                 conn.close()
@@ -232,12 +240,29 @@ class SessionStore:
         with self._transaction():
             cur = self.conn.execute(
                 "INSERT INTO captures(point_idx, repetition, acquired_at, ai_rate_hz, "
-                "ao_rate_hz, trigger, trigger_instant_s, device, n_samples, samples, loopback, "
-                "status) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "ao_rate_hz, trigger, trigger_instant_s, device, n_samples, samples, crc32, "
+                "loopback, status) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (point_idx, repetition, record.finished_at, record.ai_rate_hz,
                  record.ao_rate_hz, record.trigger, record.trigger_instant_s, record.device,
-                 samples.size, samples.tobytes(), loop, json.dumps(record.status)))
+                 samples.size, samples.tobytes(), zlib.crc32(samples.tobytes()), loop,
+                 json.dumps(record.status)))
         return int(cur.lastrowid or 0)
+
+    def _check_window(self, capture_id: int, n: int, blob: bytes, crc: int) -> None:
+        if len(blob) != 8 * n or zlib.crc32(blob) != crc:
+            raise SessionError(f"{self.path} is damaged: capture {capture_id} does not match "
+                               "its checksum (the file was changed after it was written).")
+
+    def verify(self) -> int:
+        """Check every stored window against its checksum; returns how many were checked."""
+        try:
+            rows = list(self.conn.execute("SELECT id, n_samples, samples, crc32 FROM captures"))
+        except sqlite3.DatabaseError as exc:
+            raise SessionError(f"{self.path} is damaged and its captures cannot be read "
+                               f"({exc}).") from None
+        for r in rows:
+            self._check_window(*r)
+        return len(rows)
 
     def supersede(self, point_idx: int) -> None:
         """Redo a point: its earlier windows stay in the file, marked superseded."""
@@ -258,10 +283,16 @@ class SessionStore:
 
     def captures(self) -> Captures:
         """Every current window with its per-capture clocks, in acquisition order."""
-        rows = list(self.conn.execute(
-            "SELECT c.id, c.point_idx, c.repetition, c.acquired_at, c.ai_rate_hz, "
-            "c.ao_rate_hz, c.trigger, c.trigger_instant_s, c.n_samples, c.samples "
-            "FROM captures c WHERE c.superseded = 0 ORDER BY c.id"))
+        try:
+            rows = list(self.conn.execute(
+                "SELECT c.id, c.point_idx, c.repetition, c.acquired_at, c.ai_rate_hz, "
+                "c.ao_rate_hz, c.trigger, c.trigger_instant_s, c.n_samples, c.samples, c.crc32 "
+                "FROM captures c WHERE c.superseded = 0 ORDER BY c.id"))
+        except sqlite3.DatabaseError as exc:
+            raise SessionError(f"{self.path} is damaged and its captures cannot be read "
+                               f"({exc}).") from None
+        for r in rows:
+            self._check_window(r[0], r[8], r[9], r[10])
         lengths = {r[8] for r in rows}
         if len(lengths) > 1:
             raise SessionError(f"{self.path} mixes window lengths {sorted(lengths)}: replay "
