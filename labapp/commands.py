@@ -49,6 +49,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="output file (default: beside the session)")
     p.set_defaults(func=cmd_export)
 
+    p = sub.add_parser("gui", help="the operator application")
+    p.add_argument("session", type=Path, nargs="?", help="a session to open for analysis")
+    p.add_argument("--mock", action="store_true", help="start on the mock DAQ")
+    p.set_defaults(func=cmd_gui)
+
     p = sub.add_parser("info", help="what a session holds, its status and configuration")
     p.add_argument("session", type=Path)
     p.add_argument("--json", action="store_true")
@@ -145,6 +150,12 @@ def cmd_export(args: argparse.Namespace) -> int:
     writer = {"csv": export_csv, "npz": export_npz, "hdf5": export_hdf5}[args.format]
     print(f"wrote {writer(session, out)}")
     return 0
+
+
+def cmd_gui(args: argparse.Namespace) -> int:
+    from labapp.gui.app import main
+
+    return main(mock=args.mock, session=args.session)
 
 
 def cmd_info(args: argparse.Namespace) -> int:

@@ -1,0 +1,221 @@
+"""Analysis: heatmap, CDF and statistics of a session, per-point drill-down, comparison.
+
+It shows the very figures the headless replay writes (labapp.report.figures, drawn by
+matplotlib into the window), from the same data path (labapp.replay), so what the operator
+sees is what the paper gets. It can follow a session while it is still being recorded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyqtgraph as pg
+from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
+from matplotlib.figure import Figure
+from PySide6.QtWidgets import (
+    QComboBox,
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QPushButton,
+    QSplitter,
+    QTableWidget,
+    QTableWidgetItem,
+    QTabWidget,
+    QVBoxLayout,
+    QWidget,
+)
+
+from labapp.errors import UserError
+from labapp.ranging import PulseCompressor
+from labapp.ranging.stats import absolute_errors
+from labapp.replay import Session, estimates, point_errors, replay_runs, statistics, write_outputs
+from labapp.report import figures
+
+STAT_COLUMNS = ["mean", "p50", "p95", "p100", "n", "n_failed"]
+
+
+class FigureView(FigureCanvasQTAgg):
+    def __init__(self) -> None:
+        super().__init__(Figure())
+
+    def show_figure(self, fig: Figure) -> None:
+        """Swap in a figure built by labapp.report.figures."""
+        fig.set_canvas(self)
+        self.figure = fig
+        self.draw_idle()
+
+
+class AnalysisView(QWidget):
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.sessions: dict[str, tuple[Session, pd.DataFrame, pd.DataFrame]] = {}
+        self.current: str | None = None
+        self.runs = replay_runs(None)
+        self.labels = [r.label for r in self.runs]
+
+        self.session_box = QComboBox()
+        self.session_box.currentTextChanged.connect(self._select_session)
+        self.estimator_box = QComboBox()
+        self.estimator_box.addItems(self.labels)
+        self.estimator_box.setCurrentText("peak-prominence[ppf=0.65]")
+        self.estimator_box.currentTextChanged.connect(self._draw)
+        open_button, export_button = QPushButton("Open session..."), QPushButton("Export...")
+        open_button.clicked.connect(self._open_dialog)
+        export_button.clicked.connect(self._export_dialog)
+        refresh = QPushButton("Refresh")
+        refresh.clicked.connect(self.refresh)
+        self.status = QLabel()
+        top = QHBoxLayout()
+        for w in (QLabel("Session"), self.session_box, QLabel("Estimator"), self.estimator_box,
+                  open_button, refresh, export_button):
+            top.addWidget(w)
+        top.addStretch(1)
+
+        self.heatmap = FigureView()
+        self.heatmap.mpl_connect("button_press_event", self._clicked)
+        self.cdf = FigureView()
+        self.table = QTableWidget()
+        self.compare = QTableWidget()
+        self.drill_windows = pg.PlotWidget(title="Windows at the chosen point")
+        self.drill_corr = pg.PlotWidget(title="Correlation envelopes at the chosen point")
+        self.drill_corr.setLabel("bottom", "distance", units="m")
+        self._drill_items: list = []
+        self._drill_truth = pg.InfiniteLine(0.0, pen=pg.mkPen("w", width=2))
+        self.drill_corr.addItem(self._drill_truth)
+        drill = QWidget()
+        dl = QVBoxLayout(drill)
+        self.drill_label = QLabel("Click a point on the heatmap.")
+        dl.addWidget(self.drill_label)
+        dl.addWidget(self.drill_windows)
+        dl.addWidget(self.drill_corr)
+
+        tabs = QTabWidget()
+        tabs.addTab(self.cdf, "CDF")
+        tabs.addTab(self.table, "Statistics")
+        tabs.addTab(drill, "Point drill-down")
+        tabs.addTab(self.compare, "Compare sessions")
+        split = QSplitter()
+        split.addWidget(self.heatmap)
+        split.addWidget(tabs)
+        split.setSizes([500, 600])
+        layout = QVBoxLayout(self)
+        layout.addLayout(top)
+        layout.addWidget(self.status)
+        layout.addWidget(split, 1)
+
+    # --- sessions ----------------------------------------------------------------------
+
+    def open_session(self, path: Path) -> None:
+        session = Session.load(path)
+        frame = estimates(session, self.runs)
+        stats = statistics(frame, self.labels)
+        self.sessions[session.name] = (session, frame, stats)
+        if self.session_box.findText(session.name) < 0:
+            self.session_box.addItem(session.name)
+        self.session_box.setCurrentText(session.name)
+        self._select_session(session.name)
+        self._fill_compare()
+
+    def refresh(self) -> None:
+        if self.current is not None:
+            self.open_session(self.sessions[self.current][0].path)
+
+    def stats(self, name: str | None = None) -> pd.DataFrame:
+        return self.sessions[name or self.current][2]  # type: ignore[index]
+
+    def _select_session(self, name: str) -> None:
+        if name in self.sessions:
+            self.current = name
+            session, frame, stats = self.sessions[name]
+            self.status.setText(f"{session.path}: {session.status.status}, "
+                                f"{len(frame)} captures")
+            self._fill_table(self.table, stats.reset_index())
+            self._draw()
+
+    def _draw(self) -> None:
+        if self.current is None:
+            return
+        session, frame, _ = self.sessions[self.current]
+        label = self.estimator_box.currentText()
+        per_point = point_errors(frame, self.labels)
+        self._points = per_point
+        self.heatmap.show_figure(figures.heatmap_panels(
+            {label: per_point[label].to_numpy()}, per_point[["x", "y"]].to_numpy(),
+            f"{session.name}: mean |error| per point", session.setup.speaker.position_m, 1))
+        errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in self.labels
+                  if k in (label, "maximum", "peak-prominence[ppf=0.65]",
+                           "window-quadratic-pos", "delta-peak[variant=score]")}
+        self.cdf.show_figure(figures.cdf_figure(errors, f"{session.name}: CDF of |error|"))
+
+    def _fill_table(self, widget: QTableWidget, table: pd.DataFrame) -> None:
+        widget.setColumnCount(len(table.columns))
+        widget.setRowCount(len(table))
+        widget.setHorizontalHeaderLabels([str(c) for c in table.columns])
+        for r, row in enumerate(table.itertuples(index=False)):
+            for c, value in enumerate(row):
+                text = f"{value:.4f}" if isinstance(value, float) else str(value)
+                widget.setItem(r, c, QTableWidgetItem(text))
+        widget.resizeColumnsToContents()
+
+    def _fill_compare(self) -> None:
+        rows = [stats.assign(session=name).reset_index()
+                for name, (_, _, stats) in self.sessions.items()]
+        table = pd.concat(rows)[["session", "estimator", *STAT_COLUMNS]]
+        self._fill_table(self.compare, table)
+
+    # --- drill-down --------------------------------------------------------------------
+
+    def _clicked(self, event: object) -> None:
+        x, y = getattr(event, "xdata", None), getattr(event, "ydata", None)
+        if x is None or y is None or self.current is None:
+            return
+        pts = self._points
+        nearest = int(np.argmin((pts["x"] - x) ** 2 + (pts["y"] - y) ** 2))
+        self.drill_down(int(pts.index[nearest]))
+
+    def drill_down(self, point: int) -> None:
+        session = self.sessions[self.current][0]  # type: ignore[index]
+        cap = session.captures
+        rows = np.flatnonzero(cap.point_idx == point)
+        truth = float(session.points.loc[point, "true_distance_m"])
+        self.drill_label.setText(f"Point {point}: {len(rows)} window(s), true distance "
+                                 f"{truth:.3f} m")
+        for item in self._drill_items:  # remove our own items; PlotItem.clear() crashes
+            item.getViewBox().removeItem(item) if item.getViewBox() else None
+        self._drill_items = []
+        for k in rows:
+            self._drill_items.append(self.drill_windows.plot(cap.windows[k]))
+            comp = PulseCompressor.from_config(session.setup.ranging,
+                                               fs_hz=float(cap.ai_rate_hz[k]),
+                                               wake_delay_s=float(cap.trigger_instant_s[k]))
+            prof = comp.profile(cap.windows[k])
+            self._drill_items.append(self.drill_corr.plot(prof.distance_m, prof.envelope))
+        self._drill_truth.setValue(truth)
+
+    # --- files -------------------------------------------------------------------------
+
+    def _open_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open session", "sessions",
+                                              "Sessions (*.labapp)")
+        if path:
+            try:
+                self.open_session(Path(path))
+            except UserError as exc:
+                self.status.setText(str(exc))
+
+    def export(self, folder: Path) -> list[Path]:
+        """The headless replay's tables and figures for the current session."""
+        session, frame, stats = self.sessions[self.current]  # type: ignore[index]
+        return write_outputs(session, frame, stats, self.labels, folder)
+
+    def _export_dialog(self) -> None:
+        if self.current is None:
+            return
+        folder = QFileDialog.getExistingDirectory(self, "Export tables and figures to")
+        if folder:
+            written = self.export(Path(folder))
+            self.status.setText(f"wrote {len(written)} files to {folder}")
+

@@ -1,0 +1,147 @@
+"""`labapp gui`: the operator application (set up, run, analyse; RT60 and power logs)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from PySide6.QtGui import QCloseEvent
+from PySide6.QtWidgets import (
+    QApplication,
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QMainWindow,
+    QMessageBox,
+    QPushButton,
+    QTabWidget,
+    QVBoxLayout,
+    QWidget,
+)
+
+from labapp.commands import DEFAULT_CONFIG
+from labapp.errors import UserError
+from labapp.gui.analysis_view import AnalysisView
+from labapp.gui.logs_view import PlaceholderLog
+from labapp.gui.run_view import RunView
+from labapp.gui.setup_view import SetupView
+
+
+class MainWindow(QMainWindow):
+    def __init__(self, mock: bool = False, session: Path | None = None) -> None:
+        super().__init__()
+        self.setWindowTitle("labapp: hybrid RF/ultrasonic chirp ranging")
+        self.resize(1400, 900)
+        self.setup_view = SetupView()
+        self.run_view = RunView()
+        self.analysis = AnalysisView()
+        self.out = QLineEdit(str(Path("sessions") / time.strftime("session-%Y%m%d-%H%M%S.labapp")))
+        self.start_button = QPushButton("Start")
+        self.start_button.clicked.connect(self.start)
+        resume = QPushButton("Resume session...")
+        resume.clicked.connect(self._resume_dialog)
+        self.notice = QLabel()
+        self.notice.setWordWrap(True)
+
+        setup_page = QWidget()
+        sp = QVBoxLayout(setup_page)
+        sp.addWidget(self.setup_view, 1)
+        row = QHBoxLayout()
+        row.addWidget(QLabel("New session file"))
+        row.addWidget(self.out, 1)
+        row.addWidget(self.start_button)
+        row.addWidget(resume)
+        sp.addLayout(row)
+        sp.addWidget(self.notice)
+
+        self.tabs = QTabWidget()
+        self.tabs.addTab(setup_page, "Set-up")
+        self.tabs.addTab(self.run_view, "Run")
+        self.tabs.addTab(self.analysis, "Analysis")
+        self.tabs.addTab(PlaceholderLog("RT60 per octave band (measured or typed) will be "
+                                        "logged here."), "RT60")
+        self.tabs.addTab(PlaceholderLog("Component currents, energy per measurement and "
+                                        "battery life will be logged here."), "Power")
+        self.setCentralWidget(self.tabs)
+        self.setup_view.changed.connect(self._setup_changed)
+        self.run_view.finished.connect(self._run_finished)
+        self.setup_view.restore_last(DEFAULT_CONFIG)
+        if mock:
+            self.setup_view.fields["device.kind"].setCurrentText("mock")
+        self.notice.setText(self._devices_note())
+        if session is not None:
+            self.analysis.open_session(session)
+            self.tabs.setCurrentWidget(self.analysis)
+
+    def _devices_note(self) -> str:
+        from drivers.base import DaqError
+        from drivers.nidaq import list_devices
+
+        try:
+            found = list_devices()
+        except DaqError as exc:
+            return f"Devices: Mock DAQ (simulated room). No NI devices listed: {exc}"
+        names = ", ".join(f"{n} ({p})" for n, p in found) or "none connected"
+        return f"Devices: Mock DAQ (simulated room); NI: {names}."
+
+    def _setup_changed(self, setup: object) -> None:
+        self.start_button.setEnabled(setup is not None and not self.run_view.is_running())
+
+    def start(self) -> None:
+        setup = self.setup_view.validate()
+        if setup is None:
+            return
+        try:
+            self.run_view.start(setup, Path(self.out.text()))
+        except UserError as exc:
+            self.notice.setText(str(exc))
+            return
+        self.start_button.setEnabled(False)
+        self.tabs.setCurrentWidget(self.run_view)
+
+    def _resume_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Resume session", "sessions",
+                                              "Sessions (*.labapp)")
+        if path:
+            self.resume(Path(path))
+
+    def resume(self, path: Path) -> None:
+        try:
+            self.run_view.resume_session(path)
+        except UserError as exc:
+            self.notice.setText(str(exc))
+            return
+        self.start_button.setEnabled(False)
+        self.tabs.setCurrentWidget(self.run_view)
+
+    def _run_finished(self, state: str, path: str) -> None:
+        self.start_button.setEnabled(self.setup_view.setup is not None)
+        try:
+            self.analysis.open_session(Path(path))
+        except UserError as exc:
+            self.notice.setText(str(exc))
+        if state == "finished":
+            self.tabs.setCurrentWidget(self.analysis)
+
+    def closeEvent(self, event: QCloseEvent) -> None:
+        if self.run_view.is_running():
+            answer = QMessageBox.question(
+                self, "A session is running", "Stop the running session and close? Every "
+                "window recorded so far is kept; the session can be resumed later.")
+            if answer != QMessageBox.StandardButton.Yes:
+                event.ignore()
+                return
+            self.run_view.abort()
+            self.run_view.wait()
+        event.accept()
+
+
+def main(argv: Sequence[str] | None = None, mock: bool = False,
+         session: Path | None = None) -> int:
+    app = QApplication.instance() or QApplication(list(argv or sys.argv[:1]))
+    window = MainWindow(mock=mock, session=session)
+    window.show()
+    return app.exec()

@@ -1,0 +1,118 @@
+"""The operator application, driven through its widgets offscreen (pytest-qt)."""
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("PySide6")
+
+from PySide6.QtCore import QSettings
+
+from labapp.gui.app import MainWindow
+from labapp.replay import Session, estimates, replay_runs, statistics
+from labapp.session.store import SessionStore
+
+
+@pytest.fixture(autouse=True)
+def isolated_settings(tmp_path):
+    QSettings.setDefaultFormat(QSettings.Format.IniFormat)
+    QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope, str(tmp_path))
+
+
+@pytest.fixture
+def window(qtbot, small_setup):
+    w = MainWindow(mock=True)
+    qtbot.addWidget(w)
+    w.setup_view.load_file(small_setup(repetitions=2))
+    return w
+
+
+def run_to_end(qtbot, window, out):
+    window.out.setText(str(out))
+    window.start()
+    qtbot.waitUntil(lambda: not window.run_view.is_running(), timeout=60_000)
+    qtbot.wait(50)
+
+
+def test_a_full_grid_session_matches_headless_replay(qtbot, window, tmp_path):
+    out = tmp_path / "g.labapp"
+    assert window.start_button.isEnabled()
+    run_to_end(qtbot, window, out)
+    with SessionStore.open(out) as store:
+        assert store.status().status == "completed" and store.count() == 12
+    runs = replay_runs(None)
+    labels = [r.label for r in runs]
+    headless = statistics(estimates(Session.load(out), runs), labels)
+    shown = window.analysis.stats("g")
+    np.testing.assert_allclose(shown[["mean", "p50", "p95", "p100"]].to_numpy(),
+                               headless[["mean", "p50", "p95", "p100"]].to_numpy())
+    assert window.tabs.currentWidget() is window.analysis
+    assert window.run_view.progress.value() == 12
+    assert len(window.run_view.latencies_ms) == 12
+
+
+def test_invalid_setup_blocks_start_and_marks_the_field(qtbot, window):
+    field = window.setup_view.fields["ranging.chirp.f_start_hz"]
+    field.setText("120000")
+    window.setup_view.validate()
+    assert not window.start_button.isEnabled()
+    message = window.setup_view.error.text()
+    assert "chirp.f_start_hz = 120000 is not allowed" in message and "Nyquist" in message
+    assert "ffd6d6" in field.styleSheet()
+    field.setText("45000.0")
+    window.setup_view.validate()
+    assert window.start_button.isEnabled() and window.setup_view.error.text() == ""
+
+
+def test_a_device_fault_shows_its_sentence_and_leaves_a_resumable_session(qtbot, small_setup,
+                                                                         tmp_path):
+    w = MainWindow(mock=True)
+    qtbot.addWidget(w)
+    w.setup_view.load_file(small_setup(repetitions=2, extra='faults = { "4" = "device-lost" }'))
+    out = tmp_path / "f.labapp"
+    run_to_end(qtbot, w, out)
+    assert "the device stopped answering" in w.run_view.message.text()
+    assert "can be resumed" in w.run_view.message.text()
+    with SessionStore.open(out) as store:
+        assert store.status().status == "failed" and store.count() == 4
+    w.resume(out)
+    qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=60_000)
+    with SessionStore.open(out) as store:
+        assert store.status().status == "completed" and store.count() == 12
+
+
+def test_abort_mid_run(qtbot, small_setup, tmp_path):
+    w = MainWindow(mock=True)
+    qtbot.addWidget(w)
+    w.setup_view.load_file(small_setup(repetitions=20, realtime=True))
+    out = tmp_path / "a.labapp"
+    w.out.setText(str(out))
+    w.start()
+    qtbot.waitUntil(lambda: w.run_view.progress.value() >= 3, timeout=30_000)
+    w.run_view.abort()
+    qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=30_000)
+    with SessionStore.open(out) as store:
+        assert store.status().status == "aborted" and 3 <= store.count() < 120
+
+
+def test_export_writes_the_replay_figures(qtbot, window, tmp_path):
+    run_to_end(qtbot, window, tmp_path / "e.labapp")
+    written = window.analysis.export(tmp_path / "export")
+    names = {p.name for p in written}
+    assert {"e_cdf.png", "e_cdf.svg", "e_statistics.csv"} <= names
+
+
+def test_drill_down_shows_the_point_windows(qtbot, window, tmp_path):
+    run_to_end(qtbot, window, tmp_path / "d.labapp")
+    window.analysis.drill_down(0)
+    assert "2 window(s)" in window.analysis.drill_label.text()
+
+
+def test_the_setup_is_remembered(qtbot, window, tmp_path):
+    window.setup_view.fields["session.repetitions"].setText("5")
+    window.setup_view.validate()
+    again = MainWindow(mock=True)
+    qtbot.addWidget(again)
+    assert again.setup_view.fields["session.repetitions"].text() == "5"
+    time.sleep(0)
