@@ -10,7 +10,7 @@ from dataclasses import asdict
 from typing import Any
 
 from drivers.base import DaqError
-from labapp import __version__, bench, commands
+from labapp import __version__, bench, commands, logs_cli
 from labapp.errors import UserError
 from labapp.ranging.estimators import REGISTRY, EstimatorRun
 from labapp.simulate import cli as simulate_cli
@@ -104,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     simulate_cli.add_parser(sub)
     commands.add_parsers(sub)
+    logs_cli.add_parsers(sub)
     return parser
 
 

@@ -36,6 +36,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
                    help="folder for the CSV tables and PNG/SVG figures (default: out/)")
     p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
+    p.add_argument("--predict-alpha", type=float, metavar="ALPHA",
+                   help="also simulate the grid in the room with this uniform absorption "
+                        "(e.g. Sabine's, from a measured RT60) and write it beside")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("import", help="make a session from an NPZ bundle or a MATLAB folder")
@@ -105,6 +108,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine)
         stats = statistics(frame, labels)
         write_outputs(session, frame, stats, labels, args.out)
+        if args.predict_alpha is not None:
+            _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,
                         "estimators": _stats_json(stats)})
         tables.append(stats.assign(session=session.name).reset_index())
@@ -122,6 +127,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 float_format=lambda v: f"{v:.4f}"))
         print(f"\ntables and figures in {args.out}/", file=sys.stderr)
     return 0
+
+
+def _write_prediction(session: Session, frame: Any, runs: Any, alpha: float, out: Path) -> None:
+    from labapp.replay import point_errors, predicted_frame, safe_name
+    from labapp.report import figures
+
+    labels = [r.label for r in runs]
+    predicted = predicted_frame(session, alpha, runs)
+    statistics(predicted, labels).to_csv(out / f"{session.name}_predicted_statistics.csv")
+    measured, model = point_errors(frame, labels), point_errors(predicted, labels)
+    for label in labels:
+        fig = figures.heatmap_panels(
+            {"measured": measured[label].to_numpy(),
+             f"predicted (alpha {alpha:g})": model[label].to_numpy()},
+            measured[["x", "y"]].to_numpy(), f"{session.name}, {label}",
+            session.setup.speaker.position_m, 2)
+        figures.save(fig, out / f"{session.name}_predicted_{safe_name(label)}")
 
 
 def _stats_json(stats: Any) -> dict[str, Any]:

@@ -11,6 +11,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -33,6 +34,7 @@ class Session:
     status: Status
     points: pd.DataFrame
     captures: Captures
+    logs: dict[str, list[dict[str, Any]]]
 
     @classmethod
     def load(cls, path: Path) -> Session:
@@ -40,7 +42,8 @@ class Session:
             points = pd.DataFrame(store.points(),
                                   columns=["point", "x", "y", "z", "true_distance_m", "label"])
             return cls(Path(path).stem, Path(path), setup_from_dict(store.meta("setup")),
-                       store.status(), points.set_index("point"), store.captures())
+                       store.status(), points.set_index("point"), store.captures(),
+                       {kind: store.logs(kind) for kind in ("rt60", "power")})
 
 
 def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> RangingConfig:
@@ -110,8 +113,52 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
     errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
     written += figures.save(figures.cdf_figure(errors, f"{session.name}: CDF of |error|"),
                             out / f"{session.name}_cdf", formats)
+    return written + write_logs(session, out)
+
+
+def write_logs(session: Session, out: Path) -> list[Path]:
+    """The latest RT60 and power records of the session, as CSV tables beside the others."""
+    written = []
+    rt60 = [r for r in session.logs.get("rt60", []) if "summary" in r or "bands" in r]
+    if rt60:
+        path = out / f"{session.name}_rt60.csv"
+        pd.DataFrame(rt60[-1].get("summary") or rt60[-1]["bands"]).to_csv(path, index=False)
+        written.append(path)
+    power = session.logs.get("power", [])
+    if power:
+        path = out / f"{session.name}_power.csv"
+        rows = pd.DataFrame(power[-1]["components"])
+        totals = {k: power[-1][k] for k in ("active_w", "passive_w", "total_w")}
+        pd.concat([rows, pd.DataFrame([{"name": "total", **totals}])]).to_csv(path, index=False)
+        written.append(path)
     return written
 
 
 def replay_runs(ids: Sequence[str] | None) -> tuple[EstimatorRun, ...]:
     return default_runs(tuple(ids) if ids else ())
+
+
+def predicted_frame(session: Session, alpha: float, runs: Sequence[EstimatorRun]
+                    ) -> pd.DataFrame:
+    """The session's grid simulated in its room with uniform absorption alpha (for instance
+    from a measured RT60 by Sabine or Eyring), on the ideal clock, through the same estimators:
+    what the measured heatmap would look like if the room were that simple."""
+    from labapp.acoustics.room import GeometryError
+    from labapp.geometry import Room
+    from labapp.record import mock_room
+
+    if not (0.0 <= alpha < 1.0):
+        raise GeometryError(f"alpha = {alpha!r} is not allowed: it must be in [0, 1).")
+    setup = replace(session.setup, room=Room(session.setup.room.size_m, (alpha,) * 6))
+    mic = mock_room(replace(setup, mock=replace(setup.mock, noise_v=0.0)))
+    r = setup.ranging
+    times = r.wake_delay_s + np.arange(r.window_samples) / r.acquisition.ai_rate_hz
+    pts = session.points
+    windows = mic.channel.windows(pts[["x", "y", "z"]].to_numpy(), times) * (
+        mic.gain * r.chirp.amplitude_v / 2.5)
+    comp = PulseCompressor.from_config(r)
+    est = estimate_distances(comp, windows, runs)
+    return pd.DataFrame({"capture": pts.index, "point": pts.index, "repetition": 0,
+                         "x": pts["x"].to_numpy(), "y": pts["y"].to_numpy(),
+                         "z": pts["z"].to_numpy(),
+                         "true_distance_m": pts["true_distance_m"].to_numpy(), **est})

@@ -116,3 +116,20 @@ def test_the_setup_is_remembered(qtbot, window, tmp_path):
     qtbot.addWidget(again)
     assert again.setup_view.fields["session.repetitions"].text() == "5"
     time.sleep(0)
+
+
+def test_power_tab_computes_the_paper_budget_and_flags_bad_input(qtbot, window):
+    view = window.power_view
+    assert "total 9015.0 nW" in view.result.text() and "8.54 years" in view.result.text()
+    view.fields["period_s"].setText("0.0001")
+    view.update()
+    assert "must be longer than the awake time" in view.error.text()
+
+
+def test_rt60_tab_summarises_typed_measurements(qtbot, window):
+    view = window.rt60_view
+    view.add(1000.0, 0.76)
+    view.add(1000.0, 0.80)
+    table = view.update_summary()
+    assert table.loc[1000.0, "mean_s"] == pytest.approx(0.78)
+    assert "alpha_sabine" in table.columns

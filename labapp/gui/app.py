@@ -25,7 +25,7 @@ from PySide6.QtWidgets import (
 from labapp.commands import DEFAULT_CONFIG
 from labapp.errors import UserError
 from labapp.gui.analysis_view import AnalysisView
-from labapp.gui.logs_view import PlaceholderLog
+from labapp.gui.logs_view import PowerView, RT60View
 from labapp.gui.run_view import RunView
 from labapp.gui.setup_view import SetupView
 
@@ -61,10 +61,9 @@ class MainWindow(QMainWindow):
         self.tabs.addTab(setup_page, "Set-up")
         self.tabs.addTab(self.run_view, "Run")
         self.tabs.addTab(self.analysis, "Analysis")
-        self.tabs.addTab(PlaceholderLog("RT60 per octave band (measured or typed) will be "
-                                        "logged here."), "RT60")
-        self.tabs.addTab(PlaceholderLog("Component currents, energy per measurement and "
-                                        "battery life will be logged here."), "Power")
+        self.rt60_view, self.power_view = RT60View(), PowerView()
+        self.tabs.addTab(self.rt60_view, "RT60")
+        self.tabs.addTab(self.power_view, "Power")
         self.setCentralWidget(self.tabs)
         self.setup_view.changed.connect(self._setup_changed)
         self.run_view.finished.connect(self._run_finished)
@@ -74,6 +73,7 @@ class MainWindow(QMainWindow):
         self.notice.setText(self._devices_note())
         if session is not None:
             self.analysis.open_session(session)
+            self.rt60_view.session = self.power_view.session = session
             self.tabs.setCurrentWidget(self.analysis)
 
     def _devices_note(self) -> str:
@@ -89,6 +89,9 @@ class MainWindow(QMainWindow):
 
     def _setup_changed(self, setup: object) -> None:
         self.start_button.setEnabled(setup is not None and not self.run_view.is_running())
+        if setup is not None:
+            self.rt60_view.room_size_m = setup.room.size_m  # type: ignore[attr-defined]
+            self.rt60_view.update_summary()
 
     def start(self) -> None:
         setup = self.setup_view.validate()
@@ -119,6 +122,7 @@ class MainWindow(QMainWindow):
 
     def _run_finished(self, state: str, path: str) -> None:
         self.start_button.setEnabled(self.setup_view.setup is not None)
+        self.rt60_view.session = self.power_view.session = Path(path)
         try:
             self.analysis.open_session(Path(path))
         except UserError as exc:

@@ -1,17 +1,244 @@
-"""The RT60 and power tabs: frames the RT60 and power work fills in."""
+"""The RT60 and Power tabs: typed, imported or computed values, with the CLI's own functions."""
 
 from __future__ import annotations
 
-from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+from PySide6.QtWidgets import (
+    QFileDialog,
+    QFormLayout,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QPushButton,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
+
+from labapp.acoustics import rt60
+from labapp.errors import UserError
+from labapp.gui.analysis_view import FigureView
+from labapp.power import PAPER_COMPONENTS, Component, LifeGrid, PowerBudget
+from labapp.report import figures
 
 
-class PlaceholderLog(QWidget):
-    """A tab that says plainly what it will hold."""
+def _error_label() -> QLabel:
+    label = QLabel()
+    label.setWordWrap(True)
+    label.setStyleSheet("color: #b00020; font-weight: bold")
+    return label
 
-    def __init__(self, what: str, parent: QWidget | None = None) -> None:
+
+class RT60View(QWidget):
+    """Per band: measured RT60 values (space separated); their mean, uncertainty, absorption."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
-        label = QLabel(what)
-        label.setWordWrap(True)
+        self.room_size_m: tuple[float, float, float] | None = None
+        self.session: Path | None = None
+        self.table = QTableWidget(len(rt60.OCTAVES_HZ), 2)
+        self.table.setHorizontalHeaderLabels(["band (Hz)", "RT60 measurements (s)"])
+        for row, band in enumerate(rt60.OCTAVES_HZ):
+            self.table.setItem(row, 0, QTableWidgetItem(f"{band:g}"))
+            self.table.setItem(row, 1, QTableWidgetItem(""))
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.itemChanged.connect(self.update_summary)
+        self.summary = QTableWidget()
+        self.error = _error_label()
+        buttons = QHBoxLayout()
+        for text, handler in (("Import CSV...", self._import), ("Compute from WAV...", self._wav),
+                              ("Log in session", self.log_in_session)):
+            b = QPushButton(text)
+            b.clicked.connect(handler)
+            buttons.addWidget(b)
+        buttons.addStretch(1)
         layout = QVBoxLayout(self)
-        layout.addWidget(label)
-        layout.addStretch(1)
+        layout.addWidget(QLabel("RT60 per octave band: type repeated measurements, import a "
+                                "CSV (band_hz, rt60_s) or compute them from an impulse "
+                                "response WAV (T30 by pyfar and pyrato)."))
+        layout.addLayout(buttons)
+        layout.addWidget(self.table, 1)
+        layout.addWidget(self.error)
+        layout.addWidget(self.summary, 1)
+
+    def measurements(self) -> pd.DataFrame:
+        rows = []
+        for r in range(self.table.rowCount()):
+            band = float(self.table.item(r, 0).text())
+            for token in (self.table.item(r, 1).text() or "").replace(",", " ").split():
+                try:
+                    rows.append({"band_hz": band, "rt60_s": float(token)})
+                except ValueError:
+                    raise rt60.RT60Error(f"RT60 at {band:g} Hz = {token!r} is not allowed: "
+                                         "give seconds, separated by spaces.") from None
+        return pd.DataFrame(rows, columns=["band_hz", "rt60_s"])
+
+    def add(self, band_hz: float, value_s: float) -> None:
+        for r in range(self.table.rowCount()):
+            if float(self.table.item(r, 0).text()) == band_hz:
+                item = self.table.item(r, 1)
+                item.setText(f"{item.text()} {value_s:.3f}".strip())
+
+    def update_summary(self) -> pd.DataFrame | None:
+        try:
+            m = self.measurements()
+            table = rt60.summarize_log(m) if len(m) else None
+        except UserError as exc:
+            self.error.setText(str(exc))
+            return None
+        self.error.setText("")
+        if table is None:
+            self.summary.setRowCount(0)
+            return None
+        if self.room_size_m is not None:
+            v, s = rt60.room_volume_surface(self.room_size_m)
+            table["alpha_sabine"] = [rt60.sabine_absorption(t, v, s) for t in table["mean_s"]]
+            table["alpha_eyring"] = [rt60.eyring_absorption(t, v, s) for t in table["mean_s"]]
+        shown = table.reset_index()
+        self.summary.setColumnCount(len(shown.columns))
+        self.summary.setRowCount(len(shown))
+        self.summary.setHorizontalHeaderLabels(list(shown.columns))
+        for r, row in enumerate(shown.itertuples(index=False)):
+            for c, value in enumerate(row):
+                self.summary.setItem(r, c, QTableWidgetItem(
+                    f"{value:.3f}" if isinstance(value, float) else str(value)))
+        return table
+
+    def _import(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "RT60 CSV", "", "CSV (*.csv)")
+        if path:
+            self.import_csv(Path(path))
+
+    def import_csv(self, path: Path) -> None:
+        try:
+            frame = pd.read_csv(path)
+            for band, value in zip(frame["band_hz"], frame["rt60_s"], strict=True):
+                self.add(float(band), float(value))
+        except (KeyError, ValueError, OSError) as exc:
+            self.error.setText(f"{path} could not be imported ({exc}): it needs band_hz and "
+                               "rt60_s columns.")
+
+    def _wav(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Impulse response", "", "WAV (*.wav)")
+        if path:
+            self.compute_from_wav(Path(path))
+
+    def compute_from_wav(self, path: Path) -> None:
+        try:
+            data, fs = rt60.read_wav(path)
+            for result in rt60.rt60_from_ir(data, fs):
+                self.add(result.band_hz, result.t30_s)
+                if result.warning:
+                    self.error.setText(f"{result.band_hz:g} Hz: {result.warning}")
+        except UserError as exc:
+            self.error.setText(str(exc))
+
+    def log_in_session(self) -> None:
+        from labapp.session.store import SessionStore
+
+        table = self.update_summary()
+        if self.session is None or table is None:
+            self.error.setText("nothing to log: record or open a session and enter values.")
+            return
+        with SessionStore.open(self.session, writable=True) as store:
+            store.log("rt60", {"measurements": self.measurements().to_dict("records"),
+                               "summary": table.reset_index().to_dict("records")})
+        self.error.setText(f"logged in {self.session}")
+
+
+class PowerView(QWidget):
+    """The component table, the duty cycle and the battery, with the results and the figure."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.session: Path | None = None
+        self.table = QTableWidget(0, 3)
+        self.table.setHorizontalHeaderLabels(["component", "active (uA)", "passive (uA)"])
+        for c in PAPER_COMPONENTS:
+            self._add_row(c.name, c.active_current_a * 1e6, c.passive_current_a * 1e6)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.itemChanged.connect(self.update)
+        base = PowerBudget()
+        self.fields = {name: QLineEdit(f"{getattr(base, name):g}") for name in
+                       ("supply_v", "awake_s", "period_s", "battery_capacity_ah", "battery_v")}
+        form = QFormLayout()
+        for name, line in self.fields.items():
+            line.textEdited.connect(self.update)
+            form.addRow(name, line)
+        add = QPushButton("Add component")
+        add.clicked.connect(lambda: self._add_row("component", 0.0, 0.0))
+        log = QPushButton("Log in session")
+        log.clicked.connect(self.log_in_session)
+        self.result = QLabel()
+        self.result.setWordWrap(True)
+        self.error = _error_label()
+        self.figure = FigureView()
+        left = QVBoxLayout()
+        left.addWidget(self.table, 1)
+        left.addWidget(add)
+        left.addLayout(form)
+        left.addWidget(log)
+        left.addWidget(self.result)
+        left.addWidget(self.error)
+        layout = QHBoxLayout(self)
+        layout.addLayout(left, 1)
+        layout.addWidget(self.figure, 1)
+        self.update()
+
+    def _add_row(self, name: str, active_ua: float, passive_ua: float) -> None:
+        row = self.table.rowCount()
+        self.table.blockSignals(True)
+        self.table.insertRow(row)
+        for col, text in enumerate((name, f"{active_ua:g}", f"{passive_ua:g}")):
+            self.table.setItem(row, col, QTableWidgetItem(text))
+        self.table.blockSignals(False)
+
+    def budget(self) -> PowerBudget:
+        comps = []
+        for r in range(self.table.rowCount()):
+            name = self.table.item(r, 0).text()
+            try:
+                active, passive = (float(self.table.item(r, c).text()) * 1e-6 for c in (1, 2))
+            except ValueError:
+                raise UserError(f"{name} currents are not allowed as typed: give microamperes "
+                                "as numbers.") from None
+            comps.append(Component(name, active, passive))
+        values = {}
+        for name, line in self.fields.items():
+            try:
+                values[name] = float(line.text())
+            except ValueError:
+                raise UserError(f"{name} = {line.text()!r} is not allowed: give a number.") \
+                    from None
+        return replace(PowerBudget(), components=tuple(comps), **values)
+
+    def update(self) -> PowerBudget | None:  # type: ignore[override]
+        try:
+            b = self.budget()
+        except UserError as exc:
+            self.error.setText(str(exc))
+            return None
+        self.error.setText("")
+        self.result.setText(
+            f"Active {b.active_w * 1e9:.1f} nW, passive {b.passive_w * 1e9:.1f} nW, total "
+            f"{b.total_w * 1e9:.1f} nW; {b.energy_per_measurement_j * 1e6:.3f} uJ per "
+            f"measurement; battery life {b.battery_life_years:.2f} years.")
+        grid = LifeGrid()
+        self.figure.show_figure(figures.battery_life_figure(
+            grid.rates_hz, grid.years(b), "Battery life against measurement rate"))
+        return b
+
+    def log_in_session(self) -> None:
+        from labapp.session.store import SessionStore
+
+        b = self.update()
+        if self.session is None or b is None:
+            self.error.setText("nothing to log: record or open a session first.")
+            return
+        with SessionStore.open(self.session, writable=True) as store:
+            store.log("power", b.summary())
+        self.result.setText(f"{self.result.text()} Logged in {self.session}.")

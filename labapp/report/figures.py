@@ -140,3 +140,19 @@ def ppf_fit_figure(snr_db: np.ndarray, optimal: np.ndarray, band: np.ndarray,
     ax.legend()
     ax.set_title(title)
     return fig
+
+
+def battery_life_figure(rates_hz: np.ndarray, years_by_awake: Mapping[float, np.ndarray],
+                        title: str) -> Figure:
+    """Battery life against measurement rate, one curve per awake time."""
+    fig = Figure(figsize=(7.0, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for awake, years in years_by_awake.items():
+        ax.loglog(rates_hz, years, label=f"awake {awake * 1e3:g} ms")
+    ax.axvline(1.0, color="0.5", linestyle=":", label="1 measurement / s")
+    ax.set_xlabel("measurement rate (1/s)")
+    ax.set_ylabel("battery life (years)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return fig

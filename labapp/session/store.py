@@ -213,6 +213,18 @@ class SessionStore:
                                          "session", at)
         return Status(status, reason, at)
 
+    def log(self, kind: str, data: dict[str, Any]) -> None:
+        """Append an RT60 or power record (JSON) to the session."""
+        table = {"rt60": "rt60_log", "power": "power_log"}[kind]
+        with self._transaction():
+            self.conn.execute(f"INSERT INTO {table}(at, data) VALUES (?, ?)",
+                              (time.time(), json.dumps(data)))
+
+    def logs(self, kind: str) -> list[dict[str, Any]]:
+        table = {"rt60": "rt60_log", "power": "power_log"}[kind]
+        return [json.loads(d) for (d,) in self.conn.execute(f"SELECT data FROM {table} "
+                                                           "ORDER BY id")]
+
     def log_event(self, kind: str, detail: str = "") -> None:
         with self._transaction():
             self.conn.execute("INSERT INTO events(at, kind, detail) VALUES (?, ?, ?)",
