@@ -25,6 +25,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_rt60)
 
+    p = sub.add_parser("sweep", help="write the exponential sine sweep to play for RT60")
+    p.add_argument("out", type=Path, help="WAV file to write")
+    p.add_argument("--fs", type=float, default=48_000.0, help="sample rate (Hz)")
+    p.add_argument("--duration", type=float, default=5.0, help="sweep length (s)")
+    p.add_argument("--f-start", type=float, default=100.0)
+    p.add_argument("--f-stop", type=float, default=16_000.0)
+    p.set_defaults(func=cmd_sweep)
+
     p = sub.add_parser("power", help="energy budget and battery life (default: the paper's)")
     p.add_argument("--table", type=Path, help="CSV: name, active_current_ua, passive_current_ua")
     p.add_argument("--supply", type=float, default=3.6, help="supply voltage (V)")
@@ -68,6 +76,23 @@ def cmd_rt60(args: argparse.Namespace) -> int:
         print(f"  {b['band_hz']:6.0f} Hz: EDT {b['edt_s']:.3f} s, T20 {b['t20_s']:.3f} s, "
               f"T30 {b['t30_s']:.3f} s, peak-to-noise {b['peak_to_noise_db']:.0f} dB"
               f"{extra}{warn}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from scipy.io import wavfile
+
+    if not (0 < args.f_start < args.f_stop < args.fs / 2):
+        raise rt60.RT60Error(f"sweep {args.f_start:g} .. {args.f_stop:g} Hz is not allowed: it "
+                             f"must rise and stay below the Nyquist frequency ({args.fs / 2:g} "
+                             "Hz).")
+    if args.out.exists():
+        raise rt60.RT60Error(f"{args.out} already exists: choose another file.")
+    sweep = rt60.exponential_sweep(args.f_start, args.f_stop, args.duration, args.fs)
+    wavfile.write(args.out, int(args.fs), sweep.astype("float32"))
+    print(f"wrote {args.out}: {args.duration:g} s, {args.f_start:g} .. {args.f_stop:g} Hz; play "
+          "it, record the room, then: labapp rt60 RECORDING.wav --sweep "
+          f"{args.out}")
     return 0
 
 

@@ -178,3 +178,14 @@ def test_a_session_grid_is_predicted_in_an_absorbing_room(small_setup, tmp_path)
     assert main(["replay", str(session), "--estimators", "maximum", "--predict-alpha", "0.3",
                  "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "s_predicted_maximum.png").exists()
+
+
+def test_the_sweep_to_play_is_written_and_its_errors_are_one_sentence(tmp_path, capsys):
+    out = tmp_path / "sweep.wav"
+    assert main(["sweep", str(out), "--duration", "1", "--fs", "48000"]) == 0
+    fs, data = wavfile.read(out)
+    assert fs == 48000 and data.size == 48000 and np.abs(data).max() <= 1.0
+    assert main(["sweep", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert main(["sweep", str(tmp_path / "x.wav"), "--f-stop", "30000"]) == 2
+    assert "below the Nyquist frequency (24000 Hz)" in capsys.readouterr().err
