@@ -11,6 +11,7 @@ from typing import Any
 
 from drivers.base import DaqError
 from labapp import __version__, bench, commands, logs_cli
+from labapp.argtypes import positive_int
 from labapp.errors import UserError
 from labapp.ranging.estimators import REGISTRY, EstimatorRun
 from labapp.simulate import cli as simulate_cli
@@ -69,17 +70,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"{study['room_study_s']:.1f} s; Monte Carlo (5 x 6 x 10,000) "
               f"{study['montecarlo_s']:.1f} s")
     return 0
-
-
-def positive_int(text: str) -> int:
-    """argparse type: a whole number of at least 1, with a message that says so."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a whole number >= 1")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:

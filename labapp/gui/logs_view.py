@@ -26,6 +26,17 @@ from labapp.power import PAPER_COMPONENTS, Component, LifeGrid, PowerBudget
 from labapp.report import figures
 
 
+def log_to_session(session: Path | None, kind: str, data: dict | None) -> str:
+    """Append an RT60 or power record to the session; returns what to tell the operator."""
+    from labapp.session.store import SessionStore
+
+    if session is None or data is None:
+        return "nothing to log: record or open a session and enter values first."
+    with SessionStore.open(session, writable=True) as store:
+        store.log(kind, data)
+    return f"logged in {session}"
+
+
 def _error_label() -> QLabel:
     label = QLabel()
     label.setWordWrap(True)
@@ -138,16 +149,11 @@ class RT60View(QWidget):
             self.error.setText(str(exc))
 
     def log_in_session(self) -> None:
-        from labapp.session.store import SessionStore
-
         table = self.update_summary()
-        if self.session is None or table is None:
-            self.error.setText("nothing to log: record or open a session and enter values.")
-            return
-        with SessionStore.open(self.session, writable=True) as store:
-            store.log("rt60", {"measurements": self.measurements().to_dict("records"),
-                               "summary": table.reset_index().to_dict("records")})
-        self.error.setText(f"logged in {self.session}")
+        data = None if table is None else {
+            "measurements": self.measurements().to_dict("records"),
+            "summary": table.reset_index().to_dict("records")}
+        self.error.setText(log_to_session(self.session, "rt60", data))
 
 
 class PowerView(QWidget):
@@ -233,12 +239,5 @@ class PowerView(QWidget):
         return b
 
     def log_in_session(self) -> None:
-        from labapp.session.store import SessionStore
-
         b = self.update()
-        if self.session is None or b is None:
-            self.error.setText("nothing to log: record or open a session first.")
-            return
-        with SessionStore.open(self.session, writable=True) as store:
-            store.log("power", b.summary())
-        self.result.setText(f"{self.result.text()} Logged in {self.session}.")
+        self.error.setText(log_to_session(self.session, "power", b and b.summary()))

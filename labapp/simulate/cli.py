@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from labapp.argtypes import positive_int
 from labapp.report import figures
 from labapp.simulate.scene import Grid
 from labapp.simulate.studies import (
@@ -50,16 +51,6 @@ def _adc_bits(text: str) -> int | None:
     return bits
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a whole number >= 1")
-    return value
-
-
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run one of the paper's simulation studies, or all "
                                         "of them into docs/reproduction.md ('report')")
@@ -69,7 +60,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, help="write CSV tables and PNG figures here")
     p.add_argument("--json", action="store_true", help="machine-readable results on stdout")
-    p.add_argument("--workers", type=_count, help="processes (default: 2 or the core count)")
+    p.add_argument("--workers", type=positive_int, help="processes (default: 2 or the core count)")
     p.add_argument("--snr-reference", choices=["window", "paper"], default="window",
                    help="window: signal power of the window (default); paper: the authors' "
                         "awgn convention, for comparison only")
@@ -86,8 +77,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="montecarlo receiver (default: 1.553 m from the source)")
     p.add_argument("--max-reflections", type=int,
                    help="diagnostic: cap the reflection order (default: every audible path)")
-    p.add_argument("--draws", type=_count, default=10_000, help="montecarlo noise draws")
-    p.add_argument("--ppf-draws", type=_count, default=3,
+    p.add_argument("--draws", type=positive_int, default=10_000, help="montecarlo noise draws")
+    p.add_argument("--ppf-draws", type=positive_int, default=3,
                    help="ppf-sweep noise draws per receiver and SNR")
     p.set_defaults(func=run)
 
