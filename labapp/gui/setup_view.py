@@ -8,6 +8,7 @@ room, speaker and grid follow every valid edit.
 
 from __future__ import annotations
 
+import copy
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -199,7 +200,7 @@ class SetupView(QWidget):
         self.load_dict(tomllib.loads(Path(path).read_text()))
 
     def form_dict(self) -> dict[str, Any]:
-        data = tomllib.loads(tomli_w.dumps(self.base)) if self.base else {}
+        data = copy.deepcopy(self.base)
         grid = data.setdefault("grid", {})
         if "x_m" in grid or self.fields["grid.x_m"].text().strip():
             for key in ("points", "csv", "origin_m", "pitch_m", "columns", "rows"):

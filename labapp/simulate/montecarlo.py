@@ -23,7 +23,7 @@ from labapp.simulate.scene import (
     MONTE_CARLO_TOP_HZ,
     Scene,
 )
-from labapp.simulate.studies import StudyOptions, StudyResult, _bind
+from labapp.simulate.studies import StudyOptions, StudyResult, deferred
 from labapp.waveforms import Chirp
 
 DRAWS_PER_BATCH = 1000
@@ -75,7 +75,7 @@ def montecarlo_study(options: StudyOptions, draws: int = 10_000,
             if (top, snr) == KDE_CASE:
                 grid = np.linspace(truth - 0.15, truth + 0.15, 600)
                 kde = (grid, epanechnikov_kde(valid, grid))
-                result.figures["montecarlo_distribution"] = _bind(
+                result.figures["montecarlo_distribution"] = deferred(
                     figures.distribution_figure, valid, truth, (mu, sd), kde,
                     f"{options.mode} mode: {top / 1e3:g}-25 kHz chirp, SNR {snr:g} dB, "
                     f"{valid.size} draws")

@@ -115,9 +115,9 @@ def room_study(options: StudyOptions) -> StudyResult:
         result.tables[f"room_alpha{alpha:g}"] = table
         errors = _errors(est, truth)
         title = f"{options.mode} mode, alpha = {alpha:g}, no noise"
-        result.figures[f"room_alpha{alpha:g}_heatmaps"] = _bind(
+        result.figures[f"room_alpha{alpha:g}_heatmaps"] = deferred(
             figures.heatmap_panels, errors, receivers[:, :2], title, options.source_xyz)
-        result.figures[f"room_alpha{alpha:g}_cdf"] = _bind(
+        result.figures[f"room_alpha{alpha:g}_cdf"] = deferred(
             figures.cdf_figure, {m: errors[m] for m in PAPER_METHODS}, title)
     return result
 
@@ -144,9 +144,9 @@ def snr_sweep_study(options: StudyOptions) -> StudyResult:
         if snr == 3.0 or (k == 0 and 3.0 not in snrs):
             errors = _errors(est, truth)
             title = f"{options.mode} mode, alpha = {alpha:g}, SNR {snr:g} dB"
-            result.figures[f"snr{snr:g}_cdf"] = _bind(figures.cdf_figure, {
+            result.figures[f"snr{snr:g}_cdf"] = deferred(figures.cdf_figure, {
                 m: errors[m] for m in (*PAPER_METHODS, "peak-prominence[ppf=0.65]")}, title)
-            result.figures[f"snr{snr:g}_heatmaps"] = _bind(
+            result.figures[f"snr{snr:g}_heatmaps"] = deferred(
                 figures.heatmap_panels, {m: errors[m] for m in PAPER_METHODS},
                 receivers[:, :2], title, options.source_xyz, 2)
     result.tables["snr_sweep"] = pd.concat(rows).set_index(["snr_db", "estimator"])
@@ -174,9 +174,9 @@ def windows_study(options: StudyOptions) -> StudyResult:
         {"study": "windows", "mode": options.mode,
          "results": [{"alpha": alpha, "snr_db": None, "estimators": stats_json(table)}]},
         {"windows": table},
-        {"windows_linear_quadratic_cdf": _bind(figures.cdf_figure, linear_quad,
+        {"windows_linear_quadratic_cdf": deferred(figures.cdf_figure, linear_quad,
                                                f"linear and quadratic windows, {title}"),
-         "windows_exponential_cdf": _bind(figures.cdf_figure, exponential,
+         "windows_exponential_cdf": deferred(figures.cdf_figure, exponential,
                                           f"exponential windows, {title}")},
     )
 
@@ -220,7 +220,7 @@ def ppf_sweep_study(options: StudyOptions, repeats: int = 3) -> StudyResult:
                                                           float(inside.max())]})
         rows.append(table.assign(snr_db=snr).reset_index(drop=True))
         if snr == 20.0:
-            result.figures["ppf_curves_snr20"] = _bind(
+            result.figures["ppf_curves_snr20"] = deferred(
                 figures.ppf_curves_figure, PPF_GRID,
                 {"mean": table["mean"].to_numpy(), "P50": table["p50"].to_numpy(), "P95": p95},
                 f"peak prominence vs PPF, {options.mode} mode, alpha = {alpha:g}, SNR 20 dB")
@@ -231,7 +231,7 @@ def ppf_sweep_study(options: StudyOptions, repeats: int = 3) -> StudyResult:
     if fit["ok"]:
         x = np.linspace(snr_arr.min(), snr_arr.max(), 200)
         curve = (x, _exp_model(x, fit["a"], fit["b"], fit["c"]))
-    result.figures["ppf_optimal_fit"] = _bind(
+    result.figures["ppf_optimal_fit"] = deferred(
         figures.ppf_fit_figure, snr_arr, opt_arr, band_arr, curve,
         f"optimal PPF vs SNR, {options.mode} mode, alpha = {alpha:g}")
     result.tables["ppf_sweep"] = pd.concat(rows).set_index(["snr_db", "ppf"])
@@ -253,6 +253,6 @@ def _fit_optimal_ppf(snr: np.ndarray, optimal: np.ndarray) -> dict[str, Any]:
             "rms_residual": residual}
 
 
-def _bind(fn: Callable[..., Figure], *args: Any) -> Callable[[], Figure]:
+def deferred(fn: Callable[..., Figure], *args: Any) -> Callable[[], Figure]:
     """Defer building a figure until it is written (studies run without touching matplotlib)."""
     return lambda: fn(*args)
