@@ -204,6 +204,9 @@ class BaseDriver:
 
     spec: DeviceSpec
 
+    def configure(self, config: MeasurementConfig) -> None:
+        raise NotImplementedError
+
     def arm(self) -> None:
         raise NotImplementedError
 

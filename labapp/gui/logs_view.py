@@ -240,4 +240,5 @@ class PowerView(QWidget):
 
     def log_in_session(self) -> None:
         b = self.update()
-        self.error.setText(log_to_session(self.session, "power", b and b.summary()))
+        self.error.setText(log_to_session(self.session, "power",
+                                          None if b is None else b.summary()))

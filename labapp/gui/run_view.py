@@ -63,7 +63,7 @@ class Update:
 class Worker(QObject):
     """Owns the procedure on its thread; forwards every event with the capture's profile."""
 
-    event = Signal(object)
+    happened = Signal(object)  # not "event": that would shadow QObject.event()
     done = Signal(str)
 
     def __init__(self, procedure: GridProcedure, setup: SessionSetup) -> None:
@@ -76,13 +76,13 @@ class Worker(QObject):
         if isinstance(event, CaptureDone):
             profile = compressor_for(self.setup.ranging, event.record).profile(
                 event.record.samples_v)
-        self.event.emit(Update(event, profile))
+        self.happened.emit(Update(event, profile))
 
     def run(self) -> None:
         try:
             state = self.procedure.run()
         except Exception as exc:  # an unexpected bug: report it, the session says 'failed'
-            self.event.emit(Update(Failed(f"{type(exc).__name__}: {exc}")))
+            self.happened.emit(Update(Failed(f"{type(exc).__name__}: {exc}")))
             state = "failed"
         finally:
             self.procedure.store.close()
@@ -96,7 +96,7 @@ class RunView(QWidget):
         super().__init__(parent)
         self.setup: SessionSetup | None = None
         self.procedure: GridProcedure | None = None
-        self.thread: QThread | None = None
+        self._thread: QThread | None = None  # not "thread": QObject.thread() is Qt's
         self.session_path: Path | None = None
         self.latencies_ms: list[float] = []
         self._step = threading.Event()
@@ -118,7 +118,9 @@ class RunView(QWidget):
                               ("Redo", self.redo), ("Pause", self.pause),
                               ("Resume", self.resume), ("Abort", self.abort)):
             self.buttons[name].clicked.connect(handler)
-        QShortcut(QKeySequence(Qt.Key.Key_Space), self, activated=self.capture)
+        space = QShortcut(QKeySequence(Qt.Key.Key_Space), self)
+        space.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)  # only on this tab
+        space.activated.connect(self.capture)
         bar = QHBoxLayout()
         for b in self.buttons.values():
             bar.addWidget(b)
@@ -195,19 +197,19 @@ class RunView(QWidget):
         self.progress.setMaximum(self.procedure.total())
         self.progress.setValue(store.count())
         worker = Worker(self.procedure, setup)
-        self.thread = QThread(self)
-        worker.moveToThread(self.thread)
-        self.thread.started.connect(worker.run)
-        worker.event.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
+        self._thread = QThread(self)
+        worker.moveToThread(self._thread)
+        self._thread.started.connect(worker.run)
+        worker.happened.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._on_done, Qt.ConnectionType.QueuedConnection)
-        worker.done.connect(self.thread.quit)
+        worker.done.connect(self._thread.quit)
         self._worker = worker
         self._started = time.monotonic()
         self._enable(running=True)
-        self.thread.start()
+        self._thread.start()
 
     def is_running(self) -> bool:
-        return self.thread is not None and self.thread.isRunning()
+        return self._thread is not None and self._thread.isRunning()
 
     # --- operator commands -------------------------------------------------------------
 
@@ -248,8 +250,8 @@ class RunView(QWidget):
             self._answer_with("abort")
 
     def wait(self, timeout_ms: int = 10_000) -> None:
-        if self.thread is not None:
-            self.thread.wait(timeout_ms)
+        if self._thread is not None:
+            self._thread.wait(timeout_ms)
 
     # --- events ------------------------------------------------------------------------
 

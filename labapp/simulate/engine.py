@@ -74,6 +74,8 @@ def process(processing: Processing, batch: Batch) -> dict[str, np.ndarray]:
                             batch.snr_reference)
     if processing.adc_bits is not None:
         fs = processing.adc_full_scale_v
+        if fs is None:
+            raise ValueError("adc_full_scale_v is needed with adc_bits (see full_scale_v)")
         windows = quantize(windows, processing.adc_bits, -fs, fs).volts
     return estimate_distances(processing.compressor(), windows, processing.runs,
                               processing.refine)
