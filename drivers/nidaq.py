@@ -63,6 +63,20 @@ def list_devices(nidaqmx: ModuleType | None = None) -> list[tuple[str, str]]:
         raise DriverNotInstalledError(NOT_INSTALLED + ".") from None
 
 
+def require_devices(names: list[str], product: str = USB_6212.product,
+                    nidaqmx: ModuleType | None = None) -> None:
+    """The runtime is installed and every named device is present and of the product."""
+    found = dict(list_devices(nidaqmx))
+    for name in names:
+        if name not in found:
+            raise DeviceNotFoundError(
+                f"device {name!r} was not found: NI devices present are "
+                f"{', '.join(sorted(found)) or 'none'} (see NI MAX for names).")
+        if found[name] != product:
+            raise UnsupportedSettingError("device", f"{name} ({found[name]})",
+                                          f"this driver is set up for the {product}")
+
+
 class NidaqDriver(BaseDriver):
     """One USB-6212 (or a transmitting and a receiving one) driven through nidaqmx."""
 
@@ -79,7 +93,8 @@ class NidaqDriver(BaseDriver):
 
     def configure(self, config: MeasurementConfig) -> None:
         validate(config, self.spec)
-        self._check_devices(config)
+        require_devices(sorted({config.device, config.receiver}), self.spec.product,
+                        self.nidaqmx)
         self.release()
         self.config = config
         try:
@@ -87,17 +102,6 @@ class NidaqDriver(BaseDriver):
         except BaseException as exc:
             self.release()
             raise self._translate(exc) from exc
-
-    def _check_devices(self, config: MeasurementConfig) -> None:
-        found = dict(list_devices(self.nidaqmx))
-        for name in {config.device, config.receiver}:
-            if name not in found:
-                raise DeviceNotFoundError(
-                    f"device {name!r} was not found: NI devices present are "
-                    f"{', '.join(sorted(found)) or 'none'} (see NI MAX for names).")
-            if found[name] != self.spec.product:
-                raise UnsupportedSettingError("device", f"{name} ({found[name]})",
-                                              f"this driver is set up for the {self.spec.product}")
 
     def _build(self, config: MeasurementConfig) -> None:
         ni = self.nidaqmx

@@ -86,6 +86,10 @@ def cmd_record(args: argparse.Namespace) -> int:
             setup = replace(setup, device=replace(setup.device, kind="nidaq", name=args.device))
         elif args.mock:
             setup = replace(setup, device=replace(setup.device, kind="mock"))
+        if setup.device.kind == "nidaq":  # before a session file exists
+            from drivers.nidaq import require_devices
+
+            require_devices([n for n in (setup.device.name, setup.device.rx_name) if n])
         store = create_session(setup, args.out)
     with store:
         procedure = procedure_for(setup, store, build_driver(setup), TerminalProgress(),

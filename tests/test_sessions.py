@@ -315,3 +315,20 @@ def test_grid_procedure_is_qt_free():
 
     assert "PySide6" not in sys.modules or not hasattr(procedure, "QtCore")
     assert GridProcedure.__module__ == "labapp.procedure"
+
+
+def test_a_missing_ni_runtime_is_reported_before_a_session_file_exists(small_setup, tmp_path,
+                                                                        capsys):
+    from drivers.base import DriverNotInstalledError
+    from drivers.nidaq import list_devices
+
+    try:
+        list_devices()
+        pytest.skip("an NI-DAQmx runtime is installed on this machine")
+    except DriverNotInstalledError:
+        pass
+    out = tmp_path / "d.labapp"
+    assert main(["record", "--device", "Dev1", "--config", str(small_setup()), "--out",
+                 str(out)]) == 2
+    assert not out.exists()
+    assert "NI-DAQmx runtime is not installed" in one_sentence(capsys)
