@@ -84,6 +84,7 @@ class MockUSB6212(BaseDriver):
         self.injected: list[tuple[int, FaultKind]] = []
         self._rng = np.random.default_rng(seed)
         self._armed = self._played = self._lost = False
+        self._started = 0.0
 
     def set_receiver(self, xyz: tuple[float, float, float]) -> None:
         """Move the virtual microphone (the procedure does this at each grid point)."""
@@ -166,16 +167,13 @@ class MockUSB6212(BaseDriver):
         if config.loopback_channel:
             held = np.clip(np.floor(times * self._ao_rate).astype(int), 0,
                            config.ao_volts.shape[1] - 1)
-            loopback = self._adc(config.ao_volts[1][held], self._loopback_range(config))
+            loopback = self._adc(config.ao_volts[1][held], max(config.ai_range_v, 10.0))
         return CaptureRecord(
             samples_v=self._adc(volts, config.ai_range_v), ai_rate_hz=self._ai_rate,
             ao_rate_hz=self._ao_rate, trigger=config.trigger, trigger_instant_s=instant,
             started_at=self._started, finished_at=time.time(), device=config.receiver,
             loopback_v=loopback,
             status={"ao_streams_over_usb": ao_streams_over_usb(config, self.spec)})
-
-    def _loopback_range(self, config: MeasurementConfig) -> float:
-        return max(config.ai_range_v, 10.0)
 
     def _adc(self, volts: np.ndarray, range_v: float) -> np.ndarray:
         """16-bit conversion over +-range_v, clipping at the end codes."""

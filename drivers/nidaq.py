@@ -88,6 +88,7 @@ class NidaqDriver(BaseDriver):
         self._reader: Any = None
         self._buffer = np.empty((1, 0))
         self._rates: tuple[float, float] = (0.0, 0.0)
+        self._started = 0.0
 
     # --- configuration -----------------------------------------------------------------
 

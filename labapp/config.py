@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from labapp.errors import UserError
-from labapp.waveforms import speed_of_sound_mps
+from labapp.waveforms import speed_of_sound_mps, standard_wake_delay_s
 
 MIN_WINDOW_SAMPLES = 8
 
@@ -53,10 +53,6 @@ class ChirpConfig:
         )
         _require(math.isfinite(self.offset_v), "chirp.offset_v", self.offset_v,
                  "it must be a finite number")
-
-    @property
-    def f_max_hz(self) -> float:
-        return max(self.f_start_hz, self.f_stop_hz)
 
 
 @dataclass(frozen=True)
@@ -179,7 +175,7 @@ class RangingConfig:
         """T_A - T0: given, or the standard scenario (end of chirp minus tau_rx)."""
         if self.timing.wake_delay_s is not None:
             return self.timing.wake_delay_s
-        return self.chirp.duration_s - self.timing.tau_rx_s
+        return standard_wake_delay_s(self.chirp.duration_s, self.timing.tau_rx_s)
 
     @property
     def window_samples(self) -> int:

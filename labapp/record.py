@@ -60,8 +60,6 @@ def session_meta(setup: SessionSetup) -> dict[str, Any]:
         "software": {"labapp": labapp.__version__, "python": platform.python_version(),
                      "numpy": np.__version__, "scipy": scipy.__version__},
         "host": platform.node(), "created_at": time.time(),
-        "environment": setup.ranging.to_dict()["environment"],
-        "notes": setup.notes,
     }
 
 
@@ -95,13 +93,12 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
     measurement = measurement_config(setup.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
                                      d.loopback_channel, d.timeout_s, d.pfi)
     truth = {p[0]: p[4] for p in store.points()}
-    if isinstance(driver, MockUSB6212):  # the virtual microphone moves itself
-        mock = driver
-        return GridProcedure(store, driver, setup.ranging, measurement,
-                             setup.grid.visiting_order(), setup.repetitions, truth, on_event,
-                             move=lambda p: mock.set_receiver(p.xyz))
+    mock = driver if isinstance(driver, MockUSB6212) else None
     return GridProcedure(store, driver, setup.ranging, measurement, setup.grid.visiting_order(),
-                         setup.repetitions, truth, on_event, confirm=confirm)
+                         setup.repetitions, truth, on_event,
+                         # the virtual microphone moves itself; a real one is moved and confirmed
+                         move=(lambda p: mock.set_receiver(p.xyz)) if mock else None,
+                         confirm=None if mock else confirm)
 
 
 def terminal_confirm(point: Any) -> Confirm:

@@ -144,6 +144,7 @@ def predicted_frame(session: Session, alpha: float, runs: Sequence[EstimatorRun]
     from a measured RT60 by Sabine or Eyring), on the ideal clock, through the same estimators:
     what the measured heatmap would look like if the room were that simple."""
     from labapp.acoustics.room import GeometryError
+    from labapp.acquisition import ao_volts
     from labapp.geometry import Room
     from labapp.record import mock_room
 
@@ -154,8 +155,9 @@ def predicted_frame(session: Session, alpha: float, runs: Sequence[EstimatorRun]
     r = setup.ranging
     times = r.wake_delay_s + np.arange(r.window_samples) / r.acquisition.ai_rate_hz
     pts = session.points
-    windows = mic.channel.windows(pts[["x", "y", "z"]].to_numpy(), times) * (
-        mic.gain * r.chirp.amplitude_v / 2.5)
+    drive = ao_volts(r)
+    windows = np.array([mic(drive, r.acquisition.ao_rate_hz, times, tuple(xyz))
+                        for xyz in pts[["x", "y", "z"]].to_numpy()])
     comp = PulseCompressor.from_config(r)
     est = estimate_distances(comp, windows, runs)
     return pd.DataFrame({"capture": pts.index, "point": pts.index, "repetition": 0,

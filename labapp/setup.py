@@ -15,7 +15,7 @@ from typing import Any, Literal
 
 from drivers.mock import FAULT_KINDS
 from labapp.config import ConfigError, RangingConfig
-from labapp.geometry import Grid, Room, Speaker, check_inside, true_distances
+from labapp.geometry import Grid, Point, Room, Speaker, check_inside, true_distances
 from labapp.waveforms import coverage
 
 SECTIONS = ("ranging", "room", "speaker", "grid", "session", "device", "mock")
@@ -104,8 +104,6 @@ def _build(cls: type, section: str, values: dict[str, Any]) -> Any:
 def grid_from(values: dict[str, Any], base: Path | None) -> Grid:
     order = values.get("order", "serpentine")
     if "points" in values:
-        from labapp.geometry import Point
-
         return Grid(tuple(Point(int(i), float(x), float(y), float(z), str(label))
                           for i, x, y, z, label in values["points"]), order)
     if "csv" in values:

@@ -5,15 +5,15 @@ import numpy as np
 import pytest
 
 from labapp.cli import main
+from labapp.geometry import Grid
 from labapp.ranging.stats import epanechnikov_kde
 from labapp.simulate import paper_tables
 from labapp.simulate.crlb import delay_crlb_s
 from labapp.simulate.montecarlo import montecarlo_study
-from labapp.simulate.scene import Grid
 from labapp.simulate.studies import StudyOptions, ppf_sweep_study, room_study, snr_sweep_study
 from labapp.waveforms import Chirp
 
-SMALL = Grid(3.0, 2.0, 1.0, 0.5, 4, 3)
+SMALL = Grid.rectangle((3.0, 2.0), 0.5, 4, 3, 1.0)
 
 
 def test_paper_mode_reproduces_the_published_alpha_09_row_within_25_percent():

@@ -137,10 +137,6 @@ def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_
     return results
 
 
-def results_table(results: Sequence[BandResult]) -> pd.DataFrame:
-    return pd.DataFrame([vars(r) for r in results]).set_index("band_hz")
-
-
 def summarize_log(measurements: pd.DataFrame) -> pd.DataFrame:
     """Repeated RT60 values per band -> mean and uncertainty (sample standard deviation, %).
 

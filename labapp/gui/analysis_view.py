@@ -30,11 +30,9 @@ from PySide6.QtWidgets import (
 
 from labapp.errors import UserError
 from labapp.ranging import PulseCompressor
-from labapp.ranging.stats import absolute_errors
+from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
 from labapp.replay import Session, estimates, point_errors, replay_runs, statistics, write_outputs
 from labapp.report import figures
-
-STAT_COLUMNS = ["mean", "p50", "p95", "p100", "n", "n_failed"]
 
 
 class FigureView(FigureCanvasQTAgg):

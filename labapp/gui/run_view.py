@@ -203,7 +203,7 @@ class RunView(QWidget):
         worker.happened.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._on_done, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._thread.quit)
-        self._worker = worker
+        self._worker = worker  # keep a reference: Qt does not own it
         self._started = time.monotonic()
         self._enable(running=True)
         self._thread.start()

@@ -22,8 +22,6 @@ from labapp.session.store import SessionError, SessionStore
 
 REQUIRED = ("samples", "fs_hz", "mic_xyz", "speaker_xyz", "chirp_f_start_hz", "chirp_f_stop_hz",
             "chirp_duration_s", "wake_delay_s")
-OPTIONAL = ("point_index", "room_xyz", "adc_bits", "sound_speed_mps", "temperature_c",
-            "front_end_band_hz")
 UNKNOWN_ROOM_MARGIN_M = 1.0
 
 

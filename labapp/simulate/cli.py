@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from labapp.argtypes import positive_int
+from labapp.geometry import Grid
 from labapp.report import figures
-from labapp.simulate.scene import Grid
 from labapp.simulate.studies import (
     StudyOptions,
     StudyResult,
@@ -91,7 +91,7 @@ def options_from(args: argparse.Namespace) -> StudyOptions:
         kwargs["source_xyz"] = tuple(args.source)
     if args.grid:
         x0, y0, z, pitch, cols, rows = args.grid
-        kwargs["grid"] = Grid(x0, y0, z, pitch, int(cols), int(rows))
+        kwargs["grid"] = Grid.rectangle((x0, y0), pitch, int(cols), int(rows), z)
     return StudyOptions(
         mode=args.mode, seed=args.seed, workers=args.workers, snr_reference=args.snr_reference,
         adc_bits=args.adc_bits, refine=args.refine, max_reflections=args.max_reflections,

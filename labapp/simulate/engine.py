@@ -13,7 +13,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from functools import lru_cache
@@ -144,20 +144,19 @@ def shutdown_pools() -> None:
 
 
 def run_batches(processing: Processing, batches: Sequence[Batch], label: str,
-                workers: int | None = None,
-                fn: Callable[[Processing, Batch], dict[str, np.ndarray]] = process,
-                ) -> list[dict[str, np.ndarray]]:
-    """fn(processing, batch) for every batch, in order, with a progress bar."""
+                workers: int | None = None) -> list[dict[str, np.ndarray]]:
+    """process(processing, batch) for every batch, in order, with a progress bar."""
     workers = default_workers() if workers is None else workers
     progress = Progress(len(batches), label)
     if workers <= 1 or len(batches) <= 1:
         results = []
         for b in batches:
-            results.append(fn(processing, b))
+            results.append(process(processing, b))
             progress.advance()
         return results
     out: list[dict[str, np.ndarray] | None] = [None] * len(batches)
-    futures = {_pool(workers).submit(fn, processing, b): k for k, b in enumerate(batches)}
+    futures = {_pool(workers).submit(process, processing, b): k
+               for k, b in enumerate(batches)}
     try:
         for fut in as_completed(futures):
             out[futures[fut]] = fut.result()

@@ -10,6 +10,7 @@ import numpy as np
 from labapp.acoustics import AcousticChannel, ChannelModel, Mode, ShoeboxRoom
 from labapp.acoustics.transducers import BandPass
 from labapp.config import ConfigError, EnvironmentConfig
+from labapp.geometry import Grid
 from labapp.ranging.estimators import EstimatorRun, PeakProminenceParams, default_runs
 from labapp.simulate.engine import Processing
 from labapp.waveforms import Chirp
@@ -29,28 +30,9 @@ TAU_RX_S = 0.001
 WAKE_DELAY_S = 0.029
 
 
-@dataclass(frozen=True)
-class Grid:
-    """A rectangular microphone grid: cols along x from x0, rows along y from y0, at height z."""
-
-    x0: float = 3.0
-    y0: float = 2.0
-    z: float = 1.0
-    pitch_m: float = 0.1
-    cols: int = 30
-    rows: int = 20
-
-    def __post_init__(self) -> None:
-        if not (self.cols >= 1 and self.rows >= 1 and math.isfinite(self.pitch_m)
-                and self.pitch_m > 0):
-            raise ConfigError(f"grid = {self.cols} x {self.rows} at pitch {self.pitch_m} m is "
-                              "not allowed: it needs at least one column and row and a pitch > 0.")
-
-    def points(self) -> np.ndarray:
-        """(cols * rows, 3), column-major: index = col * rows + row."""
-        i, j = np.meshgrid(np.arange(self.cols), np.arange(self.rows), indexing="ij")
-        return np.stack([self.x0 + self.pitch_m * i.ravel(), self.y0 + self.pitch_m * j.ravel(),
-                         np.full(i.size, self.z)], axis=1)
+def paper_grid() -> Grid:
+    """The 600 microphones: 30 x 20 at 0.1 m pitch from (3.0, 2.0), at 1 m."""
+    return Grid.rectangle((3.0, 2.0), 0.1, 30, 20, 1.0)
 
 
 def environment(mode: Mode) -> EnvironmentConfig:

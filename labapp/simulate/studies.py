@@ -13,6 +13,7 @@ from scipy.optimize import curve_fit
 
 from labapp.acoustics import Mode
 from labapp.acoustics.noise import SnrReference
+from labapp.geometry import Grid
 from labapp.ranging import error_table
 from labapp.ranging.estimators import REGISTRY, EstimatorRun, PeakProminenceParams
 from labapp.ranging.stats import absolute_errors
@@ -25,8 +26,8 @@ from labapp.simulate.scene import (
     SOURCE_XYZ,
     SWEEP_ALPHA,
     SWEEP_SNR_DB,
-    Grid,
     Scene,
+    paper_grid,
     simulation_runs,
 )
 
@@ -45,7 +46,7 @@ class StudyOptions:
     refine: bool = False
     alphas: tuple[float, ...] | None = None
     snr_db: tuple[float, ...] | None = None
-    grid: Grid = field(default_factory=Grid)
+    grid: Grid = field(default_factory=paper_grid)
     room_size_m: tuple[float, float, float] = ROOM_SIZE_M
     source_xyz: tuple[float, float, float] = SOURCE_XYZ
     max_reflections: int | None = None
@@ -94,7 +95,7 @@ def _errors(estimates: dict[str, np.ndarray], truth: np.ndarray) -> dict[str, np
 
 def _setup(options: StudyOptions, alpha: float) -> tuple[Scene, np.ndarray, np.ndarray]:
     scene = options.scene(alpha)
-    receivers = options.grid.points()
+    receivers = options.grid.xyz()
     scene.channel().room.check_inside("grid point", receivers)
     return scene, receivers, scene.distances_m(receivers)
 
