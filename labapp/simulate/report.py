@@ -250,7 +250,8 @@ DIFFERENCES = """
 - **Peak prominence is not the best at every SNR here.** See the verdicts in section 2: the
   positive quadratic window has the lower P95 in some cells, mostly at low and middle SNR.
   Each receiver gets one noise draw per SNR, so which cells flip changes with the seed (and
-  with the order receivers are drawn in); the margins are a few tenths of a metre. With the reflection order capped at 2, peak prominence's high-SNR P95
+  with the order receivers are drawn in); the margins are a few tenths of a metre. With the
+  reflection order capped at 2, peak prominence's high-SNR P95
   drops to the published 0.26..0.30 m. We did not tune anything towards the table.
 - **Delta peak's P95 stays above the published value** even with the order capped; the paper
   does not define the envelope peaks' first rise, and our choice (rise from the zero guard lag)
