@@ -1,4 +1,5 @@
-"""Benchmark of the signal chain: compression plus every estimator for one 196-sample window.
+"""Benchmark of the signal chain: compression plus the paper's estimators for one 196-sample
+window, and each estimator beyond the paper on its own.
 
 Figures, not assertions: the median time per capture over single captures, and the
 throughput for a batch, both on one core (scipy.fft with one worker, no threads).
@@ -14,6 +15,7 @@ import numpy as np
 
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor, default_runs, estimate_distances
+from labapp.ranging.estimators import paper_runs
 
 
 def synthetic_windows(comp: PulseCompressor, n: int, seed: int = 0) -> np.ndarray:
@@ -30,7 +32,7 @@ def synthetic_windows(comp: PulseCompressor, n: int, seed: int = 0) -> np.ndarra
 
 def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str, Any]:
     comp = PulseCompressor.from_config(RangingConfig.paper())
-    runs = default_runs()
+    runs = paper_runs()
     windows = synthetic_windows(comp, max(repeats, batch))
     estimate_distances(comp, windows[0], runs, refine)  # warm caches (weights, FFT plans)
     per_capture = []
@@ -50,7 +52,23 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "per_capture_ms_p95": 1e3 * float(np.percentile(per_capture, 95)),
         "batch": batch,
         "captures_per_s": batch / batch_s,
+        "beyond_paper_ms_median": _beyond_paper(comp, windows[:min(repeats, 100)]),
     }
+
+
+def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float]:
+    """Median time per window of each estimator beyond the paper (each refines itself)."""
+    out = {}
+    for run in default_runs():
+        if run.estimator.paper:
+            continue
+        times = []
+        for w in windows:
+            t0 = time.perf_counter()
+            estimate_distances(comp, w, (run,))
+            times.append(time.perf_counter() - t0)
+        out[run.label] = 1e3 * statistics.median(times)
+    return out
 
 
 def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str, Any]:

@@ -12,21 +12,28 @@ from typing import Any
 from drivers.base import DaqError
 from labapp import __version__, bench, commands, logs_cli
 from labapp.argtypes import positive_int
+from labapp.config import RangingConfig
 from labapp.errors import UserError
+from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import REGISTRY, EstimatorRun
 from labapp.simulate import cli as simulate_cli
 
 
 def _estimator_rows() -> list[dict[str, Any]]:
+    """Every estimator, the recommended one first, with its on-node cost per window for the
+    paper's set-up (labapp.ranging.cost: MACs, memory, dominant operation)."""
+    comp = PulseCompressor.from_config(RangingConfig.paper())
     rows = []
-    for est in REGISTRY.values():
+    for est in sorted(REGISTRY.values(), key=lambda e: not e.recommended):
         sets = []
         for params in est.default_params:
             entry: dict[str, Any] = {"label": EstimatorRun(est, params).label, **asdict(params)}
             if hasattr(params, "half_life_s"):
                 entry["half_life_s"] = params.half_life_s
+            entry.update(est.cost(comp, params).as_dict())
             sets.append(entry)
         rows.append({"id": est.id, "version": est.version, "description": est.description,
+                     "recommended": est.recommended, "paper": est.paper,
                      "parameters": est.parameters(), "default_sets": sets})
     return rows
 
@@ -37,10 +44,13 @@ def cmd_estimators(args: argparse.Namespace) -> int:
         print(json.dumps({"estimators": rows}, indent=2, default=str))
         return 0
     for row in rows:
-        print(f"{row['id']}  (v{row['version']})  {row['description']}")
+        flag = "  [recommended]" if row["recommended"] else ""
+        print(f"{row['id']}  (v{row['version']}){flag}  {row['description']}")
         for p in row["parameters"]:
             print(f"    {p['name']}: {p['type']} = {p['default']!r}")
-        print(f"    runs: {', '.join(s['label'] for s in row['default_sets'])}")
+        for s in row["default_sets"]:
+            print(f"    run {s['label']}: {s['macs']:,} MACs, {s['memory_bytes']:,} bytes "
+                  f"({s['dominant']})")
     return 0
 
 
@@ -59,6 +69,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"  per capture: median {result['per_capture_ms_median']:.3f} ms, "
           f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures")
     print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s")
+    for label, ms in result["beyond_paper_ms_median"].items():
+        print(f"  {label} alone: median {ms:.2f} ms per window")
     if "sessions" in result:
         s = result["sessions"]
         print(f"  mock recording: {s['record_captures_per_s']:.0f} captures/s; replay of "
@@ -77,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"labapp {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("estimators", help="list every registered estimator and its parameters")
+    p = sub.add_parser("estimators", help="list every estimator, its parameters and on-node cost")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_estimators)
 

@@ -14,7 +14,7 @@ def run_json(capsys, *argv):
 def test_estimators_json_lists_every_registered_id_with_parameters(capsys):
     out = run_json(capsys, "estimators", "--json")
     ids = [row["id"] for row in out["estimators"]]
-    assert ids == list(REGISTRY)
+    assert sorted(ids) == sorted(REGISTRY) and len(ids) == len(REGISTRY)
     exp = next(r for r in out["estimators"] if r["id"] == "window-exponential")
     assert [s["base"] for s in exp["default_sets"]] == [0.99, 0.995, 0.999, 0.9995]
     assert exp["default_sets"][2]["half_life_s"] == pytest.approx(3.53e-3, abs=1e-5)

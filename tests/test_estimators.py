@@ -16,6 +16,7 @@ from labapp.ranging.estimators import (
     PeakProminenceParams,
     exponential_window,
     linear_window,
+    paper_runs,
     pick_delta_peak,
     pick_peak_prominence,
     quadratic_window,
@@ -42,11 +43,12 @@ def comp(request):
 
 
 def test_every_id_of_the_paper_is_registered():
-    assert set(REGISTRY) == {"maximum", "window-linear", "window-quadratic-pos",
-                             "window-quadratic-neg", "window-exponential", "peak-prominence",
-                             "delta-peak"}
+    assert {k for k, e in REGISTRY.items() if e.paper} == {
+        "maximum", "window-linear", "window-quadratic-pos", "window-quadratic-neg",
+        "window-exponential", "peak-prominence", "delta-peak"}
     labels = [r.label for r in default_runs()]
-    assert len(labels) == len(set(labels)) == 14
+    assert len(labels) == len(set(labels)) == 16
+    assert len(paper_runs()) == 14
 
 
 def test_maximum_is_the_argmax_of_brute_force_xcorr_and_errs_by_the_sample_grid(direct_path):
@@ -106,7 +108,7 @@ def test_the_measurement_parameter_sets_pick_the_direct_path_across_the_range(co
 def test_unrefined_estimates_lie_on_the_lag_grid(comp, direct_path):
     window = direct_path(comp, 4.321)
     step = comp.sound_speed_mps / comp.fs_hz
-    for value in estimate_distances(comp, window).values():
+    for value in estimate_distances(comp, window, paper_runs()).values():
         lag = value[0] / step
         assert lag == pytest.approx(round(lag), abs=1e-9)
 

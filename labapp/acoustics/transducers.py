@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -89,9 +90,13 @@ class BandPass:
     high_hz: float = 45_000.0
     order: int = 2
 
-    def response(self, frequency_hz: np.ndarray) -> np.ndarray:
-        b, a = butter(self.order, [2 * np.pi * self.low_hz, 2 * np.pi * self.high_hz],
+    @cached_property
+    def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        return butter(self.order, [2 * np.pi * self.low_hz, 2 * np.pi * self.high_hz],
                       btype="bandpass", analog=True)
+
+    def response(self, frequency_hz: np.ndarray) -> np.ndarray:
+        b, a = self._coefficients
         f = np.asarray(frequency_hz, dtype=float)
         return freqs(b, a, 2 * np.pi * f.ravel())[1].reshape(f.shape)
 

@@ -41,6 +41,7 @@ class PulseCompressor:
         the chirp as that front end shapes it, H(f_inst) exp(j phase), a matched filter whose
         peak stays at the true delay despite the front end's group delay."""
         self.chirp = chirp
+        self.front_end = front_end
         self.fs_hz = float(fs_hz)
         self.wake_delay_s = float(wake_delay_s)
         self.n_rx = int(n_rx)
@@ -118,6 +119,20 @@ class PulseCompressor:
             raise ValueError(f"window shape = {w.shape} is not allowed: profile() takes one.")
         return DistanceProfile(self, w, self.correlate_analytic(w))
 
+    def segment(self, lags: np.ndarray) -> np.ndarray:
+        """The reference as the window would hear it at these (fractional) lags: (L, n_rx).
+
+        Closed form, so a delay between samples is exact: u(T_A + (k - lag) / fs), the chirp
+        through the known front end, zero outside the chirp.
+        """
+        lags = np.atleast_1d(np.asarray(lags, dtype=float))
+        t = self.wake_delay_s + (np.arange(self.n_rx)[None, :] - lags[:, None]) / self.fs_hz
+        u = self.chirp.analytic(t)
+        if self.front_end is not None:
+            u = u * np.where(self.chirp.support(t),
+                             self.front_end(self.chirp.instantaneous_frequency_hz(t)), 0.0)
+        return u
+
     def quadrature_envelope(self, window: np.ndarray, lags: np.ndarray) -> np.ndarray:
         """Exact envelope at the given lags: the norm of the window's projection on the chirp.
 
@@ -126,19 +141,31 @@ class PulseCompressor:
         reference segment with its own Gram matrix removes it, so a noise-free echo peaks at
         its true delay exactly.
         """
-        lags = np.asarray(lags)
-        idx = self.n0 + np.arange(self.n_rx)[None, :] - lags[:, None]
-        inside = (idx >= 0) & (idx < self.n_ref)
-        z = np.where(inside, self.reference[np.clip(idx, 0, self.n_ref - 1)], 0.0)
-        cos, sin = z.real, z.imag
-        bc, bs = cos @ window, sin @ window
-        gcc = np.einsum("ij,ij->i", cos, cos)
-        gss = np.einsum("ij,ij->i", sin, sin)
-        gcs = np.einsum("ij,ij->i", cos, sin)
+        bc, bs, gcc, gss, gcs = self._projections(window, lags)
         det = gcc * gss - gcs * gcs
         with np.errstate(divide="ignore", invalid="ignore"):
             energy = (gss * bc * bc - 2 * gcs * bc * bs + gcc * bs * bs) / det
         return np.sqrt(np.where(det > 0, np.maximum(energy, 0.0), 0.0))
+
+    def complex_amplitude(self, window: np.ndarray, lags: np.ndarray) -> np.ndarray:
+        """Least-squares c with window ~ Re(c u(t - lag)) at each lag (0 where u vanishes).
+
+        For a lone echo at its true delay the phase of c is what the room and transducers add
+        beyond the known front end: zero in the simulated rooms, a calibration constant on
+        hardware. The carrier-phase refinement reads it.
+        """
+        bc, bs, gcc, gss, gcs = self._projections(window, lags)
+        det = gcc * gss - gcs * gcs
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = np.where(det > 0, (gss * bc - gcs * bs) / det, 0.0)
+            b = np.where(det > 0, (gcs * bc - gcc * bs) / det, 0.0)
+        return a + 1j * b
+
+    def _projections(self, window: np.ndarray, lags: np.ndarray) -> tuple[np.ndarray, ...]:
+        z = self.segment(lags)
+        cos, sin = z.real, z.imag
+        return (cos @ window, sin @ window, np.einsum("ij,ij->i", cos, cos),
+                np.einsum("ij,ij->i", sin, sin), np.einsum("ij,ij->i", cos, sin))
 
 
 @dataclass(frozen=True)

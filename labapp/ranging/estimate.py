@@ -20,6 +20,7 @@ def estimate_distances(comp: PulseCompressor, windows: np.ndarray,
 
     windows is (n_rx,) or (n, n_rx); the result arrays have one entry per window. refine=False
     is the paper's integer-lag pick; refine=True interpolates the picked lobe (see refine.py).
+    Window locators (the estimators beyond the paper) always return fractional lags.
     """
     runs = default_runs() if runs is None else runs
     w = np.atleast_2d(np.asarray(windows, dtype=float))
@@ -34,27 +35,29 @@ def estimate_distances(comp: PulseCompressor, windows: np.ndarray,
 def _positions(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun],
                refine: bool) -> np.ndarray:
     """Fractional profile index per run and window (NaN where nothing was found)."""
+    positions = np.full((len(runs), w.shape[0]), np.nan)
+    groups: dict[str, list[int]] = {}
+    for k, run in enumerate(runs):
+        groups.setdefault(run.estimator.id, []).append(k)
+    pickers = [m for m in groups.values() if runs[m[0]].estimator.locate is None]
+    for members in groups.values():
+        locate = runs[members[0]].estimator.locate
+        if locate is not None:
+            positions[members] = locate(w, comp, [runs[k].params for k in members]) - comp.lags[0]
+    if not pickers:
+        return positions
     if refine:
         analytic = comp.correlate_analytic(w)
         magnitude, envelope = np.abs(analytic.real), np.abs(analytic)
     else:
         magnitude = np.abs(comp.correlate(w))
-    picks = _pick_grouped(magnitude, comp, runs)
-    positions = np.where(picks >= 0, picks, np.nan)
-    if refine:
-        for k, i in zip(*np.nonzero(picks >= 0), strict=True):
-            positions[k, i] = refine_index(comp, w[i], envelope[i], int(picks[k, i]))
-    return positions
-
-
-def _pick_grouped(magnitude: np.ndarray, comp: PulseCompressor,
-                  runs: Sequence[EstimatorRun]) -> np.ndarray:
-    """Picks (n_runs, n) for every run, calling each estimator once with all its parameter sets."""
-    groups: dict[str, list[int]] = {}
-    for k, run in enumerate(runs):
-        groups.setdefault(run.estimator.id, []).append(k)
-    picks = np.empty((len(runs), magnitude.shape[0]), dtype=int)
-    for members in groups.values():
+    for members in pickers:
         estimator = runs[members[0]].estimator
-        picks[members] = estimator.pick(magnitude, comp, [runs[k].params for k in members])
-    return picks
+        picks = estimator.pick(magnitude, comp, [runs[k].params for k in members])
+        for row, k in enumerate(members):
+            found = picks[row] >= 0
+            positions[k, found] = picks[row, found]
+            if refine:
+                for i in np.flatnonzero(found):
+                    positions[k, i] = refine_index(comp, w[i], envelope[i], int(picks[row, i]))
+    return positions

@@ -22,20 +22,9 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import find_peaks
 
 from labapp.config import ConfigError
+from labapp.ranging import cost, superres
 from labapp.ranging.compression import PulseCompressor
-
-PAPER_FS_HZ = 196_000.0
-PAPER_C_MPS = 340.0
-
-
-def _paper_samples_m(samples: int) -> float:
-    """A lag count of the authors' 196 kHz, 340 m/s set-up as a distance, so it scales with fs."""
-    return samples * PAPER_C_MPS / PAPER_FS_HZ
-
-
-def _check_range(name: str, value: float, lo: float, hi: float, allowed: str) -> None:
-    if not (math.isfinite(value) and lo <= value <= hi):
-        raise ConfigError(f"{name} = {value!r} is not allowed: {allowed}.")
+from labapp.ranging.params import PAPER_FS_HZ, check_range, paper_samples_m
 
 
 @dataclass(frozen=True)
@@ -48,7 +37,7 @@ class LinearWindowParams:
     slope: float = 1.0
 
     def __post_init__(self) -> None:
-        _check_range("window-linear.slope", self.slope, 0.0, 2.0,
+        check_range("window-linear.slope", self.slope, 0.0, 2.0,
                      "it must be from 0 to 2 (the paper keeps it <= 1: steeper windows turn "
                      "negative and cap the range)")
 
@@ -60,7 +49,7 @@ class ExponentialWindowParams:
     base: float = 0.9995
 
     def __post_init__(self) -> None:
-        _check_range("window-exponential.base", self.base, 1e-6, 1.0 - 1e-12,
+        check_range("window-exponential.base", self.base, 1e-6, 1.0 - 1e-12,
                      "it must be between 0 and 1 (exclusive)")
 
     @property
@@ -71,31 +60,33 @@ class ExponentialWindowParams:
 @dataclass(frozen=True)
 class PeakProminenceParams:
     ppf: float = 0.65
-    min_peak_distance_m: float = _paper_samples_m(300)
+    min_peak_distance_m: float = paper_samples_m(300)
 
     def __post_init__(self) -> None:
-        _check_range("peak-prominence.ppf", self.ppf, 1e-9, 1.0,
+        check_range("peak-prominence.ppf", self.ppf, 1e-9, 1.0,
                      "it must be a fraction of the largest prominence, above 0 and at most 1")
-        _check_range("peak-prominence.min_peak_distance_m", self.min_peak_distance_m, 1e-6, 100,
+        check_range("peak-prominence.min_peak_distance_m", self.min_peak_distance_m, 1e-6, 100,
                      "it must be a positive distance in metres")
 
 
 @dataclass(frozen=True)
 class DeltaPeakParams:
     variant: Literal["score", "largest-rise"] = "score"
-    envelope_span_m: float = _paper_samples_m(49)
-    min_peak_distance_m: float = _paper_samples_m(196)
+    envelope_span_m: float = paper_samples_m(49)
+    min_peak_distance_m: float = paper_samples_m(196)
 
     def __post_init__(self) -> None:
         if self.variant not in ("score", "largest-rise"):
             raise ConfigError(f"delta-peak.variant = {self.variant!r} is not allowed: "
                               "it must be 'score' or 'largest-rise'.")
         for name in ("envelope_span_m", "min_peak_distance_m"):
-            _check_range(f"delta-peak.{name}", getattr(self, name), 1e-6, 100,
+            check_range(f"delta-peak.{name}", getattr(self, name), 1e-6, 100,
                          "it must be a positive distance in metres")
 
 
 Picker = Callable[[np.ndarray, PulseCompressor, Sequence[Any]], np.ndarray]
+Locator = Callable[[np.ndarray, PulseCompressor, Sequence[Any]], np.ndarray]
+CostModel = Callable[[PulseCompressor, Any], cost.Cost]
 
 
 @dataclass(frozen=True)
@@ -105,11 +96,18 @@ class Estimator:
     description: str
     params_type: type
     default_params: tuple[Any, ...]
-    pick: Picker
+    cost: CostModel
+    pick: Picker | None = None  # profile pickers: integer lags of |R|, refinable
+    locate: Locator | None = None  # window locators: fractional lags, refined by themselves
+    paper: bool = False  # one of the paper's methods (the reproduction studies run these)
 
     def __reduce__(self) -> tuple[Callable[[str], Estimator], tuple[str]]:
         """Pickle by id (for worker processes): the registry entry is the estimator."""
         return get, (self.id,)
+
+    @property
+    def recommended(self) -> bool:
+        return self.id == RECOMMENDED
 
     def parameters(self) -> list[dict[str, Any]]:
         return [{"name": f.name, "type": str(f.type), "default": f.default}
@@ -235,42 +233,68 @@ def pick_delta_peak(mag: np.ndarray, comp: PulseCompressor,
     return out
 
 
+def _profile_cost(macs_per_lag: float, bytes_per_lag: int = 0) -> CostModel:
+    return lambda comp, p: cost.on_profile(comp, macs_per_lag, bytes_per_lag)
+
+
 REGISTRY: dict[str, Estimator] = {
     e.id: e
     for e in (
-        Estimator("maximum", 1, "argmax of |R|", NoParams, (NoParams(),), pick_maximum),
+        Estimator("maximum", 1, "argmax of |R|", NoParams, (NoParams(),), _profile_cost(0),
+                  pick=pick_maximum, paper=True),
         Estimator(
             "window-linear", 1, "argmax of |R| (1 - k x / x_hi)", LinearWindowParams,
-            tuple(LinearWindowParams(k) for k in (0.25, 0.5, 1.0, 2.0)),
-            _windowed(lambda comp, p: linear_window(comp, p.slope)),
+            tuple(LinearWindowParams(k) for k in (0.25, 0.5, 1.0, 2.0)), _profile_cost(1),
+            pick=_windowed(lambda comp, p: linear_window(comp, p.slope)), paper=True,
         ),
         Estimator(
             "window-quadratic-pos", 1, "argmax of |R| ((x_hi - x) / (x_hi - x_lo))^2",
-            NoParams, (NoParams(),), _windowed(lambda comp, p: quadratic_window(comp, +1)),
+            NoParams, (NoParams(),), _profile_cost(1, 4),
+            pick=_windowed(lambda comp, p: quadratic_window(comp, +1)), paper=True,
         ),
         Estimator(
             "window-quadratic-neg", 1, "argmax of |R| (1 - ((x - x_lo) / (x_hi - x_lo))^2)",
-            NoParams, (NoParams(),), _windowed(lambda comp, p: quadratic_window(comp, -1)),
+            NoParams, (NoParams(),), _profile_cost(1, 4),
+            pick=_windowed(lambda comp, p: quadratic_window(comp, -1)), paper=True,
         ),
         Estimator(
             "window-exponential", 1, "argmax of |R| a^(x - x_lo), a per sample at 196 kS/s",
             ExponentialWindowParams,
             tuple(ExponentialWindowParams(a) for a in (0.99, 0.995, 0.999, 0.9995)),
-            _windowed(lambda comp, p: exponential_window(comp, p.base)),
+            _profile_cost(2), pick=_windowed(lambda comp, p: exponential_window(comp, p.base)),
+            paper=True,
         ),
         Estimator(
             "peak-prominence", 1,
             "first peak of |R| with prominence >= ppf * the largest (find_peaks, 300-lag spacing)",
-            PeakProminenceParams, (PeakProminenceParams(),), pick_peak_prominence,
+            PeakProminenceParams, (PeakProminenceParams(),), _profile_cost(0),
+            pick=pick_peak_prominence, paper=True,
         ),
         Estimator(
             "delta-peak", 1,
             "peak of the peak envelope of |R| with the largest height + rise (or rise alone)",
             DeltaPeakParams, (DeltaPeakParams("score"), DeltaPeakParams("largest-rise")),
-            pick_delta_peak,
+            _profile_cost(4, 4), pick=pick_delta_peak, paper=True,
+        ),
+        Estimator(
+            "dechirp-phase", 1,
+            "dechirp + FFT envelope, first peak with prominence >= ppf * the largest, exact "
+            "lobe top, carrier phase",
+            superres.DechirpPhaseParams, (superres.DechirpPhaseParams(),),
+            lambda comp, p: cost.dechirp(comp, p.nfft, p.carrier_phase),
+            locate=superres.locate_dechirp_phase,
+        ),
+        Estimator(
+            "multipath", 1,
+            "K-echo least-squares fit (greedy on the dechirped residual, then joint), earliest "
+            "echo >= first_path_fraction * the strongest, carrier phase",
+            superres.MultipathParams, (superres.MultipathParams(),),
+            lambda comp, p: cost.multipath(comp, p.paths, p.nfft, superres.MAX_EVALUATIONS),
+            locate=superres.locate_multipath,
         ),
     )
 }
+RECOMMENDED = "multipath"
 
 
 def get(estimator_id: str) -> Estimator:
@@ -282,7 +306,15 @@ def get(estimator_id: str) -> Estimator:
 
 
 @cache
+def paper_runs() -> tuple[EstimatorRun, ...]:
+    """The paper's methods only (its reproduction studies)."""
+    return tuple(r for r in default_runs() if r.estimator.paper)
+
+
+@cache
 def default_runs(ids: tuple[str, ...] = ()) -> tuple[EstimatorRun, ...]:
-    """'Every estimator': each registered id (or those given) with each default parameter set."""
-    chosen = [get(i) for i in ids] if ids else list(REGISTRY.values())
+    """'Every estimator': each registered id (or those given) with each default parameter set;
+    the recommended estimator comes first, so tables and the GUI show it first."""
+    chosen = [get(i) for i in ids] if ids else sorted(REGISTRY.values(),
+                                                         key=lambda e: not e.recommended)
     return tuple(EstimatorRun(e, p) for e in chosen for p in e.default_params)

@@ -54,7 +54,8 @@ def _adc_bits(text: str) -> int | None:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run one of the paper's simulation studies, or all "
                                         "of them into docs/reproduction.md ('report')")
-    p.add_argument("study", choices=[*STUDIES, "report"])
+    p.add_argument("study", choices=[*STUDIES, "report", "estimators-report"],
+                   help="report: docs/reproduction.md; estimators-report: docs/estimators.md")
     p.add_argument("--mode", choices=["paper", "physical"], default="physical",
                    help="paper: the authors' simplifications; physical (default): exact")
     p.add_argument("--seed", type=int, default=0)
@@ -104,6 +105,12 @@ def run(args: argparse.Namespace) -> int:
         from labapp.simulate.report import write_report
 
         path = write_report(Path(args.out or "docs"), seed=args.seed, workers=args.workers)
+        print(f"wrote {path}")
+        return 0
+    if args.study == "estimators-report":
+        from labapp.simulate.estimator_report import write_report as write_estimators
+
+        path = write_estimators(Path(args.out or "docs"), seed=args.seed, workers=args.workers)
         print(f"wrote {path}")
         return 0
     result = STUDIES[args.study](options_from(args), args)

@@ -146,17 +146,22 @@ def shutdown_pools() -> None:
 def run_batches(processing: Processing, batches: Sequence[Batch], label: str,
                 workers: int | None = None) -> list[dict[str, np.ndarray]]:
     """process(processing, batch) for every batch, in order, with a progress bar."""
+    return run_jobs([(processing, b) for b in batches], label, workers)
+
+
+def run_jobs(jobs: Sequence[tuple[Processing, Batch]], label: str,
+             workers: int | None = None) -> list[dict[str, np.ndarray]]:
+    """process(*job) for every job (each its own processing, e.g. one room each), in order."""
     workers = default_workers() if workers is None else workers
-    progress = Progress(len(batches), label)
-    if workers <= 1 or len(batches) <= 1:
+    progress = Progress(len(jobs), label)
+    if workers <= 1 or len(jobs) <= 1:
         results = []
-        for b in batches:
-            results.append(process(processing, b))
+        for job in jobs:
+            results.append(process(*job))
             progress.advance()
         return results
-    out: list[dict[str, np.ndarray] | None] = [None] * len(batches)
-    futures = {_pool(workers).submit(process, processing, b): k
-               for k, b in enumerate(batches)}
+    out: list[dict[str, np.ndarray] | None] = [None] * len(jobs)
+    futures = {_pool(workers).submit(process, *job): k for k, job in enumerate(jobs)}
     try:
         for fut in as_completed(futures):
             out[futures[fut]] = fut.result()

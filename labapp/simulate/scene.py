@@ -11,7 +11,7 @@ from labapp.acoustics import AcousticChannel, ChannelModel, Mode, ShoeboxRoom
 from labapp.acoustics.transducers import BandPass
 from labapp.config import ConfigError, EnvironmentConfig
 from labapp.geometry import Grid
-from labapp.ranging.estimators import EstimatorRun, PeakProminenceParams, default_runs
+from labapp.ranging.estimators import EstimatorRun, PeakProminenceParams, paper_runs
 from labapp.simulate.engine import Processing
 from labapp.waveforms import Chirp
 
@@ -35,16 +35,16 @@ def paper_grid() -> Grid:
     return Grid.rectangle((3.0, 2.0), 0.1, 30, 20, 1.0)
 
 
-def environment(mode: Mode) -> EnvironmentConfig:
-    """paper: 340 m/s as the authors fixed it; physical: 20 C, 50 % RH (343.2 m/s)."""
+def environment(mode: Mode, temperature_c: float = 20.0) -> EnvironmentConfig:
+    """paper: 340 m/s as the authors fixed it; physical: 20 C, 50 % RH (343.2 m/s) unless told."""
     if mode == "paper":
         return EnvironmentConfig(sound_speed_mps=340.0)
-    return EnvironmentConfig(temperature_c=20.0, relative_humidity_pct=50.0)
+    return EnvironmentConfig(temperature_c=temperature_c, relative_humidity_pct=50.0)
 
 
 def simulation_runs() -> tuple[EstimatorRun, ...]:
-    """Every estimator, plus peak prominence at the authors' simulation PPF."""
-    base = default_runs()
+    """The paper's estimators, plus peak prominence at the authors' simulation PPF."""
+    base = paper_runs()
     pp = next(r for r in base if r.estimator.id == "peak-prominence")
     return (*base, EstimatorRun(pp.estimator, PeakProminenceParams(ppf=SIMULATION_PPF)))
 
@@ -59,6 +59,8 @@ class Scene:
     room_size_m: tuple[float, float, float] = ROOM_SIZE_M
     source_xyz: tuple[float, float, float] = SOURCE_XYZ
     max_reflections: int | None = None
+    temperature_c: float = 20.0  # physical mode: the air the sound travels through
+    assumed_temperature_error_c: float = 0.0  # what the receiver's thermometer gets wrong
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.alpha) and 0.0 <= self.alpha < 1.0):
@@ -78,7 +80,8 @@ class Scene:
     def channel(self) -> AcousticChannel:
         return AcousticChannel(ShoeboxRoom.uniform(self.room_size_m, self.alpha),
                                np.array(self.source_xyz), self.chirp, self.model,
-                               environment(self.mode), max_reflections=self.max_reflections)
+                               environment(self.mode, self.temperature_c),
+                               max_reflections=self.max_reflections)
 
     def distances_m(self, receivers: np.ndarray) -> np.ndarray:
         return np.linalg.norm(np.atleast_2d(receivers) - np.array(self.source_xyz), axis=1)
@@ -93,6 +96,7 @@ class Scene:
     def processing(self, runs: tuple[EstimatorRun, ...], refine: bool = False,
                    adc_bits: int | None = None, adc_full_scale_v: float | None = None
                    ) -> Processing:
+        assumed = environment(self.mode, self.temperature_c + self.assumed_temperature_error_c)
         return Processing(self.chirp, FS_HZ, WAKE_DELAY_S, round(TAU_RX_S * FS_HZ),
-                          environment(self.mode).resolved_sound_speed_mps, self.model.front_end,
+                          assumed.resolved_sound_speed_mps, self.model.front_end,
                           runs, refine, adc_bits, adc_full_scale_v)

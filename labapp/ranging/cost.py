@@ -1,0 +1,82 @@
+"""On-node cost of one window: multiply-accumulates, working memory and what dominates.
+
+Counted from each algorithm's loops as a microcontroller would run them, not timed on the PC:
+a real multiply-accumulate is 1, a complex multiply 4, a radix-2 FFT of n points
+2 n log2(n) (n/2 log2 n butterflies of one complex multiply), a chirp sample at an arbitrary
+delay 4 (one complex rotation from a phase accumulator and a sine table). Comparisons and
+additions are not counted. The paper's correlation is the direct form the node would run:
+every window sample times every reference sample, n_rx * n_ref (196 * 5881 = 1.15 M).
+Memory is the largest working set: 12-bit samples in 2 bytes, products in 4 (float32 or
+int32), complex values in 8. Iterative fits are counted at their iteration caps (worst case).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from labapp.ranging.compression import PulseCompressor
+
+_EXACT_ENVELOPE_MACS_PER_SAMPLE = 4 + 2 + 3  # chirp sample, two projections, three Gram terms
+
+
+@dataclass(frozen=True)
+class Cost:
+    macs: int
+    memory_bytes: int
+    dominant: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def correlation(comp: PulseCompressor) -> Cost:
+    """The paper's pulse compression: |R| over every lag."""
+    lags = comp.lags.size
+    return Cost(comp.n_rx * comp.n_ref, 2 * comp.n_rx + 2 * comp.n_ref + 4 * lags,
+                f"correlation, {comp.n_rx} x {comp.n_ref} MACs")
+
+
+def on_profile(comp: PulseCompressor, macs_per_lag: float, extra_bytes_per_lag: int = 0) -> Cost:
+    """The correlation plus a picker that touches every lag (weights, envelopes)."""
+    base = correlation(comp)
+    lags = comp.lags.size
+    return Cost(base.macs + round(macs_per_lag * lags),
+                base.memory_bytes + extra_bytes_per_lag * lags, base.dominant)
+
+
+def fft(n: int) -> int:
+    return 2 * n * int(math.log2(n))
+
+
+def exact_envelope(comp: PulseCompressor, evaluations: int) -> int:
+    return evaluations * _EXACT_ENVELOPE_MACS_PER_SAMPLE * comp.n_rx
+
+
+def dechirp(comp: PulseCompressor, nfft: int, carrier_phase: bool) -> Cost:
+    """Dechirp (real x complex), one FFT, |.| on the delay bins, 9 exact-envelope points, phase."""
+    bins = round(comp.lags.size * nfft * abs(comp.chirp.rate_hz_per_s) / comp.fs_hz ** 2)
+    macs = 2 * comp.n_rx + fft(nfft) + 2 * bins + exact_envelope(comp, 9 + int(carrier_phase))
+    memory = 2 * comp.n_rx + 8 * comp.n_rx + 8 * nfft + 4 * bins
+    return Cost(macs, memory, f"FFT of {nfft} points ({fft(nfft)} MACs)")
+
+
+def multipath(comp: PulseCompressor, paths: int, nfft: int, max_evaluations: int) -> Cost:
+    """Greedy search (one dechirp FFT and one lobe top per echo) plus the joint fit at its cap.
+
+    One least-squares fit of k echoes: the chirp at k delays, the normal equations
+    n_rx (2k)^2 and their Cholesky solve (2k)^3 / 3; the joint fit needs k + 1 fits per
+    evaluation (the residual and a finite-difference Jacobian).
+    """
+    n = comp.n_rx
+
+    def lsq(k: int) -> int:
+        return 4 * k * n + n * (2 * k) ** 2 + (2 * k) ** 3 // 3
+
+    greedy = sum(2 * n + fft(nfft) + exact_envelope(comp, 9) + lsq(k)
+                 for k in range(1, paths + 1))
+    joint = max_evaluations * (paths + 1) * lsq(paths)
+    memory = 2 * n + 8 * nfft + 4 * n * (2 * paths) + 4 * (2 * paths) ** 2
+    return Cost(greedy + joint + exact_envelope(comp, 1), memory,
+                f"joint {paths}-echo least-squares fit ({joint} MACs at its cap)")

@@ -1,0 +1,128 @@
+"""The estimators beyond the paper against the paper's: tuning, evaluation, rooms, costs.
+
+Parameters are chosen on the tuning rooms (roomsets.TUNING_SEED) by a score normalised to the
+targets, sum over SNRs of P50 / 5 mm + P95 / 0.10 m, and everything else is reported on rooms
+never used to choose them. Every simulation here is in physical mode with the 12-bit ADC and
+the 25..45 kHz front end unless a table says otherwise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+
+from labapp.ranging import error_table
+from labapp.ranging.estimators import REGISTRY, EstimatorRun, get
+from labapp.ranging.stats import absolute_errors
+from labapp.ranging.superres import DechirpPhaseParams, MultipathParams
+from labapp.simulate.engine import Batch, full_scale_v, run_jobs, seeds
+from labapp.simulate.roomsets import DrawnRoom
+from labapp.simulate.scene import SIMULATION_PPF, simulation_runs
+from labapp.simulate.studies import StudyOptions
+
+NEW_IDS = ("dechirp-phase", "multipath")
+TUNING_SNR_DB = (3.0, 10.0, 20.0)
+TARGET_P50_M = 0.005
+TARGET_P95_M = 0.10
+
+
+def compared_runs(multipath: MultipathParams | None = None,
+                  dechirp: DechirpPhaseParams | None = None) -> tuple[EstimatorRun, ...]:
+    """The paper's methods (PP at the authors' simulation PPF) and the new ones."""
+    paper = tuple(r for r in simulation_runs() if r.label in PAPER_LABELS)
+    return (*paper,
+            EstimatorRun(get("dechirp-phase"), dechirp or DechirpPhaseParams()),
+            EstimatorRun(get("multipath"), multipath or MultipathParams()))
+
+
+PAPER_LABELS = ("maximum", "window-quadratic-pos", f"peak-prominence[ppf={SIMULATION_PPF:g}]",
+                "delta-peak[variant=score]")
+
+
+def room_set_errors(rooms: Sequence[DrawnRoom], runs: Sequence[EstimatorRun],
+                    snr_db: float | None, seed: int, label: str,
+                    options: StudyOptions | None = None) -> dict[str, np.ndarray]:
+    """|error| per run over every receiver of every room (one job per room, in parallel)."""
+    options = options or StudyOptions()
+    jobs, truths = [], []
+    for room, room_seed in zip(rooms, seeds(seed, len(rooms)), strict=True):
+        clean = room.scene.clean_windows(room.receivers)
+        processing = room.scene.processing(tuple(runs), False, options.resolved_adc_bits,
+                                           full_scale_v(clean, [snr_db]))
+        jobs.append((processing, Batch(clean, snr_db, 1, room_seed)))
+        truths.append(room.scene.distances_m(room.receivers))
+    parts = run_jobs(jobs, label, options.workers)
+    truth = np.concatenate(truths)
+    return {run.label: absolute_errors(np.concatenate([p[run.label] for p in parts]), truth)
+            for run in runs}
+
+
+def _score(errors: dict[str, np.ndarray]) -> float:
+    return float(np.nanpercentile(errors, 50) / TARGET_P50_M
+                 + np.nanpercentile(errors, 95) / TARGET_P95_M)
+
+
+def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None
+         ) -> tuple[pd.DataFrame, MultipathParams, DechirpPhaseParams]:
+    """Every candidate on the tuning rooms at each SNR; the lowest target-normalised score wins."""
+    candidates = [EstimatorRun(get("multipath"), MultipathParams(paths=k, first_path_fraction=f))
+                  for k in (4, 6, 8) for f in (0.2, 0.3, 0.5)]
+    candidates += [EstimatorRun(get("dechirp-phase"), DechirpPhaseParams(first_peak_fraction=f))
+                   for f in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)]
+    rows = []
+    for k, snr in enumerate(TUNING_SNR_DB):
+        errors = room_set_errors(rooms, candidates, snr, 7000 + k, f"tuning {snr:g} dB", options)
+        for run in candidates:
+            e = errors[run.label]
+            rows.append({"estimator": run.estimator.id, "params": _param_text(run.params),
+                         "snr_db": snr, "p50": np.nanpercentile(e, 50),
+                         "p95": np.nanpercentile(e, 95), "score": _score(e),
+                         "run": run})
+    table = pd.DataFrame(rows)
+    totals = table.groupby(["estimator", "params"], sort=False)["score"].sum()
+    best = {}
+    for estimator_id in NEW_IDS:
+        label = totals.loc[estimator_id].idxmin()
+        best[estimator_id] = next(r["run"].params for r in rows
+                                  if r["estimator"] == estimator_id and r["params"] == label)
+    wide = table.pivot_table(index=["estimator", "params"], columns="snr_db",
+                             values=["p50", "p95"], sort=False)
+    wide["score"] = totals
+    return wide, best["multipath"], best["dechirp-phase"]
+
+
+def _param_text(params: object) -> str:
+    default = type(params)()
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                     for k, v in vars(params).items() if v != getattr(default, k)) or "default"
+
+
+def cost_table(comp_factory: object, runs: Sequence[EstimatorRun]) -> pd.DataFrame:
+    """MACs, memory and the dominant operation of each run, and its ratio to the correlation."""
+    comp = comp_factory  # a PulseCompressor
+    paper = REGISTRY["maximum"].cost(comp, None).macs  # type: ignore[arg-type]
+    rows = []
+    for run in runs:
+        c = run.estimator.cost(comp, run.params)  # type: ignore[arg-type]
+        rows.append({"estimator": run.label, "macs": c.macs, "vs_correlation": c.macs / paper,
+                     "memory_bytes": c.memory_bytes, "dominant": c.dominant})
+    return pd.DataFrame(rows).set_index("estimator")
+
+
+def tables_by(errors_by_key: dict[object, dict[str, np.ndarray]], key_name: str
+              ) -> pd.DataFrame:
+    """One statistics table, indexed by (key, estimator)."""
+    frames = []
+    for key, errors in errors_by_key.items():
+        stats = error_table({k: v for k, v in errors.items()},
+                            np.zeros(next(iter(errors.values())).size))
+        frames.append(stats.assign(**{key_name: key}).reset_index())
+    return pd.concat(frames).set_index([key_name, "estimator"])
+
+
+def with_params(runs: Sequence[EstimatorRun], **params: object) -> tuple[EstimatorRun, ...]:
+    return tuple(replace(r, params=params[r.estimator.id]) if r.estimator.id in params else r
+                 for r in runs)

@@ -1,0 +1,127 @@
+"""The estimators beyond the paper: stretch processing, carrier phase, the multipath fit, costs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from labapp.acoustics.transducers import BandPass
+from labapp.cli import main
+from labapp.config import ConfigError
+from labapp.ranging import PulseCompressor, default_runs, estimate_distances
+from labapp.ranging.dechirp import Dechirper, carrier_phase_lag, samples_per_cycle
+from labapp.ranging.estimators import RECOMMENDED, REGISTRY
+from labapp.ranging.superres import DechirpPhaseParams, MultipathParams
+from labapp.simulate.scene import Scene, simulation_runs
+from labapp.waveforms import Chirp
+
+NEW = ("dechirp-phase", "multipath")
+
+
+def _echoes(comp: PulseCompressor, delays_lag: list[float], gains: list[float]) -> np.ndarray:
+    """Echoes of the chirp through the compressor's own front end, in closed form."""
+    return sum(g * comp.segment([d])[0].real for d, g in zip(delays_lag, gains, strict=True))
+
+
+@pytest.fixture(scope="module")
+def banded() -> PulseCompressor:
+    """The paper's timing with the 25..45 kHz front end and 343.2 m/s (physical mode)."""
+    return PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2, BandPass().response)
+
+
+def test_dechirp_envelope_equals_the_fft_correlation_envelope(paper_comp, direct_path):
+    window = direct_path(paper_comp, 3.217) + 0.4 * direct_path(paper_comp, 3.9)
+    dc = Dechirper(paper_comp, 4096)
+    direct = np.abs(paper_comp.correlate_analytic(window))
+    inside = (dc.lags > 0) & (dc.lags < paper_comp.n0)  # the window lies inside the chirp
+    integer = np.abs(dc.lags - np.round(dc.lags)) < 1e-9
+    # compare on lags that fall on the integer grid, and elsewhere with the exact projection
+    got = dc.envelope(window)[inside]
+    expected = np.interp(dc.lags[inside], paper_comp.lags, direct)
+    scale = direct.max()
+    assert np.max(np.abs(got - expected)) / scale < 0.01  # interpolation of |R| between lags
+    on_grid = inside & integer
+    if on_grid.any():
+        exact = direct[(dc.lags[on_grid] - paper_comp.lags[0]).round().astype(int)]
+        assert np.allclose(dc.envelope(window)[on_grid], exact, rtol=1e-9, atol=1e-9 * scale)
+
+
+@pytest.mark.parametrize("estimator_id", NEW)
+@pytest.mark.parametrize("distance_m", [0.41, 2.3456, 5.0001, 9.2])
+def test_lone_echo_is_located_to_a_micrometre(banded, estimator_id, distance_m):
+    lag = distance_m * banded.fs_hz / banded.sound_speed_mps
+    window = _echoes(banded, [lag], [1e-3])
+    got = estimate_distances(banded, window, default_runs((estimator_id,)))
+    assert abs(got[estimator_id][0] - distance_m) < 1e-6
+
+
+def test_carrier_phase_moves_to_the_nearest_crest(banded):
+    true_lag = 1234.567
+    window = _echoes(banded, [true_lag], [1.0])
+    period = samples_per_cycle(banded, true_lag)
+    for offset, expected in ((0.3, true_lag), (-0.45, true_lag), (0.7, true_lag + period)):
+        start = true_lag + offset * period
+        amplitude = banded.complex_amplitude(window, [start])[0]
+        assert carrier_phase_lag(banded, start, amplitude) == pytest.approx(expected, abs=0.02)
+
+
+def test_multipath_separates_a_reflection_inside_the_lobe(banded):
+    """Direct path plus a reflection 0.5 m later (their lobes overlap) at 0.8 of its amplitude:
+    the fit finds the direct path; peak prominence on |R| is pulled off it by centimetres.
+    (At 0.25 m the greedy start is too far off for the fit: not resolved.)"""
+    c, fs = banded.sound_speed_mps, banded.fs_hz
+    d = 2.75
+    window = _echoes(banded, [d * fs / c, (d + 0.5) * fs / c], [1.0, 0.8])
+    got = estimate_distances(banded, window, default_runs(("multipath", "peak-prominence")),
+                             refine=True)
+    assert abs(got["multipath"][0] - d) < 1e-4
+    assert abs(got["peak-prominence[ppf=0.65]"][0] - d) > 0.01
+
+
+def test_median_within_a_millimetre_anechoic_at_20_db():
+    """Issue target: anechoic room (alpha 0.9999 absorbs every reflection), 20 dB window SNR."""
+    scene = replace(Scene("physical", 0.3), max_reflections=0)
+    rx = np.array([[4.1, 2.7, 1.0]])
+    truth = scene.distances_m(rx)[0]
+    clean = np.repeat(scene.clean_windows(rx), 100, axis=0)
+    rng = np.random.default_rng(3)
+    noisy = clean + np.sqrt(np.mean(clean**2) / 100.0) * rng.standard_normal(clean.shape)
+    comp = scene.processing(simulation_runs()).compressor()
+    got = estimate_distances(comp, noisy, default_runs(NEW))
+    for label in NEW:
+        assert abs(np.median(got[label]) - truth) < 1e-3, label
+
+
+def test_costs_are_counted_for_every_estimator(paper_comp):
+    correlation = REGISTRY["maximum"].cost(paper_comp, None)
+    assert correlation.macs == 196 * 5881  # the paper's "about 1.1 M MACs"
+    for run in default_runs():
+        cost = run.estimator.cost(paper_comp, run.params)
+        assert cost.macs > 0 and cost.memory_bytes > 0 and cost.dominant
+        if run.estimator.paper:
+            assert cost.macs >= correlation.macs
+    assert REGISTRY["dechirp-phase"].cost(paper_comp, DechirpPhaseParams()).macs \
+        <= correlation.macs / 10
+
+
+def test_estimators_json_flags_one_recommended_with_macs(capsys):
+    assert main(["estimators", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["estimators"]
+    assert [r["id"] for r in rows if r["recommended"]] == [RECOMMENDED]
+    assert rows[0]["id"] == RECOMMENDED
+    assert all(isinstance(s["macs"], int) and s["macs"] > 0
+               for r in rows for s in r["default_sets"])
+
+
+@pytest.mark.parametrize(("make", "field"), [
+    (lambda: MultipathParams(paths=0), "multipath.paths"),
+    (lambda: MultipathParams(first_path_fraction=1.5), "multipath.first_path_fraction"),
+    (lambda: DechirpPhaseParams(nfft=1000), "dechirp-phase.nfft"),
+    (lambda: DechirpPhaseParams(first_peak_fraction=0.0), "dechirp-phase.first_peak_fraction"),
+])
+def test_bad_parameters_name_the_field(make, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.") + " = .* is not allowed"):
+        make()
