@@ -43,11 +43,13 @@ from labapp.procedure import (
     Resumed,
     instruction,
 )
+from labapp.ranging import default_runs
 from labapp.record import build_driver, create_session, procedure_for, resume_session
 from labapp.setup import SessionSetup
 
 PICK_COLOURS = ["#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
-SHOWN_PICKS = ("maximum", "window-quadratic-pos", "peak-prominence[ppf=0.65]",
+SHOWN_PICKS = (default_runs()[0].label,  # the recommended estimator first
+               "maximum", "window-quadratic-pos", "peak-prominence[ppf=0.65]",
                "delta-peak[variant=score]")
 
 
