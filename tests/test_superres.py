@@ -14,11 +14,18 @@ from labapp.config import ConfigError
 from labapp.ranging import PulseCompressor, default_runs, estimate_distances
 from labapp.ranging.dechirp import Dechirper, carrier_phase_lag, samples_per_cycle
 from labapp.ranging.estimators import RECOMMENDED, REGISTRY
-from labapp.ranging.superres import DechirpPhaseParams, MultipathParams
+from labapp.ranging.superres import (
+    AdaptiveParams,
+    DechirpPhaseParams,
+    MultipathParams,
+    Pencil,
+    PencilParams,
+    window_snr_db,
+)
 from labapp.simulate.scene import Scene, simulation_runs
 from labapp.waveforms import Chirp
 
-NEW = ("dechirp-phase", "multipath")
+NEW = ("dechirp-phase", "multipath", "dechirp-pencil", "adaptive")
 
 
 def _echoes(comp: PulseCompressor, delays_lag: list[float], gains: list[float]) -> np.ndarray:
@@ -81,6 +88,48 @@ def test_multipath_separates_a_reflection_inside_the_lobe(banded):
     assert abs(got["peak-prominence[ppf=0.65]"][0] - d) > 0.01
 
 
+def test_pencil_resolves_two_echoes_a_quarter_metre_apart(banded):
+    """Two echoes 0.25 m apart (half the lobe width): the pencil returns both delays."""
+    c, fs = banded.sound_speed_mps, banded.fs_hz
+    lags = [2.75 * fs / c, 3.0 * fs / c]
+    window = _echoes(banded, lags, [1.0, 0.8])
+    found, amplitude = Pencil(banded, 11).components(window, 4, 0.5)
+    strong = np.sort(found[amplitude > 0.3 * amplitude.max()])
+    assert strong.size == 2
+    assert np.allclose(strong * c / fs, [2.75, 3.0], atol=2e-3)
+    got = estimate_distances(banded, window, default_runs(("dechirp-pencil",)))
+    # the carrier phase is read with the second echo overlapping: within a millimetre
+    assert abs(got["dechirp-pencil"][0] - 2.75) < 1e-3
+
+
+@pytest.mark.parametrize("snr_db", [0.0, 6.0, 20.0])
+def test_window_snr_estimate_matches_the_added_noise(banded, snr_db):
+    rng = np.random.default_rng(1)
+    c, fs = banded.sound_speed_mps, banded.fs_hz
+    clean = np.stack([_echoes(banded, [d * fs / c, (d + 0.7) * fs / c], [1.0, 0.5])
+                      for d in rng.uniform(0.5, 9.0, 200)])
+    power = np.mean(clean**2, axis=1, keepdims=True)
+    noisy = clean + np.sqrt(power / 10 ** (snr_db / 10)) * rng.standard_normal(clean.shape)
+    assert np.median(window_snr_db(banded, noisy)) == pytest.approx(snr_db, abs=0.5)
+
+
+def test_adaptive_takes_the_pencil_above_its_switch_and_the_fit_below(banded):
+    c, fs = banded.sound_speed_mps, banded.fs_hz
+    window = _echoes(banded, [3.1 * fs / c, 3.5 * fs / c], [1.0, 0.6])
+    rng = np.random.default_rng(2)
+    noisy = window + 0.05 * np.std(window) * rng.standard_normal(window.size)  # 26 dB
+    snr = window_snr_db(banded, noisy[None])[0]
+    comp_runs = {"high": AdaptiveParams(switch_snr_db=snr - 1),
+                 "low": AdaptiveParams(switch_snr_db=snr + 1)}
+    pencil = estimate_distances(banded, noisy, default_runs(("dechirp-pencil",)))
+    fit = estimate_distances(banded, noisy, default_runs(("multipath",)))
+    from labapp.ranging.estimators import EstimatorRun, get
+    for name, params in comp_runs.items():
+        got = estimate_distances(banded, noisy, (EstimatorRun(get("adaptive"), params),))
+        expected = pencil["dechirp-pencil"] if name == "high" else fit["multipath"]
+        assert got[next(iter(got))][0] == expected[0]
+
+
 def test_median_within_a_millimetre_anechoic_at_20_db():
     """Issue target: anechoic room (alpha 0.9999 absorbs every reflection), 20 dB window SNR."""
     scene = replace(Scene("physical", 0.3), max_reflections=0)
@@ -120,6 +169,9 @@ def test_estimators_json_flags_one_recommended_with_macs(capsys):
     (lambda: MultipathParams(paths=0), "multipath.paths"),
     (lambda: MultipathParams(first_path_fraction=1.5), "multipath.first_path_fraction"),
     (lambda: DechirpPhaseParams(nfft=1000), "dechirp-phase.nfft"),
+    (lambda: PencilParams(taps=10), "dechirp-pencil.taps"),
+    (lambda: PencilParams(order=0), "dechirp-pencil.order"),
+    (lambda: AdaptiveParams(switch_snr_db=float("nan")), "adaptive.switch_snr_db"),
     (lambda: DechirpPhaseParams(first_peak_fraction=0.0), "dechirp-phase.first_peak_fraction"),
 ])
 def test_bad_parameters_name_the_field(make, field):

@@ -80,3 +80,25 @@ def multipath(comp: PulseCompressor, paths: int, nfft: int, max_evaluations: int
     memory = 2 * n + 8 * nfft + 4 * n * (2 * paths) + 4 * (2 * paths) ** 2
     return Cost(greedy + joint + exact_envelope(comp, 1), memory,
                 f"joint {paths}-echo least-squares fit ({joint} MACs at its cap)")
+
+
+def pencil(comp: PulseCompressor, order: int, fraction: float, taps: int) -> Cost:
+    """Dechirp, FIR, SVD of the forward-backward Hankel matrix (Golub-Reinsch, about
+    4 m n^2 + 8 n^3 real MACs for m x n complex, counted x4), the order x order eigenproblem
+    (about 10 order^3 x4), the Vandermonde least squares, and the carrier-phase projection."""
+    n = comp.n_rx - taps + 1
+    width = round(n * fraction) + 1
+    rows = 2 * (n - width + 1)
+    svd = 4 * (4 * rows * width ** 2 + 8 * width ** 3)
+    eig = 4 * (10 * order ** 3 + 2 * order ** 2 * width)
+    lsq = 4 * (n * order ** 2 + n * order)
+    macs = 2 * comp.n_rx + 4 * taps * n + svd + eig + lsq + exact_envelope(comp, 1)
+    memory = 8 * rows * width + 8 * width ** 2 + 8 * n * order
+    return Cost(macs, memory, f"SVD of a {rows} x {width} complex Hankel matrix ({svd} MACs)")
+
+
+def larger(a: Cost, b: Cost, extra_macs: int) -> Cost:
+    """An estimator that runs one of two per window: the dearer one, plus what decides."""
+    worst = a if a.macs >= b.macs else b
+    return Cost(worst.macs + extra_macs, max(a.memory_bytes, b.memory_bytes),
+                f"{worst.dominant} (the dearer branch)")

@@ -292,6 +292,24 @@ REGISTRY: dict[str, Estimator] = {
             lambda comp, p: cost.multipath(comp, p.paths, p.nfft, superres.MAX_EVALUATIONS),
             locate=superres.locate_multipath,
         ),
+        Estimator(
+            "dechirp-pencil", 1,
+            "dechirp, complex band-pass, forward-backward matrix pencil; the earliest "
+            "exponential >= first_path_fraction * the strongest, carrier phase",
+            superres.PencilParams, (superres.PencilParams(),),
+            lambda comp, p: cost.pencil(comp, p.order, p.pencil_fraction, p.taps),
+            locate=superres.locate_pencil,
+        ),
+        Estimator(
+            "adaptive", 1,
+            "dechirp-pencil where the window's out-of-band SNR estimate >= switch_snr_db, "
+            "multipath below it",
+            superres.AdaptiveParams, (superres.AdaptiveParams(),),
+            lambda comp, p: cost.larger(cost.pencil(comp, 10, 0.5, 11),
+                                        cost.multipath(comp, 6, 2048, superres.MAX_EVALUATIONS),
+                                        cost.fft(256) + 4 * comp.n_rx),
+            locate=superres.locate_adaptive,
+        ),
     )
 }
 RECOMMENDED = "multipath"

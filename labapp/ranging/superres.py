@@ -14,12 +14,13 @@ Each takes the raw windows (not |R|) and returns fractional lags, NaN where it f
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import find_peaks
+from scipy.signal import find_peaks, firwin
 
 from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
@@ -164,4 +165,173 @@ def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
             out[j, i] = _finish(comp, window, float(lags[first]), complex(amplitudes[first]),
                                 p.carrier_phase, p.phase_offset_rad)
         fits.clear()
+    return out
+
+
+@dataclass(frozen=True)
+class PencilParams:
+    order: int = 10
+    pencil_fraction: float = 0.5
+    first_path_fraction: float = 0.3
+    taps: int = 11
+    carrier_phase: bool = True
+    phase_offset_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.order, int) and 1 <= self.order <= 40):
+            raise ConfigError(f"dechirp-pencil.order = {self.order!r} is not allowed: it must "
+                              "be a whole number of exponentials from 1 to 40.")
+        check_range("dechirp-pencil.pencil_fraction", self.pencil_fraction, 0.1, 0.9,
+                    "it must be a fraction of the dechirped samples from 0.1 to 0.9")
+        check_range("dechirp-pencil.first_path_fraction", self.first_path_fraction, 1e-6, 1.0,
+                    "it must be a fraction of the strongest component, above 0 and at most 1")
+        if not (isinstance(self.taps, int) and 3 <= self.taps <= 63 and self.taps % 2):
+            raise ConfigError(f"dechirp-pencil.taps = {self.taps!r} is not allowed: it must be "
+                              "an odd whole number from 3 to 63.")
+        check_range("dechirp-pencil.phase_offset_rad", self.phase_offset_rad, -np.pi, np.pi,
+                    "it must be an angle from -pi to pi")
+
+
+_PENCIL_MERGE_LAGS = 20.0  # poles closer than this (3.5 cm) are one echo split by the pencil
+_PENCIL_RANK_DB = 40.0  # singular values this far under the largest are rounding, not echoes
+
+
+class Pencil:
+    """Dechirped window -> complex band-pass (drops the negative-frequency image) -> forward-
+    backward matrix pencil: every path is one undamped exponential whose frequency is the
+    chirp rate times its delay, so close paths are separated below the 0.45 m lobe width."""
+
+    def __init__(self, comp: PulseCompressor, taps: int) -> None:
+        self.comp = comp
+        rate = comp.chirp.rate_hz_per_s
+        t = comp.wake_delay_s + np.arange(comp.n_rx) / comp.fs_hz
+        self.conjugate = np.conj(comp.chirp.analytic(t))
+        # pass the tones of every delay the window can hear, stop the image near -2 f
+        nu_lo, nu_hi = sorted(-rate * comp.lags[[0, -1]] / comp.fs_hz)
+        centre, half = 0.5 * (nu_lo + nu_hi), 0.5 * (nu_hi - nu_lo) + 2e3
+        self.band = firwin(taps, half, fs=comp.fs_hz) * np.exp(
+            2j * np.pi * centre * np.arange(taps) / comp.fs_hz)
+        self.front_end_lags = _group_delay_lags(comp)
+
+    def components(self, window: np.ndarray, order: int, fraction: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Delays (lags, front-end group delay removed) and |amplitudes| of the echoes heard,
+        split components merged (see _clusters)."""
+        _, poles, amplitude = self._pencil(window, order, fraction)
+        lags = self._lags(poles)
+        audible = np.flatnonzero(self._audible(lags, poles))
+        clusters = [audible[c] for c in _clusters(lags[audible], amplitude[audible])]
+        return (np.array([lags[c[0]] for c in clusters]),
+                np.array([amplitude[c[0]] for c in clusters]))
+
+    def first_path(self, window: np.ndarray, p: PencilParams) -> float:
+        """The earliest echo at least first_path_fraction of the strongest (NaN if none)."""
+        lags, amplitude = self.components(window, p.order, p.pencil_fraction)
+        if not lags.size:
+            return math.nan
+        return float(lags[np.argmax(amplitude >= p.first_path_fraction * amplitude.max())])
+
+    def _pencil(self, window: np.ndarray, order: int, fraction: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        z = np.convolve(window * self.conjugate, self.band, mode="valid")
+        n = z.size
+        width = round(n * fraction)
+        hankel = np.lib.stride_tricks.sliding_window_view(z, width + 1)
+        hankel = np.concatenate([hankel, np.conj(hankel[::-1, ::-1])])
+        _, singular, vh = np.linalg.svd(hankel, full_matrices=False)
+        # no more exponentials than the numerical rank: a lone clean echo is one pole
+        rank = int(np.sum(singular > singular[0] * 10 ** (-_PENCIL_RANK_DB / 20)))
+        rows = vh[:max(1, min(order, rank))]
+        poles = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+        vandermonde = poles[None, :] ** np.arange(n)[:, None]
+        amplitude = np.abs(np.linalg.lstsq(vandermonde, z, rcond=None)[0])
+        return z, poles, amplitude
+
+    def _lags(self, poles: np.ndarray) -> np.ndarray:
+        comp = self.comp
+        lags = -np.angle(poles) * comp.fs_hz ** 2 / (2 * np.pi * comp.chirp.rate_hz_per_s)
+        return lags - np.interp(lags, comp.lags, self.front_end_lags)
+
+    def _audible(self, lags: np.ndarray, poles: np.ndarray) -> np.ndarray:
+        return ((lags > self.comp.lags[0]) & (lags < self.comp.lags[-1])
+                & (np.abs(np.abs(poles) - 1.0) < 0.1))
+
+
+def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
+    """Indices of components closer than _PENCIL_MERGE_LAGS (one echo split by the pencil),
+    in order of delay, each cluster's strongest first."""
+    order = np.argsort(lags)
+    gaps = np.flatnonzero(np.diff(lags[order]) > _PENCIL_MERGE_LAGS) + 1
+    return [c[np.argsort(-amplitude[c])] for c in np.split(order, gaps)]
+
+
+def _group_delay_lags(comp: PulseCompressor) -> np.ndarray:
+    """The front end's group delay (lags) at each lag's mid-window frequency (0 without one)."""
+    if comp.front_end is None:
+        return np.zeros(comp.lags.size)
+    t = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - comp.lags) / comp.fs_hz
+    f = np.clip(comp.chirp.instantaneous_frequency_hz(t), 1.0, None)
+    step = 1.0
+    turn = np.angle(comp.front_end(f + step) / comp.front_end(f - step))
+    return -turn / (4 * np.pi * step) * comp.fs_hz
+
+
+def locate_pencil(windows: np.ndarray, comp: PulseCompressor,
+                  sets: Sequence[PencilParams]) -> np.ndarray:
+    out = np.full((len(sets), windows.shape[0]), np.nan)
+    for j, p in enumerate(sets):
+        pencil = comp.cached(("pencil", p.taps), lambda p=p: Pencil(comp, p.taps))  # type: ignore[arg-type,misc]
+        for i, window in enumerate(windows):
+            if not np.any(window):
+                continue
+            lag = pencil.first_path(window, p)
+            if math.isfinite(lag):
+                out[j, i] = _finish(comp, window, lag, None, p.carrier_phase,
+                                    p.phase_offset_rad)
+    return out
+
+
+_BAND_MARGIN_HZ = 5e3  # out-of-band noise is read this far from the chirp's band
+
+
+def window_snr_db(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
+    """The window SNR estimated from its out-of-band spectrum (white noise at the ADC).
+
+    A Hann-windowed FFT keeps the echoes' leakage 80 dB down 15 kHz from the band, so the
+    bins outside it hold noise only: their mean power is the noise's, the rest is signal.
+    """
+    w = np.atleast_2d(np.asarray(windows, dtype=float))
+    taper = np.hanning(comp.n_rx)
+    spectrum = np.abs(np.fft.rfft(w * taper, axis=-1)) ** 2
+    f = np.fft.rfftfreq(comp.n_rx, 1.0 / comp.fs_hz)
+    lo = min(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) - _BAND_MARGIN_HZ
+    hi = max(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) + _BAND_MARGIN_HZ
+    outside = ((f > 0) & (f < lo)) | ((f > hi) & (f < f[-1]))
+    noise = spectrum[:, outside].mean(axis=1) / np.sum(taper ** 2)
+    power = np.mean(w * w, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 10 * np.log10(np.maximum(power - noise, 0.0) / noise)
+
+
+@dataclass(frozen=True)
+class AdaptiveParams:
+    switch_snr_db: float = 10.0
+
+    def __post_init__(self) -> None:
+        check_range("adaptive.switch_snr_db", self.switch_snr_db, -20.0, 80.0,
+                    "it must be a window SNR in dB from -20 to 80")
+
+
+def locate_adaptive(windows: np.ndarray, comp: PulseCompressor,
+                    sets: Sequence[AdaptiveParams]) -> np.ndarray:
+    """dechirp-pencil where the window's estimated SNR is at least switch_snr_db (it resolves
+    close echoes best but breaks up in noise), the multipath fit below it."""
+    snr = window_snr_db(comp, windows)
+    out = np.full((len(sets), windows.shape[0]), np.nan)
+    for j, p in enumerate(sets):
+        high = snr >= p.switch_snr_db
+        if high.any():
+            out[j, high] = locate_pencil(windows[high], comp, [PencilParams()])[0]
+        if (~high).any():
+            out[j, ~high] = locate_multipath(windows[~high], comp, [MultipathParams()])[0]
     return out

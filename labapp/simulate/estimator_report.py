@@ -128,10 +128,10 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
     doc = _Doc(out)
     options = StudyOptions(workers=workers)
     tuning_rooms = roomsets.draw_rooms(roomsets.TUNING_SEED, TUNING_ROOMS, RECEIVERS_PER_ROOM)
-    tuned_table, multipath, dechirp = tune(tuning_rooms, options)
-    runs = compared_runs(multipath, dechirp)
+    tuned_table, best, scores = tune(tuning_rooms, options)
+    runs = compared_runs(best)
     labels = [r.label for r in runs]
-    new_labels = labels[-2:]
+    new_labels = [r.label for r in runs if not r.estimator.paper]
 
     # --- the paper's room ---------------------------------------------------------------
     rooms: dict[tuple[str, float, float | None], dict[str, np.ndarray]] = {}
@@ -203,9 +203,11 @@ from the walls; 12-bit ADC and the band-pass. The paper's room (6 x 4 x 2.5 m, 6
 microphones) is in neither set.
 
 Tuning score, summed over {', '.join(f'{s:g}' for s in TUNING_SNR_DB)} dB: P50 / {TARGET_P50_M}
-m + P95 / {TARGET_P95_M} m (the targets). Chosen: `{runs[-1].label}` with
-{multipath}, `{runs[-2].label}` with {dechirp}.
-""")
+m + P95 / {TARGET_P95_M} m (the targets). Chosen parameters (the code's defaults are
+{'the same' if all(p == type(p)() for p in best.values()) else '**different**'}):
+
+""" + "\n".join(f"- `{i}`: {best[i]} (best score {scores[i]:.2f})" for i in scores.index)
+            + f"\n\nLowest score: `{scores.index[0]}`; the code recommends `{RECOMMENDED}`.\n")
     doc.add(_tuning_table(tuned_table))
     doc.add("## Evaluation rooms\n")
     for with_error in (True, False):

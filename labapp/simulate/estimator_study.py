@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -17,25 +18,30 @@ import pandas as pd
 from labapp.ranging import error_table
 from labapp.ranging.estimators import REGISTRY, EstimatorRun, get
 from labapp.ranging.stats import absolute_errors
-from labapp.ranging.superres import DechirpPhaseParams, MultipathParams
+from labapp.ranging.superres import (
+    AdaptiveParams,
+    DechirpPhaseParams,
+    MultipathParams,
+    PencilParams,
+)
 from labapp.simulate.engine import Batch, full_scale_v, run_jobs, seeds
 from labapp.simulate.roomsets import DrawnRoom
 from labapp.simulate.scene import SIMULATION_PPF, simulation_runs
 from labapp.simulate.studies import StudyOptions
 
-NEW_IDS = ("dechirp-phase", "multipath")
+NEW_IDS = ("dechirp-phase", "multipath", "dechirp-pencil", "adaptive")
 TUNING_SNR_DB = (3.0, 10.0, 20.0)
 TARGET_P50_M = 0.005
 TARGET_P95_M = 0.10
 
 
-def compared_runs(multipath: MultipathParams | None = None,
-                  dechirp: DechirpPhaseParams | None = None) -> tuple[EstimatorRun, ...]:
-    """The paper's methods (PP at the authors' simulation PPF) and the new ones."""
+def compared_runs(params: dict[str, Any] | None = None) -> tuple[EstimatorRun, ...]:
+    """The paper's methods (PP at the authors' simulation PPF) and the new ones (with the
+    given parameters, else their defaults)."""
+    params = params or {}
     paper = tuple(r for r in simulation_runs() if r.label in PAPER_LABELS)
-    return (*paper,
-            EstimatorRun(get("dechirp-phase"), dechirp or DechirpPhaseParams()),
-            EstimatorRun(get("multipath"), multipath or MultipathParams()))
+    return (*paper, *(EstimatorRun(get(i), params.get(i, get(i).params_type()))
+                      for i in NEW_IDS))
 
 
 PAPER_LABELS = ("maximum", "window-quadratic-pos", f"peak-prominence[ppf={SIMULATION_PPF:g}]",
@@ -66,12 +72,20 @@ def _score(errors: dict[str, np.ndarray]) -> float:
 
 
 def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None
-         ) -> tuple[pd.DataFrame, MultipathParams, DechirpPhaseParams]:
-    """Every candidate on the tuning rooms at each SNR; the lowest target-normalised score wins."""
+         ) -> tuple[pd.DataFrame, dict[str, Any], pd.Series]:
+    """Every candidate on the tuning rooms at each SNR; the lowest target-normalised score wins.
+
+    Returns the table, the best parameters per new estimator and each one's best score (the
+    lowest is the estimator to recommend)."""
     candidates = [EstimatorRun(get("multipath"), MultipathParams(paths=k, first_path_fraction=f))
                   for k in (4, 6, 8) for f in (0.2, 0.3, 0.5)]
     candidates += [EstimatorRun(get("dechirp-phase"), DechirpPhaseParams(first_peak_fraction=f))
                    for f in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)]
+    candidates += [EstimatorRun(get("dechirp-pencil"),
+                                PencilParams(order=m, pencil_fraction=w, first_path_fraction=f))
+                   for m in (8, 10, 12) for w in (0.4, 0.5) for f in (0.3, 0.5)]
+    candidates += [EstimatorRun(get("adaptive"), AdaptiveParams(switch_snr_db=s))
+                   for s in (6.0, 10.0, 14.0)]
     rows = []
     for k, snr in enumerate(TUNING_SNR_DB):
         errors = room_set_errors(rooms, candidates, snr, 7000 + k, f"tuning {snr:g} dB", options)
@@ -91,7 +105,8 @@ def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None
     wide = table.pivot_table(index=["estimator", "params"], columns="snr_db",
                              values=["p50", "p95"], sort=False)
     wide["score"] = totals
-    return wide, best["multipath"], best["dechirp-phase"]
+    best_scores = pd.Series({i: totals.loc[i].min() for i in NEW_IDS}).sort_values()
+    return wide, best, best_scores
 
 
 def _param_text(params: object) -> str:
