@@ -177,3 +177,20 @@ def test_estimators_json_flags_one_recommended_with_macs(capsys):
 def test_bad_parameters_name_the_field(make, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.") + " = .* is not allowed"):
         make()
+
+
+def test_cycle_resolution_bound_reduces_to_the_single_path_crlb():
+    """With only the direct path, the bound's sigma is simulate.crlb's unknown-phase bound."""
+    from labapp.simulate.crlb import delay_crlb_s
+    from labapp.simulate.estimator_study import cycle_resolution_bound
+    from labapp.simulate.montecarlo import _analytic_with_derivative
+
+    scene = replace(Scene("physical", 0.3), max_reflections=0)
+    rx = np.array([[4.5, 2.0, 1.0]])
+    fraction, sigma = cycle_resolution_bound(scene, rx, 6.0, 0.5)
+    clean = scene.clean_windows(rx)
+    u, du = _analytic_with_derivative(scene, rx)
+    noise = float(np.sqrt(np.mean(clean**2) / 10 ** 0.6))
+    unknown = delay_crlb_s(u, du, noise)[1] * scene.channel().sound_speed_mps
+    assert sigma == pytest.approx(unknown, rel=0.02)
+    assert 0.0 < fraction < 1.0

@@ -8,7 +8,8 @@ Each takes the raw windows (not |R|) and returns fractional lags, NaN where it f
   top, then the carrier phase. About 5 % of the paper's correlation cost.
 - `multipath`: fits the window with K echoes (greedy on the dechirped residual, then a joint
   variable-projection least-squares fit of all delays), takes the earliest echo whose
-  amplitude is at least `first_path_fraction` of the strongest, then its carrier phase. The
+  amplitude is at least `first_path_fraction` of the strongest, then its carrier phase. Echoes
+  are added while each removes at least `noise_gain` noise variances (read out of band). The
   reflections that overlap the direct path's 0.45 m lobe are modelled instead of biasing it.
 """
 
@@ -59,6 +60,7 @@ class DechirpPhaseParams:
 class MultipathParams:
     paths: int = 6
     first_path_fraction: float = 0.5
+    noise_gain: float = 20.0  # an echo must remove this many noise variances (noise: ~3)
     nfft: int = DEFAULT_NFFT
     carrier_phase: bool = True
     phase_offset_rad: float = 0.0
@@ -69,6 +71,8 @@ class MultipathParams:
                               "whole number of echoes from 1 to 32.")
         check_range("multipath.first_path_fraction", self.first_path_fraction, 1e-6, 1.0,
                     "it must be a fraction of the strongest echo, above 0 and at most 1")
+        check_range("multipath.noise_gain", self.noise_gain, 0.0, 1e4,
+                    "it must be a number of noise variances from 0 to 10000")
         _check_nfft("multipath", self.nfft)
         check_range("multipath.phase_offset_rad", self.phase_offset_rad, -np.pi, np.pi,
                     "it must be an angle from -pi to pi")
@@ -124,18 +128,20 @@ def _fit(comp: PulseCompressor, window: np.ndarray, lags: np.ndarray
     return coef[:k] + 1j * coef[k:], window - design @ coef
 
 
-def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int
-               ) -> tuple[np.ndarray, np.ndarray]:
+def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
+               noise_gain: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes."""
     dc = _dechirper(comp, nfft)
     lags: list[float] = []
     residual = window
     energy = float(window @ window)
+    # an echo fitted to pure noise removes about 3 sigma^2 (three parameters): ask for more
+    floor = max(_MIN_GAIN * energy, noise_gain * float(noise_variance(comp, window)[0]))
     for _ in range(paths):
         top = float(dc.lags[np.argmax(dc.envelope(residual))])
         candidate = [*lags, lobe_top(comp, residual, top, dc.lag_step)]
         trial = _fit(comp, window, np.array(candidate))[1]
-        if lags and float(residual @ residual - trial @ trial) < _MIN_GAIN * energy:
+        if lags and float(residual @ residual - trial @ trial) < floor:
             break  # the next echo would explain nothing real: stop before fitting noise
         lags, residual = candidate, trial
     start = np.array(lags)
@@ -156,9 +162,9 @@ def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
         if not np.any(window):
             continue
         for j, p in enumerate(sets):
-            key = (p.paths, p.nfft)
+            key = (p.paths, p.nfft, p.noise_gain)
             if key not in fits:
-                fits[key] = fit_echoes(comp, window, p.paths, p.nfft)
+                fits[key] = fit_echoes(comp, window, p.paths, p.nfft, p.noise_gain)
             lags, amplitudes = fits[key]
             strong = np.abs(amplitudes) >= p.first_path_fraction * np.abs(amplitudes).max()
             first = int(np.argmax(strong))
@@ -295,10 +301,20 @@ _BAND_MARGIN_HZ = 5e3  # out-of-band noise is read this far from the chirp's ban
 
 
 def window_snr_db(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
-    """The window SNR estimated from its out-of-band spectrum (white noise at the ADC).
+    """The window SNR estimated from its out-of-band spectrum (see noise_variance)."""
+    w = np.atleast_2d(np.asarray(windows, dtype=float))
+    noise = noise_variance(comp, w)
+    power = np.mean(w * w, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 10 * np.log10(np.maximum(power - noise, 0.0) / noise)
 
-    A Hann-windowed FFT keeps the echoes' leakage 80 dB down 15 kHz from the band, so the
-    bins outside it hold noise only: their mean power is the noise's, the rest is signal.
+
+def noise_variance(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
+    """Per-sample noise variance of each window, read outside the chirp's band.
+
+    Assumes white noise at the ADC (as simulated; amplifier noise after an analog band-pass
+    would be under-read). A Hann-windowed FFT keeps the echoes' leakage 80 dB down 15 kHz from
+    the band, so the bins outside it hold noise only.
     """
     w = np.atleast_2d(np.asarray(windows, dtype=float))
     taper = np.hanning(comp.n_rx)
@@ -307,10 +323,7 @@ def window_snr_db(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
     lo = min(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) - _BAND_MARGIN_HZ
     hi = max(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) + _BAND_MARGIN_HZ
     outside = ((f > 0) & (f < lo)) | ((f > hi) & (f < f[-1]))
-    noise = spectrum[:, outside].mean(axis=1) / np.sum(taper ** 2)
-    power = np.mean(w * w, axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return 10 * np.log10(np.maximum(power - noise, 0.0) / noise)
+    return spectrum[:, outside].mean(axis=1) / np.sum(taper ** 2)
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from labapp.simulate.estimator_study import (
     TARGET_P95_M,
     TUNING_SNR_DB,
     compared_runs,
+    cycle_resolution_bound,
     room_set_errors,
     tune,
 )
@@ -40,6 +41,8 @@ from labapp.waveforms import quantize
 FIGURES = "figures/estimators"
 TUNING_ROOMS, EVALUATION_ROOMS, RECEIVERS_PER_ROOM = 12, 24, 40
 MONTE_CARLO_DRAWS = 400
+BOUND_STRIDE = 6
+BOUND_SPANS_M = (0.5, 1.0, 2.0)
 PP = "peak-prominence[ppf=0.63]"
 
 
@@ -163,6 +166,16 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
             evaluation[(with_error, snr)] = room_set_errors(
                 eval_rooms, runs, snr, 9000 + k,
                 f"evaluation {snr:g} dB{' +-2 C' if with_error else ''}", options)
+    bound_rows = []
+    sample = receivers[::BOUND_STRIDE]
+    for snr in (20.0, 3.0):
+        row: list[object] = [f"{snr:g}"]
+        for span in BOUND_SPANS_M:
+            fraction, sigma = cycle_resolution_bound(Scene("physical", 0.3), sample, snr, span)
+            row.append(f"{fraction:.2f} ({sigma * 1e3:.1f} mm)")
+        errors = rooms[("physical", 0.3, snr)]
+        row += [f"{np.mean(errors[k][::BOUND_STRIDE] < 0.0057):.2f}" for k in new_labels]
+        bound_rows.append(row)
     mc = _montecarlo(runs, seed)
     timing = _timing(runs)
 
@@ -183,9 +196,17 @@ New estimators (`labapp/ranging/superres.py`, `dechirp.py`):
   (quadrature) envelope find its lobe top; the echo's carrier phase then moves it to the
   nearest carrier crest.
 - `multipath`: up to K echoes, added greedily from the dechirped residual while each explains
-  at least 0.2 % of the window's energy, then one joint variable-projection least-squares fit
-  of all delays; the earliest echo at least `first_path_fraction` of the strongest, then its
-  carrier phase.
+  at least 0.2 % of the window's energy and `noise_gain` noise variances (read out of band),
+  then one joint variable-projection least-squares fit of all delays; the earliest echo at
+  least `first_path_fraction` of the strongest, then its carrier phase.
+- `dechirp-pencil`: the dechirped window through an 11-tap complex band-pass (which removes
+  the negative-frequency image), then a forward-backward matrix pencil: each path is one
+  undamped exponential at the chirp rate times its delay, so echoes closer than the 0.45 m
+  lobe separate; the earliest component at least `first_path_fraction` of the strongest,
+  then its carrier phase.
+- `adaptive`: `dechirp-pencil` where the window's SNR (estimated from its out-of-band
+  spectrum) is at least `switch_snr_db`, `multipath` below it: the pencil resolves close
+  echoes best and breaks up in noise, the fit is the more robust in noise.
 """)
     recommended = next(r.label for r in runs if r.estimator.id == RECOMMENDED)
     doc.add(_targets_section(rooms, anechoic, signed_anechoic, recommended))
@@ -238,6 +259,18 @@ m + P95 / {TARGET_P95_M} m (the targets). Chosen parameters (the code's defaults
         {k: rooms[("physical", 0.3, 20.0)][k] for k in (PP, *new_labels)}, receivers[:, :2],
         "physical mode, alpha = 0.3, 20 dB", Scene("physical", 0.3).source_xyz),
         "paper_room_heatmaps_20db", "Absolute error per microphone, alpha 0.3, 20 dB.")
+    doc.add(f"""## How often the right carrier crest can be chosen (Cramer-Rao)
+
+Every new estimator ends with the carrier phase, exact once the right crest is chosen and a
+whole period (about 11 mm) off otherwise; choosing it needs the unknown-phase delay to within
+half a period. Below, for every {BOUND_STRIDE}th microphone of the paper's alpha 0.3 room, the
+bound on that delay when the echoes within a span of the direct path are unknown (delay and
+complex amplitude each, the rest known): the expected fraction of microphones an unbiased
+estimator would put on the right crest (median sigma), beside the fraction each new
+estimator got within 5.7 mm. A P50 of 5 mm needs more than half.
+""")
+    doc.add(md_table(["SNR dB", *[f"unknown within {s:g} m" for s in BOUND_SPANS_M],
+                      *new_labels], bound_rows))
     doc.add(_montecarlo_section(mc, labels))
     doc.add(_cost_section(runs, timing))
     if "not met" in doc.parts[1]:  # the targets table
@@ -329,18 +362,16 @@ def _cost_section(runs: Sequence[EstimatorRun], timing: dict[str, float]) -> str
 def _limits_section() -> str:
     return """## Where the targets are missed, and why
 
-The carrier phase is exact once the right carrier crest is chosen: in the anechoic room every
-new estimator is sub-millimetre, and in the reverberant room the recommended estimator's
-errors cluster at whole carrier periods (11.4 mm at 30 kHz): cycle slips. Choosing the crest
-needs the delay to +- half a period (5.7 mm) from the in-window bandwidth (667 Hz), and the
-dense reverberation of the alpha 0.3 room (about 75 image paths reach every window, many
-within the 0.45 m lobe) biases that coarse delay by more than half a period for about half the
-microphones. With the true delays of every path given (an oracle), the direct path's phase is
-right to 0.1 mm, but a free delay fit still moves by up to 17 mm: the information that picks
-the crest is what the reflections corrupt. Experiments that did not help (not kept): more
-echoes in the fit (8, 12, 20: worse, the fit starts to explain noise), a Hann or Tukey taper
-on the fit, known phase for every path, a search over the neighbouring crests with the
-reflections refitted for each, and a non-negative sparse fit over a delay grid. What would:
-a longer receive window (bandwidth grows with it), a second window at another chirp time, or
-calibration of the room's early reflections per receiver position.
+The errors of the new estimators cluster at whole carrier periods (the CDF steps at 11 and
+23 mm): cycle slips. The carrier phase is exact once the crest is right (sub-millimetre in
+the anechoic room), but choosing the crest needs the delay to half a period from the
+in-window bandwidth (667 Hz), and about 75 image paths reach each window of the alpha 0.3
+room, many within the 0.45 m lobe. The Cramer-Rao table above shows how close that is to the
+information in one window. Tried and dropped while building these: more echoes in the
+greedy fit (8, 12, 20: worse, the fit starts to explain noise), Hann or Tukey tapers in the
+fit, known phase for every path, a search over neighbouring crests with the reflections
+refitted for each, a non-negative sparse fit on a delay grid, and a time-domain least-squares
+refit of the pencil's components (it undid the pencil's gain). What would help: a longer
+receive window, a second window at another chirp time, or calibration of the early
+reflections per receiver position.
 """

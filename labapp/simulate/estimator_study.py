@@ -8,6 +8,7 @@ the 25..45 kHz front end unless a table says otherwise.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -16,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from labapp.ranging import error_table
+from labapp.ranging.dechirp import samples_per_cycle
 from labapp.ranging.estimators import REGISTRY, EstimatorRun, get
 from labapp.ranging.stats import absolute_errors
 from labapp.ranging.superres import (
@@ -26,7 +28,7 @@ from labapp.ranging.superres import (
 )
 from labapp.simulate.engine import Batch, full_scale_v, run_jobs, seeds
 from labapp.simulate.roomsets import DrawnRoom
-from labapp.simulate.scene import SIMULATION_PPF, simulation_runs
+from labapp.simulate.scene import SIMULATION_PPF, Scene, simulation_runs
 from labapp.simulate.studies import StudyOptions
 
 NEW_IDS = ("dechirp-phase", "multipath", "dechirp-pencil", "adaptive")
@@ -77,8 +79,9 @@ def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None
 
     Returns the table, the best parameters per new estimator and each one's best score (the
     lowest is the estimator to recommend)."""
-    candidates = [EstimatorRun(get("multipath"), MultipathParams(paths=k, first_path_fraction=f))
-                  for k in (4, 6, 8) for f in (0.2, 0.3, 0.5)]
+    candidates = [EstimatorRun(get("multipath"), MultipathParams(
+        paths=k, first_path_fraction=f, noise_gain=g))
+        for k in (4, 6, 8) for f in (0.3, 0.5) for g in (0.0, 20.0)]
     candidates += [EstimatorRun(get("dechirp-phase"), DechirpPhaseParams(first_peak_fraction=f))
                    for f in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)]
     candidates += [EstimatorRun(get("dechirp-pencil"),
@@ -141,3 +144,47 @@ def tables_by(errors_by_key: dict[object, dict[str, np.ndarray]], key_name: str
 def with_params(runs: Sequence[EstimatorRun], **params: object) -> tuple[EstimatorRun, ...]:
     return tuple(replace(r, params=params[r.estimator.id]) if r.estimator.id in params else r
                  for r in runs)
+
+
+def cycle_resolution_bound(scene: Scene, receivers: np.ndarray, snr_db: float,
+                           span_m: float) -> tuple[float, float]:
+    """How often any unbiased estimator could pick the right carrier crest (Cramer-Rao).
+
+    For each receiver, the echoes within span_m of the direct path are unknowns (delay and
+    complex amplitude each, their values from the simulator), the rest known; the bound on
+    the direct delay with unknown phase is sigma_i. The crest is right when the error stays
+    within half a carrier period; the expected fraction is mean_i P(|N(0, sigma_i)| < T/2).
+    Returns (that fraction, the median sigma in metres).
+    """
+    comp = scene.processing(()).compressor()
+    c, fs = comp.sound_speed_mps, comp.fs_hz
+    channel = scene.channel()
+    t = scene.sample_times_s()
+    paths = channel.paths(receivers, float(t[0]), float(t[-1]))
+    clean = scene.clean_windows(receivers)
+    fractions, sigmas = [], []
+    for i in range(receivers.shape[0]):
+        length = paths.length_m[i]
+        ok = np.isfinite(length) & (paths.gain[i] > 0)
+        lengths = np.sort(length[ok])
+        lags = lengths[lengths <= lengths[0] + span_m] * fs / c
+        window = clean[i]
+        sigma_noise = float(np.sqrt(np.mean(window**2) / 10 ** (snr_db / 10)))
+        u = comp.segment(lags)
+        design = np.concatenate([u.real, -u.imag]).T
+        coef = np.linalg.lstsq(design, window, rcond=None)[0]
+        amplitude = coef[:lags.size] + 1j * coef[lags.size:]
+        du = (comp.segment(lags + 1e-3) - comp.segment(lags - 1e-3)) / 2e-3
+        columns = []
+        for k in range(lags.size):
+            columns += [(amplitude[k] * du[k]).real, u[k].real, -u[k].imag]
+        jac = np.array(columns).T / sigma_noise
+        try:
+            variance = float(np.linalg.inv(jac.T @ jac)[0, 0])
+        except np.linalg.LinAlgError:
+            variance = math.inf
+        sigma = math.sqrt(variance) * c / fs if variance > 0 else math.inf  # inf: not resolvable
+        half_period = 0.5 * samples_per_cycle(comp, float(lags[0])) * c / fs
+        fractions.append(math.erf(half_period / (sigma * math.sqrt(2))) if sigma > 0 else 1.0)
+        sigmas.append(sigma)
+    return float(np.mean(fractions)), float(np.median(sigmas))
