@@ -306,13 +306,13 @@ REGISTRY: dict[str, Estimator] = {
             "multipath below it",
             superres.AdaptiveParams, (superres.AdaptiveParams(),),
             lambda comp, p: cost.larger(cost.pencil(comp, 10, 0.5, 11),
-                                        cost.multipath(comp, 6, 2048, superres.MAX_EVALUATIONS),
+                                        cost.multipath(comp, 8, 2048, superres.MAX_EVALUATIONS),
                                         cost.fft(256) + 4 * comp.n_rx),
             locate=superres.locate_adaptive,
         ),
     )
 }
-RECOMMENDED = "multipath"
+RECOMMENDED = "adaptive"  # the lowest tuning score (docs/estimators.md)
 
 
 def get(estimator_id: str) -> Estimator:

@@ -58,8 +58,8 @@ class DechirpPhaseParams:
 
 @dataclass(frozen=True)
 class MultipathParams:
-    paths: int = 6
-    first_path_fraction: float = 0.5
+    paths: int = 8
+    first_path_fraction: float = 0.3
     noise_gain: float = 20.0  # an echo must remove this many noise variances (noise: ~3)
     nfft: int = DEFAULT_NFFT
     carrier_phase: bool = True
@@ -328,7 +328,7 @@ def noise_variance(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class AdaptiveParams:
-    switch_snr_db: float = 10.0
+    switch_snr_db: float = 14.0
 
     def __post_init__(self) -> None:
         check_range("adaptive.switch_snr_db", self.switch_snr_db, -20.0, 80.0,

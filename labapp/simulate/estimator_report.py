@@ -224,7 +224,8 @@ from the walls; 12-bit ADC and the band-pass. The paper's room (6 x 4 x 2.5 m, 6
 microphones) is in neither set.
 
 Tuning score, summed over {', '.join(f'{s:g}' for s in TUNING_SNR_DB)} dB: P50 / {TARGET_P50_M}
-m + P95 / {TARGET_P95_M} m (the targets). Chosen parameters (the code's defaults are
+m + P95 / {TARGET_P95_M} m (the targets); `dechirp-pencil` is scored at 20 dB only, the regime
+where `adaptive` uses it. Chosen parameters (the code's defaults are
 {'the same' if all(p == type(p)() for p in best.values()) else '**different**'}):
 
 """ + "\n".join(f"- `{i}`: {best[i]} (best score {scores[i]:.2f})" for i in scores.index)

@@ -33,6 +33,9 @@ from labapp.simulate.studies import StudyOptions
 
 NEW_IDS = ("dechirp-phase", "multipath", "dechirp-pencil", "adaptive")
 TUNING_SNR_DB = (3.0, 10.0, 20.0)
+# The pencil is chosen for the regime where `adaptive` uses it (above its switch); the rest
+# by the score over every tuning SNR.
+REGIME_SNR_DB = {"dechirp-pencil": (20.0,)}
 TARGET_P50_M = 0.005
 TARGET_P95_M = 0.10
 
@@ -99,16 +102,20 @@ def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None
                          "p95": np.nanpercentile(e, 95), "score": _score(e),
                          "run": run})
     table = pd.DataFrame(rows)
+    in_regime = [snr in REGIME_SNR_DB.get(e, TUNING_SNR_DB)
+                 for e, snr in zip(table["estimator"], table["snr_db"], strict=True)]
+    regime = table[in_regime].groupby(["estimator", "params"], sort=False)["score"].sum()
     totals = table.groupby(["estimator", "params"], sort=False)["score"].sum()
     best = {}
     for estimator_id in NEW_IDS:
-        label = totals.loc[estimator_id].idxmin()
+        label = regime.loc[estimator_id].idxmin()
         best[estimator_id] = next(r["run"].params for r in rows
                                   if r["estimator"] == estimator_id and r["params"] == label)
     wide = table.pivot_table(index=["estimator", "params"], columns="snr_db",
                              values=["p50", "p95"], sort=False)
     wide["score"] = totals
-    best_scores = pd.Series({i: totals.loc[i].min() for i in NEW_IDS}).sort_values()
+    best_scores = pd.Series({i: totals.loc[(i, _param_text(best[i]))]
+                             for i in NEW_IDS}).sort_values()
     return wide, best, best_scores
 
 
