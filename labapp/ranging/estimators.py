@@ -237,6 +237,14 @@ def _profile_cost(macs_per_lag: float, bytes_per_lag: int = 0) -> CostModel:
     return lambda comp, p: cost.on_profile(comp, macs_per_lag, bytes_per_lag)
 
 
+def _multipath_cost(comp: PulseCompressor, p: superres.MultipathParams) -> cost.Cost:
+    return cost.multipath(comp, p.paths, p.nfft, superres.MAX_EVALUATIONS)
+
+
+def _pencil_cost(comp: PulseCompressor, p: superres.PencilParams) -> cost.Cost:
+    return cost.pencil(comp, p.order, p.pencil_fraction, p.taps)
+
+
 REGISTRY: dict[str, Estimator] = {
     e.id: e
     for e in (
@@ -278,7 +286,7 @@ REGISTRY: dict[str, Estimator] = {
         ),
         Estimator(
             "dechirp-phase", 1,
-            "dechirp + FFT envelope, first peak with prominence >= ppf * the largest, exact "
+            "dechirp + FFT envelope, first peak >= first_peak_fraction * the highest, exact "
             "lobe top, carrier phase",
             superres.DechirpPhaseParams, (superres.DechirpPhaseParams(),),
             lambda comp, p: cost.dechirp(comp, p.nfft, p.carrier_phase),
@@ -289,7 +297,7 @@ REGISTRY: dict[str, Estimator] = {
             "K-echo least-squares fit (greedy on the dechirped residual, then joint), earliest "
             "echo >= first_path_fraction * the strongest, carrier phase",
             superres.MultipathParams, (superres.MultipathParams(),),
-            lambda comp, p: cost.multipath(comp, p.paths, p.nfft, superres.MAX_EVALUATIONS),
+            _multipath_cost,
             locate=superres.locate_multipath,
         ),
         Estimator(
@@ -297,7 +305,7 @@ REGISTRY: dict[str, Estimator] = {
             "dechirp, complex band-pass, forward-backward matrix pencil; the earliest "
             "exponential >= first_path_fraction * the strongest, carrier phase",
             superres.PencilParams, (superres.PencilParams(),),
-            lambda comp, p: cost.pencil(comp, p.order, p.pencil_fraction, p.taps),
+            _pencil_cost,
             locate=superres.locate_pencil,
         ),
         Estimator(
@@ -305,8 +313,8 @@ REGISTRY: dict[str, Estimator] = {
             "dechirp-pencil where the window's out-of-band SNR estimate >= switch_snr_db, "
             "multipath below it",
             superres.AdaptiveParams, (superres.AdaptiveParams(),),
-            lambda comp, p: cost.larger(cost.pencil(comp, 10, 0.5, 11),
-                                        cost.multipath(comp, 8, 2048, superres.MAX_EVALUATIONS),
+            lambda comp, p: cost.larger(_pencil_cost(comp, superres.PencilParams()),
+                                        _multipath_cost(comp, superres.MultipathParams()),
                                         cost.fft(256) + 4 * comp.n_rx),
             locate=superres.locate_adaptive,
         ),

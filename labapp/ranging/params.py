@@ -18,3 +18,9 @@ def paper_samples_m(samples: int) -> float:
 def check_range(name: str, value: float, lo: float, hi: float, allowed: str) -> None:
     if not (math.isfinite(value) and lo <= value <= hi):
         raise ConfigError(f"{name} = {value!r} is not allowed: {allowed}.")
+
+
+def check_whole(name: str, value: int, lo: int, hi: int, what: str) -> None:
+    if not (isinstance(value, int) and lo <= value <= hi):
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be a whole number of "
+                          f"{what} from {lo} to {hi}.")

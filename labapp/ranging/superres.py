@@ -26,7 +26,7 @@ from scipy.signal import find_peaks, firwin
 from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.dechirp import DEFAULT_NFFT, Dechirper, carrier_phase_lag, lobe_top
-from labapp.ranging.params import check_range, paper_samples_m
+from labapp.ranging.params import check_range, check_whole, paper_samples_m
 
 _MERGE_LAGS = 5.0  # echoes fitted closer than this (9 mm) are one echo
 _BOUND_LAGS = 60.0  # the joint fit may move a greedy echo 0.1 m (overlapping lobes bias it)
@@ -66,9 +66,7 @@ class MultipathParams:
     phase_offset_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.paths, int) and 1 <= self.paths <= 32):
-            raise ConfigError(f"multipath.paths = {self.paths!r} is not allowed: it must be a "
-                              "whole number of echoes from 1 to 32.")
+        check_whole("multipath.paths", self.paths, 1, 32, "echoes")
         check_range("multipath.first_path_fraction", self.first_path_fraction, 1e-6, 1.0,
                     "it must be a fraction of the strongest echo, above 0 and at most 1")
         check_range("multipath.noise_gain", self.noise_gain, 0.0, 1e4,
@@ -184,9 +182,7 @@ class PencilParams:
     phase_offset_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.order, int) and 1 <= self.order <= 40):
-            raise ConfigError(f"dechirp-pencil.order = {self.order!r} is not allowed: it must "
-                              "be a whole number of exponentials from 1 to 40.")
+        check_whole("dechirp-pencil.order", self.order, 1, 40, "exponentials")
         check_range("dechirp-pencil.pencil_fraction", self.pencil_fraction, 0.1, 0.9,
                     "it must be a fraction of the dechirped samples from 0.1 to 0.9")
         check_range("dechirp-pencil.first_path_fraction", self.first_path_fraction, 1e-6, 1.0,
