@@ -58,7 +58,7 @@ class AnalysisView(QWidget):
         self.session_box.currentTextChanged.connect(self._select_session)
         self.estimator_box = QComboBox()
         self.estimator_box.addItems(self.labels)
-        self.estimator_box.setCurrentText("peak-prominence[ppf=0.65]")
+        self.estimator_box.setCurrentText(self.labels[0])  # the recommended estimator
         self.estimator_box.currentTextChanged.connect(self._draw)
         open_button, export_button = QPushButton("Open session..."), QPushButton("Export...")
         open_button.clicked.connect(self._open_dialog)
@@ -144,7 +144,7 @@ class AnalysisView(QWidget):
             {label: per_point[label].to_numpy()}, per_point[["x", "y"]].to_numpy(),
             f"{session.name}: mean |error| per point", session.setup.speaker.position_m, 1))
         errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in self.labels
-                  if k in (label, "maximum", "peak-prominence[ppf=0.65]",
+                  if k in (label, self.labels[0], "maximum", "peak-prominence[ppf=0.65]",
                            "window-quadratic-pos", "delta-peak[variant=score]")}
         self.cdf.show_figure(figures.cdf_figure(errors, f"{session.name}: CDF of |error|"))
 
