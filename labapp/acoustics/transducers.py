@@ -8,6 +8,7 @@ instantaneous frequency (the chirp sweeps 667 Hz in a window, slowly against the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Protocol
@@ -101,9 +102,15 @@ class BandPass:
         return freqs(b, a, 2 * np.pi * f.ravel())[1].reshape(f.shape)
 
     def group_delay_s(self, frequency_hz: float, step_hz: float = 1.0) -> float:
-        phase = np.unwrap(np.angle(self.response(np.array([frequency_hz - step_hz,
-                                                            frequency_hz + step_hz]))))
-        return float(-(phase[1] - phase[0]) / (2 * np.pi * 2 * step_hz))
+        return float(group_delay_s(self.response, np.array(frequency_hz), step_hz))
+
+
+def group_delay_s(response: Callable[[np.ndarray], np.ndarray], frequency_hz: np.ndarray,
+                  step_hz: float = 1.0) -> np.ndarray:
+    """-d(phase)/d(omega) of a complex response, by a central difference."""
+    f = np.asarray(frequency_hz, dtype=float)
+    turn = np.angle(response(f + step_hz) / response(f - step_hz))
+    return -turn / (4 * np.pi * step_hz)
 
 
 def air_attenuation_db_per_m(frequency_hz: np.ndarray, temperature_c: float,

@@ -21,7 +21,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.fft
@@ -29,6 +29,8 @@ import scipy.fft
 from labapp.acoustics.transducers import BandPass
 from labapp.config import RangingConfig
 from labapp.waveforms import Chirp
+
+T = TypeVar("T")
 
 
 class PulseCompressor:
@@ -63,7 +65,7 @@ class PulseCompressor:
         self._gather = (self.lags - self.n0) % self.nfft
         self._ref_fft = np.conj(scipy.fft.fft(self.reference, self.nfft))
         self._ref_rfft = np.conj(scipy.fft.rfft(self.reference.real, self.nfft))
-        self._cache: dict[Any, np.ndarray] = {}
+        self._cache: dict[Any, Any] = {}
 
     @classmethod
     def from_config(cls, config: RangingConfig, fs_hz: float | None = None,
@@ -86,8 +88,8 @@ class PulseCompressor:
         """A distance expressed in lags on this compressor's grid (at least 1)."""
         return max(1, round(distance_m * self.fs_hz / self.sound_speed_mps))
 
-    def cached(self, key: Any, build: Callable[[], np.ndarray]) -> np.ndarray:
-        """Per-layout cache for estimator weights, so they are built once per compressor."""
+    def cached(self, key: Any, build: Callable[[], T]) -> T:
+        """Per-layout cache (estimator weights, dechirp tables), built once per compressor."""
         if key not in self._cache:
             self._cache[key] = build()
         return self._cache[key]

@@ -34,8 +34,7 @@ class Dechirper:
     def __init__(self, comp: PulseCompressor, nfft: int = DEFAULT_NFFT) -> None:
         self.comp = comp
         self.nfft = int(nfft)
-        t = comp.wake_delay_s + np.arange(comp.n_rx) / comp.fs_hz
-        self.conjugate = np.conj(comp.chirp.analytic(t))
+        self.conjugate = dechirp_reference(comp)
         rate = comp.chirp.rate_hz_per_s
         nu = scipy.fft.fftfreq(self.nfft, 1.0 / comp.fs_hz)
         lags = -nu / rate * comp.fs_hz
@@ -59,6 +58,12 @@ class Dechirper:
         """A distance in envelope points (at least 1)."""
         lags = distance_m * self.comp.fs_hz / self.comp.sound_speed_mps
         return max(1, round(lags / self.lag_step))
+
+
+def dechirp_reference(comp: PulseCompressor) -> np.ndarray:
+    """conj(z(t_n)) at the window's sample instants: multiplying by it dechirps the window."""
+    t = comp.wake_delay_s + np.arange(comp.n_rx) / comp.fs_hz
+    return np.conj(comp.chirp.analytic(t))
 
 
 def lobe_top(comp: PulseCompressor, window: np.ndarray, lag: float, within: float) -> float:

@@ -52,8 +52,9 @@ def _positions(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun
     else:
         magnitude = np.abs(comp.correlate(w))
     for members in pickers:
-        estimator = runs[members[0]].estimator
-        picks = estimator.pick(magnitude, comp, [runs[k].params for k in members])
+        pick = runs[members[0]].estimator.pick
+        assert pick is not None  # every estimator without a locator is a profile picker
+        picks = pick(magnitude, comp, [runs[k].params for k in members])
         for row, k in enumerate(members):
             found = picks[row] >= 0
             positions[k, found] = picks[row, found]

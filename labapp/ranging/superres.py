@@ -11,6 +11,10 @@ Each takes the raw windows (not |R|) and returns fractional lags, NaN where it f
   amplitude is at least `first_path_fraction` of the strongest, then its carrier phase. Echoes
   are added while each removes at least `noise_gain` noise variances (read out of band). The
   reflections that overlap the direct path's 0.45 m lobe are modelled instead of biasing it.
+- `dechirp-pencil`: a forward-backward matrix pencil on the dechirped window (each path one
+  exponential), the earliest component at least `first_path_fraction` of the strongest, then
+  its carrier phase. It separates echoes closer than the lobe, but breaks up in noise.
+- `adaptive`: `dechirp-pencil` above an out-of-band SNR estimate, `multipath` below it.
 """
 
 from __future__ import annotations
@@ -20,12 +24,20 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 from scipy.optimize import least_squares
 from scipy.signal import find_peaks, firwin
 
+from labapp.acoustics.transducers import group_delay_s
 from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
-from labapp.ranging.dechirp import DEFAULT_NFFT, Dechirper, carrier_phase_lag, lobe_top
+from labapp.ranging.dechirp import (
+    DEFAULT_NFFT,
+    Dechirper,
+    carrier_phase_lag,
+    dechirp_reference,
+    lobe_top,
+)
 from labapp.ranging.params import check_range, check_whole, paper_samples_m
 
 _MERGE_LAGS = 5.0  # echoes fitted closer than this (9 mm) are one echo
@@ -35,7 +47,7 @@ MAX_EVALUATIONS = 30  # joint-fit evaluations (each: K + 1 small least-squares p
 
 
 def _dechirper(comp: PulseCompressor, nfft: int) -> Dechirper:
-    return comp.cached(("dechirper", nfft), lambda: Dechirper(comp, nfft))  # type: ignore[arg-type,return-value]
+    return comp.cached(("dechirper", nfft), lambda: Dechirper(comp, nfft))
 
 
 @dataclass(frozen=True)
@@ -143,9 +155,8 @@ def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
             break  # the next echo would explain nothing real: stop before fitting noise
         lags, residual = candidate, trial
     start = np.array(lags)
-    bound = _BOUND_LAGS
     joint = least_squares(lambda x: _fit(comp, window, x)[1], start,
-                          bounds=(start - bound, start + bound), diff_step=1e-4,
+                          bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS), diff_step=1e-4,
                           max_nfev=MAX_EVALUATIONS)
     fitted = np.sort(joint.x)
     fitted = fitted[np.concatenate(([True], np.diff(fitted) > _MERGE_LAGS))]
@@ -155,7 +166,7 @@ def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
 def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
                      sets: Sequence[MultipathParams]) -> np.ndarray:
     out = np.full((len(sets), windows.shape[0]), np.nan)
-    fits: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+    fits: dict[tuple[int, int, float], tuple[np.ndarray, np.ndarray]] = {}
     for i, window in enumerate(windows):
         if not np.any(window):
             continue
@@ -206,8 +217,7 @@ class Pencil:
     def __init__(self, comp: PulseCompressor, taps: int) -> None:
         self.comp = comp
         rate = comp.chirp.rate_hz_per_s
-        t = comp.wake_delay_s + np.arange(comp.n_rx) / comp.fs_hz
-        self.conjugate = np.conj(comp.chirp.analytic(t))
+        self.conjugate = dechirp_reference(comp)
         # pass the tones of every delay the window can hear, stop the image near -2 f
         nu_lo, nu_hi = sorted(-rate * comp.lags[[0, -1]] / comp.fs_hz)
         centre, half = 0.5 * (nu_lo + nu_hi), 0.5 * (nu_hi - nu_lo) + 2e3
@@ -267,22 +277,24 @@ def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
     return [c[np.argsort(-amplitude[c])] for c in np.split(order, gaps)]
 
 
+def _pencil(comp: PulseCompressor, taps: int) -> Pencil:
+    return comp.cached(("pencil", taps), lambda: Pencil(comp, taps))
+
+
 def _group_delay_lags(comp: PulseCompressor) -> np.ndarray:
     """The front end's group delay (lags) at each lag's mid-window frequency (0 without one)."""
     if comp.front_end is None:
         return np.zeros(comp.lags.size)
     t = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - comp.lags) / comp.fs_hz
     f = np.clip(comp.chirp.instantaneous_frequency_hz(t), 1.0, None)
-    step = 1.0
-    turn = np.angle(comp.front_end(f + step) / comp.front_end(f - step))
-    return -turn / (4 * np.pi * step) * comp.fs_hz
+    return group_delay_s(comp.front_end, f) * comp.fs_hz
 
 
 def locate_pencil(windows: np.ndarray, comp: PulseCompressor,
                   sets: Sequence[PencilParams]) -> np.ndarray:
     out = np.full((len(sets), windows.shape[0]), np.nan)
     for j, p in enumerate(sets):
-        pencil = comp.cached(("pencil", p.taps), lambda p=p: Pencil(comp, p.taps))  # type: ignore[arg-type,misc]
+        pencil = _pencil(comp, p.taps)
         for i, window in enumerate(windows):
             if not np.any(window):
                 continue
@@ -314,8 +326,8 @@ def noise_variance(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
     """
     w = np.atleast_2d(np.asarray(windows, dtype=float))
     taper = np.hanning(comp.n_rx)
-    spectrum = np.abs(np.fft.rfft(w * taper, axis=-1)) ** 2
-    f = np.fft.rfftfreq(comp.n_rx, 1.0 / comp.fs_hz)
+    spectrum = np.abs(scipy.fft.rfft(w * taper, axis=-1)) ** 2
+    f = scipy.fft.rfftfreq(comp.n_rx, 1.0 / comp.fs_hz)
     lo = min(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) - _BAND_MARGIN_HZ
     hi = max(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) + _BAND_MARGIN_HZ
     outside = ((f > 0) & (f < lo)) | ((f > hi) & (f < f[-1]))

@@ -23,6 +23,7 @@ from labapp.ranging.stats import absolute_errors, summarize
 from labapp.report import figures
 from labapp.simulate import roomsets
 from labapp.simulate.crlb import delay_crlb_s
+from labapp.simulate.engine import full_scale_v
 from labapp.simulate.estimator_study import (
     TARGET_P50_M,
     TARGET_P95_M,
@@ -33,9 +34,9 @@ from labapp.simulate.estimator_study import (
     tune,
 )
 from labapp.simulate.montecarlo import _analytic_with_derivative
-from labapp.simulate.report import md_table
+from labapp.simulate.report import Report, md_table
 from labapp.simulate.scene import ALPHAS, MONTE_CARLO_RECEIVER, SWEEP_SNR_DB, Scene, paper_grid
-from labapp.simulate.studies import StudyOptions, grid_estimates
+from labapp.simulate.studies import PAPER_METHODS, StudyOptions, grid_estimates
 from labapp.waveforms import quantize
 
 FIGURES = "figures/estimators"
@@ -43,11 +44,11 @@ TUNING_ROOMS, EVALUATION_ROOMS, RECEIVERS_PER_ROOM = 12, 24, 40
 MONTE_CARLO_DRAWS = 400
 BOUND_STRIDE = 6
 BOUND_SPANS_M = (0.5, 1.0, 2.0)
-PP = "peak-prominence[ppf=0.63]"
+PP = PAPER_METHODS[2]  # peak prominence at the authors' simulation PPF
 
 
 def _stats_rows(errors: dict[str, np.ndarray], labels: Sequence[str]) -> list[list[object]]:
-    rows = []
+    rows: list[list[object]] = []
     for label in labels:
         s = summarize(errors[label])
         rows.append([label, s["mean"], s["p50"], s["p95"], s["p100"], s["n_failed"]])
@@ -55,19 +56,6 @@ def _stats_rows(errors: dict[str, np.ndarray], labels: Sequence[str]) -> list[li
 
 
 STAT_HEADER = ["estimator", "mean", "P50", "P95", "P100", "failed"]
-
-
-class _Doc:
-    def __init__(self, out: Path) -> None:
-        self.out, self.parts = out, []  # type: ignore[var-annotated]
-        (out / FIGURES).mkdir(parents=True, exist_ok=True)
-
-    def add(self, text: str) -> None:
-        self.parts.append(text.strip("\n") + "\n")
-
-    def figure(self, fig: object, name: str, caption: str) -> None:
-        figures.save(fig, self.out / FIGURES / name)  # type: ignore[arg-type]
-        self.add(f"![{caption}]({FIGURES}/{name}.png)\n\n*{caption}*")
 
 
 def _grid_errors(mode: str, alpha: float, snr: float | None, runs: tuple[EstimatorRun, ...],
@@ -79,8 +67,6 @@ def _grid_errors(mode: str, alpha: float, snr: float | None, runs: tuple[Estimat
     receivers = paper_grid().xyz()
     truth = scene.distances_m(receivers)
     clean = scene.clean_windows(receivers)
-    from labapp.simulate.engine import full_scale_v
-
     est = grid_estimates(scene, clean, runs, options, snr, full_scale_v(clean, [snr]), seed,
                          f"{mode} alpha={alpha:g} {snr if snr is not None else 'no noise'} dB")
     return {k: absolute_errors(v, truth) for k, v in est.items()}, receivers
@@ -98,8 +84,8 @@ def _montecarlo(runs: tuple[EstimatorRun, ...], seed: int) -> pd.DataFrame:
     rows = []
     for snr in (20.0, 10.0, 6.0, 3.0, 0.0):
         windows = add_noise(np.repeat(clean, MONTE_CARLO_DRAWS, axis=0), snr, rng)
-        fs = float(np.abs(clean).max() + 4 * noise_sigma(clean, snr).max())
-        windows = quantize(windows, 12, -fs, fs).volts
+        full_scale = full_scale_v(clean, [snr])
+        windows = quantize(windows, 12, -full_scale, full_scale).volts
         est = estimate_distances(comp, windows, runs)
         known, unknown = delay_crlb_s(u, du, float(noise_sigma(clean, snr)[0, 0]))
         for label, values in est.items():
@@ -128,7 +114,7 @@ def _timing(runs: tuple[EstimatorRun, ...]) -> dict[str, float]:
 
 def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
     started = time.monotonic()
-    doc = _Doc(out)
+    doc = Report(out, FIGURES)
     options = StudyOptions(workers=workers)
     tuning_rooms = roomsets.draw_rooms(roomsets.TUNING_SEED, TUNING_ROOMS, RECEIVERS_PER_ROOM)
     tuned_table, best, scores = tune(tuning_rooms, options)
@@ -238,7 +224,7 @@ where `adaptive` uses it. Chosen parameters (the code's defaults are
             doc.add(f"### {snr:g} dB, {'with' if with_error else 'without'} the +-2 C "
                     "temperature error\n")
             doc.add(md_table(STAT_HEADER, _stats_rows(errors, labels)))
-    doc.figure(figures.cdf_figure({k: evaluation[(True, 20.0)][k] for k in labels},
+    doc.save_figure(figures.cdf_figure({k: evaluation[(True, 20.0)][k] for k in labels},
                                   "evaluation rooms, 20 dB, +-2 C error"),
                "evaluation_cdf_20db", "Evaluation rooms at 20 dB with the temperature error.")
     doc.add("## The paper's room (600 microphones), both modes\n")
@@ -253,10 +239,10 @@ where `adaptive` uses it. Chosen parameters (the code's defaults are
                                for k in labels]] for snr in SWEEP_SNR_DB]
         doc.add(md_table(header, rows))
     for snr in (20.0, 3.0):
-        doc.figure(figures.cdf_figure({k: rooms[("physical", 0.3, snr)][k] for k in labels},
+        doc.save_figure(figures.cdf_figure({k: rooms[("physical", 0.3, snr)][k] for k in labels},
                                       f"physical mode, alpha = 0.3, {snr:g} dB"),
                    f"paper_room_cdf_{snr:g}db", f"The paper's room, alpha 0.3, {snr:g} dB.")
-    doc.figure(figures.heatmap_panels(
+    doc.save_figure(figures.heatmap_panels(
         {k: rooms[("physical", 0.3, 20.0)][k] for k in (PP, *new_labels)}, receivers[:, :2],
         "physical mode, alpha = 0.3, 20 dB", Scene("physical", 0.3).source_xyz),
         "paper_room_heatmaps_20db", "Absolute error per microphone, alpha 0.3, 20 dB.")

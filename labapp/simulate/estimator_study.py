@@ -1,4 +1,4 @@
-"""The estimators beyond the paper against the paper's: tuning, evaluation, rooms, costs.
+"""The estimators beyond the paper against the paper's: tuning, room sets, the crest bound.
 
 Parameters are chosen on the tuning rooms (roomsets.TUNING_SEED) by a score normalised to the
 targets, sum over SNRs of P50 / 5 mm + P95 / 0.10 m, and everything else is reported on rooms
@@ -10,15 +10,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from labapp.ranging import error_table
 from labapp.ranging.dechirp import samples_per_cycle
-from labapp.ranging.estimators import REGISTRY, EstimatorRun, get
+from labapp.ranging.estimators import EstimatorRun, get
 from labapp.ranging.stats import absolute_errors
 from labapp.ranging.superres import (
     AdaptiveParams,
@@ -28,8 +26,8 @@ from labapp.ranging.superres import (
 )
 from labapp.simulate.engine import Batch, full_scale_v, run_jobs, seeds
 from labapp.simulate.roomsets import DrawnRoom
-from labapp.simulate.scene import SIMULATION_PPF, Scene, simulation_runs
-from labapp.simulate.studies import StudyOptions
+from labapp.simulate.scene import Scene, simulation_runs
+from labapp.simulate.studies import PAPER_METHODS, StudyOptions
 
 NEW_IDS = ("dechirp-phase", "multipath", "dechirp-pencil", "adaptive")
 TUNING_SNR_DB = (3.0, 10.0, 20.0)
@@ -44,13 +42,9 @@ def compared_runs(params: dict[str, Any] | None = None) -> tuple[EstimatorRun, .
     """The paper's methods (PP at the authors' simulation PPF) and the new ones (with the
     given parameters, else their defaults)."""
     params = params or {}
-    paper = tuple(r for r in simulation_runs() if r.label in PAPER_LABELS)
+    paper = tuple(r for r in simulation_runs() if r.label in PAPER_METHODS)
     return (*paper, *(EstimatorRun(get(i), params.get(i, get(i).params_type()))
                       for i in NEW_IDS))
-
-
-PAPER_LABELS = ("maximum", "window-quadratic-pos", f"peak-prominence[ppf={SIMULATION_PPF:g}]",
-                "delta-peak[variant=score]")
 
 
 def room_set_errors(rooms: Sequence[DrawnRoom], runs: Sequence[EstimatorRun],
@@ -71,7 +65,7 @@ def room_set_errors(rooms: Sequence[DrawnRoom], runs: Sequence[EstimatorRun],
             for run in runs}
 
 
-def _score(errors: dict[str, np.ndarray]) -> float:
+def _score(errors: np.ndarray) -> float:
     return float(np.nanpercentile(errors, 50) / TARGET_P50_M
                  + np.nanpercentile(errors, 95) / TARGET_P95_M)
 
@@ -123,34 +117,6 @@ def _param_text(params: object) -> str:
     default = type(params)()
     return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
                      for k, v in vars(params).items() if v != getattr(default, k)) or "default"
-
-
-def cost_table(comp_factory: object, runs: Sequence[EstimatorRun]) -> pd.DataFrame:
-    """MACs, memory and the dominant operation of each run, and its ratio to the correlation."""
-    comp = comp_factory  # a PulseCompressor
-    paper = REGISTRY["maximum"].cost(comp, None).macs  # type: ignore[arg-type]
-    rows = []
-    for run in runs:
-        c = run.estimator.cost(comp, run.params)  # type: ignore[arg-type]
-        rows.append({"estimator": run.label, "macs": c.macs, "vs_correlation": c.macs / paper,
-                     "memory_bytes": c.memory_bytes, "dominant": c.dominant})
-    return pd.DataFrame(rows).set_index("estimator")
-
-
-def tables_by(errors_by_key: dict[object, dict[str, np.ndarray]], key_name: str
-              ) -> pd.DataFrame:
-    """One statistics table, indexed by (key, estimator)."""
-    frames = []
-    for key, errors in errors_by_key.items():
-        stats = error_table({k: v for k, v in errors.items()},
-                            np.zeros(next(iter(errors.values())).size))
-        frames.append(stats.assign(**{key_name: key}).reset_index())
-    return pd.concat(frames).set_index([key_name, "estimator"])
-
-
-def with_params(runs: Sequence[EstimatorRun], **params: object) -> tuple[EstimatorRun, ...]:
-    return tuple(replace(r, params=params[r.estimator.id]) if r.estimator.id in params else r
-                 for r in runs)
 
 
 def cycle_resolution_bound(scene: Scene, receivers: np.ndarray, snr_db: float,

@@ -13,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from labapp import __version__
 from labapp.report import figures
@@ -42,17 +43,22 @@ def md_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
 
 
 class Report:
-    def __init__(self, out: Path) -> None:
+    """A markdown document and its figures, written under out (figures in figure_dir)."""
+
+    def __init__(self, out: Path, figure_dir: str = FIGURE_DIR) -> None:
         self.out = out
+        self.figure_dir = figure_dir
         self.parts: list[str] = []
 
     def add(self, text: str) -> None:
         self.parts.append(text.strip("\n") + "\n")
 
     def figure(self, result: StudyResult, name: str, tag: str, caption: str) -> None:
-        stem = self.out / FIGURE_DIR / f"{tag}_{name}"
-        figures.save(result.figures[name](), stem)
-        self.add(f"![{caption}]({FIGURE_DIR}/{stem.name}.png)\n\n*{caption}*")
+        self.save_figure(result.figures[name](), f"{tag}_{name}", caption)
+
+    def save_figure(self, fig: Figure, name: str, caption: str) -> None:
+        figures.save(fig, self.out / self.figure_dir / name)
+        self.add(f"![{caption}]({self.figure_dir}/{name}.png)\n\n*{caption}*")
 
 
 def _room_section(rep: Report, base: StudyOptions) -> None:
