@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
@@ -72,20 +73,31 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     return fig
 
 
+_LEGEND_INSIDE_MAX = 8  # more curves than this and the legend moves beside the axes
+_LINE_STYLES = ("-", "--", ":")
+
+
 def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
     """Empirical CDF of |error| per estimator; failed estimates keep a curve below 1."""
-    fig = Figure(figsize=(7.0, 4.5), layout="constrained")
+    many = len(errors) > _LEGEND_INSIDE_MAX
+    fig = Figure(figsize=(9.5 if many else 7.0, 4.5), layout="constrained")
     ax = fig.subplots()
-    for label, err in errors.items():
+    colours = matplotlib.colormaps["tab10"].colors
+    for k, (label, err) in enumerate(errors.items()):
         x, f = cdf_points(err)
-        ax.step(np.clip(x, ERROR_NORM[0], None), f, where="post", label=label, linewidth=1.2)
+        # ten colours, then the next line style: every curve stays tellable apart
+        ax.step(np.clip(x, ERROR_NORM[0], None), f, where="post", label=label, linewidth=1.2,
+                color=colours[k % 10], linestyle=_LINE_STYLES[k // 10 % len(_LINE_STYLES)])
     ax.set_xscale("log")
     ax.set_xlim(*ERROR_NORM)
     ax.set_ylim(0, 1)
     ax.set_xlabel("|error| (m)")
     ax.set_ylabel("fraction of estimates")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    if many:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        ax.legend(fontsize=7, loc="upper left")
     ax.set_title(title)
     return fig
 
