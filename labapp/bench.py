@@ -106,7 +106,7 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
         path = Path(tmp) / "bench.labapp"
         t0 = time.perf_counter()
         with create_session(setup, path) as store:
-            procedure_for(setup, store, build_driver(setup), lambda e: None).run()
+            procedure_for(setup, store, build_driver(setup), lambda e: None, runs=()).run()
             n = store.count()
         t1 = time.perf_counter()
         session = Session.load(path)

@@ -92,8 +92,9 @@ def cmd_record(args: argparse.Namespace) -> int:
             require_devices([n for n in (setup.device.name, setup.device.rx_name) if n])
         store = create_session(setup, args.out)
     with store:
+        # the terminal shows progress, not estimates: replay computes them afterwards
         procedure = procedure_for(setup, store, build_driver(setup), TerminalProgress(),
-                                  terminal_confirm)
+                                  terminal_confirm, runs=())
         try:
             state = procedure.run()
         except KeyboardInterrupt:

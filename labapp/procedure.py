@@ -207,6 +207,8 @@ class GridProcedure:
         return not self._abort
 
     def _estimate(self, record: CaptureRecord) -> dict[str, float]:
+        if not self.runs:
+            return {}
         est = estimate_distances(compressor_for(self.config, record), record.samples_v,
                                  self.runs)
         return {k: float(np.asarray(v)[0]) for k, v in est.items()}

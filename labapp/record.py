@@ -21,6 +21,7 @@ from labapp.acoustics.transducers import BandPass, Omni, PistonTweeter, QuasiOmn
 from labapp.acquisition import chirp_of, measurement_config
 from labapp.geometry import true_distances
 from labapp.procedure import CaptureDone, Confirm, Event, Failed, GridProcedure, PointStarted
+from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.session.store import SessionError, SessionStore
 from labapp.setup import SessionSetup, setup_from_dict
 
@@ -88,7 +89,10 @@ def resume_session(path: Path) -> tuple[SessionStore, SessionSetup]:
 
 def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
                   on_event: Callable[[Event], None],
-                  confirm: Callable[..., Confirm] | None = None) -> GridProcedure:
+                  confirm: Callable[..., Confirm] | None = None,
+                  runs: tuple[EstimatorRun, ...] | None = None) -> GridProcedure:
+    """runs: the estimators shown live with each capture (default: every one; () for none,
+    when nobody looks at them, so the estimators never pace the recording)."""
     d = setup.device
     measurement = measurement_config(setup.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
                                      d.loopback_channel, d.timeout_s, d.pfi)
@@ -98,7 +102,8 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
                          setup.repetitions, truth, on_event,
                          # the virtual microphone moves itself; a real one is moved and confirmed
                          move=(lambda p: mock.set_receiver(p.xyz)) if mock else None,
-                         confirm=None if mock else confirm)
+                         confirm=None if mock else confirm,
+                         runs=default_runs() if runs is None else runs)
 
 
 def terminal_confirm(point: Any) -> Confirm:

@@ -20,8 +20,10 @@ Each takes the raw windows (not |R|) and returns fractional lags, NaN where it f
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.fft
@@ -40,10 +42,27 @@ from labapp.ranging.dechirp import (
 )
 from labapp.ranging.params import check_range, check_whole, paper_samples_m
 
+T = TypeVar("T")
 _MERGE_LAGS = 5.0  # echoes fitted closer than this (9 mm) are one echo
 _BOUND_LAGS = 60.0  # the joint fit may move a greedy echo 0.1 m (overlapping lobes bias it)
 _MIN_GAIN = 2e-3  # an echo must explain 0.2 % of the window's energy (-27 dB) to be fitted
 MAX_EVALUATIONS = 30  # joint-fit evaluations (each: K + 1 small least-squares problems)
+
+
+_MEMO_SIZE = 4096  # windows whose fits are remembered per compressor
+
+
+def _memo(comp: PulseCompressor, name: str, window: np.ndarray, key: object,
+          compute: Callable[[], T]) -> T:
+    """A fit of this very window computed once: `adaptive` reuses the pencil and multipath
+    results when they run in the same replay (they are pure functions of the window)."""
+    memo: dict[tuple[bytes, object], Any] = comp.cached(("memo", name), dict)
+    full_key = (window.tobytes(), key)
+    if full_key not in memo:
+        if len(memo) >= _MEMO_SIZE:
+            memo.clear()
+        memo[full_key] = compute()
+    return memo[full_key]
 
 
 def _dechirper(comp: PulseCompressor, nfft: int) -> Dechirper:
@@ -166,20 +185,17 @@ def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
 def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
                      sets: Sequence[MultipathParams]) -> np.ndarray:
     out = np.full((len(sets), windows.shape[0]), np.nan)
-    fits: dict[tuple[int, int, float], tuple[np.ndarray, np.ndarray]] = {}
     for i, window in enumerate(windows):
         if not np.any(window):
             continue
         for j, p in enumerate(sets):
-            key = (p.paths, p.nfft, p.noise_gain)
-            if key not in fits:
-                fits[key] = fit_echoes(comp, window, p.paths, p.nfft, p.noise_gain)
-            lags, amplitudes = fits[key]
+            lags, amplitudes = _memo(
+                comp, "echoes", window, (p.paths, p.nfft, p.noise_gain),
+                partial(fit_echoes, comp, window, p.paths, p.nfft, p.noise_gain))
             strong = np.abs(amplitudes) >= p.first_path_fraction * np.abs(amplitudes).max()
             first = int(np.argmax(strong))
             out[j, i] = _finish(comp, window, float(lags[first]), complex(amplitudes[first]),
                                 p.carrier_phase, p.phase_offset_rad)
-        fits.clear()
     return out
 
 
@@ -298,7 +314,7 @@ def locate_pencil(windows: np.ndarray, comp: PulseCompressor,
         for i, window in enumerate(windows):
             if not np.any(window):
                 continue
-            lag = pencil.first_path(window, p)
+            lag = _memo(comp, "pencil", window, p, partial(pencil.first_path, window, p))
             if math.isfinite(lag):
                 out[j, i] = _finish(comp, window, lag, None, p.carrier_phase,
                                     p.phase_offset_rad)
