@@ -194,3 +194,34 @@ def test_cycle_resolution_bound_reduces_to_the_single_path_crlb():
     unknown = delay_crlb_s(u, du, noise)[1] * scene.channel().sound_speed_mps
     assert sigma == pytest.approx(unknown, rel=0.02)
     assert 0.0 < fraction < 1.0
+
+
+@pytest.mark.parametrize("estimator_id", NEW)
+@pytest.mark.parametrize("distance_m", [2.3456, 5.0001])
+def test_lone_echo_is_located_when_the_window_runs_past_the_chirp_end(estimator_id, distance_m):
+    """A 2 ms window opened 1 ms before the chirp ends: the dechirp reference must keep the
+    chirp's phase law where the chirp itself has stopped, or one echo becomes two tones."""
+    comp = PulseCompressor(Chirp(), 196e3, 0.029, 392, 343.2, BandPass().response)
+    lag = distance_m * comp.fs_hz / comp.sound_speed_mps
+    got = estimate_distances(comp, _echoes(comp, [lag], [1e-3]), default_runs((estimator_id,)))
+    assert abs(got[estimator_id][0] - distance_m) < 1e-6
+
+
+def test_cycle_resolution_bound_falls_with_unknowns_and_rises_with_the_window():
+    """Fisher information: each unknown echo can only remove some, and the 2 ms window holds
+    every sample of the 1 ms one (both close when the chirp ends), so it can only add."""
+    from labapp.simulate.estimator_study import cycle_resolution_bound
+
+    rx = np.array([[4.5, 2.0, 1.0], [3.4, 2.7, 1.0], [5.6, 3.5, 1.0]])
+    short, long = Scene("physical", 0.3), Scene("physical", 0.3, window_s=0.002)
+    sigmas = [cycle_resolution_bound(short, rx, 20.0, span)[1] for span in (0.3, 1.0, 3.0)]
+    assert sigmas == sorted(sigmas)
+    assert sigmas[-1] > sigmas[0] * 1.01  # the echoes do cost something here
+    assert (cycle_resolution_bound(long, rx, 20.0, 1.0)[0]
+            >= cycle_resolution_bound(short, rx, 20.0, 1.0)[0])
+
+
+@pytest.mark.parametrize("window_s", [0.0, -0.001, 0.05, float("nan")])
+def test_scene_rejects_a_receive_window_out_of_range(window_s):
+    with pytest.raises(ConfigError, match=r"window_s = .* is not allowed: it must be from"):
+        Scene("physical", 0.3, window_s=window_s)

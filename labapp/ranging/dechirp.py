@@ -61,9 +61,11 @@ class Dechirper:
 
 
 def dechirp_reference(comp: PulseCompressor) -> np.ndarray:
-    """conj(z(t_n)) at the window's sample instants: multiplying by it dechirps the window."""
+    """exp(-j phase(t_n)) at the window's sample instants: multiplying by it dechirps the
+    window. The chirp's phase law, not the chirp itself, so a window that runs past the
+    chirp's end still turns every echo into one whole tone."""
     t = comp.wake_delay_s + np.arange(comp.n_rx) / comp.fs_hz
-    return np.conj(comp.chirp.analytic(t))
+    return np.exp(-1j * comp.chirp.phase(t))
 
 
 def lobe_top(comp: PulseCompressor, window: np.ndarray, lag: float, within: float) -> float:

@@ -7,6 +7,7 @@ sweep, the Monte Carlo against the Cramer-Rao bounds and the on-node cost table.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -35,7 +36,14 @@ from labapp.simulate.estimator_study import (
 )
 from labapp.simulate.montecarlo import _analytic_with_derivative
 from labapp.simulate.report import Report, md_table
-from labapp.simulate.scene import ALPHAS, MONTE_CARLO_RECEIVER, SWEEP_SNR_DB, Scene, paper_grid
+from labapp.simulate.scene import (
+    ALPHAS,
+    MONTE_CARLO_RECEIVER,
+    SWEEP_SNR_DB,
+    TAU_RX_S,
+    Scene,
+    paper_grid,
+)
 from labapp.simulate.studies import PAPER_METHODS, StudyOptions, grid_estimates
 from labapp.waveforms import quantize
 
@@ -43,7 +51,9 @@ FIGURES = "figures/estimators"
 TUNING_ROOMS, EVALUATION_ROOMS, RECEIVERS_PER_ROOM = 12, 24, 40
 MONTE_CARLO_DRAWS = 400
 BOUND_STRIDE = 6
-BOUND_SPANS_M = (0.5, 1.0, 2.0)
+BOUND_SPANS_M = (0.5, 1.0, 2.0, 3.0, math.inf)  # inf: every echo unknown
+LONG_WINDOW_S = 0.002  # what one longer window buys (the limits section)
+RIGHT_CREST_M = 0.0057  # within half a carrier period (about 11 mm) of the truth
 PP = PAPER_METHODS[2]  # peak prominence at the authors' simulation PPF
 
 
@@ -59,11 +69,11 @@ STAT_HEADER = ["estimator", "mean", "P50", "P95", "P100", "failed"]
 
 
 def _grid_errors(mode: str, alpha: float, snr: float | None, runs: tuple[EstimatorRun, ...],
-                 seed: int, workers: int | None, max_reflections: int | None = None
-                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+                 seed: int, workers: int | None, max_reflections: int | None = None,
+                 window_s: float = TAU_RX_S) -> tuple[dict[str, np.ndarray], np.ndarray]:
     options = StudyOptions(mode=mode, seed=seed, workers=workers,  # type: ignore[arg-type]
                            max_reflections=max_reflections)
-    scene = options.scene(alpha)
+    scene = options.scene(alpha, window_s=window_s)
     receivers = paper_grid().xyz()
     truth = scene.distances_m(receivers)
     clean = scene.clean_windows(receivers)
@@ -121,6 +131,7 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
     runs = compared_runs(best)
     labels = [r.label for r in runs]
     new_labels = [r.label for r in runs if not r.estimator.paper]
+    recommended = next(r.label for r in runs if r.estimator.id == RECOMMENDED)
 
     # --- the paper's room ---------------------------------------------------------------
     rooms: dict[tuple[str, float, float | None], dict[str, np.ndarray]] = {}
@@ -152,16 +163,28 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
             evaluation[(with_error, snr)] = room_set_errors(
                 eval_rooms, runs, snr, 9000 + k,
                 f"evaluation {snr:g} dB{' +-2 C' if with_error else ''}", options)
+    long_scene = Scene("physical", 0.3, window_s=LONG_WINDOW_S)
+    long_window = {snr: _grid_errors("physical", 0.3, snr, runs, seed, workers,
+                                     window_s=LONG_WINDOW_S)[0] for snr in (20.0, 3.0)}
     bound_rows = []
+    bounds: dict[tuple[float, float, float], float] = {}  # (window, SNR, span): fraction
+    right_crest: dict[tuple[float, float], float] = {}  # (window, SNR): the recommended's
     sample = receivers[::BOUND_STRIDE]
-    for snr in (20.0, 3.0):
-        row: list[object] = [f"{snr:g}"]
-        for span in BOUND_SPANS_M:
-            fraction, sigma = cycle_resolution_bound(Scene("physical", 0.3), sample, snr, span)
-            row.append(f"{fraction:.2f} ({sigma * 1e3:.1f} mm)")
-        errors = rooms[("physical", 0.3, snr)]
-        row += [f"{np.mean(errors[k][::BOUND_STRIDE] < 0.0057):.2f}" for k in new_labels]
-        bound_rows.append(row)
+    measured = {TAU_RX_S: {snr: rooms[("physical", 0.3, snr)] for snr in (20.0, 3.0)},
+                LONG_WINDOW_S: long_window}
+    for window_s, errors_by_snr in measured.items():
+        for snr, errors in errors_by_snr.items():
+            row: list[object] = [f"{window_s * 1e3:g} ms", f"{snr:g}"]
+            for span in BOUND_SPANS_M:
+                fraction, sigma = cycle_resolution_bound(
+                    Scene("physical", 0.3, window_s=window_s), sample, snr, span)
+                bounds[(window_s, snr, span)] = fraction
+                row.append(f"{fraction:.2f} ({sigma * 1e3:.1f} mm)")
+            crest = {k: float(np.mean(errors[k][::BOUND_STRIDE] < RIGHT_CREST_M))
+                     for k in new_labels}
+            right_crest[(window_s, snr)] = crest[recommended]
+            row += [f"{crest[k]:.2f}" for k in new_labels]
+            bound_rows.append(row)
     mc = _montecarlo(runs, seed)
     timing = _timing(runs)
 
@@ -194,7 +217,6 @@ New estimators (`labapp/ranging/superres.py`, `dechirp.py`):
   spectrum) is at least `switch_snr_db`, `multipath` below it: the pencil resolves close
   echoes best and breaks up in noise, the fit is the more robust in noise.
 """)
-    recommended = next(r.label for r in runs if r.estimator.id == RECOMMENDED)
     doc.add(_targets_section(rooms, anechoic, signed_anechoic, recommended))
     doc.add(f"""## Tuning and evaluation sets
 
@@ -251,17 +273,37 @@ where `adaptive` uses it. Chosen parameters (the code's defaults are
 Every new estimator ends with the carrier phase, exact once the right crest is chosen and a
 whole period (about 11 mm) off otherwise; choosing it needs the unknown-phase delay to within
 half a period. Below, for every {BOUND_STRIDE}th microphone of the paper's alpha 0.3 room, the
-bound on that delay when the echoes within a span of the direct path are unknown (delay and
-complex amplitude each, the rest known): the expected fraction of microphones an unbiased
-estimator would put on the right crest (median sigma), beside the fraction each new
-estimator got within 5.7 mm. A P50 of 5 mm needs more than half.
+Cramer-Rao bound on that delay when the echoes within a span of the direct path are unknown
+(delay and complex amplitude each; later echoes known; "all unknown": none known): the expected
+fraction of microphones an efficient unbiased estimator would put on the right crest (median
+sigma), beside the fraction each new estimator got within {RIGHT_CREST_M * 1e3:g} mm. A P50
+of 5 mm needs more than half. Each unknown echo can only lower the fraction. The
+{LONG_WINDOW_S * 1e3:g} ms rows are the same room with a receive window twice the paper's
+(next section).
 """)
-    doc.add(md_table(["SNR dB", *[f"unknown within {s:g} m" for s in BOUND_SPANS_M],
+    doc.add(md_table(["window", "SNR dB",
+                      *[f"unknown within {s:g} m" if math.isfinite(s) else "all unknown"
+                        for s in BOUND_SPANS_M],
                       *new_labels], bound_rows))
+    doc.add(f"""## A {LONG_WINDOW_S * 1e3:g} ms receive window
+
+The paper's room, alpha 0.3, physical mode, with the receiver sampling {LONG_WINDOW_S * 1e3:g}
+ms ({long_scene.window_samples} samples) instead of 1 ms, the window again closing when the
+chirp ends: twice the receive energy per measurement, and twice the in-window bandwidth
+({abs(long_scene.chirp.rate_hz_per_s) * LONG_WINDOW_S / 1e3:.2f} kHz). Every estimator
+parameter is unchanged (tuned on 1 ms windows).
+""")
+    for snr, errors in long_window.items():
+        doc.add(f"### {LONG_WINDOW_S * 1e3:g} ms window, {snr:g} dB\n")
+        doc.add(md_table(STAT_HEADER, _stats_rows(errors, labels)))
+    doc.save_figure(figures.cdf_figure({k: long_window[20.0][k] for k in labels},
+                                       f"{LONG_WINDOW_S * 1e3:g} ms window, alpha = 0.3, 20 dB"),
+                    "long_window_cdf_20db",
+                    f"The paper's room with a {LONG_WINDOW_S * 1e3:g} ms window, 20 dB.")
     doc.add(_montecarlo_section(mc, labels))
     doc.add(_cost_section(runs, timing))
     if "not met" in doc.parts[1]:  # the targets table
-        doc.add(_limits_section())
+        doc.add(_limits_section(bounds, right_crest))
     doc.add(f"\n---\nRun time: {time.monotonic() - started:.0f} s.\n")
     path = out / "estimators.md"
     path.write_text("\n".join(doc.parts))
@@ -346,19 +388,28 @@ def _cost_section(runs: Sequence[EstimatorRun], timing: dict[str, float]) -> str
                         "PC ms/window"], rows))
 
 
-def _limits_section() -> str:
-    return """## Where the targets are missed, and why
+def _limits_section(bounds: dict[tuple[float, float, float], float],
+                    right_crest: dict[tuple[float, float], float]) -> str:
+    short, long, every = TAU_RX_S, LONG_WINDOW_S, math.inf
+    return f"""## Where the targets are missed, and why
 
 The errors of the new estimators cluster at whole carrier periods (the CDF steps at 11 and
 23 mm): cycle slips. The carrier phase is exact once the crest is right (sub-millimetre in
 the anechoic room), but choosing the crest needs the delay to half a period from the
 in-window bandwidth (667 Hz), and about 75 image paths reach each window of the alpha 0.3
-room, many within the 0.45 m lobe. The Cramer-Rao table above shows how close that is to the
-information in one window. Tried and dropped while building these: more echoes in the
-greedy fit (8, 12, 20: worse, the fit starts to explain noise), Hann or Tukey tapers in the
-fit, known phase for every path, a search over neighbouring crests with the reflections
-refitted for each, a non-negative sparse fit on a delay grid, and a time-domain least-squares
-refit of the pencil's components (it undid the pencil's gain). What would help: a longer
-receive window, a second window at another chirp time, or calibration of the early
-reflections per receiver position.
+room, many within the 0.45 m lobe. The Cramer-Rao table above measures what one 1 ms window
+holds at 20 dB: an efficient unbiased estimator would choose the right crest for
+{bounds[(short, 20.0, 3.0)]:.2f} of the microphones with the echoes within 3 m of the direct
+path unknown, and {bounds[(short, 20.0, every)]:.2f} with every echo unknown; the recommended
+estimator does so for {right_crest[(short, 20.0)]:.2f}, and a P50 of 5 mm needs more than half.
+Tried and dropped while building these: more echoes in the greedy fit (8, 12, 20: worse, the
+fit starts to explain noise), Hann or Tukey tapers in the fit, known phase for every path, a
+search over neighbouring crests with the reflections refitted for each, a non-negative sparse
+fit on a delay grid, and a time-domain least-squares refit of the pencil's components (it
+undid the pencil's gain). What meets the target is more signal per measurement: with a
+{long * 1e3:g} ms window (its section above, at twice the receiver's energy) the bound with
+every echo unknown is {bounds[(long, 20.0, every)]:.2f}, and the unchanged recommended
+estimator chooses the right crest for {right_crest[(long, 20.0)]:.2f}. A second window at
+another chirp time, or a calibration of the early reflections per receiver position, would
+be the other ways.
 """

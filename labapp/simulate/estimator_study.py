@@ -121,43 +121,43 @@ def _param_text(params: object) -> str:
 
 def cycle_resolution_bound(scene: Scene, receivers: np.ndarray, snr_db: float,
                            span_m: float) -> tuple[float, float]:
-    """How often any unbiased estimator could pick the right carrier crest (Cramer-Rao).
+    """How often an efficient unbiased estimator would pick the right carrier crest (Cramer-Rao).
 
-    For each receiver, the echoes within span_m of the direct path are unknowns (delay and
-    complex amplitude each, their values from the simulator), the rest known; the bound on
-    the direct delay with unknown phase is sigma_i. The crest is right when the error stays
-    within half a carrier period; the expected fraction is mean_i P(|N(0, sigma_i)| < T/2).
-    Returns (that fraction, the median sigma in metres).
+    For each receiver, the echoes within span_m of the direct path (math.inf: all of them)
+    are unknowns, delay and complex amplitude each, and the rest known; the complex
+    amplitudes are least-squares fits of every path to the noise-free window (its values,
+    as the simulator made them). The bound on the direct delay with unknown phase is
+    sigma_i, from the Schur complement of the Fisher information. The crest is right when
+    the error stays within half a carrier period: mean_i P(|N(0, sigma_i)| < T/2).
+    More unknowns can only lower it. Returns (that fraction, the median sigma in metres).
     """
     comp = scene.processing(()).compressor()
     c, fs = comp.sound_speed_mps, comp.fs_hz
-    channel = scene.channel()
     t = scene.sample_times_s()
-    paths = channel.paths(receivers, float(t[0]), float(t[-1]))
+    paths = scene.channel().paths(receivers, float(t[0]), float(t[-1]))
     clean = scene.clean_windows(receivers)
     fractions, sigmas = [], []
     for i in range(receivers.shape[0]):
         length = paths.length_m[i]
-        ok = np.isfinite(length) & (paths.gain[i] > 0)
-        lengths = np.sort(length[ok])
-        lags = lengths[lengths <= lengths[0] + span_m] * fs / c
-        window = clean[i]
-        sigma_noise = float(np.sqrt(np.mean(window**2) / 10 ** (snr_db / 10)))
-        u = comp.segment(lags)
-        design = np.concatenate([u.real, -u.imag]).T
-        coef = np.linalg.lstsq(design, window, rcond=None)[0]
-        amplitude = coef[:lags.size] + 1j * coef[lags.size:]
+        lengths = np.sort(length[np.isfinite(length) & (paths.gain[i] > 0)])
+        every = lengths * fs / c
+        u_all = comp.segment(every)
+        coef = np.linalg.lstsq(np.concatenate([u_all.real, -u_all.imag]).T, clean[i],
+                               rcond=None)[0]
+        unknown = int(np.sum(lengths <= lengths[0] + span_m))
+        lags, u = every[:unknown], u_all[:unknown]
+        amplitude = coef[:unknown] + 1j * coef[every.size:every.size + unknown]
         du = (comp.segment(lags + 1e-3) - comp.segment(lags - 1e-3)) / 2e-3
         columns = []
-        for k in range(lags.size):
+        for k in range(unknown):
             columns += [(amplitude[k] * du[k]).real, u[k].real, -u[k].imag]
-        jac = np.array(columns).T / sigma_noise
-        try:
-            variance = float(np.linalg.inv(jac.T @ jac)[0, 0])
-        except np.linalg.LinAlgError:
-            variance = math.inf
-        sigma = math.sqrt(variance) * c / fs if variance > 0 else math.inf  # inf: not resolvable
+        jac = np.array(columns).T / math.sqrt(np.mean(clean[i] ** 2) / 10 ** (snr_db / 10))
+        direct, nuisance = jac[:, 0], jac[:, 1:]
+        left = direct - nuisance @ np.linalg.lstsq(nuisance, direct, rcond=None)[0]
+        information = float(left @ left)
+        resolvable = information > 1e-12 * float(direct @ direct)
+        sigma = c / fs / math.sqrt(information) if resolvable else math.inf
         half_period = 0.5 * samples_per_cycle(comp, float(lags[0])) * c / fs
-        fractions.append(math.erf(half_period / (sigma * math.sqrt(2))) if sigma > 0 else 1.0)
+        fractions.append(math.erf(half_period / (sigma * math.sqrt(2))))
         sigmas.append(sigma)
     return float(np.mean(fractions)), float(np.median(sigmas))

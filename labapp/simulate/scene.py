@@ -13,7 +13,7 @@ from labapp.config import ConfigError, EnvironmentConfig
 from labapp.geometry import Grid
 from labapp.ranging.estimators import EstimatorRun, PeakProminenceParams, paper_runs
 from labapp.simulate.engine import Processing
-from labapp.waveforms import Chirp
+from labapp.waveforms import Chirp, standard_wake_delay_s
 
 ROOM_SIZE_M = (6.0, 4.0, 2.5)
 SOURCE_XYZ = (2.95, 1.90, 1.00)
@@ -27,7 +27,6 @@ SWEEP_SNR_DB = (0.1, 1.0, 3.0, 6.0, 10.0, 20.0, 60.0)
 SIMULATION_PPF = 0.63  # the authors' PPF in their simulations (0.65 on measurements)
 FS_HZ = 196_000.0
 TAU_RX_S = 0.001
-WAKE_DELAY_S = 0.029
 
 
 def paper_grid() -> Grid:
@@ -61,10 +60,14 @@ class Scene:
     max_reflections: int | None = None
     temperature_c: float = 20.0  # physical mode: the air the sound travels through
     assumed_temperature_error_c: float = 0.0  # what the receiver's thermometer gets wrong
+    window_s: float = TAU_RX_S  # the receive window; the paper's 1 ms unless a study asks
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.alpha) and 0.0 <= self.alpha < 1.0):
             raise ConfigError(f"alpha = {self.alpha!r} is not allowed: it must be in [0, 1).")
+        if not (math.isfinite(self.window_s) and 1e-4 <= self.window_s <= 0.01):
+            raise ConfigError(f"window_s = {self.window_s!r} is not allowed: it must be from "
+                              "0.0001 to 0.01 s.")
         ChannelModel.of(self.mode)
 
     @property
@@ -86,9 +89,17 @@ class Scene:
     def distances_m(self, receivers: np.ndarray) -> np.ndarray:
         return np.linalg.norm(np.atleast_2d(receivers) - np.array(self.source_xyz), axis=1)
 
-    @staticmethod
-    def sample_times_s() -> np.ndarray:
-        return WAKE_DELAY_S + np.arange(round(TAU_RX_S * FS_HZ)) / FS_HZ
+    @property
+    def window_samples(self) -> int:
+        return round(self.window_s * FS_HZ)
+
+    @property
+    def wake_delay_s(self) -> float:
+        """The paper's standard scenario: the window closes when the chirp ends."""
+        return standard_wake_delay_s(self.chirp.duration_s, self.window_s)
+
+    def sample_times_s(self) -> np.ndarray:
+        return self.wake_delay_s + np.arange(self.window_samples) / FS_HZ
 
     def clean_windows(self, receivers: np.ndarray, analytic: bool = False) -> np.ndarray:
         return self.channel().windows(receivers, self.sample_times_s(), analytic)
@@ -97,6 +108,6 @@ class Scene:
                    adc_bits: int | None = None, adc_full_scale_v: float | None = None
                    ) -> Processing:
         assumed = environment(self.mode, self.temperature_c + self.assumed_temperature_error_c)
-        return Processing(self.chirp, FS_HZ, WAKE_DELAY_S, round(TAU_RX_S * FS_HZ),
+        return Processing(self.chirp, FS_HZ, self.wake_delay_s, self.window_samples,
                           assumed.resolved_sound_speed_mps, self.model.front_end,
                           runs, refine, adc_bits, adc_full_scale_v)
