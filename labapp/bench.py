@@ -57,11 +57,14 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
 
 
 def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float]:
-    """Median time per window of each estimator beyond the paper (each refines itself)."""
+    """Median time per window of each estimator beyond the paper (each refines itself), each
+    on a fresh compressor: adaptive reuses the fits the others memoise on theirs."""
     out = {}
     for run in default_runs():
         if run.estimator.paper:
             continue
+        comp = PulseCompressor(comp.chirp, comp.fs_hz, comp.wake_delay_s, comp.n_rx,
+                               comp.sound_speed_mps, comp.front_end)
         times = []
         for w in windows:
             t0 = time.perf_counter()

@@ -225,3 +225,56 @@ def test_cycle_resolution_bound_falls_with_unknowns_and_rises_with_the_window():
 def test_scene_rejects_a_receive_window_out_of_range(window_s):
     with pytest.raises(ConfigError, match=r"window_s = .* is not allowed: it must be from"):
         Scene("physical", 0.3, window_s=window_s)
+
+
+@pytest.mark.parametrize("front_end", [None, BandPass().response])
+def test_segment_derivative_matches_finite_differences(front_end):
+    comp = PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2, front_end)
+    lags = np.array([300.3, 1234.567, 5000.1])
+    u, du = comp.segment_with_derivative(lags)
+    step = 1e-4
+    numeric = (comp.segment(lags + step) - comp.segment(lags - step)) / (2 * step)
+    assert np.allclose(u, comp.segment(lags))
+    assert np.max(np.abs(du - numeric)) < 1e-6 * np.max(np.abs(du))
+
+
+def test_segment_front_end_table_matches_the_rational_response(banded):
+    lags = np.array([123.4, 2222.2, 4000.9])
+    t = banded.wake_delay_s + (np.arange(banded.n_rx)[None, :] - lags[:, None]) / banded.fs_hz
+    exact = Chirp().analytic(t) * BandPass().response(Chirp().instantaneous_frequency_hz(t))
+    assert np.max(np.abs(banded.segment(lags) - exact)) < 1e-7 * np.max(np.abs(exact))
+
+
+def test_pencil_subspace_equals_the_hankel_svd(banded):
+    """The Gram-matrix eigenvectors give the poles the textbook SVD pencil gives."""
+    rng = np.random.default_rng(4)
+    window = _echoes(banded, [900.0, 1010.0, 1500.0], [1.0, 0.7, 0.4])
+    window = window + 0.02 * rng.standard_normal(window.size)
+    pencil = Pencil(banded, 11)
+    z, poles, _ = pencil._pencil(window, 6, 0.5)
+    width = round(z.size * 0.5)
+    hankel = np.lib.stride_tricks.sliding_window_view(z, width + 1)
+    hankel = np.concatenate([hankel, np.conj(hankel[::-1, ::-1])])
+    _, singular, vh = np.linalg.svd(hankel)
+    rank = int(np.sum(singular > singular[0] * 1e-2))  # the pencil's 40 dB numerical rank
+    rows = vh[:min(6, rank)]
+    expected = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+    assert np.allclose(np.sort_complex(poles), np.sort_complex(expected), atol=1e-9)
+
+
+def test_multipath_jacobian_is_exact_where_the_fit_is():
+    """Kaufman's variable-projection Jacobian drops a term proportional to the residual, so on
+    a noise-free window at the true delays it equals the finite-difference Jacobian. (No front
+    end: its tabulated slope is checked above, and differences of the table see its chords.)"""
+    from labapp.ranging.superres import _Projection
+
+    comp = PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2)
+    lags = np.array([900.0, 1100.0])
+    projection = _Projection(comp, _echoes(comp, list(lags), [1.0, 0.6]))
+    assert np.max(np.abs(projection.residual(lags))) < 1e-9
+    step = 1e-4
+    residual = projection.residual
+    numeric = np.stack([(residual(lags + step * e) - residual(lags - step * e)) / (2 * step)
+                        for e in np.eye(2)], axis=1)
+    jac = projection.jacobian(lags)
+    assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))

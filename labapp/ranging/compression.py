@@ -127,13 +127,38 @@ class PulseCompressor:
         Closed form, so a delay between samples is exact: u(T_A + (k - lag) / fs), the chirp
         through the known front end, zero outside the chirp.
         """
+        return self._segment(lags, derivative=False)[0]
+
+    def segment_with_derivative(self, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """segment(lags) and its exact derivative with respect to the lag, for the fits."""
+        u, du = self._segment(lags, derivative=True)
+        assert du is not None
+        return u, du
+
+    def _segment(self, lags: np.ndarray, derivative: bool
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
         lags = np.atleast_1d(np.asarray(lags, dtype=float))
         t = self.wake_delay_s + (np.arange(self.n_rx)[None, :] - lags[:, None]) / self.fs_hz
-        u = self.chirp.analytic(t)
+        carrier = self.chirp.analytic(t)
+        f = self.chirp.instantaneous_frequency_hz(t)
+        grid, table, table_slope = self._front_end_table
+        u = carrier if self.front_end is None else carrier * np.interp(f, grid, table)
+        if not derivative:
+            return u, None
+        # d/dlag = -(1/fs) d/dt, and d/dt of exp(j phase) H(f(t)) = j 2 pi f u + rate H' carrier
+        du = 2j * np.pi * f * u
         if self.front_end is not None:
-            u = u * np.where(self.chirp.support(t),
-                             self.front_end(self.chirp.instantaneous_frequency_hz(t)), 0.0)
-        return u
+            du = du + self.chirp.rate_hz_per_s * np.interp(f, grid, table_slope) * carrier
+        return u, -du / self.fs_hz
+
+    @cached_property
+    def _front_end_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """H(f) and dH/df on a 1 Hz grid over the chirp's band: segment() runs inside every
+        fit's loop, and linear interpolation there is exact to about 1e-8 of |H|."""
+        lo, hi = sorted((self.chirp.f_start_hz, self.chirp.f_stop_hz))
+        grid = np.arange(lo - 2.0, hi + 3.0, 1.0)
+        table = np.ones(grid.size, complex) if self.front_end is None else self.front_end(grid)
+        return grid, table, np.gradient(table, grid)
 
     def quadrature_envelope(self, window: np.ndarray, lags: np.ndarray) -> np.ndarray:
         """Exact envelope at the given lags: the norm of the window's projection on the chirp.

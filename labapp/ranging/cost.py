@@ -66,8 +66,9 @@ def multipath(comp: PulseCompressor, paths: int, nfft: int, max_evaluations: int
     """Greedy search (one dechirp FFT and one lobe top per echo) plus the joint fit at its cap.
 
     One least-squares fit of k echoes: the chirp at k delays, the normal equations
-    n_rx (2k)^2 and their Cholesky solve (2k)^3 / 3; the joint fit needs k + 1 fits per
-    evaluation (the residual and a finite-difference Jacobian).
+    n_rx (2k)^2 and their Cholesky solve (2k)^3 / 3. Each joint-fit evaluation is one such
+    fit plus the variable-projection Jacobian: the chirp's derivative at the k delays and
+    the projection of its k columns, 2 n_rx (2k) k.
     """
     n = comp.n_rx
 
@@ -76,25 +77,29 @@ def multipath(comp: PulseCompressor, paths: int, nfft: int, max_evaluations: int
 
     greedy = sum(2 * n + fft(nfft) + exact_envelope(comp, 9) + lsq(k)
                  for k in range(1, paths + 1))
-    joint = max_evaluations * (paths + 1) * lsq(paths)
+    joint = max_evaluations * (lsq(paths) + 4 * paths * n + 2 * n * (2 * paths) * paths)
     memory = 2 * n + 8 * nfft + 4 * n * (2 * paths) + 4 * (2 * paths) ** 2
     return Cost(greedy + joint + exact_envelope(comp, 1), memory,
                 f"joint {paths}-echo least-squares fit ({joint} MACs at its cap)")
 
 
 def pencil(comp: PulseCompressor, order: int, fraction: float, taps: int) -> Cost:
-    """Dechirp, FIR, SVD of the forward-backward Hankel matrix (Golub-Reinsch, about
-    4 m n^2 + 8 n^3 real MACs for m x n complex, counted x4), the order x order eigenproblem
-    (about 10 order^3 x4), the Vandermonde least squares, and the carrier-phase projection."""
+    """Dechirp, FIR, the Gram matrix of the forward-backward Hankel matrix (Hermitian: half
+    of it), its top `order` eigenvectors (tridiagonal reduction, about 4/3 n^3, then inverse
+    iteration and back-transformation, about 2 n^2 per vector; complex counted x4), the
+    order x order eigenproblem (about 10 order^3 x4), the Vandermonde least squares, and the
+    carrier-phase projection."""
     n = comp.n_rx - taps + 1
     width = round(n * fraction) + 1
     rows = 2 * (n - width + 1)
-    svd = 4 * (4 * rows * width ** 2 + 8 * width ** 3)
+    gram = 4 * rows * width * (width + 1) // 2
+    subspace = 4 * (4 * width ** 3 // 3 + 2 * width ** 2 * order)
     eig = 4 * (10 * order ** 3 + 2 * order ** 2 * width)
     lsq = 4 * (n * order ** 2 + n * order)
-    macs = 2 * comp.n_rx + 4 * taps * n + svd + eig + lsq + exact_envelope(comp, 1)
+    macs = 2 * comp.n_rx + 4 * taps * n + gram + subspace + eig + lsq + exact_envelope(comp, 1)
     memory = 8 * rows * width + 8 * width ** 2 + 8 * n * order
-    return Cost(macs, memory, f"SVD of a {rows} x {width} complex Hankel matrix ({svd} MACs)")
+    return Cost(macs, memory, f"Gram matrix of a {rows} x {width} complex Hankel matrix and "
+                              f"its top {order} eigenvectors ({gram + subspace} MACs)")
 
 
 def larger(a: Cost, b: Cost, extra_macs: int) -> Cost:

@@ -3,14 +3,21 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import cache
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.refine import refine_index
 
 CHUNK = 32  # windows compressed together: large enough to amortise calls, small enough for cache
+
+
+@cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
 
 
 def estimate_distances(comp: PulseCompressor, windows: np.ndarray,
@@ -40,10 +47,13 @@ def _positions(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun
     for k, run in enumerate(runs):
         groups.setdefault(run.estimator.id, []).append(k)
     pickers = [m for m in groups.values() if runs[m[0]].estimator.locate is None]
-    for members in groups.values():
-        locate = runs[members[0]].estimator.locate
-        if locate is not None:
-            positions[members] = locate(w, comp, [runs[k].params for k in members]) - comp.lags[0]
+    # the locators' matrices are small (at most 196 x 94): BLAS threads only cost them time
+    with _blas().limit(limits=1, user_api="blas"):
+        for members in groups.values():
+            locate = runs[members[0]].estimator.locate
+            if locate is not None:
+                params = [runs[k].params for k in members]
+                positions[members] = locate(w, comp, params) - comp.lags[0]
     if not pickers:
         return positions
     if refine:

@@ -27,6 +27,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 import scipy.fft
+from scipy.linalg import eigh
 from scipy.optimize import least_squares
 from scipy.signal import find_peaks, firwin
 
@@ -46,7 +47,7 @@ T = TypeVar("T")
 _MERGE_LAGS = 5.0  # echoes fitted closer than this (9 mm) are one echo
 _BOUND_LAGS = 60.0  # the joint fit may move a greedy echo 0.1 m (overlapping lobes bias it)
 _MIN_GAIN = 2e-3  # an echo must explain 0.2 % of the window's energy (-27 dB) to be fitted
-MAX_EVALUATIONS = 30  # joint-fit evaluations (each: K + 1 small least-squares problems)
+MAX_EVALUATIONS = 30  # joint-fit evaluations (each: one K-echo projection and Jacobian)
 
 
 _MEMO_SIZE = 4096  # windows whose fits are remembered per compressor
@@ -157,6 +158,41 @@ def _fit(comp: PulseCompressor, window: np.ndarray, lags: np.ndarray
     return coef[:k] + 1j * coef[k:], window - design @ coef
 
 
+class _Projection:
+    """Variable projection: at given delays the echo amplitudes are a linear least-squares
+    problem, so only the delays are iterated, on the residual P(lags) window where P projects
+    out the echoes' span. Kaufman's Jacobian, -P dPhi/dlag c, costs one more segment instead of
+    one fit per delay (a finite-difference Jacobian)."""
+
+    def __init__(self, comp: PulseCompressor, window: np.ndarray) -> None:
+        self.comp, self.window = comp, window
+        self._key: bytes | None = None
+
+    def residual(self, lags: np.ndarray) -> np.ndarray:
+        return self._at(lags)[0]
+
+    def jacobian(self, lags: np.ndarray) -> np.ndarray:
+        return self._at(lags)[1]
+
+    def _at(self, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = np.asarray(lags, dtype=float).tobytes()
+        if key != self._key:  # least_squares asks for both at the same point
+            u, du = self.comp.segment_with_derivative(lags)
+            design = np.concatenate([u.real, -u.imag]).T
+            basis, singular, vh = np.linalg.svd(design, full_matrices=False)
+            # lstsq's default cut-off for a rank-deficient design (coinciding echoes)
+            keep = singular > singular[0] * np.finfo(float).eps * max(design.shape)
+            basis, singular, vh = basis[:, keep], singular[keep], vh[keep]
+            inner = basis.T @ self.window
+            coef = vh.T @ (inner / singular)
+            k = lags.size
+            moved = ((coef[:k] + 1j * coef[k:])[:, None] * du).real.T  # dPhi/dlag_k c_k
+            self._key = key
+            self._value = (self.window - basis @ inner,
+                           -(moved - basis @ (basis.T @ moved)))
+        return self._value
+
+
 def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
                noise_gain: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes."""
@@ -174,9 +210,10 @@ def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
             break  # the next echo would explain nothing real: stop before fitting noise
         lags, residual = candidate, trial
     start = np.array(lags)
-    joint = least_squares(lambda x: _fit(comp, window, x)[1], start,
-                          bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS), diff_step=1e-4,
-                          max_nfev=MAX_EVALUATIONS)
+    projection = _Projection(comp, window)
+    joint = least_squares(projection.residual, start, jac=projection.jacobian,
+                          bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
+                          max_nfev=MAX_EVALUATIONS, xtol=1e-6, ftol=1e-6)
     fitted = np.sort(joint.x)
     fitted = fitted[np.concatenate(([True], np.diff(fitted) > _MERGE_LAGS))]
     return fitted, _fit(comp, window, fitted)[0]
@@ -266,10 +303,14 @@ class Pencil:
         width = round(n * fraction)
         hankel = np.lib.stride_tricks.sliding_window_view(z, width + 1)
         hankel = np.concatenate([hankel, np.conj(hankel[::-1, ::-1])])
-        _, singular, vh = np.linalg.svd(hankel, full_matrices=False)
+        # the signal subspace: the top right singular vectors of the Hankel matrix, as the
+        # top eigenvectors of its Gram matrix (the same to rounding, a fraction of an SVD)
+        top = min(order, width + 1)
+        power, vectors = eigh(hankel.conj().T @ hankel, subset_by_index=[width + 1 - top, width],
+                              driver="evx")
         # no more exponentials than the numerical rank: a lone clean echo is one pole
-        rank = int(np.sum(singular > singular[0] * 10 ** (-_PENCIL_RANK_DB / 20)))
-        rows = vh[:max(1, min(order, rank))]
+        keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
+        rows = vectors[:, ::-1][:, :keep].conj().T
         poles = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
         vandermonde = poles[None, :] ** np.arange(n)[:, None]
         amplitude = np.abs(np.linalg.lstsq(vandermonde, z, rcond=None)[0])
