@@ -278,3 +278,44 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
                         for e in np.eye(2)], axis=1)
     jac = projection.jacobian(lags)
     assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))
+
+
+def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, monkeypatch):
+    """The one command behind docs/estimators.md, on two rooms and a 12-microphone grid."""
+    import labapp.simulate.estimator_report as report
+    from labapp.geometry import Grid
+
+    monkeypatch.setattr(report, "TUNING_ROOMS", 1)
+    monkeypatch.setattr(report, "EVALUATION_ROOMS", 1)
+    monkeypatch.setattr(report, "RECEIVERS_PER_ROOM", 3)
+    monkeypatch.setattr(report, "paper_grid", lambda: Grid.rectangle((3.0, 2.0), 0.5, 4, 3, 1.0))
+    monkeypatch.setattr(report, "SWEEP_SNR_DB", (3.0, 20.0))
+    monkeypatch.setattr(report, "MONTE_CARLO_DRAWS", 4)
+    monkeypatch.setattr(report, "BOUND_STRIDE", 2)
+    monkeypatch.setattr(report, "MARGIN_SNR_DB", (20.0, 24.0))
+    path = report.write_report(tmp_path, workers=1)
+    text = path.read_text()
+    for heading in ("## Targets", "## Evaluation rooms", "## A 2 ms receive window",
+                    "Cramer-Rao", "all unknown",
+                    "## SNR the 1 ms window needs"):
+        assert heading in text
+    figures = sorted((tmp_path / "figures" / "estimators").glob("*.png"))
+    assert "long_window_cdf_20db.png" in [f.name for f in figures]
+    assert all(f.read_bytes()[:4] == b"\x89PNG" for f in figures)
+
+
+def test_snr_margin_names_the_lowest_snr_meeting_both_20db_targets():
+    import labapp.simulate.estimator_report as report
+
+    slipped = np.full(100, 0.011)  # every microphone one carrier period off
+    right = np.r_[np.zeros(60), np.full(40, 0.011)]  # most on the right crest
+    heavy_tail = np.r_[np.zeros(90), np.full(10, 0.5)]  # median fine, P95 beyond 0.10 m
+    margin = {20.0: slipped, 22.0: heavy_tail, 24.0: right}
+    assert report._lowest_passing_snr(margin) == 24.0
+    assert report._lowest_passing_snr({20.0: slipped}) is None
+    bounds = {(w, s, span): 0.5 for w in (report.TAU_RX_S, report.LONG_WINDOW_S)
+              for s in (20.0,) for span in report.BOUND_SPANS_M}
+    crest = {(report.TAU_RX_S, 20.0): 0.46, (report.LONG_WINDOW_S, 20.0): 0.84}
+    assert "from 24 dB" in report._limits_section(bounds, crest, 24.0)
+    assert "misses them up to" in report._limits_section(bounds, crest, None)
+    assert "| 22 | 0.0000 | 0.5000 | 0.90 | **not met** |" in report._margin_section(margin, "x")

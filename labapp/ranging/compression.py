@@ -88,6 +88,12 @@ class PulseCompressor:
         """A distance expressed in lags on this compressor's grid (at least 1)."""
         return max(1, round(distance_m * self.fs_hz / self.sound_speed_mps))
 
+    def fresh(self) -> PulseCompressor:
+        """The same layout with empty caches: to time one estimator alone, without the fits
+        another one memoised on this compressor."""
+        return PulseCompressor(self.chirp, self.fs_hz, self.wake_delay_s, self.n_rx,
+                               self.sound_speed_mps, self.front_end)
+
     def cached(self, key: Any, build: Callable[[], T]) -> T:
         """Per-layout cache (estimator weights, dechirp tables), built once per compressor."""
         if key not in self._cache:

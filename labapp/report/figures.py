@@ -97,7 +97,7 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
     if many:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     else:
-        ax.legend(fontsize=7, loc="upper left")
+        ax.legend(fontsize=7, loc="lower right")  # the corner a CDF leaves empty
     ax.set_title(title)
     return fig
 

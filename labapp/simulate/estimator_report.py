@@ -54,6 +54,7 @@ BOUND_STRIDE = 6
 BOUND_SPANS_M = (0.5, 1.0, 2.0, 3.0, math.inf)  # inf: every echo unknown
 LONG_WINDOW_S = 0.002  # what one longer window buys (the limits section)
 RIGHT_CREST_M = 0.0057  # within half a carrier period (about 11 mm) of the truth
+MARGIN_SNR_DB = (20.0, 21.0, 22.0, 23.0, 24.0, 26.0)  # how far the 20 dB target is
 PP = PAPER_METHODS[2]  # peak prominence at the authors' simulation PPF
 
 
@@ -109,13 +110,14 @@ def _montecarlo(runs: tuple[EstimatorRun, ...], seed: int) -> pd.DataFrame:
 
 
 def _timing(runs: tuple[EstimatorRun, ...]) -> dict[str, float]:
-    """Median PC time per window of each run (one core), on the alpha 0.3 grid at 20 dB."""
+    """Mean PC time per window of each run alone (one core), alpha 0.3 grid at 20 dB."""
     scene = Scene("physical", 0.3)
     receivers = paper_grid().xyz()[::20]
     comp = scene.processing(runs).compressor()
     windows = add_noise(scene.clean_windows(receivers), 20.0, np.random.default_rng(0))
     out = {}
     for run in runs:
+        comp = comp.fresh()  # adaptive alone, not reusing the fits of the runs before it
         start = time.perf_counter()
         estimate_distances(comp, windows, (run,))
         out[run.label] = (time.perf_counter() - start) / len(windows) * 1e3
@@ -185,6 +187,10 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
             right_crest[(window_s, snr)] = crest[recommended]
             row += [f"{crest[k]:.2f}" for k in new_labels]
             bound_rows.append(row)
+    rec_run = next(r for r in runs if r.label == recommended)
+    margin = {snr: rooms[("physical", 0.3, 20.0)][recommended] if snr == 20.0 else
+              _grid_errors("physical", 0.3, snr, (rec_run,), seed + 50 + k, workers)[0][
+                  recommended] for k, snr in enumerate(MARGIN_SNR_DB)}
     mc = _montecarlo(runs, seed)
     timing = _timing(runs)
 
@@ -285,13 +291,14 @@ of 5 mm needs more than half. Each unknown echo can only lower the fraction. The
                       *[f"unknown within {s:g} m" if math.isfinite(s) else "all unknown"
                         for s in BOUND_SPANS_M],
                       *new_labels], bound_rows))
+    doc.add(_margin_section(margin, recommended))
     doc.add(f"""## A {LONG_WINDOW_S * 1e3:g} ms receive window
 
-The paper's room, alpha 0.3, physical mode, with the receiver sampling {LONG_WINDOW_S * 1e3:g}
-ms ({long_scene.window_samples} samples) instead of 1 ms, the window again closing when the
-chirp ends: twice the receive energy per measurement, and twice the in-window bandwidth
-({abs(long_scene.chirp.rate_hz_per_s) * LONG_WINDOW_S / 1e3:.2f} kHz). Every estimator
-parameter is unchanged (tuned on 1 ms windows).
+The paper's room, alpha 0.3, physical mode, with the receiver sampling for
+{LONG_WINDOW_S * 1e3:g} ms ({long_scene.window_samples} samples) instead of 1 ms, the window
+again closing when the chirp ends: twice the receive energy per measurement and twice the
+in-window bandwidth ({abs(long_scene.chirp.rate_hz_per_s) * LONG_WINDOW_S / 1e3:.2f} kHz).
+Every estimator parameter is unchanged (tuned on 1 ms windows).
 """)
     for snr, errors in long_window.items():
         doc.add(f"### {LONG_WINDOW_S * 1e3:g} ms window, {snr:g} dB\n")
@@ -303,7 +310,7 @@ parameter is unchanged (tuned on 1 ms windows).
     doc.add(_montecarlo_section(mc, labels))
     doc.add(_cost_section(runs, timing))
     if "not met" in doc.parts[1]:  # the targets table
-        doc.add(_limits_section(bounds, right_crest))
+        doc.add(_limits_section(bounds, right_crest, _lowest_passing_snr(margin)))
     doc.add(f"\n---\nRun time: {time.monotonic() - started:.0f} s.\n")
     path = out / "estimators.md"
     path.write_text("\n".join(doc.parts))
@@ -349,7 +356,7 @@ def _tuning_table(table: pd.DataFrame) -> str:
     for (estimator, params), row in table.iterrows():
         rows.append([estimator, params,
                      *[f"{row[('p50', s)]:.4f} / {row[('p95', s)]:.4f}" for s in TUNING_SNR_DB],
-                     f"{float(np.ravel(row['score'])[0]):.2f}"])
+                     f"{row[('score', '')]:.2f}"])
     return md_table(["estimator", "parameters",
                      *[f"{s:g} dB P50 / P95" for s in TUNING_SNR_DB], "score"], rows)
 
@@ -382,15 +389,44 @@ def _cost_section(runs: Sequence[EstimatorRun], timing: dict[str, float]) -> str
     return ("## On-node cost per 196-sample window\n\n"
             "Counted from the loops (labapp/ranging/cost.py; `labapp estimators --json` prints "
             "the same): real multiply-accumulates, working memory, the dominant operation; the "
-            "paper's correlation is the direct form, 196 x 5881. PC time: median per window on "
-            "one core of this machine (numpy, not the node).\n\n"
+            "paper's correlation is the direct form, 196 x 5881. PC time: mean per window of each "
+            "estimator run alone, on one core of this machine (numpy, not the node).\n\n"
             + md_table(["estimator", "MACs", "vs correlation", "memory bytes", "dominant",
                         "PC ms/window"], rows))
 
 
+def _meets_20db_targets(errors: np.ndarray) -> bool:
+    s = summarize(errors)
+    return s["p50"] <= TARGET_P50_M and s["p95"] <= TARGET_P95_M
+
+
+def _lowest_passing_snr(margin: dict[float, np.ndarray]) -> float | None:
+    return next((snr for snr, e in margin.items() if _meets_20db_targets(e)), None)
+
+
+def _margin_section(margin: dict[float, np.ndarray], recommended: str) -> str:
+    """How much more SNR the 1 ms window needs for the 20 dB targets."""
+    rows = []
+    for snr, errors in margin.items():
+        s = summarize(errors)
+        rows.append([f"{snr:g}", f"{s['p50']:.4f}", f"{s['p95']:.4f}",
+                     f"{np.mean(errors < RIGHT_CREST_M):.2f}",
+                     _verdict(_meets_20db_targets(errors))])
+    return (f"## SNR the 1 ms window needs\n\n`{recommended}` in the paper's room (alpha 0.3, "
+            "600 microphones, physical mode, 1 ms) just above 20 dB, the ADC range set for each "
+            f"SNR as in the targets table: the 20 dB targets (P50 <= {TARGET_P50_M} m, P95 <= "
+            f"{TARGET_P95_M} m) against the SNR, and the fraction on the right crest.\n\n"
+            + md_table(["SNR dB", "P50", "P95", "right crest", "20 dB targets"], rows))
+
+
 def _limits_section(bounds: dict[tuple[float, float, float], float],
-                    right_crest: dict[tuple[float, float], float]) -> str:
+                    right_crest: dict[tuple[float, float], float],
+                    passing_snr: float | None) -> str:
     short, long, every = TAU_RX_S, LONG_WINDOW_S, math.inf
+    margin = (f"The same 1 ms window meets both 20 dB targets from {passing_snr:g} dB (its "
+              f"table above), {passing_snr - 20.0:g} dB more than the targets allow."
+              if passing_snr is not None else
+              f"The same window misses them up to {MARGIN_SNR_DB[-1]:g} dB too.")
     return f"""## Where the targets are missed, and why
 
 The errors of the new estimators cluster at whole carrier periods (the CDF steps at 11 and
@@ -399,9 +435,10 @@ the anechoic room), but choosing the crest needs the delay to half a period from
 in-window bandwidth (667 Hz), and about 75 image paths reach each window of the alpha 0.3
 room, many within the 0.45 m lobe. The Cramer-Rao table above measures what one 1 ms window
 holds at 20 dB: an efficient unbiased estimator would choose the right crest for
-{bounds[(short, 20.0, 3.0)]:.2f} of the microphones with the echoes within 3 m of the direct
-path unknown, and {bounds[(short, 20.0, every)]:.2f} with every echo unknown; the recommended
-estimator does so for {right_crest[(short, 20.0)]:.2f}, and a P50 of 5 mm needs more than half.
+{bounds[(short, 20.0, 3.0)]:.2f} of the microphones with the echoes within 3 m of the
+direct path unknown, and {bounds[(short, 20.0, every)]:.2f} with every echo unknown; the
+recommended estimator does so for {right_crest[(short, 20.0)]:.2f}, and a P50 of 5 mm needs
+more than half.
 Tried and dropped while building these: more echoes in the greedy fit (8, 12, 20: worse, the
 fit starts to explain noise), Hann or Tukey tapers in the fit, known phase for every path, a
 search over neighbouring crests with the reflections refitted for each, a non-negative sparse
@@ -409,7 +446,7 @@ fit on a delay grid, and a time-domain least-squares refit of the pencil's compo
 undid the pencil's gain). What meets the target is more signal per measurement: with a
 {long * 1e3:g} ms window (its section above, at twice the receiver's energy) the bound with
 every echo unknown is {bounds[(long, 20.0, every)]:.2f}, and the unchanged recommended
-estimator chooses the right crest for {right_crest[(long, 20.0)]:.2f}. A second window at
-another chirp time, or a calibration of the early reflections per receiver position, would
-be the other ways.
+estimator chooses the right crest for {right_crest[(long, 20.0)]:.2f}. {margin} A second
+window at another chirp time, or a calibration of the early reflections per receiver
+position, would be the other ways.
 """

@@ -107,7 +107,7 @@ def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None
                                   if r["estimator"] == estimator_id and r["params"] == label)
     wide = table.pivot_table(index=["estimator", "params"], columns="snr_db",
                              values=["p50", "p95"], sort=False)
-    wide["score"] = totals
+    wide[("score", "")] = totals
     best_scores = pd.Series({i: totals.loc[(i, _param_text(best[i]))]
                              for i in NEW_IDS}).sort_values()
     return wide, best, best_scores
