@@ -63,8 +63,7 @@ def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float
     for run in default_runs():
         if run.estimator.paper:
             continue
-        comp = PulseCompressor(comp.chirp, comp.fs_hz, comp.wake_delay_s, comp.n_rx,
-                               comp.sound_speed_mps, comp.front_end)
+        comp = comp.fresh()
         times = []
         for w in windows:
             t0 = time.perf_counter()
@@ -100,6 +99,7 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
     from labapp.record import build_driver, create_session, procedure_for
     from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
     from labapp.setup import load_setup
+    from labapp.simulate.engine import default_workers
 
     setup = load_setup(DEFAULT_CONFIG)
     setup = replace(setup, repetitions=points_reps[1])
@@ -113,7 +113,7 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
             n = store.count()
         t1 = time.perf_counter()
         session = Session.load(path)
-        frame = estimates(session, runs)
+        frame = estimates(session, runs, workers=default_workers())
         stats = statistics(frame, labels)
         t2 = time.perf_counter()
         files = write_outputs(session, frame, stats, labels, Path(tmp) / "out")

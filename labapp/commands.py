@@ -8,8 +8,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from labapp.argtypes import positive_int
 from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
 from labapp.session.store import SessionError, SessionStore
+from labapp.simulate.engine import default_workers
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "sessions" / "paper-room.toml"
 DEFAULT_REPLAY_OUT = Path("out")
@@ -36,6 +38,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
                    help="folder for the CSV tables and PNG/SVG figures (default: out/)")
     p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
+    p.add_argument("--workers", type=positive_int, default=default_workers(),
+                   help="processes sharing the windows (default: 2 or the core count)")
     p.add_argument("--predict-alpha", type=float, metavar="ALPHA",
                    help="also simulate the grid in the room with this uniform absorption "
                         "(e.g. Sabine's, from a measured RT60) and write it beside")
@@ -110,7 +114,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     results, tables = [], []
     for path in args.sessions:
         session = Session.load(path)
-        frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine)
+        frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
+                          args.workers)
         stats = statistics(frame, labels)
         write_outputs(session, frame, stats, labels, args.out)
         if args.predict_alpha is not None:

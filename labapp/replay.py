@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from labapp.acoustics.transducers import BandPass
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
 from labapp.ranging.estimators import EstimatorRun, default_runs
@@ -23,7 +24,10 @@ from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
 from labapp.session.store import Captures, SessionStore, Status
 from labapp.setup import SessionSetup, setup_from_dict
-from labapp.waveforms import quantize
+from labapp.simulate.engine import Batch, Processing, run_jobs
+from labapp.waveforms import Chirp, quantize
+
+JOB_WINDOWS = 64  # windows per job: enough to amortise a worker round trip, few enough to share
 
 
 @dataclass
@@ -53,9 +57,21 @@ def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> Ran
     return replace(setup.ranging, environment=env)
 
 
+def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
+                runs: Sequence[EstimatorRun], refine: bool) -> Processing:
+    """The compressor PulseCompressor.from_config builds, as a job a worker process can run."""
+    c, band = config.chirp, config.acquisition.front_end_band_hz
+    return Processing(Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs_hz, wake_delay_s,
+                      round(config.timing.tau_rx_s * fs_hz), config.sound_speed_mps,
+                      BandPass(*band) if band else None, tuple(runs), refine)
+
+
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
-              sound_speed_mps: float | None = None, refine: bool = False) -> pd.DataFrame:
-    """One row per capture: point, position, truth, repetition, one column per run label."""
+              sound_speed_mps: float | None = None, refine: bool = False,
+              workers: int = 1) -> pd.DataFrame:
+    """One row per capture: point, position, truth, repetition, one column per run label.
+
+    workers > 1 shares the windows between that many processes (with a progress bar)."""
     config = processing_config(session.setup, sound_speed_mps)
     cap = session.captures
     windows = cap.windows
@@ -64,11 +80,16 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
         windows = quantize(windows, adc_bits, acq.adc_min_v, acq.adc_max_v).volts
     columns = {run.label: np.full(len(cap.ids), np.nan) for run in runs}
     clocks = np.stack([cap.ai_rate_hz, cap.trigger_instant_s], axis=1)
+    jobs, job_rows = [], []
     for rate, instant in np.unique(clocks, axis=0) if len(cap.ids) else []:
         rows = np.flatnonzero((clocks[:, 0] == rate) & (clocks[:, 1] == instant))
-        comp = PulseCompressor.from_config(config, fs_hz=float(rate),
-                                           wake_delay_s=float(instant))
-        for label, values in estimate_distances(comp, windows[rows], runs, refine).items():
+        processing = _processing(config, float(rate), float(instant), runs, refine)
+        for start in range(0, rows.size, JOB_WINDOWS):
+            job_rows.append(rows[start:start + JOB_WINDOWS])
+            jobs.append((processing, Batch(windows[job_rows[-1]])))
+    for rows, result in zip(job_rows, run_jobs(jobs, f"replay {session.name}", workers),
+                            strict=True):
+        for label, values in result.items():
             columns[label][rows] = values
     pts = session.points.loc[cap.point_idx]
     frame = pd.DataFrame({"capture": cap.ids, "point": cap.point_idx,

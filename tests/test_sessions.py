@@ -8,8 +8,10 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.io import savemat
 
@@ -332,3 +334,13 @@ def test_a_missing_ni_runtime_is_reported_before_a_session_file_exists(small_set
                  str(out)]) == 2
     assert not out.exists()
     assert "NI-DAQmx runtime is not installed" in one_sentence(capsys)
+
+
+def test_replay_shared_between_processes_equals_one_process():
+    """Three jobs of the demo session on two spawned workers, put back in capture order."""
+    session = Session.load(Path(__file__).resolve().parent.parent / "sessions" / "demo.labapp")
+    runs = replay_runs(["maximum", "dechirp-phase"])
+    one = estimates(session, runs, workers=1)
+    two = estimates(session, runs, workers=2)
+    assert len(one) == 189
+    pd.testing.assert_frame_equal(one, two, check_exact=True)
