@@ -198,7 +198,7 @@ class RangingConfig:
         """Build from nested mappings (parsed TOML/JSON); unknown keys are errors, not ignored."""
         sections = {f.name: f.type for f in dataclasses.fields(cls)}
         _require_known("", data, sections)
-        parts = {}
+        parts: dict[str, Any] = {}
         for name, section_cls in (("chirp", ChirpConfig), ("timing", TimingConfig),
                                   ("acquisition", AcquisitionConfig),
                                   ("environment", EnvironmentConfig)):

@@ -17,7 +17,13 @@ from drivers.base import BaseDriver
 from drivers.mock import FaultPlan, MockUSB6212
 from labapp.acoustics import AcousticChannel, ChannelModel, ShoeboxRoom
 from labapp.acoustics.microphone import RoomMicrophone
-from labapp.acoustics.transducers import BandPass, Omni, PistonTweeter, QuasiOmni
+from labapp.acoustics.transducers import (
+    BandPass,
+    Directivity,
+    Omni,
+    PistonTweeter,
+    QuasiOmni,
+)
 from labapp.acquisition import chirp_of, measurement_config
 from labapp.geometry import true_distances
 from labapp.procedure import CaptureDone, Confirm, Event, Failed, GridProcedure, PointStarted
@@ -33,8 +39,9 @@ def mock_room(setup: SessionSetup) -> RoomMicrophone:
     model = ChannelModel.of(setup.mock.mode)
     if model.mode == "physical":
         model = ChannelModel("physical", False, True, BandPass(*band) if band else None)
-    directivity = {"omni": Omni(), "quasi-omni": QuasiOmni(),
-                   "tweeter": PistonTweeter(aim=setup.speaker.aim)}[setup.speaker.directivity]
+    directivities: dict[str, Directivity] = {
+        "omni": Omni(), "quasi-omni": QuasiOmni(), "tweeter": PistonTweeter(aim=setup.speaker.aim)}
+    directivity = directivities[setup.speaker.directivity]
     channel = AcousticChannel(ShoeboxRoom(setup.room.size_m, setup.room.absorption),
                               np.asarray(setup.speaker.position_m), chirp_of(r), model,
                               r.environment, directivity)
@@ -110,7 +117,8 @@ def terminal_confirm(point: Any) -> Confirm:
     """With a real device: the operator moves the microphone and confirms in the terminal."""
     answer = input(f"Move the microphone to ({point.x:.2f}, {point.y:.2f}, {point.z:.2f}) m, "
                    "then press Enter (s = skip this point, q = stop): ").strip().lower()
-    return {"s": "skip", "q": "abort"}.get(answer, "capture")
+    choices: dict[str, Confirm] = {"s": "skip", "q": "abort"}
+    return choices.get(answer, "capture")
 
 
 class TerminalProgress:

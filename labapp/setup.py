@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
@@ -96,7 +96,7 @@ def _build(cls: type, section: str, values: dict[str, Any]) -> Any:
     try:
         return cls(**values)
     except TypeError as exc:
-        known = ", ".join(cls.__dataclass_fields__)
+        known = ", ".join(f.name for f in fields(cls))
         raise ConfigError(f"[{section}] has a setting that is not known ({exc}): allowed are "
                           f"{known}.") from None
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from PySide6.QtGui import QCloseEvent
 from PySide6.QtWidgets import (
     QApplication,
+    QComboBox,
     QFileDialog,
     QHBoxLayout,
     QLabel,
@@ -69,7 +70,9 @@ class MainWindow(QMainWindow):
         self.run_view.finished.connect(self._run_finished)
         self.setup_view.restore_last(DEFAULT_CONFIG)
         if mock:
-            self.setup_view.fields["device.kind"].setCurrentText("mock")
+            kind = self.setup_view.fields["device.kind"]
+            assert isinstance(kind, QComboBox)  # a choice of device kinds
+            kind.setCurrentText("mock")
         self.notice.setText(self._devices_note())
         if session is not None:
             self.analysis.open_session(session)

@@ -26,6 +26,12 @@ from labapp.power import PAPER_COMPONENTS, Component, LifeGrid, PowerBudget
 from labapp.report import figures
 
 
+def cell_text(table: QTableWidget, row: int, column: int) -> str:
+    """The text of a cell, "" where the operator has not typed one (the cell has no item)."""
+    item = table.item(row, column)
+    return item.text() if item is not None else ""
+
+
 def log_to_session(session: Path | None, kind: str, data: dict | None) -> str:
     """Append an RT60 or power record to the session; returns what to tell the operator."""
     from labapp.session.store import SessionStore
@@ -79,8 +85,8 @@ class RT60View(QWidget):
     def measurements(self) -> pd.DataFrame:
         rows = []
         for r in range(self.table.rowCount()):
-            band = float(self.table.item(r, 0).text())
-            for token in (self.table.item(r, 1).text() or "").replace(",", " ").split():
+            band = float(cell_text(self.table, r, 0))
+            for token in cell_text(self.table, r, 1).replace(",", " ").split():
                 try:
                     rows.append({"band_hz": band, "rt60_s": float(token)})
                 except ValueError:
@@ -90,9 +96,9 @@ class RT60View(QWidget):
 
     def add(self, band_hz: float, value_s: float) -> None:
         for r in range(self.table.rowCount()):
-            if float(self.table.item(r, 0).text()) == band_hz:
-                item = self.table.item(r, 1)
-                item.setText(f"{item.text()} {value_s:.3f}".strip())
+            if float(cell_text(self.table, r, 0)) == band_hz:
+                self.table.setItem(r, 1, QTableWidgetItem(
+                    f"{cell_text(self.table, r, 1)} {value_s:.3f}".strip()))
 
     def update_summary(self) -> pd.DataFrame | None:
         try:
@@ -206,9 +212,9 @@ class PowerView(QWidget):
     def budget(self) -> PowerBudget:
         comps = []
         for r in range(self.table.rowCount()):
-            name = self.table.item(r, 0).text()
+            name = cell_text(self.table, r, 0)
             try:
-                active, passive = (float(self.table.item(r, c).text()) * 1e-6 for c in (1, 2))
+                active, passive = (float(cell_text(self.table, r, c)) * 1e-6 for c in (1, 2))
             except ValueError:
                 raise UserError(f"{name} currents are not allowed as typed: give microamperes "
                                 "as numbers.") from None

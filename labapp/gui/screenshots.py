@@ -54,7 +54,9 @@ def main(out: Path) -> list[Path]:
         window.tabs.setCurrentWidget(window.analysis)
         shoot("analysis")
         window.analysis.drill_down(int(window.analysis.sessions["screenshot"][0].points.index[9]))
-        window.analysis.findChild(type(window.tabs)).setCurrentIndex(2)
+        inner = window.analysis.findChild(type(window.tabs))
+        assert inner is not None  # the Analysis view's own tabs
+        inner.setCurrentIndex(2)
         shoot("analysis_drilldown")
     window.close()
     return shots

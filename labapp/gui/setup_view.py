@@ -202,7 +202,8 @@ class SetupView(QWidget):
     def form_dict(self) -> dict[str, Any]:
         data = copy.deepcopy(self.base)
         grid = data.setdefault("grid", {})
-        if "x_m" in grid or self.fields["grid.x_m"].text().strip():
+        x_m = self.fields["grid.x_m"]
+        if "x_m" in grid or (isinstance(x_m, QLineEdit) and x_m.text().strip()):
             for key in ("points", "csv", "origin_m", "pitch_m", "columns", "rows"):
                 grid.pop(key, None)
         for path, widget in self.fields.items():

@@ -84,7 +84,7 @@ def lobe_top(comp: PulseCompressor, window: np.ndarray, lag: float, within: floa
 def samples_per_cycle(comp: PulseCompressor, lag: float) -> float:
     """The carrier period, in samples, of an echo at this lag (mid-window frequency)."""
     t = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - lag) / comp.fs_hz
-    return comp.fs_hz / float(comp.chirp.instantaneous_frequency_hz(t))
+    return comp.fs_hz / float(comp.chirp.instantaneous_frequency_hz(np.asarray(t)))
 
 
 def carrier_phase_lag(comp: PulseCompressor, lag: float, amplitude: complex,

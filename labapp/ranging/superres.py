@@ -120,7 +120,7 @@ def _finish(comp: PulseCompressor, window: np.ndarray, lag: float, amplitude: co
     if not carrier_phase:
         return lag
     if amplitude is None:
-        amplitude = complex(comp.complex_amplitude(window, [lag])[0])
+        amplitude = complex(comp.complex_amplitude(window, np.array([lag]))[0])
     return carrier_phase_lag(comp, lag, amplitude, phase_offset_rad)
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
@@ -82,12 +81,11 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
     many = len(errors) > _LEGEND_INSIDE_MAX
     fig = Figure(figsize=(9.5 if many else 7.0, 4.5), layout="constrained")
     ax = fig.subplots()
-    colours = matplotlib.colormaps["tab10"].colors
     for k, (label, err) in enumerate(errors.items()):
         x, f = cdf_points(err)
         # ten colours, then the next line style: every curve stays tellable apart
         ax.step(np.clip(x, ERROR_NORM[0], None), f, where="post", label=label, linewidth=1.2,
-                color=colours[k % 10], linestyle=_LINE_STYLES[k // 10 % len(_LINE_STYLES)])
+                color=f"C{k % 10}", linestyle=_LINE_STYLES[k // 10 % len(_LINE_STYLES)])
     ax.set_xscale("log")
     ax.set_xlim(*ERROR_NORM)
     ax.set_ylim(0, 1)

@@ -83,7 +83,7 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
     speaker = np.asarray(bundle["speaker_xyz"], dtype=float)
     index = (np.asarray(bundle["point_index"], dtype=int) if "point_index" in bundle
              else _index_by_position(mic))
-    points = {}
+    points: dict[int, list[Any]] = {}
     for i, xyz in zip(index, mic, strict=True):
         points.setdefault(int(i), [int(i), *map(float, xyz), f"p{int(i)}"])
     environment: dict[str, Any] = {}

@@ -139,7 +139,7 @@ def _snr_section(rep: Report, base: StudyOptions) -> dict[str, StudyResult]:
         losses = []
         for s in paper.SNR_DB:
             p95 = {m: t.loc[(s, m), "p95"] for m in PAPER_METHODS}
-            best = min(p95, key=p95.get)
+            best = min(p95, key=lambda m: p95[m])
             if best != PAPER_METHODS[2]:
                 losses.append(f"{s:g} dB ({best} {p95[best]:.3f} m vs "
                               f"{p95[PAPER_METHODS[2]]:.3f} m)")
