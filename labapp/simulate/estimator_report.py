@@ -442,8 +442,11 @@ more than half.
 Tried and dropped while building these: more echoes in the greedy fit (8, 12, 20: worse, the
 fit starts to explain noise), Hann or Tukey tapers in the fit, known phase for every path, a
 search over neighbouring crests with the reflections refitted for each, a non-negative sparse
-fit on a delay grid, and a time-domain least-squares refit of the pencil's components (it
-undid the pencil's gain). What meets the target is more signal per measurement: with a
+fit on a delay grid, a time-domain least-squares refit of the pencil's components (it
+undid the pencil's gain), a noise-aware pencil order, Cadzow denoising, a narrow band-pass
+around the first arrival before the pencil, and GCC-PHAT whitening before the paper's
+pickers (far worse: a window holds about 667 Hz of each path, so whitening the 20 kHz band
+mostly lifts noise). What meets the target is more signal per measurement: with a
 {long * 1e3:g} ms window (its section above, at twice the receiver's energy) the bound with
 every echo unknown is {bounds[(long, 20.0, every)]:.2f}, and the unchanged recommended
 estimator chooses the right crest for {right_crest[(long, 20.0)]:.2f}. {margin} A second
