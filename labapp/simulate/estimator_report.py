@@ -18,6 +18,7 @@ import pandas as pd
 
 from labapp import __version__
 from labapp.acoustics.noise import add_noise, noise_sigma
+from labapp.power import PowerBudget
 from labapp.ranging import PulseCompressor, estimate_distances
 from labapp.ranging.estimators import RECOMMENDED, EstimatorRun
 from labapp.ranging.stats import absolute_errors, summarize
@@ -296,7 +297,7 @@ of 5 mm needs more than half. Each unknown echo can only lower the fraction. The
 
 The paper's room, alpha 0.3, physical mode, with the receiver sampling for
 {LONG_WINDOW_S * 1e3:g} ms ({long_scene.window_samples} samples) instead of 1 ms, the window
-again closing when the chirp ends: twice the receive energy per measurement and twice the
+again closing when the chirp ends: twice the awake time ({_energy_text()}) and twice the
 in-window bandwidth ({abs(long_scene.chirp.rate_hz_per_s) * LONG_WINDOW_S / 1e3:.2f} kHz).
 Every estimator parameter is unchanged (tuned on 1 ms windows).
 """)
@@ -419,6 +420,16 @@ def _margin_section(margin: dict[float, np.ndarray], recommended: str) -> str:
             + md_table(["SNR dB", "P50", "P95", "right crest", "20 dB targets"], rows))
 
 
+def _energy_text() -> str:
+    """What the longer window costs the node, from the paper's prototype budget (labapp power)."""
+    short, long = PowerBudget(awake_s=TAU_RX_S), PowerBudget(awake_s=LONG_WINDOW_S)
+    return (f"with the paper's prototype power budget at one measurement per second, "
+            f"{long.energy_per_measurement_j * 1e6:.1f} instead of "
+            f"{short.energy_per_measurement_j * 1e6:.1f} uJ per measurement, "
+            f"{long.battery_life_years:.1f} instead of {short.battery_life_years:.1f} years "
+            "on a CR2032")
+
+
 def _limits_section(bounds: dict[tuple[float, float, float], float],
                     right_crest: dict[tuple[float, float], float],
                     passing_snr: float | None) -> str:
@@ -447,7 +458,7 @@ undid the pencil's gain), a noise-aware pencil order, Cadzow denoising, a narrow
 around the first arrival before the pencil, and GCC-PHAT whitening before the paper's
 pickers (far worse: a window holds about 667 Hz of each path, so whitening the 20 kHz band
 mostly lifts noise). What meets the target is more signal per measurement: with a
-{long * 1e3:g} ms window (its section above, at twice the receiver's energy) the bound with
+{long * 1e3:g} ms window (its section above; {_energy_text()}) the bound with
 every echo unknown is {bounds[(long, 20.0, every)]:.2f}, and the unchanged recommended
 estimator chooses the right crest for {right_crest[(long, 20.0)]:.2f}. {margin} A second
 window at another chirp time, or a calibration of the early reflections per receiver
