@@ -256,7 +256,7 @@ where `adaptive` uses it. Chosen parameters (the code's defaults are
     doc.save_figure(figures.cdf_figure({k: evaluation[(True, 20.0)][k] for k in labels},
                                   "evaluation rooms, 20 dB, +-2 C error"),
                "evaluation_cdf_20db", "Evaluation rooms at 20 dB with the temperature error.")
-    doc.add("## The paper's room (600 microphones), both modes\n")
+    doc.add(f"## The paper's room ({_microphones()} microphones), both modes\n")
     for mode in ("physical", "paper"):
         for alpha in ALPHAS:
             doc.add(f"### {mode} mode, alpha = {alpha:g}, 20 dB\n")
@@ -318,6 +318,10 @@ Every estimator parameter is unchanged (tuned on 1 ms windows).
     return path
 
 
+def _microphones() -> int:
+    return len(paper_grid().xyz())
+
+
 def _verdict(ok: bool) -> str:
     return "met" if ok else "**not met**"
 
@@ -347,7 +351,7 @@ def _targets_section(rooms: dict, anechoic: dict[str, np.ndarray],
     grid = summarize(anechoic[rec])
     return (f"## Targets (recommended `{rec}`, physical mode, the paper's room)\n\n"
             + md_table(["target", "measured", "verdict"], rows)
-            + f"\n\nAnechoic grid (600 microphones, 20 dB): P50 {grid['p50']:.5f} m, "
+            + f"\n\nAnechoic grid ({_microphones()} microphones, 20 dB): P50 {grid['p50']:.5f} m, "
               f"P95 {grid['p95']:.5f} m. Median signed error at one receiver over 200 draws: "
             + ", ".join(f"`{k}` {v * 1e3:+.3f} mm" for k, v in signed.items()) + ".\n")
 
@@ -414,9 +418,10 @@ def _margin_section(margin: dict[float, np.ndarray], recommended: str) -> str:
                      f"{np.mean(errors < RIGHT_CREST_M):.2f}",
                      _verdict(_meets_20db_targets(errors))])
     return (f"## SNR the 1 ms window needs\n\n`{recommended}` in the paper's room (alpha 0.3, "
-            "600 microphones, physical mode, 1 ms) just above 20 dB, the ADC range set for each "
-            f"SNR as in the targets table: the 20 dB targets (P50 <= {TARGET_P50_M} m, P95 <= "
-            f"{TARGET_P95_M} m) against the SNR, and the fraction on the right crest.\n\n"
+            f"{_microphones()} microphones, physical mode, 1 ms) just above 20 dB, the ADC "
+            "range set for each SNR as in the targets table: the 20 dB targets (P50 <= "
+            f"{TARGET_P50_M} m, P95 <= {TARGET_P95_M} m) against the SNR, and the fraction on "
+            "the right crest.\n\n"
             + md_table(["SNR dB", "P50", "P95", "right crest", "20 dB targets"], rows))
 
 
