@@ -124,13 +124,8 @@ class EstimatorRun:
     @cached_property
     def label(self) -> str:
         """Stable column name: the id, with the swept parameter and any non-default one."""
-        default = self.estimator.params_type()
-        keys = _LABEL_KEYS.get(self.estimator.id, ())
-        shown = {k: v for k, v in asdict(self.params).items()
-                 if k in keys or v != getattr(default, k)}
-        if not shown:
-            return self.estimator.id
-        return f"{self.estimator.id}[{','.join(f'{k}={_fmt(v)}' for k, v in shown.items())}]"
+        shown = params_text(self.params, ",", _LABEL_KEYS.get(self.estimator.id, ()))
+        return f"{self.estimator.id}[{shown}]" if shown else self.estimator.id
 
 
 _LABEL_KEYS = {
@@ -141,8 +136,12 @@ _LABEL_KEYS = {
 }
 
 
-def _fmt(value: Any) -> str:
-    return f"{value:g}" if isinstance(value, float) else str(value)
+def params_text(params: Any, separator: str = ", ", always: Sequence[str] = ()) -> str:
+    """key=value for each parameter that differs from its default (or is named in always)."""
+    default = type(params)()
+    return separator.join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                          for k, v in asdict(params).items()
+                          if k in always or v != getattr(default, k))
 
 
 # --- pickers: (magnitude (n, L), compressor, parameter sets) -> indices (n_sets, n) -----------

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from labapp.ranging.dechirp import samples_per_cycle
-from labapp.ranging.estimators import EstimatorRun, get
+from labapp.ranging.estimators import EstimatorRun, get, params_text
 from labapp.ranging.stats import absolute_errors
 from labapp.ranging.superres import (
     AdaptiveParams,
@@ -114,9 +114,7 @@ def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None
 
 
 def _param_text(params: object) -> str:
-    default = type(params)()
-    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-                     for k, v in vars(params).items() if v != getattr(default, k)) or "default"
+    return params_text(params) or "default"
 
 
 def cycle_resolution_bound(scene: Scene, receivers: np.ndarray, snr_db: float,
