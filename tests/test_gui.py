@@ -126,6 +126,22 @@ def test_power_tab_computes_the_paper_budget_and_flags_bad_input(qtbot, window):
     assert "must be longer than the awake time" in view.error.text()
 
 
+def test_power_tab_imports_measured_currents_and_keeps_its_table_on_a_bad_file(qtbot, window,
+                                                                               tmp_path):
+    view = window.power_view
+    table = tmp_path / "measured.csv"
+    table.write_text("name,active_current_ua,passive_current_ua\nmcu,100,1\nmic,50,0\n")
+    view.import_csv(table)
+    assert view.table.rowCount() == 2
+    # (100 + 50) uA x 3.6 V for 1 ms in every second, plus 1 uA x 3.6 V asleep
+    expected_nw = (150e-6 * 3.6 * 1e-3 + 1e-6 * 3.6 * (1 - 1e-3)) * 1e9
+    assert f"total {expected_nw:.1f} nW" in view.result.text()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("name,active_current_ua\nmcu,100\n")
+    view.import_csv(bad)
+    assert "passive_current_ua" in view.error.text() and view.table.rowCount() == 2
+
+
 def test_rt60_tab_summarises_typed_measurements(qtbot, window):
     view = window.rt60_view
     view.add(1000.0, 0.76)

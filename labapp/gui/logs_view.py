@@ -22,7 +22,13 @@ from PySide6.QtWidgets import (
 from labapp.acoustics import rt60
 from labapp.errors import UserError
 from labapp.gui.analysis_view import FigureView
-from labapp.power import PAPER_COMPONENTS, Component, LifeGrid, PowerBudget
+from labapp.power import (
+    PAPER_COMPONENTS,
+    Component,
+    LifeGrid,
+    PowerBudget,
+    components_from_csv,
+)
 from labapp.report import figures
 
 
@@ -183,6 +189,11 @@ class PowerView(QWidget):
             form.addRow(name, line)
         add = QPushButton("Add component")
         add.clicked.connect(lambda: self._add_row("component", 0.0, 0.0))
+        load = QPushButton("Import CSV...")
+        load.clicked.connect(self._import)
+        table_buttons = QHBoxLayout()
+        table_buttons.addWidget(add)
+        table_buttons.addWidget(load)
         log = QPushButton("Log in session")
         log.clicked.connect(self.log_in_session)
         self.result = QLabel()
@@ -191,7 +202,7 @@ class PowerView(QWidget):
         self.figure = FigureView()
         left = QVBoxLayout()
         left.addWidget(self.table, 1)
-        left.addWidget(add)
+        left.addLayout(table_buttons)
         left.addLayout(form)
         left.addWidget(log)
         left.addWidget(self.result)
@@ -208,6 +219,24 @@ class PowerView(QWidget):
         for col, text in enumerate((name, f"{active_ua:g}", f"{passive_ua:g}")):
             self.table.setItem(row, col, QTableWidgetItem(text))
         self.table.blockSignals(False)
+
+    def _import(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Power table CSV", "", "CSV (*.csv)")
+        if path:
+            self.import_csv(Path(path))
+
+    def import_csv(self, path: Path) -> None:
+        """Replace the table by measured currents (name, active_current_ua, passive_current_ua);
+        a bad file leaves the table as it was and says why."""
+        try:
+            components = components_from_csv(path)
+        except UserError as exc:
+            self.error.setText(str(exc))
+            return
+        self.table.setRowCount(0)
+        for c in components:
+            self._add_row(c.name, c.active_current_a * 1e6, c.passive_current_a * 1e6)
+        self.update()
 
     def budget(self) -> PowerBudget:
         comps = []
