@@ -90,12 +90,14 @@ def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str,
 
 def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
     """Record a paper-room session with the mock DAQ (captures/s), then replay it with every
-    estimator: the processing alone, and with the tables and figures written."""
+    estimator: the processing alone, and with the tables and figures written; and the
+    processing with the paper's estimators only, in one process."""
     import tempfile
     from dataclasses import replace
     from pathlib import Path
 
     from labapp.commands import DEFAULT_CONFIG
+    from labapp.ranging.estimators import paper_runs
     from labapp.record import build_driver, create_session, procedure_for
     from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
     from labapp.setup import load_setup
@@ -118,6 +120,8 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
         t2 = time.perf_counter()
         files = write_outputs(session, frame, stats, labels, Path(tmp) / "out")
         t3 = time.perf_counter()
+        estimates(Session.load(path), paper_runs(), workers=1)
+        t4 = time.perf_counter()
     return {"captures": n, "record_captures_per_s": n / (t1 - t0),
             "replay_processing_s": t2 - t1, "replay_with_outputs_s": t3 - t1,
-            "replay_files": len(files)}
+            "replay_files": len(files), "replay_paper_methods_s": t4 - t3}

@@ -76,7 +76,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(f"  mock recording: {s['record_captures_per_s']:.0f} captures/s; replay of "
               f"{s['captures']} captures with every estimator: {s['replay_processing_s']:.2f} s "
               f"processing, {s['replay_with_outputs_s']:.1f} s with its {s['replay_files']} "
-              "tables and figures written")
+              f"tables and figures written; the paper's estimators alone, one process: "
+              f"{s['replay_paper_methods_s']:.2f} s")
     for study in result.get("studies", []):
         print(f"  {study['mode']} mode: room study (3 rooms x 600 receivers, every estimator) "
               f"{study['room_study_s']:.1f} s; Monte Carlo (5 x 6 x 10,000) "
