@@ -46,7 +46,7 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     xs, ys = np.unique(points_xy[:, 0]), np.unique(points_xy[:, 1])
     labels = list(errors)
     rows = -(-len(labels) // columns)
-    cols = min(columns, len(labels))
+    cols = -(-len(labels) // rows)  # balanced: 5 panels as 3 + 2, not 4 + 1
     size = (5.2, 4.2) if len(labels) == 1 else (3.4 * cols, 2.6 * rows + 0.6)
     fig = Figure(figsize=size, layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
@@ -58,7 +58,8 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
         grid[iy, ix] = np.clip(errors[label], ERROR_NORM[0], None)
         mesh = ax.pcolormesh(_cell_edges(xs), _cell_edges(ys), grid, norm=norm, cmap="viridis")
         if source_xy is not None:
-            ax.plot(*source_xy[:2], marker="*", color="red", markersize=10)
+            # the source usually sits outside the grid: draw it beyond the axes, unclipped
+            ax.plot(*source_xy[:2], marker="*", color="red", markersize=10, clip_on=False)
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("x (m)", fontsize=8)
         ax.set_ylabel("y (m)", fontsize=8)
