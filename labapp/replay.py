@@ -8,7 +8,7 @@ stored windows are never changed.
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -68,10 +68,12 @@ def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
 
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
               sound_speed_mps: float | None = None, refine: bool = False,
-              workers: int = 1) -> pd.DataFrame:
+              workers: int = 1, on_advance: Callable[[int, int], None] | None = None
+              ) -> pd.DataFrame:
     """One row per capture: point, position, truth, repetition, one column per run label.
 
-    workers > 1 shares the windows between that many processes (with a progress bar)."""
+    workers > 1 shares the windows between that many processes. Progress: a bar on stderr,
+    or on_advance(jobs done, jobs) (see engine.run_jobs: raising there stops the replay)."""
     config = processing_config(session.setup, sound_speed_mps)
     cap = session.captures
     windows = cap.windows
@@ -87,8 +89,8 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
         for start in range(0, rows.size, JOB_WINDOWS):
             job_rows.append(rows[start:start + JOB_WINDOWS])
             jobs.append((processing, Batch(windows[job_rows[-1]])))
-    for rows, result in zip(job_rows, run_jobs(jobs, f"replay {session.name}", workers),
-                            strict=True):
+    results = run_jobs(jobs, f"replay {session.name}", workers, on_advance)
+    for rows, result in zip(job_rows, results, strict=True):
         for label, values in result.items():
             columns[label][rows] = values
     pts = session.points.loc[cap.point_idx]

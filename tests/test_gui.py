@@ -33,6 +33,13 @@ def run_to_end(qtbot, window, out):
     window.start()
     qtbot.waitUntil(lambda: not window.run_view.is_running(), timeout=60_000)
     qtbot.wait(50)
+    wait_for_replay(qtbot, window)
+
+
+def wait_for_replay(qtbot, window):
+    """The Analysis tab replays a session on its own thread: wait until it shows it."""
+    qtbot.waitUntil(lambda: not window.analysis.is_busy(), timeout=60_000)
+    qtbot.wait(50)
 
 
 def test_a_full_grid_session_matches_headless_replay(qtbot, window, tmp_path):
@@ -149,3 +156,61 @@ def test_rt60_tab_summarises_typed_measurements(qtbot, window):
     table = view.update_summary()
     assert table.loc[1000.0, "mean_s"] == pytest.approx(0.78)
     assert "alpha_sabine" in table.columns
+
+
+def test_analysis_replays_on_a_thread_with_a_progress_bar(qtbot, window, tmp_path):
+    run_to_end(qtbot, window, tmp_path / "r.labapp")
+    view = window.analysis
+    view.sessions.clear()
+    view.open_session(tmp_path / "r.labapp")
+    assert view.is_busy() and not view.progress.isHidden() and not view.stop_button.isHidden()
+    wait_for_replay(qtbot, window)
+    assert "r" in view.sessions and view.progress.isHidden()
+    assert view.progress.value() == view.progress.maximum() == 1  # 12 captures: one job
+
+
+def test_a_stopped_replay_says_so_and_keeps_the_window_usable(qtbot, window, tmp_path,
+                                                             monkeypatch):
+    import labapp.replay
+
+    run_to_end(qtbot, window, tmp_path / "s.labapp")
+    view = window.analysis
+    view.sessions.clear()
+    monkeypatch.setattr(labapp.replay, "JOB_WINDOWS", 2)  # six jobs: room to stop between
+    view.open_session(tmp_path / "s.labapp")
+    view.stop_replay()
+    wait_for_replay(qtbot, window)
+    assert "replay stopped" in view.status.text() and "s" not in view.sessions
+    view.open_session(tmp_path / "s.labapp")  # and it can be opened again
+    wait_for_replay(qtbot, window)
+    assert "s" in view.sessions
+
+
+def test_a_damaged_session_is_one_sentence_in_the_analysis_tab(qtbot, window, tmp_path):
+    bad = tmp_path / "bad.labapp"
+    bad.write_bytes(b"not a session")
+    window.analysis.open_session(bad)
+    wait_for_replay(qtbot, window)
+    assert str(bad) in window.analysis.status.text()
+    assert "Traceback" not in window.analysis.status.text()
+
+
+def test_closing_during_a_run_stops_it_at_once_and_keeps_the_captures(qtbot, small_setup,
+                                                                      tmp_path, monkeypatch):
+    """Regression: the close waited with QThread.wait() (which holds the GIL) for a worker that
+    needed it, timed out after 10 s and destroyed the running thread, aborting the process."""
+    from PySide6.QtWidgets import QMessageBox
+
+    w = MainWindow(mock=True)
+    qtbot.addWidget(w)
+    w.setup_view.load_file(small_setup(repetitions=20, realtime=True))
+    out = tmp_path / "c.labapp"
+    w.out.setText(str(out))
+    w.start()
+    qtbot.waitUntil(lambda: w.run_view.progress.value() >= 2, timeout=30_000)
+    monkeypatch.setattr(QMessageBox, "question",
+                        lambda *args, **kwargs: QMessageBox.StandardButton.Yes)
+    w.close()
+    assert not w.run_view.is_running()  # before the fix: still running after the 10 s wait
+    with SessionStore.open(out) as store:
+        assert store.status().status == "aborted" and store.count() >= 2

@@ -14,11 +14,13 @@ import pandas as pd
 import pyqtgraph as pg
 from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
 from matplotlib.figure import Figure
+from PySide6.QtCore import QObject, Qt, QThread, Signal
 from PySide6.QtWidgets import (
     QComboBox,
     QFileDialog,
     QHBoxLayout,
     QLabel,
+    QProgressBar,
     QPushButton,
     QSplitter,
     QTableWidget,
@@ -29,7 +31,9 @@ from PySide6.QtWidgets import (
 )
 
 from labapp.errors import UserError
+from labapp.gui.threads import start_worker, wait_for
 from labapp.ranging import PulseCompressor
+from labapp.ranging.estimators import EstimatorRun
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
 from labapp.replay import Session, estimates, point_errors, replay_runs, statistics, write_outputs
 from labapp.report import figures
@@ -46,6 +50,40 @@ class FigureView(FigureCanvasQTAgg):
         self.draw_idle()
 
 
+class ReplayStopped(Exception):
+    """The operator pressed Stop while a session was being replayed."""
+
+
+class ReplayJob(QObject):
+    """Loads and replays one session on a worker thread, so the window stays live."""
+
+    progressed = Signal(int, int)  # jobs done, jobs
+    replayed = Signal(object, object)  # Session, per-capture frame
+    failed = Signal(str)
+
+    def __init__(self, path: Path, runs: tuple[EstimatorRun, ...]) -> None:
+        super().__init__()
+        self.path, self.runs, self.stop = path, runs, False
+
+    def run(self) -> None:
+        try:
+            session = Session.load(self.path)
+            frame = estimates(session, self.runs, on_advance=self._advance)
+        except ReplayStopped:
+            self.failed.emit(f"{self.path}: replay stopped; press Refresh or open it again.")
+        except UserError as exc:
+            self.failed.emit(str(exc))
+        except Exception as exc:  # an unexpected bug: say it, keep the window alive
+            self.failed.emit(f"{self.path} could not be replayed: {type(exc).__name__}: {exc}")
+        else:
+            self.replayed.emit(session, frame)
+
+    def _advance(self, done: int, total: int) -> None:
+        if self.stop:
+            raise ReplayStopped
+        self.progressed.emit(done, total)
+
+
 class AnalysisView(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -55,6 +93,7 @@ class AnalysisView(QWidget):
         self.labels = [r.label for r in self.runs]
 
         self.session_box = QComboBox()
+        self.session_box.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToContents)
         self.session_box.currentTextChanged.connect(self._select_session)
         self.estimator_box = QComboBox()
         self.estimator_box.addItems(self.labels)
@@ -66,11 +105,23 @@ class AnalysisView(QWidget):
         refresh = QPushButton("Refresh")
         refresh.clicked.connect(self.refresh)
         self.status = QLabel()
+        self.progress = QProgressBar()
+        self.progress.setFormat("%p %")
+        self.progress.setMinimumWidth(200)
+        self.stop_button = QPushButton("Stop")
+        self.stop_button.clicked.connect(self.stop_replay)
+        self._thread: QThread | None = None  # not "thread": QObject.thread() is Qt's
+        self._job: ReplayJob | None = None
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Estimator"), self.estimator_box,
                   open_button, refresh, export_button):
             top.addWidget(w)
         top.addStretch(1)
+        status_row = QHBoxLayout()
+        status_row.addWidget(self.status, 1)
+        status_row.addWidget(self.progress)
+        status_row.addWidget(self.stop_button)
+        self._show_busy(False)
 
         self.heatmap = FigureView()
         self.heatmap.mpl_connect("button_press_event", self._clicked)
@@ -101,14 +152,52 @@ class AnalysisView(QWidget):
         split.setSizes([500, 600])
         layout = QVBoxLayout(self)
         layout.addLayout(top)
-        layout.addWidget(self.status)
+        layout.addLayout(status_row)
         layout.addWidget(split, 1)
 
     # --- sessions ----------------------------------------------------------------------
 
     def open_session(self, path: Path) -> None:
-        session = Session.load(path)
-        frame = estimates(session, self.runs)
+        """Replay the session on a worker thread (progress bar, Stop), then show it."""
+        if self.is_busy():
+            self.status.setText(f"a replay is running: wait for it or press Stop, then open "
+                                f"{path} again.")
+            return
+        job = ReplayJob(Path(path), self.runs)
+        job.progressed.connect(self._progressed, Qt.ConnectionType.QueuedConnection)
+        job.replayed.connect(self._replayed, Qt.ConnectionType.QueuedConnection)
+        job.failed.connect(self._failed, Qt.ConnectionType.QueuedConnection)
+        self._job = job
+        self.progress.setValue(0)
+        self._show_busy(True)
+        self.status.setText(f"replaying {path} with {len(self.runs)} estimator runs...")
+        self._thread = start_worker(job, job.run, (job.replayed, job.failed))
+
+    def is_busy(self) -> bool:
+        return self._thread is not None and self._thread.isRunning()
+
+    def stop_replay(self) -> None:
+        if self._job is not None:
+            self._job.stop = True
+
+    def wait(self, timeout_s: float = 60.0) -> None:
+        """Block until the replay's thread has ended (closing the window)."""
+        wait_for(self._thread, timeout_s)
+
+    def _show_busy(self, busy: bool) -> None:
+        self.progress.setVisible(busy)
+        self.stop_button.setVisible(busy)
+
+    def _progressed(self, done: int, total: int) -> None:
+        self.progress.setMaximum(total)
+        self.progress.setValue(done)
+
+    def _failed(self, message: str) -> None:
+        self._show_busy(False)
+        self.status.setText(message)
+
+    def _replayed(self, session: Session, frame: pd.DataFrame) -> None:
+        self._show_busy(False)
         stats = statistics(frame, self.labels)
         self.sessions[session.name] = (session, frame, stats)
         if self.session_box.findText(session.name) < 0:
@@ -199,10 +288,7 @@ class AnalysisView(QWidget):
         path, _ = QFileDialog.getOpenFileName(self, "Open session", "sessions",
                                               "Sessions (*.labapp)")
         if path:
-            try:
-                self.open_session(Path(path))
-            except UserError as exc:
-                self.status.setText(str(exc))
+            self.open_session(Path(path))
 
     def export(self, folder: Path) -> list[Path]:
         """The headless replay's tables and figures for the current session."""

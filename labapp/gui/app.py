@@ -126,10 +126,7 @@ class MainWindow(QMainWindow):
     def _run_finished(self, state: str, path: str) -> None:
         self.start_button.setEnabled(self.setup_view.setup is not None)
         self.rt60_view.session = self.power_view.session = Path(path)
-        try:
-            self.analysis.open_session(Path(path))
-        except UserError as exc:
-            self.notice.setText(str(exc))
+        self.analysis.open_session(Path(path))
         if state == "finished":
             self.tabs.setCurrentWidget(self.analysis)
 
@@ -143,6 +140,8 @@ class MainWindow(QMainWindow):
                 return
             self.run_view.abort()
             self.run_view.wait()
+        self.analysis.stop_replay()
+        self.analysis.wait()
         event.accept()
 
 

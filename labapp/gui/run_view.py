@@ -31,6 +31,7 @@ from PySide6.QtWidgets import (
 )
 
 from labapp.acquisition import compressor_for
+from labapp.gui.threads import start_worker, wait_for
 from labapp.procedure import (
     CaptureDone,
     Confirm,
@@ -199,16 +200,11 @@ class RunView(QWidget):
         self.progress.setMaximum(self.procedure.total())
         self.progress.setValue(store.count())
         worker = Worker(self.procedure, setup)
-        self._thread = QThread(self)
-        worker.moveToThread(self._thread)
-        self._thread.started.connect(worker.run)
         worker.happened.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._on_done, Qt.ConnectionType.QueuedConnection)
-        worker.done.connect(self._thread.quit)
-        self._worker = worker  # keep a reference: Qt does not own it
         self._started = time.monotonic()
         self._enable(running=True)
-        self._thread.start()
+        self._thread = start_worker(worker, worker.run, (worker.done,))
 
     def is_running(self) -> bool:
         return self._thread is not None and self._thread.isRunning()
@@ -251,9 +247,8 @@ class RunView(QWidget):
             self.procedure.abort()
             self._answer_with("abort")
 
-    def wait(self, timeout_ms: int = 10_000) -> None:
-        if self._thread is not None:
-            self._thread.wait(timeout_ms)
+    def wait(self, timeout_s: float = 10.0) -> None:
+        wait_for(self._thread, timeout_s)
 
     # --- events ------------------------------------------------------------------------
 

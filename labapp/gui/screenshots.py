@@ -48,7 +48,13 @@ def main(out: Path) -> list[Path]:
                 window.tabs.setCurrentWidget(window.run_view)
                 shoot("run")
                 shot_run = True
-        for _ in range(50):
+        for _ in range(50):  # the run's end opens the session in Analysis, replayed on a thread
+            app.processEvents()
+            time.sleep(0.01)
+        while window.analysis.is_busy() and time.monotonic() < deadline:
+            app.processEvents()
+            time.sleep(0.01)
+        for _ in range(20):  # let the figures redraw at their final size
             app.processEvents()
             time.sleep(0.01)
         window.tabs.setCurrentWidget(window.analysis)

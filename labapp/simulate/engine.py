@@ -13,7 +13,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from functools import lru_cache
@@ -143,6 +143,10 @@ def shutdown_pools() -> None:
         _POOLS.popitem()[1].shutdown(wait=True, cancel_futures=True)
 
 
+def _bar_advance(progress: Progress) -> Callable[[int, int], None]:
+    return lambda done, total: progress.advance()
+
+
 def run_batches(processing: Processing, batches: Sequence[Batch], label: str,
                 workers: int | None = None) -> list[dict[str, np.ndarray]]:
     """process(processing, batch) for every batch, in order, with a progress bar."""
@@ -150,22 +154,27 @@ def run_batches(processing: Processing, batches: Sequence[Batch], label: str,
 
 
 def run_jobs(jobs: Sequence[tuple[Processing, Batch]], label: str,
-             workers: int | None = None) -> list[dict[str, np.ndarray]]:
-    """process(*job) for every job (each its own processing, e.g. one room each), in order."""
+             workers: int | None = None,
+             on_advance: Callable[[int, int], None] | None = None
+             ) -> list[dict[str, np.ndarray]]:
+    """process(*job) for every job (each its own processing, e.g. one room each), in order.
+
+    Progress goes to a bar on stderr, or to on_advance(done, total) when given (a GUI); an
+    exception raised there stops the work (what has not started is cancelled)."""
     workers = default_workers() if workers is None else workers
-    progress = Progress(len(jobs), label)
+    advance = on_advance or _bar_advance(Progress(len(jobs), label))
     if workers <= 1 or len(jobs) <= 1:
         results = []
         for job in jobs:
             results.append(process(*job))
-            progress.advance()
+            advance(len(results), len(jobs))
         return results
     out: list[dict[str, np.ndarray] | None] = [None] * len(jobs)
     futures = {_pool(workers).submit(process, *job): k for k, job in enumerate(jobs)}
     try:
-        for fut in as_completed(futures):
+        for done, fut in enumerate(as_completed(futures), 1):
             out[futures[fut]] = fut.result()
-            progress.advance()
+            advance(done, len(jobs))
     except BaseException:
         for fut in futures:
             fut.cancel()
