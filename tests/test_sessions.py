@@ -344,3 +344,22 @@ def test_replay_shared_between_processes_equals_one_process():
     two = estimates(session, runs, workers=2)
     assert len(one) == 189
     pd.testing.assert_frame_equal(one, two, check_exact=True)
+
+
+def test_replay_jobs_build_the_compressor_from_config_builds():
+    """replay._processing restates PulseCompressor.from_config for worker processes: same
+    layout, same front end, so the two cannot drift apart."""
+    from labapp.ranging import PulseCompressor
+    from labapp.replay import _processing, processing_config
+
+    session = Session.load(Path(__file__).resolve().parent.parent / "sessions" / "demo.labapp")
+    config = processing_config(session.setup, 340.0)
+    rate, instant = 196_078.4, 0.0291
+    direct = PulseCompressor.from_config(config, fs_hz=rate, wake_delay_s=instant)
+    via_job = _processing(config, rate, instant, (), False).compressor()
+    for name in ("fs_hz", "wake_delay_s", "n_rx", "sound_speed_mps", "nfft"):
+        assert getattr(via_job, name) == getattr(direct, name), name
+    assert np.array_equal(via_job.lags, direct.lags)
+    np.testing.assert_array_equal(via_job.reference, direct.reference)
+    f = np.linspace(20e3, 50e3, 7)
+    np.testing.assert_array_equal(via_job.front_end(f), direct.front_end(f))
