@@ -16,16 +16,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from labapp.acoustics.transducers import BandPass
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
+from labapp.ranging.compression import config_layout
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
 from labapp.session.store import Captures, SessionStore, Status
 from labapp.setup import SessionSetup, setup_from_dict
 from labapp.simulate.engine import Batch, Processing, run_jobs
-from labapp.waveforms import Chirp, quantize
+from labapp.waveforms import quantize
 
 JOB_WINDOWS = 64  # windows per job: enough to amortise a worker round trip, few enough to share
 
@@ -60,10 +60,8 @@ def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> Ran
 def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
                 runs: Sequence[EstimatorRun], refine: bool) -> Processing:
     """The compressor PulseCompressor.from_config builds, as a job a worker process can run."""
-    c, band = config.chirp, config.acquisition.front_end_band_hz
-    return Processing(Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs_hz, wake_delay_s,
-                      round(config.timing.tau_rx_s * fs_hz), config.sound_speed_mps,
-                      BandPass(*band) if band else None, tuple(runs), refine)
+    return Processing(*config_layout(config, fs_hz, wake_delay_s=wake_delay_s), tuple(runs),
+                      refine)
 
 
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,

@@ -33,6 +33,21 @@ from labapp.waveforms import Chirp
 T = TypeVar("T")
 
 
+def config_layout(config: RangingConfig, fs_hz: float | None = None,
+                  sound_speed_mps: float | None = None, wake_delay_s: float | None = None
+                  ) -> tuple[Chirp, float, float, int, float, BandPass | None]:
+    """(chirp, fs, wake delay, window samples, sound speed, front end) for a configuration, the
+    overrides applied: what a compressor, or a job for a worker process, is built from."""
+    c = config.chirp
+    fs = config.acquisition.ai_rate_hz if fs_hz is None else fs_hz
+    band = config.acquisition.front_end_band_hz
+    return (Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs,
+            config.wake_delay_s if wake_delay_s is None else wake_delay_s,
+            round(config.timing.tau_rx_s * fs),
+            config.sound_speed_mps if sound_speed_mps is None else sound_speed_mps,
+            BandPass(*band) if band else None)
+
+
 class PulseCompressor:
     """Correlates receive windows with the chirp and maps lags to distances."""
 
@@ -73,16 +88,9 @@ class PulseCompressor:
                     wake_delay_s: float | None = None) -> PulseCompressor:
         """Compressor for a configuration; fs_hz and wake_delay_s let processing use the
         device's true sample rate and trigger instant instead of the requested ones."""
-        c = config.chirp
-        fs = config.acquisition.ai_rate_hz if fs_hz is None else fs_hz
-        band = config.acquisition.front_end_band_hz
-        return cls(
-            Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs,
-            config.wake_delay_s if wake_delay_s is None else wake_delay_s,
-            round(config.timing.tau_rx_s * fs),
-            config.sound_speed_mps if sound_speed_mps is None else sound_speed_mps,
-            BandPass(*band).response if band else None,
-        )
+        chirp, fs, wake, n_rx, c, band = config_layout(config, fs_hz, sound_speed_mps,
+                                                       wake_delay_s)
+        return cls(chirp, fs, wake, n_rx, c, band.response if band else None)
 
     def samples_for_distance(self, distance_m: float) -> int:
         """A distance expressed in lags on this compressor's grid (at least 1)."""
