@@ -89,14 +89,20 @@ def test_a_device_fault_shows_its_sentence_and_leaves_a_resumable_session(qtbot,
         assert store.status().status == "completed" and store.count() == 12
 
 
-def test_abort_mid_run(qtbot, small_setup, tmp_path):
+def start_a_long_run(qtbot, small_setup, out, captures):
+    """A real-time 120-capture run, left running once `captures` are stored."""
     w = MainWindow(mock=True)
     qtbot.addWidget(w)
     w.setup_view.load_file(small_setup(repetitions=20, realtime=True))
-    out = tmp_path / "a.labapp"
     w.out.setText(str(out))
     w.start()
-    qtbot.waitUntil(lambda: w.run_view.progress.value() >= 3, timeout=30_000)
+    qtbot.waitUntil(lambda: w.run_view.progress.value() >= captures, timeout=30_000)
+    return w
+
+
+def test_abort_mid_run(qtbot, small_setup, tmp_path):
+    out = tmp_path / "a.labapp"
+    w = start_a_long_run(qtbot, small_setup, out, 3)
     w.run_view.abort()
     qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=30_000)
     with SessionStore.open(out) as store:
@@ -201,13 +207,8 @@ def test_closing_during_a_run_stops_it_at_once_and_keeps_the_captures(qtbot, sma
     needed it, timed out after 10 s and destroyed the running thread, aborting the process."""
     from PySide6.QtWidgets import QMessageBox
 
-    w = MainWindow(mock=True)
-    qtbot.addWidget(w)
-    w.setup_view.load_file(small_setup(repetitions=20, realtime=True))
     out = tmp_path / "c.labapp"
-    w.out.setText(str(out))
-    w.start()
-    qtbot.waitUntil(lambda: w.run_view.progress.value() >= 2, timeout=30_000)
+    w = start_a_long_run(qtbot, small_setup, out, 2)
     monkeypatch.setattr(QMessageBox, "question",
                         lambda *args, **kwargs: QMessageBox.StandardButton.Yes)
     w.close()
