@@ -34,10 +34,6 @@ from drivers.base import (
     validate,
 )
 
-READ_TIMEOUT = -200284
-DEVICE_LOST = (-201003, -50405, -88705, -200983)
-OVERFLOW = (-200361, -200010, -200018, -200016, -200621)
-UNSUPPORTED = (-200077, -200081)
 NOT_INSTALLED = ("the NI-DAQmx runtime is not installed on this computer: install it from NI "
                  "(nidaqmx-python alone cannot talk to a device)")
 
@@ -46,12 +42,45 @@ def load_nidaqmx() -> ModuleType:
     """nidaqmx with the submodules we use loaded (its __init__ leaves the stream ones out)."""
     try:
         module = importlib.import_module("nidaqmx")
-        for sub in ("stream_readers", "stream_writers", "system", "constants", "errors"):
+        for sub in ("stream_readers", "stream_writers", "system", "constants", "errors",
+                    "error_codes"):
             importlib.import_module(f"nidaqmx.{sub}")
         return module
     except ImportError:
         raise DriverNotInstalledError("the nidaqmx package is not installed: "
                                       "pip install nidaqmx") from None
+
+
+def daqmx_error_classes(error_codes: ModuleType) -> dict[Any, type[DaqError]]:
+    """The one classification of DAQmx errors: a DAQmxErrors member -> our error class.
+
+    DAQmx errors are matched by DaqError.error_type (a nidaqmx.error_codes.DAQmxErrors member),
+    never by integer literals. An error not listed here still becomes a DaqError that names
+    the DAQmx code and its message. The descriptions are NI's own, shortened.
+    """
+    e = error_codes.DAQmxErrors
+    return {
+        # -200284 "Some or all of the samples requested have not yet been acquired": the
+        # finite, triggered AI read timed out, i.e. the start trigger never came.
+        e.SAMPLES_NOT_YET_AVAILABLE: TriggerTimeoutError,
+        # -201003 "Device cannot be accessed": no longer present, not powered, or damaged.
+        e.DEV_CANNOT_BE_ACCESSED: DeviceLostError,
+        # -50405 NI-PAL "No transfer is in progress because the transfer was aborted by the
+        # client". NI's text does not say why; it stays "device lost" as a USB transfer cut off.
+        e.PAL_TRANSFER_ABORTED: DeviceLostError,
+        # -200010, -200361 "Onboard device memory overflow": AI samples were lost.
+        e.INPUT_FIFO_OVERFLOW: AcquisitionError,
+        e.INPUT_FIFO_OVERFLOW_2: AcquisitionError,
+        # -200016, -200621 "Onboard device memory underflow": AO data did not arrive in time.
+        e.OUTPUT_FIFO_UNDERFLOW: AcquisitionError,
+        e.OUTPUT_FIFO_UNDERFLOW_2: AcquisitionError,
+        # -200018 "DAC conversion attempted before data to be converted was available".
+        e.DAC_UNDERFLOW: AcquisitionError,
+        # -200077 "Requested value is not a supported value for this property".
+        e.INVALID_ATTRIBUTE_VALUE: UnsupportedSettingError,
+        # -200081 "Sample rate exceeds the maximum sample rate for the number of channels".
+        e.SAMPLE_RATE_NUM_CHANS_CONVERT_PERIOD_COMBO: UnsupportedSettingError,
+    }
 
 
 def list_devices(nidaqmx: ModuleType | None = None) -> list[tuple[str, str]]:
@@ -238,17 +267,19 @@ class NidaqDriver(BaseDriver):
         if not isinstance(exc, errors.DaqError):
             return exc
         code = exc.error_code
+        kind = daqmx_error_classes(self.nidaqmx.error_codes).get(exc.error_type)
+        message = str(exc).splitlines()[0] if str(exc) else "no description"
         config = self.config
-        if code == READ_TIMEOUT and config is not None:
+        if kind is TriggerTimeoutError and config is not None:
             return TriggerTimeoutError(f"no trigger arrived within {config.timeout_s:g} s: "
                                        f"{config.cable_hint()}.")
-        if code in DEVICE_LOST:
+        if kind is DeviceLostError:
             return DeviceLostError(f"the device stopped answering (DAQmx {code}): check its "
                                    "USB cable and power, then resume the session.")
-        if code in OVERFLOW:
+        if kind is AcquisitionError:
             return AcquisitionError(f"the acquisition failed (DAQmx {code}, over- or "
                                     "underflow); the window was not stored.")
-        if code in UNSUPPORTED:
-            return UnsupportedSettingError("setting", f"DAQmx {code}",
-                                           str(exc).splitlines()[0])
-        return DaqError(f"DAQmx error {code}: {str(exc).splitlines()[0]}")
+        if kind is UnsupportedSettingError:
+            return UnsupportedSettingError("setting", f"DAQmx {code}", message)
+        name = "" if exc.error_type.name == "UNKNOWN" else f" ({exc.error_type.name})"
+        return DaqError(f"DAQmx error {code}{name}: {message}")

@@ -3,7 +3,10 @@
 create_autospec(Task) alone leaves task.timing, task.triggers.start_trigger, the channel
 collections and the streams as unchecked MagicMocks; here each is specced (spec_set) on its
 own nidaqmx class, so a misspelt attribute or method fails the test. The fake also records
-the order in which tasks start and what was written, and lets a test make reads fail.
+the order in which tasks start and what was written, and lets a test make reads or task calls
+fail the way nidaqmx does: with a real nidaqmx.errors.DaqReadError (reads) or DaqError (task
+calls) built from a nidaqmx.error_codes.DAQmxErrors member, so .error_code and .error_type are
+the real ones.
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ from unittest.mock import create_autospec
 
 import nidaqmx
 import nidaqmx.constants
+import nidaqmx.error_codes
 import nidaqmx.errors
 import numpy as np
+from nidaqmx.error_codes import DAQmxErrors
 from nidaqmx.stream_readers import AnalogMultiChannelReader, AnalogSingleChannelReader
 from nidaqmx.stream_writers import AnalogMultiChannelWriter
 from nidaqmx.task import ExportSignals, InStream, OutStream, Task, Timing
@@ -30,19 +35,39 @@ def _spec(cls):
     return create_autospec(cls, instance=True, spec_set=True)
 
 
+def daq_error(error, task_name="", samps_per_chan_read=None):
+    """The exception nidaqmx raises for a DAQmx error (a DAQmxErrors member, not an int).
+
+    Reads raise DaqReadError carrying the samples read so far, everything else DaqError,
+    as nidaqmx's library interpreter does (check_for_error).
+    """
+    if not isinstance(error, DAQmxErrors):
+        raise TypeError(f"give a nidaqmx.error_codes.DAQmxErrors member, not {error!r}")
+    message = f"{error.name.replace('_', ' ').capitalize()} (simulated DAQmx error)."
+    if task_name:
+        message += f"\n\nTask Name: {task_name}"
+    if samps_per_chan_read is not None:
+        return nidaqmx.errors.DaqReadError(message, error.value, samps_per_chan_read)
+    return nidaqmx.errors.DaqError(message, error.value)
+
+
 class FakeNidaqmx:
     """Module-like: Task, constants, errors, system, stream_readers, stream_writers."""
 
     constants = nidaqmx.constants
     errors = nidaqmx.errors
+    error_codes = nidaqmx.error_codes
 
     def __init__(self, devices=(("Dev1", "USB-6212"),), timebase_hz=20e6, runtime=True,
-                 read_error_code=None, fill=None):
+                 read_error=None, fill=None, fail=None):
+        """read_error: a DAQmxErrors member every read raises; fail: {(task name, method):
+        DAQmxErrors member} for Task.start/stop/close/control to raise."""
         self.events: list[tuple[str, str]] = []
         self.tasks: dict[str, object] = {}
         self.written: list[tuple[str, object]] = []
         self.reads: list[int] = []
-        self.read_error_code = read_error_code
+        self.read_error = read_error
+        self.fail = dict(fail or {})
         self.fill = fill
         self.timebase_hz = timebase_hz
         self.runtime = runtime
@@ -80,9 +105,16 @@ class FakeNidaqmx:
                                                                     + 1e-9)
 
         task.timing.cfg_samp_clk_timing.side_effect = clock
+
+        def call(method):
+            def side_effect(*args, **kwargs):
+                self.events.append((name, method))
+                if (name, method) in self.fail:
+                    raise daq_error(self.fail[(name, method)], task_name=name)
+            return side_effect
+
         for method in ("start", "stop", "close", "control"):
-            getattr(task, method).side_effect = (
-                lambda *a, _m=method, **k: self.events.append((name, _m)))
+            getattr(task, method).side_effect = call(method)
         task.write.side_effect = lambda data, **k: self.written.append((name, data))
         task.__enter__.return_value = task
         self.tasks[name] = task
@@ -93,8 +125,8 @@ class FakeNidaqmx:
 
         def read(data, number_of_samples_per_channel=-1, timeout=10.0):
             self.reads.append(number_of_samples_per_channel)
-            if self.read_error_code is not None:
-                raise nidaqmx.errors.DaqError("fake failure", self.read_error_code)
+            if self.read_error is not None:
+                raise daq_error(self.read_error, task_name="labapp-ai", samps_per_chan_read=0)
             if self.fill is not None:
                 data[...] = self.fill(data.shape)
             return number_of_samples_per_channel

@@ -5,6 +5,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from nidaqmx.error_codes import DAQmxErrors
 from nidaqmx_fake import FakeNidaqmx
 
 from drivers.base import (
@@ -29,13 +30,13 @@ class Rig:
         if isinstance(self.driver, MockUSB6212):
             self.driver.cable_connected = False
         else:
-            self.hardware.read_error_code = -200284
+            self.hardware.read_error = DAQmxErrors.SAMPLES_NOT_YET_AVAILABLE
 
     def lose_device(self) -> None:
         if isinstance(self.driver, MockUSB6212):
             self.driver.faults = FaultPlan({self.driver.captures: "device-lost"})
         else:
-            self.hardware.read_error_code = -201003
+            self.hardware.read_error = DAQmxErrors.DEV_CANNOT_BE_ACCESSED
 
     def ao_at_zero(self) -> bool:
         if isinstance(self.driver, MockUSB6212):

@@ -2,13 +2,23 @@
 
 from dataclasses import replace
 
+import nidaqmx.error_codes
+import nidaqmx.errors
 import pytest
 from nidaqmx.constants import AcquisitionType, DigitalWidthUnits, Edge, TaskMode
 from nidaqmx.constants import TerminalConfiguration as Terminal
-from nidaqmx_fake import FakeNidaqmx
+from nidaqmx.error_codes import DAQmxErrors as E
+from nidaqmx_fake import FakeNidaqmx, daq_error
 
-from drivers.base import AcquisitionError, DriverNotInstalledError, UnsupportedSettingError
-from drivers.nidaq import NidaqDriver, list_devices
+from drivers.base import (
+    AcquisitionError,
+    DaqError,
+    DeviceLostError,
+    DriverNotInstalledError,
+    TriggerTimeoutError,
+    UnsupportedSettingError,
+)
+from drivers.nidaq import NidaqDriver, daqmx_error_classes, list_devices
 from labapp.acquisition import measurement_config
 from labapp.config import RangingConfig
 
@@ -105,9 +115,126 @@ def test_a_short_read_is_not_stored():
 
 def test_overflow_is_mapped():
     fake, driver, _config = configured()
-    fake.read_error_code = -200361
-    with pytest.raises(AcquisitionError, match="over- or underflow"):
+    fake.read_error = E.INPUT_FIFO_OVERFLOW_2
+    with pytest.raises(AcquisitionError, match=r"DAQmx -200361, over- or underflow"):
         driver.capture()
+
+
+# Every DAQmx error labapp classifies: the member, its code (pinned, so a renumbered or renamed
+# member in a later nidaqmx fails here) and the class it must become. Written out by hand, not
+# derived from daqmx_error_classes, so the test checks the mapping rather than restating it.
+CLASSIFIED = [
+    (E.SAMPLES_NOT_YET_AVAILABLE, -200284, TriggerTimeoutError),
+    (E.DEV_CANNOT_BE_ACCESSED, -201003, DeviceLostError),
+    (E.PAL_TRANSFER_ABORTED, -50405, DeviceLostError),
+    (E.INPUT_FIFO_OVERFLOW, -200010, AcquisitionError),
+    (E.INPUT_FIFO_OVERFLOW_2, -200361, AcquisitionError),
+    (E.OUTPUT_FIFO_UNDERFLOW, -200016, AcquisitionError),
+    (E.OUTPUT_FIFO_UNDERFLOW_2, -200621, AcquisitionError),
+    (E.DAC_UNDERFLOW, -200018, AcquisitionError),
+    (E.INVALID_ATTRIBUTE_VALUE, -200077, UnsupportedSettingError),
+    (E.SAMPLE_RATE_NUM_CHANS_CONVERT_PERIOD_COMBO, -200081, UnsupportedSettingError),
+]
+
+# Errors that once were filed as "device lost" and are not: -200983 "you only can get the
+# specified property while the task is reserved, committed or running" (a programming error)
+# and -88705 DRIVER_DEVICE_GUID_NOT_FOUND_ROUTING (a routing error).
+NOT_DEVICE_LOST = [
+    (E.CANNOT_GET_PROPERTY_WHEN_TASK_NOT_RESERVED_COMMITTED_OR_RUNNING, -200983),
+    (E.DRIVER_DEVICE_GUID_NOT_FOUND_ROUTING, -88705),
+]
+
+
+def assert_released(fake):
+    """Every task was stopped and closed, and AO0 and AO1 were driven to 0 V."""
+    for name in fake.tasks:
+        if name != "labapp-ao-zero":
+            assert (name, "stop") in fake.events and (name, "close") in fake.events, name
+    zero = [data for name, data in fake.written if name == "labapp-ao-zero"]
+    assert zero and list(zero[-1]) == [0.0, 0.0]
+
+
+def test_the_classification_is_exactly_the_listed_members():
+    assert daqmx_error_classes(nidaqmx.error_codes) == {m: cls for m, _, cls in CLASSIFIED}
+
+
+@pytest.mark.parametrize(("member", "code", "cls"), CLASSIFIED,
+                         ids=[m.name for m, _, _ in CLASSIFIED])
+def test_each_classified_read_error_becomes_its_class_and_releases(member, code, cls):
+    assert member.value == code
+    fake, driver, _config = configured()
+    fake.read_error = member
+    with pytest.raises(cls) as caught:
+        driver.capture()
+    assert type(caught.value) is cls
+    cause = caught.value.__cause__
+    assert isinstance(cause, nidaqmx.errors.DaqReadError)
+    assert cause.error_type is member and cause.error_code == code
+    if cls is not TriggerTimeoutError:  # its message names the cable instead
+        assert str(code) in str(caught.value)
+    assert_released(fake)
+
+
+@pytest.mark.parametrize(("member", "code"), NOT_DEVICE_LOST,
+                         ids=[m.name for m, _ in NOT_DEVICE_LOST])
+def test_property_and_routing_errors_are_not_reported_as_device_lost(member, code):
+    assert member.value == code
+    fake, driver, _config = configured()
+    fake.read_error = member
+    with pytest.raises(DaqError) as caught:
+        driver.capture()
+    assert type(caught.value) is DaqError
+    assert str(caught.value) == (f"DAQmx error {code} ({member.name}): "
+                                 f"{str(caught.value.__cause__).splitlines()[0]}")
+    assert_released(fake)
+
+
+def test_an_unclassified_error_names_the_daqmx_code_and_message():
+    fake, driver, _config = configured()
+    fake.read_error = E.SAMPLES_NO_LONGER_AVAILABLE
+    with pytest.raises(DaqError) as caught:
+        driver.capture()
+    assert type(caught.value) is DaqError
+    assert str(caught.value) == ("DAQmx error -200279 (SAMPLES_NO_LONGER_AVAILABLE): "
+                                 "Samples no longer available (simulated DAQmx error).")
+
+
+def test_a_code_nidaqmx_does_not_know_is_still_one_sentence():
+    driver = NidaqDriver(FakeNidaqmx())
+    error = nidaqmx.errors.DaqError("Something new went wrong.", -123456)
+    assert error.error_type is E.UNKNOWN
+    translated = driver._translate(error)
+    assert type(translated) is DaqError
+    assert str(translated) == "DAQmx error -123456: Something new went wrong."
+
+
+def test_an_unsupported_value_at_commit_is_a_setting_error_and_releases():
+    fake = FakeNidaqmx(fail={("labapp-ao", "control"): E.INVALID_ATTRIBUTE_VALUE})
+    driver = NidaqDriver(fake)
+    with pytest.raises(UnsupportedSettingError, match=r"DAQmx -200077"):
+        driver.configure(measurement_config(RangingConfig(), "Dev1"))
+    assert driver._tasks == {}
+    assert_released(fake)
+
+
+@pytest.mark.parametrize("task", ["labapp-ai", "labapp-ao"])
+def test_a_device_lost_while_starting_is_reported_and_releases(task):
+    fake, driver, _config = configured()
+    fake.fail[(task, "start")] = E.DEV_CANNOT_BE_ACCESSED
+    with pytest.raises(DeviceLostError, match=r"DAQmx -201003"):
+        driver.capture()
+    assert_released(fake)
+
+
+def test_the_fake_raises_what_nidaqmx_raises_and_refuses_bare_integers():
+    read = daq_error(E.SAMPLES_NOT_YET_AVAILABLE, task_name="labapp-ai", samps_per_chan_read=0)
+    assert type(read) is nidaqmx.errors.DaqReadError and read.samps_per_chan_read == 0
+    call = daq_error(E.DEV_CANNOT_BE_ACCESSED, task_name="labapp-ao")
+    assert type(call) is nidaqmx.errors.DaqError
+    assert (read.error_type, call.error_type) == (E.SAMPLES_NOT_YET_AVAILABLE,
+                                                  E.DEV_CANNOT_BE_ACCESSED)
+    with pytest.raises(TypeError, match="DAQmxErrors member"):
+        daq_error(-200284)
 
 
 def test_missing_runtime_is_one_sentence():
