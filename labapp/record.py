@@ -71,21 +71,18 @@ def session_meta(setup: SessionSetup) -> dict[str, Any]:
     }
 
 
-def create_session(setup: SessionSetup, out: Path) -> SessionStore:
-    store = SessionStore.create(out, session_meta(setup))
+def create_session(setup: SessionSetup, out: Path,
+                   fill: Callable[[SessionStore], None] | None = None) -> SessionStore:
+    """A new session of the set-up, created whole (see SessionStore.create)."""
     truth = true_distances(setup.grid, setup.speaker)
-    store.add_points((p.index, p.x, p.y, p.z, float(d), p.label)
-                     for p, d in zip(setup.grid.points, truth, strict=True))
-    return store
+    points = [(p.index, p.x, p.y, p.z, float(d), p.label)
+              for p, d in zip(setup.grid.points, truth, strict=True)]
+    return SessionStore.create(out, session_meta(setup), points, fill)
 
 
 def resume_session(path: Path) -> tuple[SessionStore, SessionSetup]:
-    store = SessionStore.open(path, writable=True)
+    store = SessionStore.open_for_recording(path)
     status = store.status()
-    if status.status == "running":
-        store.close()
-        raise SessionError(f"session {path} is being recorded by another process: wait for it "
-                           "or stop it first.")
     if status.status == "completed":
         store.close()
         raise SessionError(f"session {path} is already complete: nothing to resume.")

@@ -144,25 +144,28 @@ def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str) -> Sess
         setup = setup_from_dict(data)
     except ConfigError as exc:
         raise SessionError(f"bundle does not describe a valid set-up: {exc}") from None
-    store = create_session(setup, out)
-    store.set_meta("origin", origin)
     fs, wake = _scalar(bundle, "fs_hz"), _scalar(bundle, "wake_delay_s")
     mic = np.asarray(bundle["mic_xyz"], dtype=float)
     index = (np.asarray(bundle["point_index"], dtype=int) if "point_index" in bundle
              else _index_by_position(mic))
-    seen: dict[int, int] = {}
-    for k, window in enumerate(np.asarray(bundle["samples"], dtype=float)):
-        rep = seen.get(int(index[k]), 0)
-        seen[int(index[k])] = rep + 1
-        store.add_capture(int(index[k]), rep, CaptureRecord(
-            window, fs, 0.0, "import", wake, 0.0, 0.0, "import"))
-    store.set_status("completed", origin)
-    return store
+
+    def fill(store: SessionStore) -> None:
+        """Every window, then 'completed': the session appears only once it is whole."""
+        store.set_meta("origin", origin)
+        seen: dict[int, int] = {}
+        for k, window in enumerate(np.asarray(bundle["samples"], dtype=float)):
+            rep = seen.get(int(index[k]), 0)
+            seen[int(index[k])] = rep + 1
+            store.add_capture(int(index[k]), rep, CaptureRecord(
+                window, fs, 0.0, "import", wake, 0.0, 0.0, "import"))
+        store.set_status("completed", origin)
+
+    return create_session(setup, out, fill)
 
 
 def export_npz(session: Session, out: Path) -> Path:
     """The session as an NPZ bundle (the import format: export then import round-trips)."""
-    _refuse_existing(out)
+    out = _new_file(out)
     r = session.setup.ranging
     cap = session.captures
     rates = np.unique(cap.ai_rate_hz)

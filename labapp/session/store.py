@@ -18,7 +18,8 @@ import socket
 import sqlite3
 import time
 import zlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ import numpy as np
 
 from drivers.base import CaptureRecord
 from labapp.errors import UserError
+from labapp.session.lock import RecorderLock, is_held
 
 APPLICATION_ID = 0x4C414231  # "LAB1"
 SCHEMA_VERSION = 1
@@ -58,6 +60,9 @@ CREATE TABLE power_log (id INTEGER PRIMARY KEY, at REAL NOT NULL, data TEXT NOT 
 MIGRATIONS: dict[int, str] = {}  # version n -> SQL bringing it to n + 1
 
 
+PointRow = tuple[int, float, float, float, float, str]  # index, x, y, z, truth (m), label
+
+
 class SessionError(UserError):
     """A session file that cannot be used as asked (the message says why)."""
 
@@ -69,48 +74,64 @@ class Status:
     at: float
 
 
-def _pid_alive(pid: int | None, host: str | None) -> bool:
-    if pid is None or host != socket.gethostname():
-        return True  # another machine: cannot tell, assume it is still going
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 class SessionStore:
     """One connection to a session file. It may be handed to another thread (the GUI runs the
     procedure off its own thread) but is used by one thread at a time; other readers open
     their own read-only store."""
 
-    def __init__(self, path: Path, conn: sqlite3.Connection, writable: bool) -> None:
-        self.path, self.conn, self.writable = path, conn, writable
+    def __init__(self, path: Path, conn: sqlite3.Connection, writable: bool,
+                 lock: RecorderLock | None = None) -> None:
+        self.path, self.conn, self.writable, self.lock = path, conn, writable, lock
 
     # --- opening -----------------------------------------------------------------------
 
     @classmethod
-    def create(cls, path: Path, meta: dict[str, Any]) -> SessionStore:
-        """A new session file; an existing file is never overwritten."""
+    def create(cls, path: Path, meta: dict[str, Any], points: Iterable[PointRow],
+               fill: Callable[[SessionStore], None] | None = None) -> SessionStore:
+        """A new session file, whole or not at all, held by this process's recorder lock.
+
+        It is built under a temporary name (schema, set-up, points and a first status in one
+        transaction, then `fill`, e.g. an import's captures) and only then given its name, so a
+        kill at any moment leaves either no session or a resumable one. An existing file is
+        never overwritten."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
+        exists = SessionError(f"session {path} already exists: choose another file name, or "
+                              "resume it.")
+        if path.exists():
+            raise exists
+        lock = RecorderLock(path)
+        if not lock.acquire():
+            raise SessionError(f"session {path} is being created by another process.")
         try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            raise SessionError(f"session {path} already exists: choose another --out, or "
-                               "resume it with --resume.") from None
-        os.close(fd)
-        conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-        conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute("PRAGMA synchronous=FULL")
-        conn.execute(f"PRAGMA application_id={APPLICATION_ID}")
-        conn.executescript("BEGIN;" + SCHEMA_V1 + f"PRAGMA user_version={SCHEMA_VERSION};COMMIT;")
-        store = cls(path, conn, True)
-        with store._transaction():
-            for key, value in meta.items():
-                store._set_meta(key, value)
+            _remove_leftovers(path)  # of creations killed before they finished
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.creating")
+            _build(tmp, meta, points, fill)
+            try:
+                os.link(tmp, path)  # atomic, and fails rather than overwrite
+            except FileExistsError:
+                raise exists from None
+            except OSError:  # a file system without hard links (FAT): rename, checked first
+                if path.exists():
+                    raise exists from None
+                os.replace(tmp, path)
+            _remove_leftovers(path)
+            return cls._opened(path, lock)
+        except BaseException:
+            lock.release()
+            raise
+
+    @classmethod
+    def open_for_recording(cls, path: Path) -> SessionStore:
+        """Open an existing session to record more into it, holding its recorder lock."""
+        store = cls.open(path, writable=True)
+        lock = RecorderLock(store.path)
+        if not lock.acquire():
+            store.close()
+            raise SessionError(f"session {path} is being recorded by another process: wait "
+                               "for it or stop it first.")
+        _remove_leftovers(store.path)
+        store.lock = lock
         return store
 
     @classmethod
@@ -128,9 +149,8 @@ class SessionStore:
             raise SessionError(f"{path} is not a labapp session: it is not an SQLite file.")
         if len(head) < 100:
             raise SessionError(f"{path} is truncated: its SQLite header is incomplete.")
-        uri = f"file:{path.resolve()}" + ("" if writable else "?mode=ro")
         try:
-            conn = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False)
+            conn = _connect(path, writable)
             app_id = conn.execute("PRAGMA application_id").fetchone()[0]
             if app_id != APPLICATION_ID:
                 conn.close()
@@ -151,7 +171,20 @@ class SessionStore:
         store = cls(path, conn, writable)
         if version < SCHEMA_VERSION:
             store._migrate(version)
+        if writable:
+            store._enter_wal()
         return store
+
+    @classmethod
+    def _opened(cls, path: Path, lock: RecorderLock) -> SessionStore:
+        store = cls(path, _connect(path, writable=True), True, lock)
+        store._enter_wal()
+        return store
+
+    def _enter_wal(self) -> None:
+        """While written: WAL, so readers never block the recorder, and synchronous=FULL."""
+        self.conn.execute("PRAGMA journal_mode=WAL")
+        self.conn.execute("PRAGMA synchronous=FULL")
 
     def _migrate(self, version: int) -> None:
         if not self.writable:
@@ -163,7 +196,19 @@ class SessionStore:
             self.conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     def close(self) -> None:
-        self.conn.close()
+        """Close; a writer that no recorder is still using leaves WAL on the way out, which
+        folds the WAL into the file and removes both side files: a closed session is one
+        file, and readers of it create none (see _connect)."""
+        try:
+            if self.writable and (self.lock is not None or not is_held(self.path)):
+                with suppress(sqlite3.OperationalError):  # a reader still in: stays WAL
+                    self.conn.execute("PRAGMA busy_timeout=200")
+                    self.conn.execute("PRAGMA journal_mode=DELETE")
+            self.conn.close()
+        finally:
+            if self.lock is not None:
+                self.lock.release()
+                self.lock = None
 
     def __enter__(self) -> SessionStore:
         return self
@@ -197,18 +242,20 @@ class SessionStore:
         if status not in STATUSES:
             raise ValueError(f"status = {status!r} is not one of {STATUSES}")
         with self._transaction():
-            self.conn.execute(
-                "INSERT INTO status_log(at, status, reason, pid, host) VALUES (?, ?, ?, ?, ?)",
-                (time.time(), status, reason, os.getpid(), socket.gethostname()))
+            self._insert_status(status, reason)
+
+    def _insert_status(self, status: str, reason: str) -> None:
+        self.conn.execute(
+            "INSERT INTO status_log(at, status, reason, pid, host) VALUES (?, ?, ?, ?, ?)",
+            (time.time(), status, reason, os.getpid(), socket.gethostname()))
 
     def status(self) -> Status:
-        """The run status; 'running' whose recorder process is gone reads as 'interrupted'."""
-        row = self.conn.execute("SELECT status, reason, at, pid, host FROM status_log "
+        """The run status; 'running' that no live process records reads as 'interrupted'
+        (the recorder lock dies with its process, however it dies)."""
+        row = self.conn.execute("SELECT status, reason, at FROM status_log "
                                 "ORDER BY id DESC LIMIT 1").fetchone()
-        if row is None:
-            return Status("running", "no status recorded", 0.0)
-        status, reason, at, pid, host = row
-        if status == "running" and not _pid_alive(pid, host):
+        status, reason, at = row if row is not None else ("running", "", 0.0)
+        if status == "running" and self.lock is None and not is_held(self.path):
             return Status("interrupted", "the recording process stopped without closing the "
                                          "session", at)
         return Status(status, reason, at)
@@ -235,12 +282,7 @@ class SessionStore:
 
     # --- points and captures -----------------------------------------------------------
 
-    def add_points(self, rows: Iterable[tuple[int, float, float, float, float, str]]) -> None:
-        with self._transaction():
-            self.conn.executemany("INSERT INTO points(idx, x, y, z, true_distance_m, label) "
-                                  "VALUES (?, ?, ?, ?, ?, ?)", list(rows))
-
-    def points(self) -> list[tuple[int, float, float, float, float, str]]:
+    def points(self) -> list[PointRow]:
         return list(self.conn.execute("SELECT idx, x, y, z, true_distance_m, label FROM points "
                                       "ORDER BY idx"))
 
@@ -310,7 +352,7 @@ class SessionStore:
             raise SessionError(f"{self.path} mixes window lengths {sorted(lengths)}: replay "
                                "needs one window length per session.")
         n = lengths.pop() if lengths else 0
-        windows = np.array([np.frombuffer(r[9], dtype="<f8") for r in rows]).reshape(-1, n)
+        windows = np.array([np.frombuffer(r[9], dtype="<f8") for r in rows]).reshape(len(rows), n)
         col = lambda k, t=float: np.array([r[k] for r in rows], dtype=t)  # noqa: E731
         return Captures(col(0, int), col(1, int), col(2, int), col(3), col(4), col(5),
                         np.array([r[6] for r in rows]), col(7), windows)
@@ -327,6 +369,50 @@ class Captures:
     trigger: np.ndarray
     trigger_instant_s: np.ndarray
     windows: np.ndarray
+
+
+def _connect(path: Path, writable: bool) -> sqlite3.Connection:
+    """A connection; a reader of a file no one is writing (no WAL file beside it) opens it
+    immutable, so it creates no side files and works on read-only media too."""
+    uri = f"file:{path.resolve()}"
+    if not writable:
+        uri += "?mode=ro" if Path(f"{path}-wal").exists() else "?mode=ro&immutable=1"
+    return sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False)
+
+
+def _build(path: Path, meta: dict[str, Any], points: Iterable[PointRow],
+           fill: Callable[[SessionStore], None] | None) -> None:
+    """A complete session file at `path` (rollback journal: nothing beside it once closed)."""
+    with suppress(FileNotFoundError):
+        path.unlink()
+    conn = sqlite3.connect(path, isolation_level=None)
+    store = SessionStore(path, conn, True)
+    try:
+        conn.execute("PRAGMA synchronous=FULL")
+        conn.execute("BEGIN IMMEDIATE")
+        conn.execute(f"PRAGMA application_id={APPLICATION_ID}")
+        conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        for statement in SCHEMA_V1.split(";"):
+            if statement.strip():
+                conn.execute(statement)
+        for key, value in meta.items():
+            store._set_meta(key, value)
+        conn.executemany("INSERT INTO points(idx, x, y, z, true_distance_m, label) "
+                         "VALUES (?, ?, ?, ?, ?, ?)", list(points))
+        store._insert_status("running", "")
+        conn.execute("COMMIT")
+        if fill is not None:
+            fill(store)
+    finally:
+        conn.close()
+
+
+def _remove_leftovers(path: Path) -> None:
+    """Temporary files of earlier creations of this session that were killed (only the holder
+    of the recorder lock calls this, so none of them is still being written)."""
+    for leftover in path.parent.glob(f".{path.name}.*.creating*"):
+        with suppress(OSError):
+            leftover.unlink()
 
 
 class _Transaction:

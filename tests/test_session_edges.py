@@ -1,0 +1,171 @@
+"""The edges of a session: a SIGKILL at any moment (its creation included) is resumable and
+loses no capture (issue 13, item 2); a closed session is one file, and reading one never
+creates files beside it (item 3)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labapp.cli import main
+from labapp.session.lock import lock_path
+from labapp.session.store import SessionError, SessionStore
+
+MOMENTS = 20
+POINTS, REPETITIONS = 6, 8  # 48 captures at the device's pace
+
+
+def _recorder(config: Path, session: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "labapp.cli", "record", "--mock",
+                             "--config", str(config), "--out", str(session)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _kill_when(proc: subprocess.Popen, session: Path, moment: float | None) -> float:
+    """SIGKILL `moment` seconds after the session's first file (the temporary one of its
+    creation) appears, or (None) the instant it appears; returns when that file appeared."""
+    deadline = time.monotonic() + 60
+    appeared = None
+    while proc.poll() is None and time.monotonic() < deadline:
+        if appeared is None and (session.exists()
+                                 or any(session.parent.glob(f".{session.name}.*"))):
+            appeared = time.monotonic()
+        if appeared is not None and (moment is None or time.monotonic() - appeared >= moment):
+            break
+        time.sleep(0.0005 if appeared is None else 0.002)
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    return appeared or time.monotonic()
+
+
+def _windows(session: Path) -> dict[tuple[int, int], bytes]:
+    with SessionStore.open(session) as store:
+        cap = store.captures()
+    return {(int(p), int(r)): w.tobytes()
+            for p, r, w in zip(cap.point_idx, cap.repetition, cap.windows, strict=True)}
+
+
+def test_sigkill_at_twenty_moments_loses_nothing(small_setup, tmp_path, capsys):
+    config = small_setup(repetitions=REPETITIONS, realtime=True)
+    total = POINTS * REPETITIONS
+    reference = tmp_path / "reference.labapp"
+    appeared = _kill_when(_recorder(config, reference), reference, moment=120.0)  # no kill
+    whole_run_s = time.monotonic() - appeared  # from the creation's first file to the end
+    assert _windows(reference).keys() == {(p, r) for p in range(POINTS)
+                                          for r in range(REPETITIONS)}
+    rng = np.random.default_rng(13)
+    moments: list[float | None] = [None] * 5 + list(rng.uniform(0, whole_run_s, MOMENTS - 5))
+    outcomes = {"no session yet": 0, "interrupted": 0, "completed": 0}
+    for k, moment in enumerate(moments):
+        session = tmp_path / f"k{k}.labapp"
+        _kill_when(_recorder(config, session), session, moment)
+        if not session.exists():
+            # killed before the session was given its name: the same command starts it anew
+            outcomes["no session yet"] += 1
+            assert main(["record", "--mock", "--config", str(config), "--out",
+                         str(session)]) == 0
+        else:
+            with SessionStore.open(session) as store:
+                status = store.status().status
+            assert status in ("interrupted", "completed"), (moment, status)
+            outcomes[status] += 1
+            before = _windows(session)
+            if status == "interrupted":
+                assert main(["record", "--resume", str(session)]) == 0
+            after = _windows(session)
+            assert all(after[key] == window for key, window in before.items())  # none lost
+        with SessionStore.open(session) as store:
+            assert store.status().status == "completed"
+            assert store.count(include_superseded=True) == store.count() == total  # no twins
+        assert _windows(session).keys() == _windows(reference).keys()
+        assert not lock_path(session).exists()
+        assert sorted(p.name for p in tmp_path.glob(f"k{k}.*")) == [session.name]
+        assert not list(tmp_path.glob(f".k{k}.*"))
+    capsys.readouterr()
+    print(f"SIGKILL at {MOMENTS} moments of a {whole_run_s:.1f} s recording (from its first "
+          f"file to its end): {outcomes}")
+    assert sum(outcomes.values()) == MOMENTS
+
+
+@pytest.mark.parametrize("command", ["resume", "status"])
+def test_a_live_recorder_is_told_from_a_dead_one(small_setup, tmp_path, command):
+    """The recorder lock, not a pid: while the lock is held the session is 'running' and a
+    resume is refused; the moment its holder is gone, it is 'interrupted'."""
+    session = tmp_path / "s.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup(repetitions=1)),
+                 "--out", str(session)]) == 0
+    holder = SessionStore.open_for_recording(session)
+    holder.set_status("running")
+    try:
+        with SessionStore.open(session) as reader:
+            assert reader.status().status == "running"
+        if command == "resume":
+            assert main(["record", "--resume", str(session)]) == 2
+    finally:
+        holder.close()
+    with SessionStore.open(session) as reader:
+        assert reader.status().status == "interrupted"
+
+
+def _side_files(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.endswith(("-wal", "-shm",
+                                                                         "-journal", ".lock")))
+
+
+def test_a_finished_session_is_one_file_and_readers_add_none(small_setup, tmp_path):
+    session = tmp_path / "s.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup(repetitions=1)),
+                 "--out", str(session)]) == 0
+    assert _side_files(tmp_path) == []
+    with SessionStore.open(session) as store:
+        assert store.count() == 6
+    assert main(["info", str(session)]) == 0
+    assert _side_files(tmp_path) == []
+
+
+def test_a_session_left_in_wal_mode_is_read_without_side_files(tmp_path):
+    """Sessions of earlier versions stayed in WAL mode; read-only media cannot take a -shm."""
+    session = tmp_path / "old.labapp"
+    session.write_bytes(Path("sessions/demo.labapp").read_bytes())
+    conn = sqlite3.connect(session)
+    assert conn.execute("PRAGMA journal_mode=WAL").fetchone() == ("wal",)
+    conn.close()
+    assert _side_files(tmp_path) == []
+    session.chmod(0o444)
+    tmp_path.chmod(0o555)
+    try:
+        with SessionStore.open(session) as store:
+            assert store.count() == 189 and store.status().status == "completed"
+    finally:
+        tmp_path.chmod(0o755)
+    assert _side_files(tmp_path) == []
+
+
+def test_a_damaged_session_is_named_without_side_files(tmp_path):
+    session = tmp_path / "bad.labapp"
+    data = bytearray(Path("sessions/demo.labapp").read_bytes())
+    data[18:20] = b"\x02\x02"  # in WAL mode, as earlier versions left every session
+    data[4096:8192] = b"\xff" * 4096  # a page of the schema or data overwritten
+    session.write_bytes(bytes(data))
+    with pytest.raises(SessionError, match="damaged"):
+        SessionStore.open(session).verify()
+    assert _side_files(tmp_path) == []
+
+
+def test_writing_a_log_into_a_finished_session_leaves_one_file(tmp_path):
+    session = tmp_path / "s.labapp"
+    session.write_bytes(Path("sessions/demo.labapp").read_bytes())
+    with SessionStore.open(session, writable=True) as store:
+        store.log("power", {"note": "test"})
+    assert _side_files(tmp_path) == []
+    with SessionStore.open(session) as store:
+        assert store.logs("power")[-1] == {"note": "test"}
