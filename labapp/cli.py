@@ -10,7 +10,7 @@ from dataclasses import asdict
 from typing import Any
 
 from drivers.base import DaqError
-from labapp import __version__, bench, commands, logs_cli
+from labapp import __version__, bench, commands, doctor, logs_cli
 from labapp.argtypes import positive_int
 from labapp.config import RangingConfig
 from labapp.errors import UserError
@@ -108,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate_cli.add_parser(sub)
     commands.add_parsers(sub)
     logs_cli.add_parsers(sub)
+    doctor.add_parser(sub)
     return parser
 
 

@@ -1,16 +1,46 @@
-"""Shared fixtures: the paper's configuration and an exact anechoic receiver."""
+"""Shared fixtures: the paper's configuration and an exact anechoic receiver; and a home of
+the test session's own."""
 
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
+from pathlib import Path
 
+# The user's home is left alone (issue 13, item 5): before anything below is imported, so
+# before any QApplication or QSettings exists, every per-user folder points into a temporary
+# folder that is removed at the end. The GUI's settings (labapp.gui.app.settings_path),
+# matplotlib's and fontconfig's caches and Qt's own files land there, also in the processes
+# tests start (they inherit the environment). tests/test_home_isolation.py checks it.
+PER_USER = {"HOME": "", "XDG_CONFIG_HOME": ".config", "XDG_DATA_HOME": ".local/share",
+            "XDG_CACHE_HOME": ".cache", "XDG_STATE_HOME": ".local/state",
+            "MPLCONFIGDIR": ".config/matplotlib"}
+if os.name == "nt":
+    PER_USER["USERPROFILE"] = ""
+_USER_ENV = {var: os.environ.get(var) for var in PER_USER}
+TEST_HOME = Path(tempfile.mkdtemp(prefix="labapp-test-home-"))
+for _var, _sub in PER_USER.items():
+    (TEST_HOME / _sub).mkdir(parents=True, exist_ok=True)
+    os.environ[_var] = str(TEST_HOME / _sub)
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")  # GUI tests run without a display
 
-import numpy as np
-import pytest
+try:
+    from PySide6.QtCore import QSettings, QStandardPaths
+except ImportError:  # the GUI tests skip themselves
+    pass
+else:  # Qt's test mode also covers systems whose locations no variable steers
+    QStandardPaths.setTestModeEnabled(True)
+    _qt_config = QStandardPaths.writableLocation(
+        QStandardPaths.StandardLocation.GenericConfigLocation)
+    for _format in (QSettings.Format.NativeFormat, QSettings.Format.IniFormat):
+        QSettings.setPath(_format, QSettings.Scope.UserScope, _qt_config)
 
-from labapp.config import RangingConfig
-from labapp.ranging import PulseCompressor
+import numpy as np  # noqa: E402  (after the home is moved: imports may write there)
+import pytest  # noqa: E402
+
+from labapp.config import RangingConfig  # noqa: E402
+from labapp.ranging import PulseCompressor  # noqa: E402
 
 
 def anechoic_window(comp: PulseCompressor, distance_m: float, gain: float = 1.0) -> np.ndarray:
@@ -37,6 +67,16 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "hardware: needs a real USB-6212 (--daq-device NAME)")
+
+
+def pytest_unconfigure(config):
+    """The user's own per-user folders back, the session's temporary home removed."""
+    for var, value in _USER_ENV.items():
+        if value is None:
+            os.environ.pop(var, None)
+        else:
+            os.environ[var] = value
+    shutil.rmtree(TEST_HOME, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

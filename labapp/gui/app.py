@@ -7,6 +7,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from PySide6 import QtCore
 from PySide6.QtGui import QCloseEvent
 from PySide6.QtWidgets import (
     QApplication,
@@ -29,6 +30,24 @@ from labapp.gui.analysis_view import AnalysisView
 from labapp.gui.logs_view import PowerView, RT60View
 from labapp.gui.run_view import RunView
 from labapp.gui.setup_view import SetupView
+
+
+def settings_path() -> Path:
+    """The one file the GUI keeps its settings in (the last valid set-up).
+
+    <per-user config folder>/labapp/labapp.conf, the folder being Qt's GenericConfigLocation
+    ($XDG_CONFIG_HOME, else ~/.config, on Linux): the file QSettings("labapp", "labapp")
+    wrote on Linux, so a remembered set-up carries over. Tests move it by moving HOME and
+    XDG_CONFIG_HOME (tests/conftest.py); `labapp doctor` prints it.
+    """
+    base = QtCore.QStandardPaths.writableLocation(
+        QtCore.QStandardPaths.StandardLocation.GenericConfigLocation)
+    return Path(base or Path.home() / ".config") / "labapp" / "labapp.conf"
+
+
+def settings() -> QtCore.QSettings:
+    """The GUI's settings, always in settings_path() (an INI file on every system)."""
+    return QtCore.QSettings(str(settings_path()), QtCore.QSettings.Format.IniFormat)
 
 
 class MainWindow(QMainWindow):

@@ -36,6 +36,14 @@ from labapp.geometry import true_distances
 from labapp.setup import SessionSetup, setup_from_dict
 from labapp.waveforms import coverage
 
+
+def _settings() -> QSettings:
+    """labapp.gui.app.settings(): the one place that says where the GUI's settings live."""
+    from labapp.gui.app import settings  # app imports this module, so look it up on use
+
+    return settings()
+
+
 CHOICES = {
     "device.kind": ["mock", "nidaq"],
     "device.trigger": ["cable", "counter", "internal"],
@@ -242,7 +250,7 @@ class SetupView(QWidget):
         self.setup = setup
         self.error.setText("")
         self._describe(setup)
-        QSettings("labapp", "labapp").setValue(SETTINGS_KEY, self.toml_text())
+        _settings().setValue(SETTINGS_KEY, self.toml_text())
         self.changed.emit(setup)
         return setup
 
@@ -299,7 +307,7 @@ class SetupView(QWidget):
 
     def restore_last(self, default: Path) -> None:
         """The last valid set-up of a previous run, else the default TOML."""
-        text = QSettings("labapp", "labapp").value(SETTINGS_KEY)
+        text = _settings().value(SETTINGS_KEY)
         if isinstance(text, str) and text:
             try:
                 self.load_dict(tomllib.loads(text))
