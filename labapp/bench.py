@@ -96,7 +96,7 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
     from dataclasses import replace
     from pathlib import Path
 
-    from labapp.commands import DEFAULT_CONFIG
+    from labapp.defaults import DEFAULT_CONFIG
     from labapp.ranging.estimators import paper_runs
     from labapp.record import build_driver, create_session, procedure_for
     from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs

@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from labapp.argtypes import positive_int
+from labapp.defaults import DEFAULT_CONFIG
 from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
 from labapp.session.store import SessionError, SessionStore
 from labapp.simulate.engine import default_workers
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "sessions" / "paper-room.toml"
 DEFAULT_REPLAY_OUT = Path("out")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -24,7 +25,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from labapp.commands import DEFAULT_CONFIG
+from labapp.defaults import DEFAULT_CONFIG
 from labapp.errors import UserError
 from labapp.gui.analysis_view import AnalysisView
 from labapp.gui.logs_view import PowerView, RT60View
@@ -167,6 +168,27 @@ class MainWindow(QMainWindow):
 def main(argv: Sequence[str] | None = None, mock: bool = False,
          session: Path | None = None) -> int:
     app = QApplication.instance() or QApplication(list(argv or sys.argv[:1]))
+    quit_after = _quit_after_ms()
     window = MainWindow(mock=mock, session=session)
     window.show()
+    if quit_after is not None:  # automation (CI's installed-wheel check): close, then exit
+        QtCore.QTimer.singleShot(quit_after, window.close)
     return app.exec()
+
+
+QUIT_AFTER_ENV = "LABAPP_GUI_QUIT_AFTER_MS"
+
+
+def _quit_after_ms() -> int | None:
+    """$LABAPP_GUI_QUIT_AFTER_MS: close the window this many ms after it is shown."""
+    text = os.environ.get(QUIT_AFTER_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        ms = int(text)
+    except ValueError:
+        ms = -1
+    if ms < 0:
+        raise UserError(f"{QUIT_AFTER_ENV}={text!r} is not allowed: give a whole number of "
+                        "milliseconds >= 0.")
+    return ms

@@ -17,7 +17,7 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 def main(out: Path) -> list[Path]:
     from PySide6.QtWidgets import QApplication
 
-    from labapp.commands import DEFAULT_CONFIG
+    from labapp.defaults import DEFAULT_CONFIG
     from labapp.gui.app import MainWindow
 
     app = QApplication.instance() or QApplication([])

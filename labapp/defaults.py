@@ -1,0 +1,30 @@
+"""Where the built-in defaults live: package data (labapp/data/), found through
+importlib.resources, so an installed wheel has them as a source checkout does.
+
+Nothing here is looked up beside the source tree: `sessions/paper-room.toml` is a copy for
+users to read (or to copy, edit and pass with --config); tests/test_packaging.py checks
+that it is identical to labapp/data/paper-room.toml.
+"""
+
+from __future__ import annotations
+
+import atexit
+from contextlib import ExitStack
+from importlib.resources import as_file, files
+from pathlib import Path
+
+DATA_PACKAGE = "labapp.data"
+DEFAULT_CONFIG_NAME = "paper-room.toml"
+
+_files = ExitStack()
+atexit.register(_files.close)
+
+
+def data_file(name: str) -> Path:
+    """A file of labapp/data/ as a real path, for as long as the process runs (installed as
+    files it is the file itself; from a zip it is extracted once and removed at exit)."""
+    return _files.enter_context(as_file(files(DATA_PACKAGE).joinpath(name)))
+
+
+# The paper's set-up: `labapp record` without --config, the GUI's first start, `bench --sessions`.
+DEFAULT_CONFIG: Path = data_file(DEFAULT_CONFIG_NAME)
