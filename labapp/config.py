@@ -19,12 +19,20 @@ MIN_WINDOW_SAMPLES = 8
 
 
 class ConfigError(UserError):
-    """A configuration value is out of its allowed range (the message says which)."""
+    """A set-up value that is not allowed: the message is one sentence, and `field` (its
+    dotted TOML path, e.g. ranging.chirp.f_start_hz), `value` and `allowed` let a form mark
+    the field without reading the sentence."""
+
+    def __init__(self, message: str, field: str | None = None, value: object = None,
+                 allowed: object = None) -> None:
+        super().__init__(message)
+        self.field, self.value, self.allowed = field, value, allowed
 
 
 def _require(ok: bool, name: str, value: object, allowed: str) -> None:
     if not ok:
-        raise ConfigError(f"{name} = {value!r} is not allowed: {allowed}.")
+        raise ConfigError(f"{name} = {value!r} is not allowed: {allowed}.", name, value,
+                          allowed)
 
 
 def _positive(name: str, value: float) -> None:
@@ -42,16 +50,16 @@ class ChirpConfig:
     offset_v: float = 2.5
 
     def __post_init__(self) -> None:
-        _positive("chirp.f_start_hz", self.f_start_hz)
-        _positive("chirp.f_stop_hz", self.f_stop_hz)
-        _positive("chirp.duration_s", self.duration_s)
-        _require(self.f_stop_hz != self.f_start_hz, "chirp.f_stop_hz", self.f_stop_hz,
+        _positive("ranging.chirp.f_start_hz", self.f_start_hz)
+        _positive("ranging.chirp.f_stop_hz", self.f_stop_hz)
+        _positive("ranging.chirp.duration_s", self.duration_s)
+        _require(self.f_stop_hz != self.f_start_hz, "ranging.chirp.f_stop_hz", self.f_stop_hz,
                  "it must differ from chirp.f_start_hz (a tone has no bandwidth to compress)")
         _require(
             math.isfinite(self.amplitude_v) and self.amplitude_v >= 0,
-            "chirp.amplitude_v", self.amplitude_v, "it must be zero or positive",
+            "ranging.chirp.amplitude_v", self.amplitude_v, "it must be zero or positive",
         )
-        _require(math.isfinite(self.offset_v), "chirp.offset_v", self.offset_v,
+        _require(math.isfinite(self.offset_v), "ranging.chirp.offset_v", self.offset_v,
                  "it must be a finite number")
 
 
@@ -63,9 +71,9 @@ class TimingConfig:
     wake_delay_s: float | None = None
 
     def __post_init__(self) -> None:
-        _positive("timing.tau_rx_s", self.tau_rx_s)
+        _positive("ranging.timing.tau_rx_s", self.tau_rx_s)
         if self.wake_delay_s is not None:
-            _positive("timing.wake_delay_s", self.wake_delay_s)
+            _positive("ranging.timing.wake_delay_s", self.wake_delay_s)
 
 
 @dataclass(frozen=True)
@@ -88,20 +96,20 @@ class AcquisitionConfig:
             object.__setattr__(self, "front_end_band_hz", band)
             _require(
                 len(band) == 2 and all(math.isfinite(f) for f in band) and 0 < band[0] < band[1],
-                "acquisition.front_end_band_hz", self.front_end_band_hz,
+                "ranging.acquisition.front_end_band_hz", self.front_end_band_hz,
                 "give [low, high] in Hz with 0 < low < high, or leave it out",
             )
-        _positive("acquisition.ai_rate_hz", self.ai_rate_hz)
-        _positive("acquisition.ao_rate_hz", self.ao_rate_hz)
+        _positive("ranging.acquisition.ai_rate_hz", self.ai_rate_hz)
+        _positive("ranging.acquisition.ao_rate_hz", self.ao_rate_hz)
         _require(
             isinstance(self.adc_bits, int) and 1 <= self.adc_bits <= 24,
-            "acquisition.adc_bits", self.adc_bits, "it must be a whole number from 1 to 24",
+            "ranging.acquisition.adc_bits", self.adc_bits, "it must be a whole number from 1 to 24",
         )
         _require(
             math.isfinite(self.adc_min_v) and math.isfinite(self.adc_max_v)
             and self.adc_max_v > self.adc_min_v,
-            "acquisition.adc_max_v", self.adc_max_v,
-            f"it must be a finite voltage above acquisition.adc_min_v ({self.adc_min_v} V)",
+            "ranging.acquisition.adc_max_v", self.adc_max_v,
+            f"it must be a finite voltage above ranging.acquisition.adc_min_v ({self.adc_min_v} V)",
         )
 
 
@@ -117,19 +125,19 @@ class EnvironmentConfig:
     def __post_init__(self) -> None:
         _require(
             math.isfinite(self.temperature_c) and -40.0 <= self.temperature_c <= 60.0,
-            "environment.temperature_c", self.temperature_c, "it must be from -40 to 60 C",
+            "ranging.environment.temperature_c", self.temperature_c, "it must be from -40 to 60 C",
         )
         _require(
             math.isfinite(self.relative_humidity_pct)
             and 0.0 <= self.relative_humidity_pct <= 100.0,
-            "environment.relative_humidity_pct", self.relative_humidity_pct,
+            "ranging.environment.relative_humidity_pct", self.relative_humidity_pct,
             "it must be from 0 to 100 %",
         )
-        _positive("environment.pressure_kpa", self.pressure_kpa)
+        _positive("ranging.environment.pressure_kpa", self.pressure_kpa)
         if self.sound_speed_mps is not None:
             _require(
                 math.isfinite(self.sound_speed_mps) and 250.0 <= self.sound_speed_mps <= 400.0,
-                "environment.sound_speed_mps", self.sound_speed_mps,
+                "ranging.environment.sound_speed_mps", self.sound_speed_mps,
                 "it must be from 250 to 400 m/s (air), or left out to derive it from temperature",
             )
 
@@ -150,22 +158,23 @@ class RangingConfig:
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
 
     def __post_init__(self) -> None:
-        for rate_name, rate in (("acquisition.ai_rate_hz", self.acquisition.ai_rate_hz),
-                                ("acquisition.ao_rate_hz", self.acquisition.ao_rate_hz)):
+        for rate_name, rate in (("ranging.acquisition.ai_rate_hz", self.acquisition.ai_rate_hz),
+                                ("ranging.acquisition.ao_rate_hz", self.acquisition.ao_rate_hz)):
             nyquist = rate / 2.0
             for f_name in ("f_start_hz", "f_stop_hz"):
                 f = getattr(self.chirp, f_name)
                 _require(
-                    f < nyquist, f"chirp.{f_name}", f,
+                    f < nyquist, f"ranging.chirp.{f_name}", f,
                     f"it must be below the Nyquist frequency of {rate_name} ({nyquist:g} Hz)",
                 )
         _require(
-            self.timing.tau_rx_s < self.chirp.duration_s, "timing.tau_rx_s", self.timing.tau_rx_s,
+            self.timing.tau_rx_s < self.chirp.duration_s, "ranging.timing.tau_rx_s",
+            self.timing.tau_rx_s,
             f"it must be shorter than chirp.duration_s ({self.chirp.duration_s} s)",
         )
         n_rx = self.window_samples
         _require(
-            n_rx >= MIN_WINDOW_SAMPLES, "timing.tau_rx_s", self.timing.tau_rx_s,
+            n_rx >= MIN_WINDOW_SAMPLES, "ranging.timing.tau_rx_s", self.timing.tau_rx_s,
             f"the window must hold at least {MIN_WINDOW_SAMPLES} samples at "
             f"{self.acquisition.ai_rate_hz:g} S/s (it holds {n_rx})",
         )
@@ -195,25 +204,8 @@ class RangingConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RangingConfig:
-        """Build from nested mappings (parsed TOML/JSON); unknown keys are errors, not ignored."""
-        sections = {f.name: f.type for f in dataclasses.fields(cls)}
-        _require_known("", data, sections)
-        parts: dict[str, Any] = {}
-        for name, section_cls in (("chirp", ChirpConfig), ("timing", TimingConfig),
-                                  ("acquisition", AcquisitionConfig),
-                                  ("environment", EnvironmentConfig)):
-            values = data.get(name, {})
-            if not isinstance(values, Mapping):
-                raise ConfigError(f"{name} = {values!r} is not allowed: it must be a table.")
-            known = {f.name: None for f in dataclasses.fields(section_cls)}
-            _require_known(f"{name}.", values, known)
-            parts[name] = section_cls(**values)
-        return cls(**parts)
+        """Build from nested mappings (parsed TOML/JSON) through the set-up schema: unknown
+        keys and wrong types are errors naming the field, not ignored or a traceback."""
+        from labapp.schema import build
 
-
-def _require_known(prefix: str, values: Mapping[str, Any], known: Mapping[str, Any]) -> None:
-    for key in values:
-        if key not in known:
-            raise ConfigError(
-                f"{prefix}{key} is not a known setting: allowed are {', '.join(sorted(known))}."
-            )
+        return build(cls, "ranging", data)

@@ -36,7 +36,8 @@ def _finite_vector(name: str, values: object, n: int = 3) -> tuple[float, ...]:
     except (TypeError, ValueError):
         vec = ()
     if len(vec) != n or not all(math.isfinite(v) for v in vec):
-        raise ConfigError(f"{name} = {values!r} is not allowed: give {n} finite numbers (m).")
+        raise ConfigError(f"{name} = {values!r} is not allowed: give {n} finite numbers (m).",
+                          field=name, value=values, allowed=f"{n} finite numbers")
     return vec
 
 
@@ -50,10 +51,13 @@ class Speaker:
         _finite_vector("speaker.position_m", self.position_m)
         aim = _finite_vector("speaker.aim", self.aim)
         if not any(aim):
-            raise ConfigError("speaker.aim = (0, 0, 0) is not allowed: give a direction.")
+            raise ConfigError("speaker.aim = (0, 0, 0) is not allowed: give a direction.",
+                              field="speaker.aim", value=self.aim, allowed="a direction")
         if self.directivity not in ("omni", "quasi-omni", "tweeter"):
             raise ConfigError(f"speaker.directivity = {self.directivity!r} is not allowed: "
-                              "it must be 'omni', 'quasi-omni' or 'tweeter'.")
+                              "it must be 'omni', 'quasi-omni' or 'tweeter'.",
+                              field="speaker.directivity", value=self.directivity,
+                              allowed=("omni", "quasi-omni", "tweeter"))
 
 
 @dataclass(frozen=True)
@@ -65,10 +69,12 @@ class Grid:
 
     def __post_init__(self) -> None:
         if not self.points:
-            raise ConfigError("grid has no points: give x_m and y_m, a rectangle or a CSV.")
+            raise ConfigError("grid has no points: give x_m and y_m, a rectangle or a CSV.",
+                              field="grid.x_m", value=(), allowed="at least one point")
         if self.order not in ("row-wise", "serpentine"):
             raise ConfigError(f"grid.order = {self.order!r} is not allowed: it must be "
-                              "'row-wise' or 'serpentine'.")
+                              "'row-wise' or 'serpentine'.", field="grid.order",
+                              value=self.order, allowed=("row-wise", "serpentine"))
 
     @classmethod
     def from_axes(cls, x_m: list[float], y_m: list[float], z_m: float,
@@ -83,7 +89,9 @@ class Grid:
                   z_m: float, order: Order = "serpentine") -> Grid:
         if not (columns >= 1 and rows >= 1 and math.isfinite(pitch_m) and pitch_m > 0):
             raise ConfigError(f"grid = {columns} x {rows} at pitch {pitch_m} m is not allowed: "
-                              "it needs at least one column and row and a pitch > 0.")
+                              "it needs at least one column and row and a pitch > 0.",
+                              field="grid.pitch_m", value=(columns, rows, pitch_m),
+                              allowed="columns, rows >= 1 and pitch_m > 0")
         xs = [origin_m[0] + pitch_m * c for c in range(columns)]
         ys = [origin_m[1] + pitch_m * r for r in range(rows)]
         return cls.from_axes(xs, ys, z_m, order)
@@ -99,7 +107,8 @@ class Grid:
                 x, y, z = (float(row[k]) for k in ("x", "y", "z"))
             except (KeyError, TypeError, ValueError):
                 raise ConfigError(f"{path} row {i + 2} = {row!r} is not allowed: it needs "
-                                  "numeric x, y and z columns (metres).") from None
+                                  "numeric x, y and z columns (metres).", field="grid.csv",
+                                  value=str(path), allowed="x, y, z columns") from None
             points.append(Point(i, x, y, z, row.get("label") or f"p{i}"))
         return cls(tuple(points), order)
 
@@ -136,8 +145,10 @@ def true_distances(grid: Grid, speaker: Speaker) -> np.ndarray:
 def check_inside(room: Room, grid: Grid, speaker: Speaker) -> None:
     if not room.contains(speaker.position_m):
         raise ConfigError(f"speaker.position_m = {speaker.position_m} is not allowed: it must "
-                          f"lie inside the room {room.size_m} m.")
+                          f"lie inside the room {room.size_m} m.", field="speaker.position_m",
+                          value=speaker.position_m, allowed="inside the room")
     for p in grid.points:
         if not room.contains(p.xyz):
             raise ConfigError(f"grid point {p.index} at ({p.x:g}, {p.y:g}, {p.z:g}) m is not "
-                              f"allowed: it must lie inside the room {room.size_m} m.")
+                              f"allowed: it must lie inside the room {room.size_m} m.",
+                              field="grid.x_m", value=p.xyz, allowed="inside the room")

@@ -28,6 +28,7 @@ from labapp.acquisition import chirp_of, measurement_config
 from labapp.geometry import true_distances
 from labapp.procedure import CaptureDone, Confirm, Event, Failed, GridProcedure, PointStarted
 from labapp.ranging.estimators import EstimatorRun, default_runs
+from labapp.session.provenance import recorded_with
 from labapp.session.store import SessionError, SessionStore
 from labapp.setup import SessionSetup, setup_from_dict
 
@@ -49,10 +50,14 @@ def mock_room(setup: SessionSetup) -> RoomMicrophone:
 
 
 def build_driver(setup: SessionSetup) -> BaseDriver:
+    """The set-up's driver; a kind the schema does not know is refused, never the mock."""
     if setup.device.kind == "nidaq":
         from drivers.nidaq import NidaqDriver
 
         return NidaqDriver()
+    if setup.device.kind != "mock":
+        raise SessionError(f"device.kind = {setup.device.kind!r} is not allowed: it must be "
+                           "'mock' or 'nidaq'.")
     m = setup.mock
     devices = tuple(filter(None, (setup.device.name, setup.device.rx_name)))
     faults = FaultPlan({int(k): v for k, v in m.faults.items()})  # type: ignore[misc]
@@ -65,6 +70,7 @@ def session_meta(setup: SessionSetup) -> dict[str, Any]:
 
     return {
         "setup": setup.to_dict(),
+        "recorded_with": recorded_with(setup.device.kind).as_meta(),
         "software": {"labapp": labapp.__version__, "python": platform.python_version(),
                      "numpy": np.__version__, "scipy": scipy.__version__},
         "host": platform.node(), "created_at": time.time(),

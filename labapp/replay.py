@@ -22,6 +22,7 @@ from labapp.ranging.compression import config_layout
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
+from labapp.session.provenance import Provenance, provenance
 from labapp.session.store import Captures, SessionStore, Status
 from labapp.setup import SessionSetup, setup_from_dict
 from labapp.simulate.engine import Batch, Processing, run_jobs
@@ -39,6 +40,7 @@ class Session:
     points: pd.DataFrame
     captures: Captures
     logs: dict[str, list[dict[str, Any]]]
+    provenance: Provenance
 
     @classmethod
     def load(cls, path: Path) -> Session:
@@ -47,7 +49,8 @@ class Session:
                                   columns=["point", "x", "y", "z", "true_distance_m", "label"])
             return cls(Path(path).stem, Path(path), setup_from_dict(store.meta("setup")),
                        store.status(), points.set_index("point"), store.captures(),
-                       {kind: store.logs(kind) for kind in ("rt60", "power")})
+                       {kind: store.logs(kind) for kind in ("rt60", "power")},
+                       provenance(store.all_meta()))
 
 
 def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> RangingConfig:

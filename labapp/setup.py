@@ -1,24 +1,34 @@
 """A measurement set-up as the operator writes it (TOML) and as a session stores it (JSON).
 
-Sections: [ranging.*] (labapp.config), [room], [speaker], [grid], [session], [device] and
-[mock]; sessions/paper-room.toml documents every field. Every value is validated here, with
-one sentence naming the field, so a bad file never reaches the hardware.
+Sections: [ranging.*] (labapp.config), [room], [speaker] (labapp.geometry), [grid],
+[session], [device] and [mock] (here); sessions/paper-room.toml documents every field.
+`SetupFile` is the schema of the whole file, read by labapp.schema: an unknown key, a missing
+one, a value of the wrong type or out of range is one sentence naming the field, so a bad file
+never reaches the hardware, and a typo never silently records with the defaults.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from drivers.mock import FAULT_KINDS
 from labapp.config import ConfigError, RangingConfig
-from labapp.geometry import Grid, Point, Room, Speaker, check_inside, true_distances
+from labapp.geometry import Grid, Order, Point, Room, Speaker, check_inside, true_distances
+from labapp.schema import build
 from labapp.waveforms import coverage
 
-SECTIONS = ("ranging", "room", "speaker", "grid", "session", "device", "mock")
+AI_RANGES_V = (10.0, 5.0, 1.0, 0.2)  # the USB-6212's input ranges, +- volts
+
+
+def _non_negative(name: str, value: float, strictly: bool = False) -> None:
+    if not (math.isfinite(value) and (value > 0 if strictly else value >= 0)):
+        allowed = "a positive number" if strictly else "zero or a positive number"
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be {allowed}.",
+                          field=name, value=value, allowed=allowed)
 
 
 @dataclass(frozen=True)
@@ -31,6 +41,14 @@ class DeviceSetup:
     pfi: str = "PFI0"
     loopback_channel: str | None = None
     timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.ai_range_v not in AI_RANGES_V:
+            raise ConfigError(f"device.ai_range_v = {self.ai_range_v!r} is not allowed: the "
+                              "USB-6212 measures +-10, +-5, +-1 or +-0.2 V.",
+                              field="device.ai_range_v", value=self.ai_range_v,
+                              allowed=AI_RANGES_V)
+        _non_negative("device.timeout_s", self.timeout_s, strictly=True)
 
 
 @dataclass(frozen=True)
@@ -46,10 +64,14 @@ class MockSetup:
     faults: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        for name in ("noise_v", "latency_s", "jitter_s"):
+            _non_negative(f"mock.{name}", getattr(self, name))
+        _non_negative("mock.seed", self.seed)
         for k, v in self.faults.items():
             if not k.isdigit() or v not in FAULT_KINDS:
                 raise ConfigError(f"mock.faults {k!r} = {v!r} is not allowed: map a capture "
-                                  f"number to one of {', '.join(FAULT_KINDS)}.")
+                                  f"number to one of {', '.join(FAULT_KINDS)}.",
+                                  field="mock.faults", value={k: v}, allowed=FAULT_KINDS)
 
 
 @dataclass(frozen=True)
@@ -66,7 +88,9 @@ class SessionSetup:
     def __post_init__(self) -> None:
         if not (isinstance(self.repetitions, int) and 1 <= self.repetitions <= 10_000):
             raise ConfigError(f"session.repetitions = {self.repetitions!r} is not allowed: "
-                              "it must be a whole number from 1 to 10000.")
+                              "it must be a whole number from 1 to 10000.",
+                              field="session.repetitions", value=self.repetitions,
+                              allowed="1 .. 10000")
         check_inside(self.room, self.grid, self.speaker)
         r = self.ranging
         cov = coverage(r.chirp.duration_s, r.timing.tau_rx_s, r.wake_delay_s, r.sound_speed_mps)
@@ -74,7 +98,9 @@ class SessionSetup:
             if not cov.contains(float(d)):
                 raise ConfigError(
                     f"grid point {p.index} at {d:.2f} m from the speaker is not allowed: the "
-                    f"wake-up time covers {cov.min_m:.2f} .. {cov.max_m:.2f} m.")
+                    f"wake-up time covers {cov.min_m:.2f} .. {cov.max_m:.2f} m.",
+                    field="grid.x_m", value=p.index,
+                    allowed=f"{cov.min_m:.2f} .. {cov.max_m:.2f} m from the speaker")
 
     def to_dict(self) -> dict[str, Any]:
         grid = {"order": self.grid.order,
@@ -85,68 +111,88 @@ class SessionSetup:
                 "device": asdict(self.device), "mock": asdict(self.mock)}
 
 
-def _table(data: dict[str, Any], name: str) -> dict[str, Any]:
-    value = data.get(name, {})
-    if not isinstance(value, dict):
-        raise ConfigError(f"[{name}] = {value!r} is not allowed: it must be a table.")
-    return value
+@dataclass(frozen=True)
+class GridSection:
+    """[grid] as written: two axes, a rectangle, a CSV file, or (stored sessions) the points."""
+
+    x_m: tuple[float, ...] | None = None
+    y_m: tuple[float, ...] | None = None
+    z_m: float | None = None
+    origin_m: tuple[float, float] | None = None
+    pitch_m: float | None = None
+    columns: int | None = None
+    rows: int | None = None
+    csv: str | None = None
+    points: tuple[tuple[int, float, float, float, str], ...] | None = None
+    order: Order = "serpentine"
+
+    def grid(self, base: Path | None) -> Grid:
+        z = math.nan if self.z_m is None else self.z_m
+        if self.points is not None:
+            return Grid(tuple(Point(*row) for row in self.points), self.order)
+        if self.csv is not None:
+            path = Path(self.csv)
+            return Grid.from_csv(path if path.is_absolute() or base is None else base / path,
+                                 self.order)
+        if self.x_m is not None and self.y_m is not None:
+            return Grid.from_axes(list(self.x_m), list(self.y_m), z, self.order)
+        if (self.origin_m is not None and self.pitch_m is not None
+                and self.columns is not None and self.rows is not None):
+            return Grid.rectangle(self.origin_m, self.pitch_m, self.columns, self.rows, z,
+                                  self.order)
+        raise ConfigError("[grid] is not allowed as given: give x_m and y_m, or origin_m, "
+                          "pitch_m, columns and rows, or csv (each with z_m), or points.",
+                          field="grid.x_m", value=None, allowed="a grid")
 
 
-def _build(cls: type, section: str, values: dict[str, Any]) -> Any:
-    try:
-        return cls(**values)
-    except TypeError as exc:
-        known = ", ".join(f.name for f in fields(cls))
-        raise ConfigError(f"[{section}] has a setting that is not known ({exc}): allowed are "
-                          f"{known}.") from None
+@dataclass(frozen=True)
+class RoomSection:
+    """[room] as written: the size, and one absorption for every wall or six of them."""
+
+    size_m: tuple[float, float, float]
+    absorption: float | tuple[float, float, float, float, float, float] = 0.3
+
+    def room(self) -> Room:
+        a = self.absorption
+        walls = (a,) * 6 if isinstance(a, float) else a
+        if not all(0 <= w < 1 for w in walls):
+            raise ConfigError(f"room.absorption = {a!r} is not allowed: give one value or six "
+                              "(x0, x1, y0, y1, z0, z1), each in [0, 1).",
+                              field="room.absorption", value=a, allowed="[0, 1)")
+        if not all(math.isfinite(s) and s > 0 for s in self.size_m):
+            raise ConfigError(f"room.size_m = {list(self.size_m)} is not allowed: give three "
+                              "positive lengths (m).", field="room.size_m",
+                              value=self.size_m, allowed="three positive lengths")
+        return Room(self.size_m, walls)  # type: ignore[arg-type]
 
 
-def grid_from(values: dict[str, Any], base: Path | None) -> Grid:
-    order = values.get("order", "serpentine")
-    if "points" in values:
-        return Grid(tuple(Point(int(i), float(x), float(y), float(z), str(label))
-                          for i, x, y, z, label in values["points"]), order)
-    if "csv" in values:
-        path = Path(values["csv"])
-        return Grid.from_csv(path if path.is_absolute() or base is None else base / path, order)
-    z = float(values.get("z_m", math.nan))
-    if "x_m" in values and "y_m" in values:
-        return Grid.from_axes(list(values["x_m"]), list(values["y_m"]), z, order)
-    if "origin_m" in values:
-        return Grid.rectangle(tuple(values["origin_m"]), float(values["pitch_m"]),
-                              int(values["columns"]), int(values["rows"]), z, order)
-    raise ConfigError("[grid] is not allowed as given: give x_m and y_m, or origin_m, pitch_m, "
-                      "columns and rows, or csv (each with z_m), or points.")
+@dataclass(frozen=True)
+class SessionSection:
+    """[session]: windows per point and the operator's notes."""
+
+    repetitions: int = 1
+    notes: str = ""
+
+
+@dataclass(frozen=True)
+class SetupFile:
+    """The whole set-up file, section by section: the schema `labapp.schema` reads."""
+
+    room: RoomSection
+    speaker: Speaker
+    grid: GridSection
+    ranging: RangingConfig = field(default_factory=RangingConfig)
+    session: SessionSection = field(default_factory=SessionSection)
+    device: DeviceSetup = field(default_factory=DeviceSetup)
+    mock: MockSetup = field(default_factory=MockSetup)
 
 
 def setup_from_dict(data: dict[str, Any], base: Path | None = None) -> SessionSetup:
-    for key in data:
-        if key not in SECTIONS:
-            raise ConfigError(f"[{key}] is not a known section: allowed are "
-                              f"{', '.join(SECTIONS)}.")
-    room = _table(data, "room")
-    absorption = room.get("absorption", 0.3)
-    absorption = tuple(absorption) if isinstance(absorption, list) else (float(absorption),) * 6
-    if len(absorption) != 6 or not all(0 <= a < 1 for a in absorption):
-        raise ConfigError(f"room.absorption = {room.get('absorption')!r} is not allowed: give "
-                          "one value or six (x0, x1, y0, y1, z0, z1), each in [0, 1).")
-    size = room.get("size_m")
-    if not (isinstance(size, list) and len(size) == 3 and all(float(s) > 0 for s in size)):
-        raise ConfigError(f"room.size_m = {size!r} is not allowed: give three positive lengths.")
-    speaker = _table(data, "speaker")
-    session = _table(data, "session")
-    return SessionSetup(
-        ranging=RangingConfig.from_dict(_table(data, "ranging")),
-        room=Room(tuple(float(s) for s in size), absorption),  # type: ignore[arg-type]
-        speaker=_build(Speaker, "speaker", {**speaker,
-                                            "position_m": tuple(speaker.get("position_m", ())),
-                                            "aim": tuple(speaker.get("aim", (0.0, 0.0, 1.0)))}),
-        grid=grid_from(_table(data, "grid"), base),
-        repetitions=session.get("repetitions", 1),
-        notes=str(session.get("notes", "")),
-        device=_build(DeviceSetup, "device", _table(data, "device")),
-        mock=_build(MockSetup, "mock", _table(data, "mock")),
-    )
+    """A set-up from parsed TOML (or a session's stored JSON); `base` resolves grid.csv."""
+    parts = build(SetupFile, "", data)
+    return SessionSetup(ranging=parts.ranging, room=parts.room.room(), speaker=parts.speaker,
+                        grid=parts.grid.grid(base), repetitions=parts.session.repetitions,
+                        notes=parts.session.notes, device=parts.device, mock=parts.mock)
 
 
 def load_setup(path: Path) -> SessionSetup:

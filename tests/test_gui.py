@@ -1,6 +1,7 @@
 """The operator application, driven through its widgets offscreen (pytest-qt)."""
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,11 +66,29 @@ def test_invalid_setup_blocks_start_and_marks_the_field(qtbot, window):
     window.setup_view.validate()
     assert not window.start_button.isEnabled()
     message = window.setup_view.error.text()
-    assert "chirp.f_start_hz = 120000 is not allowed" in message and "Nyquist" in message
+    assert "chirp.f_start_hz = 120000.0 is not allowed" in message and "Nyquist" in message
     assert "ffd6d6" in field.styleSheet()
     field.setText("45000.0")
     window.setup_view.validate()
     assert window.start_button.isEnabled() and window.setup_view.error.text() == ""
+
+
+def test_a_wrong_type_marks_its_field_from_the_error_attributes(qtbot, window):
+    field = window.setup_view.fields["ranging.acquisition.ai_rate_hz"]
+    field.setText("fast")
+    window.setup_view.validate()
+    assert "ranging.acquisition.ai_rate_hz = 'fast' is not allowed: it must be a number" in (
+        window.setup_view.error.text())
+    marked = [p for p, w in window.setup_view.fields.items() if "ffd6d6" in w.styleSheet()]
+    assert marked == ["ranging.acquisition.ai_rate_hz"]
+    assert not window.start_button.isEnabled()
+
+
+def test_the_choices_come_from_the_setup_schema(window):
+    kinds = window.setup_view.fields["device.kind"]
+    assert [kinds.itemText(k) for k in range(kinds.count())] == ["mock", "nidaq"]
+    modes = window.setup_view.fields["mock.mode"]
+    assert [modes.itemText(k) for k in range(modes.count())] == ["paper", "physical"]
 
 
 def test_a_device_fault_shows_its_sentence_and_leaves_a_resumable_session(qtbot, small_setup,
@@ -215,3 +234,17 @@ def test_closing_during_a_run_stops_it_at_once_and_keeps_the_captures(qtbot, sma
     assert not w.run_view.is_running()  # before the fix: still running after the 10 s wait
     with SessionStore.open(out) as store:
         assert store.status().status == "aborted" and store.count() >= 2
+
+
+def test_a_choice_left_out_of_the_file_shows_its_default(window, small_setup):
+    window.setup_view.load_file(small_setup(repetitions=1))  # no mock.mode, no speaker.aim
+    assert window.setup_view.fields["mock.mode"].currentText() == "physical"
+    assert window.setup_view.form_dict()["mock"]["mode"] == "physical"
+
+
+def test_a_mock_session_is_marked_simulated_in_the_analysis_tab(qtbot, window):
+    window.analysis.open_session(Path("sessions/demo.labapp"))
+    wait_for_replay(qtbot, window)
+    banner = window.analysis.provenance
+    assert banner.text().startswith("SIMULATED") and "mock DAQ" in banner.text()
+    assert "ffb000" in banner.styleSheet()

@@ -84,6 +84,11 @@ class ReplayJob(QObject):
         self.progressed.emit(done, total)
 
 
+PROVENANCE_STYLE = {True: "background: #ffb000; color: black; font-weight: bold; padding: 3px",
+                    False: "color: #1b5e20; font-weight: bold; padding: 3px",
+                    None: "color: #555555; font-weight: bold; padding: 3px"}
+
+
 class AnalysisView(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -105,6 +110,7 @@ class AnalysisView(QWidget):
         refresh = QPushButton("Refresh")
         refresh.clicked.connect(self.refresh)
         self.status = QLabel()
+        self.provenance = QLabel()  # SIMULATED, in a banner nobody can miss, for mock sessions
         self.progress = QProgressBar()
         self.progress.setFormat("%p %")
         self.progress.setMinimumWidth(200)
@@ -118,6 +124,7 @@ class AnalysisView(QWidget):
             top.addWidget(w)
         top.addStretch(1)
         status_row = QHBoxLayout()
+        status_row.addWidget(self.provenance)
         status_row.addWidget(self.status, 1)
         status_row.addWidget(self.progress)
         status_row.addWidget(self.stop_button)
@@ -219,6 +226,8 @@ class AnalysisView(QWidget):
             session, frame, stats = self.sessions[name]
             self.status.setText(f"{session.path}: {session.status.status}, "
                                 f"{len(frame)} captures")
+            self.provenance.setText(session.provenance.label)
+            self.provenance.setStyleSheet(PROVENANCE_STYLE[session.provenance.simulated])
             self._fill_table(self.table, stats.reset_index())
             self._draw()
 

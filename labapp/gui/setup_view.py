@@ -33,7 +33,8 @@ from PySide6.QtWidgets import (
 
 from labapp.errors import UserError
 from labapp.geometry import true_distances
-from labapp.setup import SessionSetup, setup_from_dict
+from labapp.schema import choices, default
+from labapp.setup import SessionSetup, SetupFile, setup_from_dict
 from labapp.waveforms import coverage
 
 
@@ -44,13 +45,6 @@ def _settings() -> QSettings:
     return settings()
 
 
-CHOICES = {
-    "device.kind": ["mock", "nidaq"],
-    "device.trigger": ["cable", "counter", "internal"],
-    "speaker.directivity": ["quasi-omni", "tweeter", "omni"],
-    "grid.order": ["serpentine", "row-wise"],
-    "mock.mode": ["physical", "paper"],
-}
 GROUPS = [
     ("Device", ["device.kind", "device.name", "device.rx_name", "device.trigger",
                 "device.ai_range_v", "device.pfi", "device.loopback_channel"]),
@@ -176,9 +170,10 @@ class SetupView(QWidget):
         layout.addLayout(right, 1)
 
     def _field(self, path: str) -> QLineEdit | QComboBox:
-        if path in CHOICES:
+        options = choices(SetupFile, path)  # a drop-down for every field the schema limits
+        if options is not None:
             box = QComboBox()
-            box.addItems(CHOICES[path])
+            box.addItems(options)
             box.currentTextChanged.connect(self.validate)
             widget: QLineEdit | QComboBox = box
         else:
@@ -198,7 +193,8 @@ class SetupView(QWidget):
             value = _get(data, path)
             if isinstance(widget, QComboBox):
                 widget.blockSignals(True)
-                widget.setCurrentText(str(value) if value is not None else widget.itemText(0))
+                widget.setCurrentText(str(value if value is not None
+                                          else default(SetupFile, path)))
                 widget.blockSignals(False)
             else:
                 widget.setText(_show(value))
@@ -237,11 +233,11 @@ class SetupView(QWidget):
             widget.setToolTip("")
         try:
             setup = setup_from_dict(self.form_dict())
-        except (UserError, TypeError, ValueError) as exc:
+        except UserError as exc:
             self.setup = None
             message = str(exc)
             self.error.setText(message)
-            for path in self._fields_named_in(message):
+            for path in self._fields_of(exc):
                 self.fields[path].setStyleSheet("background: #ffd6d6")
                 self.fields[path].setToolTip(message)
             self.summary.setText("")
@@ -254,12 +250,16 @@ class SetupView(QWidget):
         self.changed.emit(setup)
         return setup
 
-    def _fields_named_in(self, message: str) -> list[str]:
-        head = message.split(" = ")[0].split(" is ")[0]
-        hits = [p for p in self.fields if head.endswith(p.split(".", 1)[-1]) or head == p]
-        if not hits and message.startswith("grid point"):
-            hits = ["grid.x_m", "grid.y_m", "grid.z_m"]
-        return hits
+    def _fields_of(self, exc: UserError) -> list[str]:
+        """The form fields an error is about, from its `field` (a dotted TOML path; a
+        grid point's coverage names the grid, a list item its list)."""
+        path = getattr(exc, "field", None) or ""
+        path = path.split("[", 1)[0]
+        if path in self.fields:
+            return [path]
+        if path.startswith("grid."):
+            return ["grid.x_m", "grid.y_m", "grid.z_m"]
+        return [p for p in self.fields if p.startswith(path + ".")] if path else []
 
     def _describe(self, setup: SessionSetup) -> None:
         r = setup.ranging
