@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import asdict
@@ -113,15 +115,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args))
-    except (UserError, DaqError) as exc:
-        print(f"labapp: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("\nlabapp: interrupted; nothing more was written.", file=sys.stderr)
-        return 130
+        try:
+            args = build_parser().parse_args(argv)
+            try:
+                return int(args.func(args))
+            except (UserError, DaqError) as exc:
+                print(f"labapp: {exc}", file=sys.stderr)
+                return 2
+            except KeyboardInterrupt:
+                print("\nlabapp: interrupted; nothing more was written.", file=sys.stderr)
+                return 130
+        finally:
+            sys.stdout.flush()  # a reader that left early (| head) shows here, not at exit
+    except BrokenPipeError:
+        # Python docs, "Note on SIGPIPE": the reader is gone, which is not an error of ours.
+        # Point stdout at devnull so the interpreter's last flush cannot fail again, and exit
+        # as a tool killed by SIGPIPE would (128 + 13).
+        with contextlib.suppress(OSError, ValueError):  # no file descriptor: tests capture it
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from labapp.argtypes import positive_int
+from labapp.argtypes import absorption, adc_bits, positive_int, sound_speed
 from labapp.defaults import DEFAULT_CONFIG
 from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
 from labapp.session.store import SessionError, SessionStore
@@ -32,17 +32,20 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="run the estimators on recorded sessions")
     p.add_argument("sessions", type=Path, nargs="+")
     p.add_argument("--estimators", nargs="+", metavar="ID", help="estimator ids (default: all)")
-    p.add_argument("--adc-bits", type=int, help="emulate a node ADC of this resolution")
-    p.add_argument("--sound-speed", type=float, help="override the speed of sound (m/s)")
+    p.add_argument("--adc-bits", type=adc_bits, metavar="BITS",
+                   help="emulate a node ADC of this resolution (1 to 24 bits)")
+    p.add_argument("--sound-speed", type=sound_speed, metavar="M_S",
+                   help="override the speed of sound (250 to 400 m/s)")
     p.add_argument("--refine", action="store_true", help="sub-sample refinement of each pick")
     p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
                    help="folder for the CSV tables and PNG/SVG figures (default: out/)")
     p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
     p.add_argument("--workers", type=positive_int, default=default_workers(),
                    help="processes sharing the windows (default: 2 or the core count)")
-    p.add_argument("--predict-alpha", type=float, metavar="ALPHA",
+    p.add_argument("--predict-alpha", type=absorption, metavar="ALPHA",
                    help="also simulate the grid in the room with this uniform absorption "
-                        "(e.g. Sabine's, from a measured RT60) and write it beside")
+                        "(0 <= ALPHA < 1; e.g. Sabine's, from a measured RT60) and write it "
+                        "beside")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("import", help="make a session from an NPZ bundle or a MATLAB folder")
@@ -110,6 +113,12 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     runs = replay_runs(args.estimators)
+    folder = Path(args.out)
+    while not folder.exists() and folder != folder.parent:  # the part that exists already
+        folder = folder.parent
+    if not folder.is_dir():
+        raise SessionError(f"--out {args.out} is not allowed: {folder} is an existing file; "
+                           "give a folder (new or existing) for the tables and figures.")
     labels = [r.label for r in runs]
     results, tables = [], []
     for path in args.sessions:

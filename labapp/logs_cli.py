@@ -4,33 +4,47 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from labapp.acoustics import rt60
+from labapp.argtypes import positive_float
 from labapp.power import LifeGrid, PowerBudget, components_from_csv
 from labapp.report import figures
 
+SWEEP_FS_HZ = (8_000.0, 384_000.0)  # the rates sound cards play
+SWEEP_S = (0.1, 600.0)  # 0.1 s holds pyfar's fade-out at any rate; 10 min is plenty
+
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("rt60", help="reverberation time per octave band from a WAV")
-    p.add_argument("file", type=Path, help="impulse response WAV, or a sweep recording")
-    p.add_argument("--sweep", type=Path, help="the sweep that was played (deconvolve first)")
-    p.add_argument("--bands", type=float, nargs="+", default=list(rt60.OCTAVES_HZ))
-    p.add_argument("--room", type=float, nargs=3, metavar=("LX", "LY", "LZ"),
-                   help="room size: also print its Sabine and Eyring absorption")
+    p = sub.add_parser("rt60", help="reverberation time per octave band from a WAV",
+                       description="Reverberation time per octave band from a WAV. A WAV of "
+                       "several channels is analysed on its first channel only (a warning "
+                       "says so); PCM and float WAVs are both read, at full scale 1.")
+    p.add_argument("file", type=Path, help="impulse response WAV, or a sweep recording "
+                   "(first channel)")
+    p.add_argument("--sweep", type=Path,
+                   help="the sweep that was played (deconvolve first; first channel)")
+    p.add_argument("--bands", type=positive_float, nargs="+", default=list(rt60.OCTAVES_HZ),
+                   metavar="HZ", help="octave band centres (Hz)")
+    p.add_argument("--room", type=positive_float, nargs=3, metavar=("LX", "LY", "LZ"),
+                   help="room size (m, each > 0): also print its Sabine and Eyring absorption")
     p.add_argument("--session", type=Path, help="log the result in this session")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_rt60)
 
     p = sub.add_parser("sweep", help="write the exponential sine sweep to play for RT60")
-    p.add_argument("out", type=Path, help="WAV file to write")
-    p.add_argument("--fs", type=float, default=48_000.0, help="sample rate (Hz)")
-    p.add_argument("--duration", type=float, default=5.0, help="sweep length (s)")
-    p.add_argument("--f-start", type=float, default=100.0)
-    p.add_argument("--f-stop", type=float, default=16_000.0)
+    p.add_argument("out", type=Path, help="WAV file to write (its folder is made if missing)")
+    p.add_argument("--fs", type=positive_float, default=48_000.0,
+                   help=f"sample rate ({SWEEP_FS_HZ[0]:g} to {SWEEP_FS_HZ[1]:g} Hz)")
+    p.add_argument("--duration", type=positive_float, default=5.0,
+                   help=f"sweep length ({SWEEP_S[0]:g} to {SWEEP_S[1]:g} s)")
+    p.add_argument("--f-start", type=positive_float, default=100.0, help="(Hz)")
+    p.add_argument("--f-stop", type=positive_float, default=16_000.0,
+                   help="(Hz, below half the sample rate)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("power", help="energy budget and battery life (default: the paper's)")
@@ -46,13 +60,20 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_power)
 
 
+def _warn(message: str) -> None:
+    print(f"labapp: warning: {message}", file=sys.stderr)
+
+
 def cmd_rt60(args: argparse.Namespace) -> int:
-    data, fs = rt60.read_wav(args.file)
+    data, fs = rt60.read_wav(args.file, _warn)
     if args.sweep:
-        sweep, fs_sweep = rt60.read_wav(args.sweep)
+        sweep, fs_sweep = rt60.read_wav(args.sweep, _warn)
         if fs_sweep != fs:
             raise rt60.RT60Error(f"sweep sample rate = {fs_sweep:g} Hz is not allowed: it must "
                                  f"match the recording's {fs:g} Hz.")
+        if sweep.size < 16 or not sweep.any():
+            raise rt60.RT60Error(f"--sweep {args.sweep} is empty or silent ({sweep.size} "
+                                 "samples): give the WAV of the sweep that was played.")
         data = rt60.impulse_response_from_sweep(data, sweep, fs)
     results = rt60.rt60_from_ir(data, fs, args.bands)
     out: dict[str, Any] = {"file": str(args.file), "fs_hz": fs,
@@ -82,13 +103,28 @@ def cmd_rt60(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from scipy.io import wavfile
 
+    for option, value, (low, high), unit in (("--fs", args.fs, SWEEP_FS_HZ, "Hz"),
+                                              ("--duration", args.duration, SWEEP_S, "s")):
+        if not low <= value <= high:
+            raise rt60.RT60Error(f"{option} {value:g} is not allowed: it must be from {low:g} "
+                                 f"to {high:g} {unit}.")
     if not (0 < args.f_start < args.f_stop < args.fs / 2):
         raise rt60.RT60Error(f"sweep {args.f_start:g} .. {args.f_stop:g} Hz is not allowed: it "
                              f"must rise and stay below the Nyquist frequency ({args.fs / 2:g} "
                              "Hz).")
     if args.out.exists():
         raise rt60.RT60Error(f"{args.out} already exists: choose another file.")
+    folder = args.out.parent
+    while not folder.exists() and folder != folder.parent:  # the part that exists already
+        folder = folder.parent
+    if not folder.is_dir():
+        raise rt60.RT60Error(f"{args.out} is not allowed: {folder} is a file, not a folder.")
     sweep = rt60.exponential_sweep(args.f_start, args.f_stop, args.duration, args.fs)
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)  # as record makes a session's
+    except OSError as exc:
+        raise rt60.RT60Error(f"{args.out} is not allowed: its folder cannot be made "
+                             f"({exc.strerror or exc}).") from None
     wavfile.write(args.out, int(args.fs), sweep.astype("float32"))
     print(f"wrote {args.out}: {args.duration:g} s, {args.f_start:g} .. {args.f_stop:g} Hz; play "
           "it, record the room, then: labapp rt60 RECORDING.wav --sweep "

@@ -10,8 +10,9 @@ T30). Sabine and Eyring turn a measured T60 into the room's mean absorption.
 from __future__ import annotations
 
 import math
+import struct
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +21,9 @@ import pandas as pd
 
 from labapp.errors import UserError
 
+# what scipy's WAV reader raises on a damaged or foreign file (zero channels or block size...)
+WAV_UNREADABLE = (OSError, ValueError, TypeError, EOFError, ZeroDivisionError, struct.error,
+                  IndexError, OverflowError)
 OCTAVES_HZ = (250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0)
 NEEDED_PNR_DB = {"EDT": 20.0, "T20": 35.0, "T30": 45.0}
 
@@ -38,19 +42,39 @@ class BandResult:
     warning: str
 
 
-def read_wav(path: Path) -> tuple[np.ndarray, float]:
-    """First channel of a WAV file as float, and its sample rate."""
+def read_wav(path: Path, on_note: Callable[[str], None] | None = None
+             ) -> tuple[np.ndarray, float]:
+    """The first channel of a WAV file as float (PCM scaled to full scale = 1), and its rate.
+
+    A file of several channels is analysed on its first; on_note, if given, is told so.
+    """
     from scipy.io import wavfile
 
     try:
-        fs, data = wavfile.read(path)
-    except (OSError, ValueError) as exc:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", wavfile.WavFileWarning)  # unknown chunks: skipped
+            fs, raw = wavfile.read(path)
+    except WAV_UNREADABLE as exc:
         raise RT60Error(f"{path} could not be read as a WAV file ({exc}).") from None
-    data = np.asarray(data, dtype=float)
-    if data.ndim > 1:
-        data = data[:, 0]
-    if np.issubdtype(data.dtype, np.integer):
-        data /= np.iinfo(data.dtype).max
+    raw = np.asarray(raw)
+    if raw.ndim > 1:
+        if raw.shape[1] < 1:
+            raise RT60Error(f"{path} has no channels: a WAV file needs at least one.")
+        if raw.shape[1] > 1 and on_note is not None:
+            on_note(f"{path} has {raw.shape[1]} channels: only the first is analysed.")
+        raw = raw[:, 0]
+    if raw.dtype == np.uint8:  # 8-bit PCM is offset binary: 128 is zero
+        data = (raw.astype(float) - 128.0) / 128.0
+    elif np.issubdtype(raw.dtype, np.integer):  # two's complement, full scale 2**(bits - 1)
+        data = raw.astype(float) / -float(np.iinfo(raw.dtype).min)
+    else:
+        data = raw.astype(float)
+    if not (math.isfinite(fs) and fs > 0):
+        raise RT60Error(f"{path} has sample rate {fs!r} Hz, which is not allowed: it must be "
+                        "positive.")
+    if not np.all(np.isfinite(data)):
+        raise RT60Error(f"{path} holds NaN or infinite samples: every sample must be a finite "
+                        "number.")
     return data, float(fs)
 
 
@@ -65,32 +89,44 @@ def exponential_sweep(f_start_hz: float, f_stop_hz: float, duration_s: float,
 
 def impulse_response_from_sweep(recording: np.ndarray, sweep: np.ndarray, fs_hz: float,
                                 band_hz: tuple[float, float] = (100.0, 16_000.0)) -> np.ndarray:
-    """Deconvolve a sweep recording by the sweep that was played (pyfar).
+    """Deconvolve a sweep recording by the sweep that was played (pyfar), up to a scale.
 
     The result keeps the causal part the recording can hold: its length minus the sweep's
     (the room's response after the sweep ended), so no empty tail fools the noise estimate.
+    Both are scaled to a peak of 1 first (the decay does not depend on the level), so no
+    level, however large or small, overflows the spectral division.
     """
     import pyfar as pf
 
-    n = max(recording.size, sweep.size)
-    out = pf.dsp.deconvolve(pf.Signal(recording, fs_hz), pf.Signal(sweep, fs_hz),
-                            fft_length=2 * n, frequency_range=band_hz)
+    if sweep.size < 16 or not np.any(sweep):
+        raise RT60Error(f"the sweep ({sweep.size} samples) is empty or silent: give the WAV of "
+                        "the sweep that was played.")
     keep = recording.size - sweep.size + 1
     if keep < fs_hz * 0.05:
         raise RT60Error(f"the recording ({recording.size / fs_hz:.2f} s) is not longer than "
                         f"the sweep ({sweep.size / fs_hz:.2f} s): record the room's decay "
                         "after the sweep ends.")
+    if not np.any(recording):
+        raise RT60Error("the recording is silent: there is no room response to deconvolve.")
+    recording = recording / np.abs(recording).max()
+    sweep = sweep / np.abs(sweep).max()
+    n = max(recording.size, sweep.size)
+    out = pf.dsp.deconvolve(pf.Signal(recording, fs_hz), pf.Signal(sweep, fs_hz),
+                            fft_length=2 * n, frequency_range=band_hz)
     return out.time[0][:keep]
 
 
-def _check_bands(bands: Sequence[float], fs_hz: float, n: int) -> None:
+def _check_bands(bands: Sequence[float], fs_hz: float, n: int,
+                 what: str = "the recording") -> None:
     for f in bands:
+        if not (math.isfinite(f) and f > 0):
+            raise RT60Error(f"band {f!r} Hz is not allowed: a band is a positive frequency.")
         upper = f * math.sqrt(2.0)
         if upper >= fs_hz / 2:
             raise RT60Error(f"band {f:g} Hz is not allowed: its upper edge ({upper:.0f} Hz) "
                             f"is above the Nyquist frequency of the {fs_hz:g} Hz recording.")
         if n / fs_hz < 8.0 / f:
-            raise RT60Error(f"band {f:g} Hz is not allowed: the recording ({n / fs_hz:.3f} s) "
+            raise RT60Error(f"band {f:g} Hz is not allowed: {what} ({n / fs_hz:.3f} s) "
                             "is too short to hold a decay in that band.")
 
 
@@ -102,12 +138,23 @@ def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_
     import pyrato.parameters
 
     ir = np.asarray(ir, dtype=float).ravel()
+    if not np.all(np.isfinite(ir)):
+        raise RT60Error("the impulse response holds NaN or infinite values: every sample must "
+                        "be a finite number.")
     _check_bands(bands, fs_hz, ir.size)
     if ir.size < 16 or not np.any(ir):
         raise RT60Error("the impulse response is empty or silent: there is no decay to "
                         "measure.")
-    start = int(np.argmax(np.abs(ir)))
-    signal = pf.Signal(ir[start:], fs_hz)
+    # From the peak to the last non-zero sample. Trailing digital silence (zero padding, or a
+    # 16-bit decay rounded to 0 once below half a step) is no noise floor: in it the octave
+    # filters ring down for ever, and Lundeby's noise estimate, which needs a floor the decay
+    # meets, finds none and fails.
+    start, stop = int(np.argmax(np.abs(ir))), int(np.flatnonzero(ir)[-1]) + 1
+    _check_bands(bands, fs_hz, stop - start, "the decay from the peak to the last non-zero "
+                 "sample")
+    # scaled to a peak of 1: the decay does not depend on the level, and energies of any level
+    # then neither overflow nor underflow
+    signal = pf.Signal(ir[start:stop] / abs(ir[start]), fs_hz)
     lo, hi = min(bands) / 1.2, max(bands) * 1.2
     filtered = pf.dsp.filter.fractional_octave_bands(signal, 1, frequency_range=(lo, hi))
     centres = pf.constants.fractional_octave_frequencies_exact(1, (lo, hi))[0]

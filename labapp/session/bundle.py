@@ -9,34 +9,71 @@ from __future__ import annotations
 
 import csv
 import math
+import struct
 import tomllib
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.io.matlab import MatReadError
 
 from drivers.base import CaptureRecord
 from labapp.config import ConfigError
 from labapp.replay import Session
 from labapp.session.store import SessionError, SessionStore
 
+# what reading a damaged or foreign file can raise (zip, deflate, the .npy header, pickles)
+UNREADABLE = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError,
+              NotImplementedError)
+MAT_UNREADABLE = (*UNREADABLE, TypeError, IndexError, struct.error, MatReadError)
 REQUIRED = ("samples", "fs_hz", "mic_xyz", "speaker_xyz", "chirp_f_start_hz", "chirp_f_stop_hz",
             "chirp_duration_s", "wake_delay_s")
 UNKNOWN_ROOM_MARGIN_M = 1.0
 
 
 def _refuse_existing(path: Path) -> None:
-    if Path(path).exists():
+    """--out must be new, in a folder that exists or can be made."""
+    path = Path(path)
+    if path.exists():
         raise SessionError(f"{path} already exists: choose another --out (nothing is "
                            "overwritten).")
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:  # the part that exists already
+        folder = folder.parent
+    if not folder.is_dir():
+        raise SessionError(f"--out {path} is not allowed: {folder} is an existing file, not a "
+                           "folder.")
+
+
+def _new_file(path: Path) -> Path:
+    """An export's file: never an existing one; its folder is made if missing (as record's)."""
+    path = Path(path)
+    _refuse_existing(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SessionError(f"--out {path} is not allowed: its folder {path.parent} cannot be "
+                           f"made ({exc.strerror or exc}).") from None
+    return path
+
+
+def _numbers(bundle: dict[str, np.ndarray], key: str) -> np.ndarray:
+    """bundle[key] as float, once it is known to hold real numbers (not text, bool, complex)."""
+    value = np.asarray(bundle[key])
+    if value.dtype.kind not in "iuf":
+        raise SessionError(f"bundle key {key!r} holds {value.dtype} values: it must hold real "
+                           "numbers.")
+    return value.astype(float)
 
 
 def _scalar(bundle: dict[str, np.ndarray], key: str) -> float:
-    value = np.asarray(bundle[key], dtype=float)
-    if value.size != 1 or not math.isfinite(float(value)):
+    value = _numbers(bundle, key)
+    if value.size != 1 or not math.isfinite(float(value.reshape(-1)[0])):
         raise SessionError(f"bundle key {key!r} = {bundle[key]!r} is not allowed: it must be "
                            "one finite number.")
-    return float(value)
+    return float(value.reshape(-1)[0])
 
 
 def check_bundle(bundle: dict[str, np.ndarray]) -> None:
@@ -47,11 +84,11 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
     if "sound_speed_mps" not in bundle and "temperature_c" not in bundle:
         raise SessionError("bundle is missing key sound_speed_mps or temperature_c: one of them "
                            "sets the speed of sound.")
-    samples = np.asarray(bundle["samples"])
+    samples = _numbers(bundle, "samples")
     if samples.ndim != 2 or samples.shape[0] < 1 or samples.shape[1] < 8:
         raise SessionError(f"bundle key 'samples' has shape {samples.shape}: it must be "
                            "[n_captures, n_samples] with n_samples >= 8.")
-    if not np.all(np.isfinite(samples.astype(float))):
+    if not np.all(np.isfinite(samples)):
         raise SessionError("bundle key 'samples' holds NaN or infinite values: every sample "
                            "must be a finite voltage.")
     n = samples.shape[0]
@@ -63,7 +100,7 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
     if "front_end_band_hz" in bundle:
         shapes["front_end_band_hz"] = (2,)
     for key, shape in shapes.items():
-        value = np.asarray(bundle[key], dtype=float)
+        value = _numbers(bundle, key)
         if value.shape != shape:
             raise SessionError(f"bundle key {key!r} has shape {value.shape}: it must be {shape}.")
         if not np.all(np.isfinite(value)):
@@ -72,6 +109,15 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
                 "wake_delay_s", *(k for k in ("sound_speed_mps", "temperature_c", "adc_bits")
                                   if k in bundle)):
         _scalar(bundle, key)
+    if not _scalar(bundle, "fs_hz") > 0:  # the window's duration divides by it
+        raise SessionError(f"bundle key 'fs_hz' = {_scalar(bundle, 'fs_hz')!r} is not allowed: "
+                           "the sample rate must be positive.")
+    for key in ("point_index", "adc_bits"):
+        if key in bundle:  # both are read as int
+            whole = _numbers(bundle, key)
+            if not np.all((whole == np.round(whole)) & (whole >= 0) & (whole < 2**31)):
+                raise SessionError(f"bundle key {key!r} = {bundle[key]!r} is not allowed: it "
+                                   "must hold whole numbers from 0.")
 
 
 def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -127,9 +173,15 @@ def _index_by_position(mic: np.ndarray) -> np.ndarray:
 def import_npz(source: Path, out: Path) -> SessionStore:
     _refuse_existing(out)
     try:
-        with np.load(source, allow_pickle=False) as npz:
+        loaded = np.load(source, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise SessionError(f"{source} holds one array (an .npy file), not an NPZ bundle: "
+                               "a bundle holds the named arrays of docs/formats.md.")
+        with loaded as npz:
             bundle = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError) as exc:
+    except UNREADABLE as exc:
+        if isinstance(exc, SessionError):
+            raise
         raise SessionError(f"{source} is not a readable NPZ bundle ({exc}).") from None
     check_bundle(bundle)
     return _store_bundle(bundle, out, f"imported from {source}")
@@ -181,18 +233,20 @@ def export_npz(session: Session, out: Path) -> Path:
         env["sound_speed_mps"] = r.environment.sound_speed_mps
     else:
         env["temperature_c"] = r.environment.temperature_c
-    np.savez(out, samples=cap.windows, fs_hz=rates[0], mic_xyz=pts[["x", "y", "z"]].to_numpy(),
-             speaker_xyz=np.asarray(session.setup.speaker.position_m),
-             chirp_f_start_hz=r.chirp.f_start_hz, chirp_f_stop_hz=r.chirp.f_stop_hz,
-             chirp_duration_s=r.chirp.duration_s, wake_delay_s=instants[0],
-             point_index=cap.point_idx, room_xyz=np.asarray(session.setup.room.size_m),
-             adc_bits=r.acquisition.adc_bits, **env)  # optional keys last
+    with open(out, "xb") as fh:  # a file object: numpy adds no ".npz" to another suffix
+        np.savez(fh, samples=cap.windows, fs_hz=rates[0],
+                 mic_xyz=pts[["x", "y", "z"]].to_numpy(),
+                 speaker_xyz=np.asarray(session.setup.speaker.position_m),
+                 chirp_f_start_hz=r.chirp.f_start_hz, chirp_f_stop_hz=r.chirp.f_stop_hz,
+                 chirp_duration_s=r.chirp.duration_s, wake_delay_s=instants[0],
+                 point_index=cap.point_idx, room_xyz=np.asarray(session.setup.room.size_m),
+                 adc_bits=r.acquisition.adc_bits, **env)  # optional keys last
     return Path(out)
 
 
 def export_csv(session: Session, out: Path) -> Path:
     """One row per capture: point, repetition, position, truth, clocks, then the samples."""
-    _refuse_existing(out)
+    out = _new_file(out)
     cap = session.captures
     pts = session.points.loc[cap.point_idx]
     with open(out, "x", newline="") as fh:
@@ -213,11 +267,11 @@ def export_hdf5(session: Session, out: Path) -> Path:
 
     import h5py
 
-    _refuse_existing(out)
+    out = _new_file(out)
     cap = session.captures
     with h5py.File(out, "x") as f:
         f.attrs["setup"] = json.dumps(session.setup.to_dict())
-        f.attrs["status"] = session.status.status
+        f.attrs["status"] = str(session.status.status)  # a StrEnum: h5py wants a str
         for name in ("ids", "point_idx", "repetition", "acquired_at", "ai_rate_hz",
                      "ao_rate_hz", "trigger_instant_s"):
             f.create_dataset(f"captures/{name}", data=getattr(cap, name))
@@ -244,34 +298,46 @@ def import_mat_folder(folder: Path, out: Path) -> SessionStore:
             raise SessionError(f"{folder} has no {name}: a MATLAB import folder needs "
                                "points.csv, setup.toml and the .mat files points.csv names.")
     try:
-        setup = tomllib.loads((folder / "setup.toml").read_text())
-    except tomllib.TOMLDecodeError as exc:
+        setup = tomllib.loads((folder / "setup.toml").read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SessionError(f"{folder / 'setup.toml'} is not valid TOML: {exc}.") from None
-    with open(folder / "points.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    try:
+        with open(folder / "points.csv", newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except (csv.Error, UnicodeDecodeError) as exc:
+        raise SessionError(f"{folder / 'points.csv'} is not a readable CSV file ({exc})."
+                           ) from None
     windows, mic, index = [], [], []
     for i, row in enumerate(rows):
-        try:
+        try:  # a short row has None for its missing cells
             path = folder / row["file"]
             xyz = [float(row[k]) for k in ("x", "y", "z")]
-        except (KeyError, ValueError):
+            point = int(row["point"]) if row.get("point") else i
+        except (KeyError, ValueError, TypeError):
             raise SessionError(f"points.csv row {i + 2} = {row!r} is not allowed: it needs "
-                               "file, x, y and z columns.") from None
+                               "file, x, y and z columns (and a whole number in point, if "
+                               "given).") from None
         try:
             arrays = [v for k, v in loadmat(path).items() if not k.startswith("__")]
-        except (OSError, ValueError) as exc:
+        except MAT_UNREADABLE as exc:
             raise SessionError(f"{path} could not be read as a .mat file ({exc}).") from None
         vectors = [np.asarray(a, dtype=float).ravel() for a in arrays
-                   if np.asarray(a).size >= 8 and np.issubdtype(np.asarray(a).dtype, np.number)]
+                   if np.asarray(a).size >= 8 and np.asarray(a).dtype.kind in "iuf"]
         if len(vectors) != 1:
-            raise SessionError(f"{path} holds {len(vectors)} numeric arrays: it must hold "
-                               "exactly one window.")
+            raise SessionError(f"{path} holds {len(vectors)} real numeric arrays of 8 or more "
+                               "values: it must hold exactly one window.")
         windows.append(vectors[0])
         mic.append(xyz)
-        index.append(int(row["point"]) if row.get("point") else i)
+        index.append(point)
     if len({w.size for w in windows}) > 1:
         raise SessionError(f"{folder}: the .mat windows differ in length; they must match.")
-    bundle = {k: np.asarray(v) for k, v in setup.items()}
+    bundle = {}
+    for key, value in setup.items():
+        try:
+            bundle[key] = np.asarray(value)
+        except ValueError:  # a ragged list
+            raise SessionError(f"{folder / 'setup.toml'} key {key!r} = {value!r} is not "
+                               "allowed: it must be a number or a list of numbers.") from None
     bundle.update(samples=np.array(windows), mic_xyz=np.array(mic),
                   point_index=np.array(index))
     check_bundle(bundle)
