@@ -12,16 +12,17 @@ from labapp.acoustics.transducers import BandPass
 from labapp.cli import main
 from labapp.config import ConfigError
 from labapp.ranging import PulseCompressor, default_runs, estimate_distances
-from labapp.ranging.dechirp import Dechirper, carrier_phase_lag, samples_per_cycle
-from labapp.ranging.estimators import RECOMMENDED, REGISTRY
-from labapp.ranging.superres import (
-    AdaptiveParams,
+from labapp.ranging.adaptive import AdaptiveParams
+from labapp.ranging.dechirp import (
+    Dechirper,
     DechirpPhaseParams,
-    MultipathParams,
-    Pencil,
-    PencilParams,
-    window_snr_db,
+    carrier_phase_lag,
+    samples_per_cycle,
 )
+from labapp.ranging.estimators import RECOMMENDED, REGISTRY
+from labapp.ranging.multipath import MultipathParams
+from labapp.ranging.pencil import Pencil, PencilParams
+from labapp.ranging.snr import window_snr_db
 from labapp.simulate.scene import Scene, simulation_runs
 from labapp.waveforms import Chirp
 
@@ -266,7 +267,7 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
     """Kaufman's variable-projection Jacobian drops a term proportional to the residual, so on
     a noise-free window at the true delays it equals the finite-difference Jacobian. (No front
     end: its tabulated slope is checked above, and differences of the table see its chords.)"""
-    from labapp.ranging.superres import _Projection
+    from labapp.ranging.multipath import _Projection
 
     comp = PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2)
     lags = np.array([900.0, 1100.0])
@@ -302,6 +303,18 @@ def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, mo
     figures = sorted((tmp_path / "figures" / "estimators").glob("*.png"))
     assert "long_window_cdf_20db.png" in [f.name for f in figures]
     assert all(f.read_bytes()[:4] == b"\x89PNG" for f in figures)
+    # the records beside it hold everything the document shows: rendered again from the JSON
+    # they give the same Markdown, and the verdicts are the targets' constants applied
+    data = json.loads((tmp_path / "estimators.json").read_text())
+    results = report.ReportResults.from_json(data)
+    assert report.render_markdown(results) == text
+    assert results.config.microphones == 12 and results.config.margin_snr_db == (20.0, 24.0)
+    checks = {c.target: c for c in results.targets.checks}
+    p50 = checks["alpha 0.3, 20 dB: P50 <= 0.005 m"]
+    assert p50.bound_m == report.TARGET_20DB.p50_m
+    assert p50.met == (results.room("physical", 0.3, 20.0)[results.recommended].p50 <= 0.005)
+    assert ("## Where the targets are missed" in text) == (not results.targets.all_met)
+    assert len(data["figures"][0]["errors"][results.recommended]) == 3  # one per receiver
 
 
 def test_snr_margin_names_the_lowest_snr_meeting_both_20db_targets():
@@ -310,12 +323,16 @@ def test_snr_margin_names_the_lowest_snr_meeting_both_20db_targets():
     slipped = np.full(100, 0.011)  # every microphone one carrier period off
     right = np.r_[np.zeros(60), np.full(40, 0.011)]  # most on the right crest
     heavy_tail = np.r_[np.zeros(90), np.full(10, 0.5)]  # median fine, P95 beyond 0.10 m
-    margin = {20.0: slipped, 22.0: heavy_tail, 24.0: right}
-    assert report._lowest_passing_snr(margin) == 24.0
-    assert report._lowest_passing_snr({20.0: slipped}) is None
-    bounds = {(w, s, span): 0.5 for w in (report.TAU_RX_S, report.LONG_WINDOW_S)
-              for s in (20.0,) for span in report.BOUND_SPANS_M}
-    crest = {(report.TAU_RX_S, 20.0): 0.46, (report.LONG_WINDOW_S, 20.0): 0.84}
-    assert "from 24 dB" in report._limits_section(bounds, crest, 24.0)
-    assert "misses them up to" in report._limits_section(bounds, crest, None)
-    assert "| 22 | 0.0000 | 0.5000 | 0.90 | **not met** |" in report._margin_section(margin, "x")
+    margin = [report.MarginRow.of(snr, e)
+              for snr, e in {20.0: slipped, 22.0: heavy_tail, 24.0: right}.items()]
+    assert report.lowest_passing_snr(margin) == 24.0
+    assert report.lowest_passing_snr(margin[:1]) is None
+    spans = report.BOUND_SPANS_M
+    crest = report.CrestBounds(spans, tuple(
+        report.CrestRow(w, 20.0, (0.5,) * len(spans), (0.002,) * len(spans), {"x": f})
+        for w, f in ((report.TAU_RX_S, 0.46), (report.LONG_WINDOW_S, 0.84))))
+    energy = report.EnergyComparison.of(report.TAU_RX_S, report.LONG_WINDOW_S)
+    assert "from 24 dB" in report._limits_section(crest, "x", energy, margin)
+    assert "misses them up to 20 dB" in report._limits_section(crest, "x", energy, margin[:1])
+    assert ("| 22 | 0.0000 | 0.5000 | 0.90 | **not met** |"
+            in report._margin_section(margin, "x", 100))

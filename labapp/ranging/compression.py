@@ -20,8 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property
-from typing import Any, TypeVar
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.fft
@@ -30,22 +29,34 @@ from labapp.acoustics.transducers import BandPass
 from labapp.config import RangingConfig
 from labapp.waveforms import Chirp
 
-T = TypeVar("T")
 
+@dataclass(frozen=True)
+class CompressorLayout:
+    """What a compressor is built from: the chirp, the receiver's clock (sample rate, wake-up
+    instant), its window length, the sound speed and the front end the reference is matched
+    to. Frozen and hashable: a job for a worker process carries it, and compressors are
+    cached on it (cached_compressor)."""
 
-def config_layout(config: RangingConfig, fs_hz: float | None = None,
-                  sound_speed_mps: float | None = None, wake_delay_s: float | None = None
-                  ) -> tuple[Chirp, float, float, int, float, BandPass | None]:
-    """(chirp, fs, wake delay, window samples, sound speed, front end) for a configuration, the
-    overrides applied: what a compressor, or a job for a worker process, is built from."""
-    c = config.chirp
-    fs = config.acquisition.ai_rate_hz if fs_hz is None else fs_hz
-    band = config.acquisition.front_end_band_hz
-    return (Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs,
-            config.wake_delay_s if wake_delay_s is None else wake_delay_s,
-            round(config.timing.tau_rx_s * fs),
-            config.sound_speed_mps if sound_speed_mps is None else sound_speed_mps,
-            BandPass(*band) if band else None)
+    chirp: Chirp
+    fs_hz: float
+    wake_delay_s: float
+    n_rx: int
+    sound_speed_mps: float
+    front_end: BandPass | None = None
+
+    @classmethod
+    def from_config(cls, config: RangingConfig, fs_hz: float | None = None,
+                    sound_speed_mps: float | None = None, wake_delay_s: float | None = None
+                    ) -> CompressorLayout:
+        """A configuration's layout, the overrides applied (see PulseCompressor.from_config)."""
+        c = config.chirp
+        fs = config.acquisition.ai_rate_hz if fs_hz is None else fs_hz
+        band = config.acquisition.front_end_band_hz
+        return cls(Chirp(c.f_start_hz, c.f_stop_hz, c.duration_s), fs,
+                   config.wake_delay_s if wake_delay_s is None else wake_delay_s,
+                   round(config.timing.tau_rx_s * fs),
+                   config.sound_speed_mps if sound_speed_mps is None else sound_speed_mps,
+                   BandPass(*band) if band else None)
 
 
 class PulseCompressor:
@@ -80,7 +91,6 @@ class PulseCompressor:
         self._gather = (self.lags - self.n0) % self.nfft
         self._ref_fft = np.conj(scipy.fft.fft(self.reference, self.nfft))
         self._ref_rfft = np.conj(scipy.fft.rfft(self.reference.real, self.nfft))
-        self._cache: dict[Any, Any] = {}
 
     @classmethod
     def from_config(cls, config: RangingConfig, fs_hz: float | None = None,
@@ -88,25 +98,18 @@ class PulseCompressor:
                     wake_delay_s: float | None = None) -> PulseCompressor:
         """Compressor for a configuration; fs_hz and wake_delay_s let processing use the
         device's true sample rate and trigger instant instead of the requested ones."""
-        chirp, fs, wake, n_rx, c, band = config_layout(config, fs_hz, sound_speed_mps,
-                                                       wake_delay_s)
-        return cls(chirp, fs, wake, n_rx, c, band.response if band else None)
+        return cls.from_layout(CompressorLayout.from_config(config, fs_hz, sound_speed_mps,
+                                                            wake_delay_s))
+
+    @classmethod
+    def from_layout(cls, layout: CompressorLayout) -> PulseCompressor:
+        """A new compressor for a layout (cached_compressor shares one per layout)."""
+        return cls(layout.chirp, layout.fs_hz, layout.wake_delay_s, layout.n_rx,
+                   layout.sound_speed_mps, layout.front_end.response if layout.front_end else None)
 
     def samples_for_distance(self, distance_m: float) -> int:
         """A distance expressed in lags on this compressor's grid (at least 1)."""
         return max(1, round(distance_m * self.fs_hz / self.sound_speed_mps))
-
-    def fresh(self) -> PulseCompressor:
-        """The same layout with empty caches: to time one estimator alone, without the fits
-        another one memoised on this compressor."""
-        return PulseCompressor(self.chirp, self.fs_hz, self.wake_delay_s, self.n_rx,
-                               self.sound_speed_mps, self.front_end)
-
-    def cached(self, key: Any, build: Callable[[], T]) -> T:
-        """Per-layout cache (estimator weights, dechirp tables), built once per compressor."""
-        if key not in self._cache:
-            self._cache[key] = build()
-        return self._cache[key]
 
     def _check(self, windows: np.ndarray) -> np.ndarray:
         w = np.asarray(windows, dtype=float)
@@ -207,6 +210,14 @@ class PulseCompressor:
         cos, sin = z.real, z.imag
         return (cos @ window, sin @ window, np.einsum("ij,ij->i", cos, cos),
                 np.einsum("ij,ij->i", sin, sin), np.einsum("ij,ij->i", cos, sin))
+
+
+@lru_cache(maxsize=16)
+def cached_compressor(layout: CompressorLayout) -> PulseCompressor:
+    """One compressor per layout and process (the worker jobs of a study or a replay share it,
+    and with it the per-compressor tables the estimators cache: see dechirp.cached_dechirper).
+    A compressor holds no per-window state, so sharing it changes no result."""
+    return PulseCompressor.from_layout(layout)
 
 
 @dataclass(frozen=True)

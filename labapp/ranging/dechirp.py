@@ -11,17 +11,29 @@ grid of fs / (nfft |k|) (4.9 cm at 2048 points), wherever the window lies inside
 for about 4 % of the multiply-accumulates of the direct correlation. What it cannot see (the
 front end's group delay, the exact lobe top) the refinement below takes from the closed-form
 reference (PulseCompressor.segment).
+
+The `dechirp-phase` estimator is that envelope's first peak at least `first_peak_fraction` of
+the highest (a leading-edge rule: on the smooth envelope an overlapping reflection steals the
+direct peak's prominence, not its height), the exact lobe top, then the carrier phase. About
+5 % of the paper's correlation cost. The other estimators beyond the paper (multipath.py,
+pencil.py, adaptive.py) share this module's tables and its carrier-phase step.
 """
 
 from __future__ import annotations
 
 import math
-from functools import cached_property
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.fft
+from scipy.signal import find_peaks
 
+from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
+from labapp.ranging.fits import FitCache
+from labapp.ranging.params import check_range, paper_samples_m
 from labapp.ranging.refine import parabolic_offset
 
 DEFAULT_NFFT = 2048
@@ -98,3 +110,67 @@ def carrier_phase_lag(comp: PulseCompressor, lag: float, amplitude: complex,
     """
     theta = math.remainder(float(np.angle(amplitude)) - phase_offset_rad, 2.0 * math.pi)
     return lag - theta / (2.0 * math.pi) * samples_per_cycle(comp, lag)
+
+
+def finish_lag(comp: PulseCompressor, window: np.ndarray, lag: float, amplitude: complex | None,
+               carrier_phase: bool, phase_offset_rad: float) -> float:
+    """The carrier-phase step on a located echo (its amplitude re-measured if not given), or
+    the lag itself without it: how every estimator beyond the paper ends."""
+    if not carrier_phase:
+        return lag
+    if amplitude is None:
+        amplitude = complex(comp.complex_amplitude(window, np.array([lag]))[0])
+    return carrier_phase_lag(comp, lag, amplitude, phase_offset_rad)
+
+
+@lru_cache(maxsize=16)
+def cached_dechirper(comp: PulseCompressor, nfft: int) -> Dechirper:
+    """The Dechirper of a compressor, built once: a table of its layout alone (a compressor
+    holds no per-window state), so the cache changes no result."""
+    return Dechirper(comp, nfft)
+
+
+def check_nfft(name: str, nfft: int) -> None:
+    if not (isinstance(nfft, int) and 256 <= nfft <= 65536 and nfft & (nfft - 1) == 0):
+        raise ConfigError(f"{name}.nfft = {nfft!r} is not allowed: it must be a power of two "
+                          "from 256 to 65536.")
+
+
+@dataclass(frozen=True)
+class DechirpPhaseParams:
+    first_peak_fraction: float = 0.5
+    min_peak_distance_m: float = paper_samples_m(300)
+    nfft: int = DEFAULT_NFFT
+    carrier_phase: bool = True
+    phase_offset_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_range("dechirp-phase.first_peak_fraction", self.first_peak_fraction, 1e-9, 1.0,
+                    "it must be a fraction of the highest peak, above 0 and at most 1")
+        check_range("dechirp-phase.min_peak_distance_m", self.min_peak_distance_m, 1e-6, 100,
+                    "it must be a positive distance in metres")
+        check_nfft("dechirp-phase", self.nfft)
+        check_range("dechirp-phase.phase_offset_rad", self.phase_offset_rad, -np.pi, np.pi,
+                    "it must be an angle from -pi to pi")
+
+
+def locate_dechirp_phase(windows: np.ndarray, comp: PulseCompressor,
+                         sets: Sequence[DechirpPhaseParams],
+                         fits: FitCache | None = None) -> np.ndarray:
+    """Fractional lags (n_sets, n), NaN where the envelope has no peak. Shares no fit (fits
+    is accepted as every locator's is)."""
+    out = np.full((len(sets), windows.shape[0]), np.nan)
+    for j, p in enumerate(sets):
+        dc = cached_dechirper(comp, p.nfft)
+        envelopes = dc.envelope(windows)
+        spacing = dc.samples_for_distance(p.min_peak_distance_m)
+        for i, env in enumerate(envelopes):
+            peaks = find_peaks(env, distance=spacing)[0]
+            if not peaks.size:
+                continue
+            heights = env[peaks]
+            first = peaks[np.argmax(heights >= p.first_peak_fraction * heights.max())]
+            lag = lobe_top(comp, windows[i], float(dc.lags[first]), dc.lag_step)
+            out[j, i] = finish_lag(comp, windows[i], lag, None, p.carrier_phase,
+                                   p.phase_offset_rad)
+    return out

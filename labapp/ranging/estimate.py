@@ -10,6 +10,7 @@ from threadpoolctl import ThreadpoolController
 
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun, default_runs
+from labapp.ranging.fits import FitCache
 from labapp.ranging.refine import refine_index
 
 CHUNK = 32  # windows compressed together: large enough to amortise calls, small enough for cache
@@ -27,7 +28,8 @@ def estimate_distances(comp: PulseCompressor, windows: np.ndarray,
 
     windows is (n_rx,) or (n, n_rx); the result arrays have one entry per window. refine=False
     is the paper's integer-lag pick; refine=True interpolates the picked lobe (see refine.py).
-    Window locators (the estimators beyond the paper) always return fractional lags.
+    Window locators (the estimators beyond the paper) always return fractional lags; the fits
+    they share (see fits.py) are shared within each batch of CHUNK windows and then dropped.
     """
     runs = default_runs() if runs is None else runs
     w = np.atleast_2d(np.asarray(windows, dtype=float))
@@ -47,13 +49,14 @@ def _positions(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun
     for k, run in enumerate(runs):
         groups.setdefault(run.estimator.id, []).append(k)
     pickers = [m for m in groups.values() if runs[m[0]].estimator.locate is None]
+    fits = FitCache()  # these windows' fits, shared by the locators below (adaptive's)
     # the locators' matrices are small (at most 196 x 94): BLAS threads only cost them time
     with _blas().limit(limits=1, user_api="blas"):
         for members in groups.values():
             locate = runs[members[0]].estimator.locate
             if locate is not None:
                 params = [runs[k].params for k in members]
-                positions[members] = locate(w, comp, params) - comp.lags[0]
+                positions[members] = locate(w, comp, params, fits) - comp.lags[0]
     if not pickers:
         return positions
     if refine:

@@ -1,12 +1,13 @@
 """Every estimator of the paper, registered under stable ids with typed parameters.
 
 Each estimator picks one lag of |R| (or of its peak envelope) per window; it is a pure function
-of the compression result. Pickers take a batch, magnitude shape (n, L), and several parameter
-sets at once (so shared work, such as find_peaks for a PPF sweep, is done once), and return
-indices into the profile of shape (n_sets, n), -1 where there is nothing to pick. Definitions
-follow the authors' scripts (reference.md section 2), written on the profile's layout so that
-they hold for any sample rate, wake-up time and sound speed, and equal the scripts at the MATLAB
-indices.
+of the compression result (the estimators beyond the paper, in dechirp.py, multipath.py,
+pencil.py and adaptive.py, of the window). Pickers take a batch, magnitude shape (n, L), and
+several parameter sets at once (so shared work, such as find_peaks for a PPF sweep, is done
+once), and return indices into the profile of shape (n_sets, n), -1 where there is nothing to
+pick. Definitions follow the authors' scripts (reference.md section 2), written on the
+profile's layout so that they hold for any sample rate, wake-up time and sound speed, and equal
+the scripts at the MATLAB indices.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields
-from functools import cache, cached_property
+from functools import cache, cached_property, lru_cache
 from typing import Any, Literal
 
 import numpy as np
@@ -22,9 +23,14 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import find_peaks
 
 from labapp.config import ConfigError
-from labapp.ranging import cost, superres
+from labapp.ranging import cost
+from labapp.ranging.adaptive import AdaptiveParams, locate_adaptive
 from labapp.ranging.compression import PulseCompressor
+from labapp.ranging.dechirp import DechirpPhaseParams, locate_dechirp_phase
+from labapp.ranging.fits import FitCache
+from labapp.ranging.multipath import MAX_EVALUATIONS, MultipathParams, locate_multipath
 from labapp.ranging.params import PAPER_FS_HZ, check_range, paper_samples_m
+from labapp.ranging.pencil import PencilParams, locate_pencil
 
 
 @dataclass(frozen=True)
@@ -85,7 +91,7 @@ class DeltaPeakParams:
 
 
 Picker = Callable[[np.ndarray, PulseCompressor, Sequence[Any]], np.ndarray]
-Locator = Callable[[np.ndarray, PulseCompressor, Sequence[Any]], np.ndarray]
+Locator = Callable[[np.ndarray, PulseCompressor, Sequence[Any], FitCache], np.ndarray]
 CostModel = Callable[[PulseCompressor, Any], cost.Cost]
 
 
@@ -175,10 +181,22 @@ def exponential_window(comp: PulseCompressor, base: float) -> np.ndarray:
     return np.exp((x - lo) * math.log(base) * PAPER_FS_HZ / comp.fs_hz)
 
 
-def _windowed(weights: Callable[[PulseCompressor, Any], np.ndarray]) -> Picker:
+Weights = Callable[[PulseCompressor, Any], np.ndarray]
+
+
+@lru_cache(maxsize=64)
+def _stacked_weights(comp: PulseCompressor, weights: Weights, sets: tuple[Any, ...]
+                     ) -> np.ndarray:
+    """The windows of these parameter sets on a compressor's lag axis, built once (read-only:
+    a table of the layout alone)."""
+    stacked = np.stack([weights(comp, p) for p in sets])
+    stacked.setflags(write=False)
+    return stacked
+
+
+def _windowed(weights: Weights) -> Picker:
     def pick(mag: np.ndarray, comp: PulseCompressor, sets: Sequence[Any]) -> np.ndarray:
-        stacked = comp.cached((weights, tuple(sets)),
-                              lambda: np.stack([weights(comp, p) for p in sets]))
+        stacked = _stacked_weights(comp, weights, tuple(sets))
         return np.stack([np.argmax(mag * w, axis=-1) for w in stacked])
     return pick
 
@@ -236,11 +254,11 @@ def _profile_cost(macs_per_lag: float, bytes_per_lag: int = 0) -> CostModel:
     return lambda comp, p: cost.on_profile(comp, macs_per_lag, bytes_per_lag)
 
 
-def _multipath_cost(comp: PulseCompressor, p: superres.MultipathParams) -> cost.Cost:
-    return cost.multipath(comp, p.paths, p.nfft, superres.MAX_EVALUATIONS)
+def _multipath_cost(comp: PulseCompressor, p: MultipathParams) -> cost.Cost:
+    return cost.multipath(comp, p.paths, p.nfft, MAX_EVALUATIONS)
 
 
-def _pencil_cost(comp: PulseCompressor, p: superres.PencilParams) -> cost.Cost:
+def _pencil_cost(comp: PulseCompressor, p: PencilParams) -> cost.Cost:
     return cost.pencil(comp, p.order, p.pencil_fraction, p.taps)
 
 
@@ -287,35 +305,35 @@ REGISTRY: dict[str, Estimator] = {
             "dechirp-phase", 1,
             "dechirp + FFT envelope, first peak >= first_peak_fraction * the highest, exact "
             "lobe top, carrier phase",
-            superres.DechirpPhaseParams, (superres.DechirpPhaseParams(),),
+            DechirpPhaseParams, (DechirpPhaseParams(),),
             lambda comp, p: cost.dechirp(comp, p.nfft, p.carrier_phase),
-            locate=superres.locate_dechirp_phase,
+            locate=locate_dechirp_phase,
         ),
         Estimator(
             "multipath", 1,
             "K-echo least-squares fit (greedy on the dechirped residual, then joint), earliest "
             "echo >= first_path_fraction * the strongest, carrier phase",
-            superres.MultipathParams, (superres.MultipathParams(),),
+            MultipathParams, (MultipathParams(),),
             _multipath_cost,
-            locate=superres.locate_multipath,
+            locate=locate_multipath,
         ),
         Estimator(
             "dechirp-pencil", 1,
             "dechirp, complex band-pass, forward-backward matrix pencil; the earliest "
             "exponential >= first_path_fraction * the strongest, carrier phase",
-            superres.PencilParams, (superres.PencilParams(),),
+            PencilParams, (PencilParams(),),
             _pencil_cost,
-            locate=superres.locate_pencil,
+            locate=locate_pencil,
         ),
         Estimator(
             "adaptive", 1,
             "dechirp-pencil where the window's out-of-band SNR estimate >= switch_snr_db, "
             "multipath below it",
-            superres.AdaptiveParams, (superres.AdaptiveParams(),),
-            lambda comp, p: cost.larger(_pencil_cost(comp, superres.PencilParams()),
-                                        _multipath_cost(comp, superres.MultipathParams()),
+            AdaptiveParams, (AdaptiveParams(),),
+            lambda comp, p: cost.larger(_pencil_cost(comp, PencilParams()),
+                                        _multipath_cost(comp, MultipathParams()),
                                         cost.fft(256) + 4 * comp.n_rx),
-            locate=superres.locate_adaptive,
+            locate=locate_adaptive,
         ),
     )
 }

@@ -16,7 +16,6 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import TextIO
 
 import numpy as np
@@ -24,6 +23,7 @@ import numpy as np
 from labapp.acoustics.noise import SnrReference, add_noise, noise_sigma
 from labapp.acoustics.transducers import BandPass
 from labapp.ranging import PulseCompressor, estimate_distances
+from labapp.ranging.compression import CompressorLayout, cached_compressor
 from labapp.ranging.estimators import EstimatorRun
 from labapp.waveforms import Chirp, quantize
 
@@ -44,15 +44,10 @@ class Processing:
     adc_full_scale_v: float | None = None
 
     def compressor(self) -> PulseCompressor:
-        return _compressor(self.chirp, self.fs_hz, self.wake_delay_s, self.n_rx,
-                           self.sound_speed_mps, self.front_end)
-
-
-@lru_cache(maxsize=16)
-def _compressor(chirp: Chirp, fs_hz: float, wake_delay_s: float, n_rx: int, c: float,
-                front_end: BandPass | None) -> PulseCompressor:
-    return PulseCompressor(chirp, fs_hz, wake_delay_s, n_rx, c,
-                           front_end.response if front_end else None)
+        """The compressor of this layout, one per layout and process (cached_compressor)."""
+        return cached_compressor(CompressorLayout(self.chirp, self.fs_hz, self.wake_delay_s,
+                                                  self.n_rx, self.sound_speed_mps,
+                                                  self.front_end))
 
 
 @dataclass(frozen=True)

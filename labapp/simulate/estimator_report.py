@@ -3,21 +3,32 @@
 Everything in the report is computed by this one command (about 6 minutes on 2 cores): the
 tuning on its rooms, the evaluation on other rooms, the paper's room in both modes, the SNR
 sweep, the Monte Carlo against the Cramer-Rao bounds and the on-node cost table.
+
+In two steps: compute_report runs every study into typed records (ReportResults, one record
+per section, written beside the Markdown as estimators.json), then render_markdown and
+render_figures draw the document and its figures from those records alone. The targets are
+estimator_study's constants, read by both the tables and the verdicts.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import replace
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any, Literal, Union, get_args, get_origin
 
 import numpy as np
 import pandas as pd
 
 from labapp import __version__
 from labapp.acoustics.noise import add_noise, noise_sigma
+from labapp.geometry import Grid
 from labapp.power import PowerBudget
 from labapp.ranging import PulseCompressor, estimate_distances
 from labapp.ranging.estimators import RECOMMENDED, EstimatorRun
@@ -27,8 +38,9 @@ from labapp.simulate import roomsets
 from labapp.simulate.crlb import delay_crlb_s
 from labapp.simulate.engine import full_scale_v
 from labapp.simulate.estimator_study import (
-    TARGET_P50_M,
-    TARGET_P95_M,
+    TARGET_3DB,
+    TARGET_20DB,
+    TARGET_ANECHOIC_BIAS_M,
     TUNING_SNR_DB,
     compared_runs,
     cycle_resolution_bound,
@@ -36,7 +48,7 @@ from labapp.simulate.estimator_study import (
     tune,
 )
 from labapp.simulate.montecarlo import _analytic_with_derivative
-from labapp.simulate.report import Report, md_table
+from labapp.simulate.report import md_table
 from labapp.simulate.scene import (
     ALPHAS,
     MONTE_CARLO_RECEIVER,
@@ -57,34 +69,346 @@ LONG_WINDOW_S = 0.002  # what one longer window buys (the limits section)
 RIGHT_CREST_M = 0.0057  # within half a carrier period (about 11 mm) of the truth
 MARGIN_SNR_DB = (20.0, 21.0, 22.0, 23.0, 24.0, 26.0)  # how far the 20 dB target is
 PP = PAPER_METHODS[2]  # peak prominence at the authors' simulation PPF
-
-
-def _stats_rows(errors: dict[str, np.ndarray], labels: Sequence[str]) -> list[list[object]]:
-    rows: list[list[object]] = []
-    for label in labels:
-        s = summarize(errors[label])
-        rows.append([label, s["mean"], s["p50"], s["p95"], s["p100"], s["n_failed"]])
-    return rows
-
-
 STAT_HEADER = ["estimator", "mean", "P50", "P95", "P100", "failed"]
 
 
+# --- the records ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """The report's sizes and seed. Each default is this module's constant at the time the
+    config is made (docs/estimators.md's sizes; the tests make a small one)."""
+
+    seed: int = 0
+    tuning_rooms: int = field(default_factory=lambda: TUNING_ROOMS)
+    evaluation_rooms: int = field(default_factory=lambda: EVALUATION_ROOMS)
+    receivers_per_room: int = field(default_factory=lambda: RECEIVERS_PER_ROOM)
+    grid: Grid = field(default_factory=lambda: paper_grid())  # the paper's room's microphones
+    sweep_snr_db: tuple[float, ...] = field(default_factory=lambda: SWEEP_SNR_DB)
+    monte_carlo_draws: int = field(default_factory=lambda: MONTE_CARLO_DRAWS)
+    bound_stride: int = field(default_factory=lambda: BOUND_STRIDE)
+    margin_snr_db: tuple[float, ...] = field(default_factory=lambda: MARGIN_SNR_DB)
+
+    @property
+    def microphones(self) -> int:
+        return len(self.grid.points)
+
+
+@dataclass(frozen=True)
+class Stats:
+    """summarize() of one run's |errors| (metres; NaN where every estimate failed)."""
+
+    mean: float
+    p50: float
+    p95: float
+    p100: float
+    n: int
+    n_failed: int
+
+    @classmethod
+    def of(cls, errors: np.ndarray) -> Stats:
+        s = summarize(errors)
+        return cls(float(s["mean"]), float(s["p50"]), float(s["p95"]), float(s["p100"]),
+                   int(s["n"]), int(s["n_failed"]))
+
+
+def _stats(errors: Mapping[str, np.ndarray], labels: Sequence[str]) -> dict[str, Stats]:
+    return {k: Stats.of(errors[k]) for k in labels}
+
+
+@dataclass(frozen=True)
+class TargetCheck:
+    """One row of the targets table: a statistic of the recommended estimator against a bound
+    (a target constant, or peak prominence's P95 in the same room and SNR)."""
+
+    target: str
+    kind: Literal["at-most", "median-within", "versus-peak-prominence"]
+    measured_m: float
+    bound_m: float
+
+    @property
+    def met(self) -> bool:
+        if self.kind == "median-within":
+            return abs(self.measured_m) <= self.bound_m
+        return self.measured_m <= self.bound_m
+
+
+@dataclass(frozen=True)
+class TargetsResult:
+    checks: tuple[TargetCheck, ...]
+    anechoic_grid: Stats  # the recommended estimator on the anechoic grid, 20 dB
+    signed_median_m: dict[str, float]  # per run: median signed error, one receiver, 200 draws
+
+    @property
+    def all_met(self) -> bool:
+        return all(c.met for c in self.checks)
+
+
+@dataclass(frozen=True)
+class TuningRow:
+    """One candidate on the tuning rooms: P50 and P95 at each tuning SNR, its total score."""
+
+    estimator: str
+    params: str
+    p50_m: tuple[float, ...]
+    p95_m: tuple[float, ...]
+    score: float
+
+
+@dataclass(frozen=True)
+class ChosenParams:
+    estimator: str
+    params: str  # the parameter dataclass, as it prints
+    best_score: float
+
+
+@dataclass(frozen=True)
+class TuningResult:
+    snr_db: tuple[float, ...]
+    rows: tuple[TuningRow, ...]
+    chosen: tuple[ChosenParams, ...]  # lowest score first
+    defaults_unchanged: bool  # every chosen parameter set is its estimator's default
+
+
+@dataclass(frozen=True)
+class EvaluationCase:
+    temperature_error: bool
+    snr_db: float
+    stats: dict[str, Stats]
+
+
+@dataclass(frozen=True)
+class RoomCase:
+    """The paper's room (the config's grid) in one mode, absorption and SNR."""
+
+    mode: str
+    alpha: float
+    snr_db: float
+    stats: dict[str, Stats]
+
+
+@dataclass(frozen=True)
+class CrestRow:
+    """The Cramer-Rao crest bound for one window and SNR: per span (CrestBounds.spans_m) the
+    expected fraction on the right crest and the median sigma; beside it, the fraction each
+    new estimator got within RIGHT_CREST_M."""
+
+    window_s: float
+    snr_db: float
+    fractions: tuple[float, ...]
+    sigmas_m: tuple[float, ...]  # inf where the delay is not resolvable
+    right_crest: dict[str, float]
+
+
+@dataclass(frozen=True)
+class CrestBounds:
+    spans_m: tuple[float, ...]  # inf (null in JSON): every echo unknown
+    rows: tuple[CrestRow, ...]
+
+    def row(self, window_s: float, snr_db: float) -> CrestRow:
+        return next(r for r in self.rows if r.window_s == window_s and r.snr_db == snr_db)
+
+    def fraction(self, window_s: float, snr_db: float, span_m: float) -> float:
+        k = next(i for i, s in enumerate(self.spans_m)
+                 if s == span_m or not (math.isfinite(s) or math.isfinite(span_m)))
+        return self.row(window_s, snr_db).fractions[k]
+
+
+@dataclass(frozen=True)
+class MarginRow:
+    """The recommended estimator at one SNR above 20 dB (the paper's room, 1 ms)."""
+
+    snr_db: float
+    p50_m: float
+    p95_m: float
+    right_crest: float
+
+    @classmethod
+    def of(cls, snr_db: float, errors: np.ndarray) -> MarginRow:
+        s = Stats.of(errors)
+        return cls(snr_db, s.p50, s.p95, float(np.mean(errors < RIGHT_CREST_M)))
+
+    @property
+    def meets_20db_targets(self) -> bool:
+        return TARGET_20DB.met_by(self.p50_m, self.p95_m)
+
+
+def lowest_passing_snr(margin: Sequence[MarginRow]) -> float | None:
+    return next((r.snr_db for r in margin if r.meets_20db_targets), None)
+
+
+@dataclass(frozen=True)
+class EnergyComparison:
+    """The paper's prototype power budget (labapp power), 1 ms against the long window."""
+
+    short_energy_j: float
+    long_energy_j: float
+    short_battery_years: float
+    long_battery_years: float
+
+    @classmethod
+    def of(cls, short_s: float, long_s: float) -> EnergyComparison:
+        short, long = PowerBudget(awake_s=short_s), PowerBudget(awake_s=long_s)
+        return cls(short.energy_per_measurement_j, long.energy_per_measurement_j,
+                   short.battery_life_years, long.battery_life_years)
+
+
+@dataclass(frozen=True)
+class LongWindowResult:
+    window_s: float
+    samples: int
+    bandwidth_khz: float  # the chirp's sweep within the window
+    energy: EnergyComparison
+    cases: tuple[RoomCase, ...]
+
+
+@dataclass(frozen=True)
+class MonteCarloRow:
+    snr_db: float
+    estimator: str
+    sigma_m: float
+    bias_m: float
+    p50_m: float
+    crlb_known_m: float
+    crlb_unknown_m: float
+
+
+@dataclass(frozen=True)
+class CostRow:
+    label: str
+    macs: int
+    vs_correlation: float  # MACs over the first run's (the paper's correlation)
+    memory_bytes: int
+    dominant: str
+    pc_ms_per_window: float
+
+
+@dataclass(frozen=True, eq=False)
+class ErrorFigure:
+    """One figure's data: |error| per run label, as CDFs, or as heatmap panels over points_xy."""
+
+    name: str
+    title: str
+    caption: str
+    errors: dict[str, np.ndarray]
+    points_xy: np.ndarray | None = None
+    source_xyz: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ReportResults:
+    """Everything docs/estimators.md shows, section by section (metres unless named)."""
+
+    config: ReportConfig
+    labapp_version: str
+    recommended_id: str
+    recommended: str  # its run label
+    labels: tuple[str, ...]  # every compared run, in table order
+    new_labels: tuple[str, ...]  # the estimators beyond the paper
+    targets: TargetsResult
+    tuning: TuningResult
+    evaluation: tuple[EvaluationCase, ...]
+    paper_room: tuple[RoomCase, ...]
+    crest: CrestBounds
+    margin: tuple[MarginRow, ...]
+    long_window: LongWindowResult
+    montecarlo: tuple[MonteCarloRow, ...]
+    cost: tuple[CostRow, ...]
+    figures: tuple[ErrorFigure, ...]
+    run_time_s: float
+
+    def room(self, mode: str, alpha: float, snr_db: float) -> dict[str, Stats]:
+        return next(c.stats for c in self.paper_room
+                    if (c.mode, c.alpha, c.snr_db) == (mode, alpha, snr_db))
+
+    def figure(self, name: str) -> ErrorFigure:
+        return next(f for f in self.figures if f.name == name)
+
+    def to_json(self) -> dict[str, Any]:
+        return typing.cast(dict[str, Any], to_json(self))
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> ReportResults:
+        return typing.cast(ReportResults, from_json(cls, data))
+
+
+# --- JSON -----------------------------------------------------------------------------------
+
+def to_json(value: Any) -> Any:
+    """Records as JSON values: dataclasses as objects, tuples and arrays as lists, every
+    non-finite number as null."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_json(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): to_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_json(value.tolist())
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def dumps(value: Any, indent: str = "") -> str:
+    """JSON text of to_json's output, one key per line, but each list of numbers on one line
+    (the per-microphone errors behind the figures stay readable and a third of the size)."""
+    inner = indent + " "
+    if isinstance(value, dict) and value:
+        items = [f"{inner}{json.dumps(k)}: {dumps(v, inner)}" for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + "\n" + indent + "}"
+    if (isinstance(value, list) and value
+            and not all(v is None or isinstance(v, int | float) for v in value)):
+        return "[\n" + ",\n".join(inner + dumps(v, inner) for v in value) + "\n" + indent + "]"
+    return json.dumps(value, allow_nan=False)
+
+
+def from_json(hint: Any, value: Any) -> Any:
+    """to_json's inverse for a type hint; null reads back as NaN where a number is due (the
+    records render a non-finite sigma or span alike whichever it was)."""
+    origin, args = get_origin(hint), get_args(hint)
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return from_json(inner, value)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        hints = typing.get_type_hints(hint)
+        return hint(**{f.name: from_json(hints[f.name], value[f.name])
+                       for f in dataclasses.fields(hint) if f.init})
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(from_json(args[0], v) for v in value)
+        return tuple(from_json(a, v) for a, v in zip(args, value, strict=True))
+    if origin is dict:
+        return {k: from_json(args[1], v) for k, v in value.items()}
+    if hint is np.ndarray:
+        return np.array(value, dtype=float)
+    if hint is float:
+        return math.nan if value is None else float(value)
+    return value  # int, bool, str, Literal
+
+
+# --- compute --------------------------------------------------------------------------------
+
 def _grid_errors(mode: str, alpha: float, snr: float | None, runs: tuple[EstimatorRun, ...],
-                 seed: int, workers: int | None, max_reflections: int | None = None,
-                 window_s: float = TAU_RX_S) -> tuple[dict[str, np.ndarray], np.ndarray]:
+                 receivers: np.ndarray, seed: int, workers: int | None,
+                 max_reflections: int | None = None, window_s: float = TAU_RX_S
+                 ) -> dict[str, np.ndarray]:
     options = StudyOptions(mode=mode, seed=seed, workers=workers,  # type: ignore[arg-type]
                            max_reflections=max_reflections)
     scene = options.scene(alpha, window_s=window_s)
-    receivers = paper_grid().xyz()
     truth = scene.distances_m(receivers)
     clean = scene.clean_windows(receivers)
     est = grid_estimates(scene, clean, runs, options, snr, full_scale_v(clean, [snr]), seed,
                          f"{mode} alpha={alpha:g} {snr if snr is not None else 'no noise'} dB")
-    return {k: absolute_errors(v, truth) for k, v in est.items()}, receivers
+    return {k: absolute_errors(v, truth) for k, v in est.items()}
 
 
-def _montecarlo(runs: tuple[EstimatorRun, ...], seed: int) -> pd.DataFrame:
+def _montecarlo(runs: tuple[EstimatorRun, ...], seed: int, draws: int
+                ) -> tuple[MonteCarloRow, ...]:
     """sigma and |bias| of each run at one receiver (alpha 0.9 room), beside the bounds."""
     scene = Scene("physical", 0.9)
     rx = np.array([MONTE_CARLO_RECEIVER])
@@ -95,58 +419,112 @@ def _montecarlo(runs: tuple[EstimatorRun, ...], seed: int) -> pd.DataFrame:
     rng = np.random.default_rng(seed)
     rows = []
     for snr in (20.0, 10.0, 6.0, 3.0, 0.0):
-        windows = add_noise(np.repeat(clean, MONTE_CARLO_DRAWS, axis=0), snr, rng)
+        windows = add_noise(np.repeat(clean, draws, axis=0), snr, rng)
         full_scale = full_scale_v(clean, [snr])
         windows = quantize(windows, 12, -full_scale, full_scale).volts
         est = estimate_distances(comp, windows, runs)
         known, unknown = delay_crlb_s(u, du, float(noise_sigma(clean, snr)[0, 0]))
         for label, values in est.items():
             ok = values[np.isfinite(values)]
-            rows.append({"snr_db": snr, "estimator": label, "sigma_m": float(np.std(ok)),
-                         "bias_m": abs(float(np.mean(ok)) - truth),
-                         "p50_m": float(np.median(np.abs(ok - truth))),
-                         "crlb_known_m": comp.sound_speed_mps * known,
-                         "crlb_unknown_m": comp.sound_speed_mps * unknown})
-    return pd.DataFrame(rows)
+            rows.append(MonteCarloRow(snr, label, float(np.std(ok)),
+                                      abs(float(np.mean(ok)) - truth),
+                                      float(np.median(np.abs(ok - truth))),
+                                      comp.sound_speed_mps * known,
+                                      comp.sound_speed_mps * unknown))
+    return tuple(rows)
 
 
-def _timing(runs: tuple[EstimatorRun, ...]) -> dict[str, float]:
+def _timing(runs: tuple[EstimatorRun, ...], grid: Grid) -> dict[str, float]:
     """Mean PC time per window of each run alone (one core), alpha 0.3 grid at 20 dB."""
     scene = Scene("physical", 0.3)
-    receivers = paper_grid().xyz()[::20]
+    receivers = grid.xyz()[::20]
     comp = scene.processing(runs).compressor()
     windows = add_noise(scene.clean_windows(receivers), 20.0, np.random.default_rng(0))
     out = {}
-    for run in runs:
-        comp = comp.fresh()  # adaptive alone, not reusing the fits of the runs before it
+    for run in runs:  # each call shares fits within itself only: every run pays for its own
         start = time.perf_counter()
         estimate_distances(comp, windows, (run,))
         out[run.label] = (time.perf_counter() - start) / len(windows) * 1e3
     return out
 
 
-def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
+def _cost(runs: Sequence[EstimatorRun], timing: Mapping[str, float]) -> tuple[CostRow, ...]:
+    from labapp.config import RangingConfig
+
+    comp = PulseCompressor.from_config(RangingConfig.paper())
+    base = runs[0].estimator.cost(comp, runs[0].params).macs
+    rows = []
+    for run in runs:
+        c = run.estimator.cost(comp, run.params)
+        rows.append(CostRow(run.label, c.macs, c.macs / base, c.memory_bytes, c.dominant,
+                            timing[run.label]))
+    return tuple(rows)
+
+
+def _targets(rooms: Mapping[tuple[str, float, float], dict[str, np.ndarray]],
+             anechoic: Mapping[str, np.ndarray], signed: dict[str, float], rec: str,
+             sweep_snr_db: Sequence[float]) -> TargetsResult:
+    t20, t3 = TARGET_20DB, TARGET_3DB
+    s20 = Stats.of(rooms[("physical", 0.3, t20.snr_db)][rec])
+    s3 = Stats.of(rooms[("physical", 0.3, t3.snr_db)][rec])
+    checks = [
+        TargetCheck(f"alpha 0.3, {t20.snr_db:g} dB: P50 <= {t20.p50_m:g} m", "at-most",
+                    s20.p50, t20.p50_m),
+        TargetCheck(f"alpha 0.3, {t20.snr_db:g} dB: P95 <= {t20.p95_m:.2f} m", "at-most",
+                    s20.p95, t20.p95_m),
+        TargetCheck(f"alpha 0.3, {t3.snr_db:g} dB: P50 <= {t3.p50_m:g} m", "at-most",
+                    s3.p50, t3.p50_m),
+        TargetCheck(f"alpha 0.3, {t3.snr_db:g} dB: P95 <= {t3.p95_m:g} m", "at-most",
+                    s3.p95, t3.p95_m),
+        TargetCheck(f"anechoic, 20 dB: median error within {TARGET_ANECHOIC_BIAS_M * 1e3:g} mm",
+                    "median-within", signed[rec], TARGET_ANECHOIC_BIAS_M),
+    ]
+    conditions = [(alpha, 20.0) for alpha in (0.05, 0.9)] + [(0.3, s) for s in sweep_snr_db]
+    for alpha, snr in conditions:
+        mine = Stats.of(rooms[("physical", alpha, snr)][rec]).p95
+        pp = Stats.of(rooms[("physical", alpha, snr)][PP]).p95
+        checks.append(TargetCheck(f"alpha {alpha:g}, {snr:g} dB: P95 <= peak prominence",
+                                  "versus-peak-prominence", mine, pp))
+    return TargetsResult(tuple(checks), Stats.of(anechoic[rec]), signed)
+
+
+def _tuning(table: pd.DataFrame, best: Mapping[str, Any], scores: pd.Series
+            ) -> TuningResult:
+    rows = [TuningRow(estimator, params, tuple(float(row[("p50", s)]) for s in TUNING_SNR_DB),
+                      tuple(float(row[("p95", s)]) for s in TUNING_SNR_DB),
+                      float(row[("score", "")]))
+            for (estimator, params), row in table.iterrows()]
+    chosen = [ChosenParams(i, str(best[i]), float(scores[i])) for i in scores.index]
+    return TuningResult(TUNING_SNR_DB, tuple(rows), tuple(chosen),
+                        all(p == type(p)() for p in best.values()))
+
+
+def compute_report(config: ReportConfig, workers: int | None = None) -> ReportResults:
+    """Every study of the report, into its records (workers: processes, no effect on them)."""
     started = time.monotonic()
-    doc = Report(out, FIGURES)
+    seed = config.seed
     options = StudyOptions(workers=workers)
-    tuning_rooms = roomsets.draw_rooms(roomsets.TUNING_SEED, TUNING_ROOMS, RECEIVERS_PER_ROOM)
+    tuning_rooms = roomsets.draw_rooms(roomsets.TUNING_SEED, config.tuning_rooms,
+                                       config.receivers_per_room)
     tuned_table, best, scores = tune(tuning_rooms, options)
     runs = compared_runs(best)
-    labels = [r.label for r in runs]
-    new_labels = [r.label for r in runs if not r.estimator.paper]
+    labels = tuple(r.label for r in runs)
+    new_labels = tuple(r.label for r in runs if not r.estimator.paper)
     recommended = next(r.label for r in runs if r.estimator.id == RECOMMENDED)
+    receivers = config.grid.xyz()
 
     # --- the paper's room ---------------------------------------------------------------
-    rooms: dict[tuple[str, float, float | None], dict[str, np.ndarray]] = {}
-    receivers = paper_grid().xyz()
+    rooms: dict[tuple[str, float, float], dict[str, np.ndarray]] = {}
     for mode in ("physical", "paper"):
         for alpha in ALPHAS:
-            rooms[(mode, alpha, 20.0)] = _grid_errors(mode, alpha, 20.0, runs, seed, workers)[0]
-        for k, snr in enumerate(SWEEP_SNR_DB):
+            rooms[(mode, alpha, 20.0)] = _grid_errors(mode, alpha, 20.0, runs, receivers, seed,
+                                                      workers)
+        for k, snr in enumerate(config.sweep_snr_db):
             if snr != 20.0:
-                rooms[(mode, 0.3, snr)] = _grid_errors(mode, 0.3, snr, runs, seed + k + 1,
-                                                       workers)[0]
-    anechoic = _grid_errors("physical", 0.3, 20.0, runs, seed, workers, max_reflections=0)[0]
+                rooms[(mode, 0.3, snr)] = _grid_errors(mode, 0.3, snr, runs, receivers,
+                                                       seed + k + 1, workers)
+    anechoic = _grid_errors("physical", 0.3, 20.0, runs, receivers, seed, workers,
+                            max_reflections=0)
     signed_anechoic = {}
     scene = replace(Scene("physical", 0.3), max_reflections=0)
     rx = np.array([MONTE_CARLO_RECEIVER])
@@ -160,51 +538,134 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None) -> Path:
     # --- evaluation rooms ----------------------------------------------------------------
     evaluation = {}
     for with_error in (True, False):
-        eval_rooms = roomsets.draw_rooms(roomsets.EVALUATION_SEED, EVALUATION_ROOMS,
-                                         RECEIVERS_PER_ROOM, temperature_error=with_error)
+        eval_rooms = roomsets.draw_rooms(roomsets.EVALUATION_SEED, config.evaluation_rooms,
+                                         config.receivers_per_room,
+                                         temperature_error=with_error)
         for k, snr in enumerate(TUNING_SNR_DB):
             evaluation[(with_error, snr)] = room_set_errors(
                 eval_rooms, runs, snr, 9000 + k,
                 f"evaluation {snr:g} dB{' +-2 C' if with_error else ''}", options)
     long_scene = Scene("physical", 0.3, window_s=LONG_WINDOW_S)
-    long_window = {snr: _grid_errors("physical", 0.3, snr, runs, seed, workers,
-                                     window_s=LONG_WINDOW_S)[0] for snr in (20.0, 3.0)}
-    bound_rows = []
-    bounds: dict[tuple[float, float, float], float] = {}  # (window, SNR, span): fraction
-    right_crest: dict[tuple[float, float], float] = {}  # (window, SNR): the recommended's
-    sample = receivers[::BOUND_STRIDE]
+    long_window = {snr: _grid_errors("physical", 0.3, snr, runs, receivers, seed, workers,
+                                     window_s=LONG_WINDOW_S) for snr in (20.0, 3.0)}
+    crest_rows = []
+    sample = receivers[::config.bound_stride]
     measured = {TAU_RX_S: {snr: rooms[("physical", 0.3, snr)] for snr in (20.0, 3.0)},
                 LONG_WINDOW_S: long_window}
     for window_s, errors_by_snr in measured.items():
         for snr, errors in errors_by_snr.items():
-            row: list[object] = [f"{window_s * 1e3:g} ms", f"{snr:g}"]
-            for span in BOUND_SPANS_M:
-                fraction, sigma = cycle_resolution_bound(
-                    Scene("physical", 0.3, window_s=window_s), sample, snr, span)
-                bounds[(window_s, snr, span)] = fraction
-                row.append(f"{fraction:.2f} ({sigma * 1e3:.1f} mm)")
-            crest = {k: float(np.mean(errors[k][::BOUND_STRIDE] < RIGHT_CREST_M))
+            bounds = [cycle_resolution_bound(Scene("physical", 0.3, window_s=window_s), sample,
+                                             snr, span) for span in BOUND_SPANS_M]
+            crest = {k: float(np.mean(errors[k][::config.bound_stride] < RIGHT_CREST_M))
                      for k in new_labels}
-            right_crest[(window_s, snr)] = crest[recommended]
-            row += [f"{crest[k]:.2f}" for k in new_labels]
-            bound_rows.append(row)
+            crest_rows.append(CrestRow(window_s, snr, tuple(b[0] for b in bounds),
+                                       tuple(b[1] for b in bounds), crest))
     rec_run = next(r for r in runs if r.label == recommended)
     margin = {snr: rooms[("physical", 0.3, 20.0)][recommended] if snr == 20.0 else
-              _grid_errors("physical", 0.3, snr, (rec_run,), seed + 50 + k, workers)[0][
-                  recommended] for k, snr in enumerate(MARGIN_SNR_DB)}
-    mc = _montecarlo(runs, seed)
-    timing = _timing(runs)
+              _grid_errors("physical", 0.3, snr, (rec_run,), receivers, seed + 50 + k,
+                           workers)[recommended]
+              for k, snr in enumerate(config.margin_snr_db)}
+    mc = _montecarlo(runs, seed, config.monte_carlo_draws)
+    timing = _timing(runs, config.grid)
 
-    # --- the document ---------------------------------------------------------------------
-    doc.add(f"""# Estimators beyond the paper
+    # --- the records ---------------------------------------------------------------------
+    paper_room = tuple(RoomCase(mode, alpha, snr, _stats(errors, labels))
+                       for (mode, alpha, snr), errors in rooms.items())
+    figure_data = (
+        ErrorFigure("evaluation_cdf_20db", "evaluation rooms, 20 dB, +-2 C error",
+                    "Evaluation rooms at 20 dB with the temperature error.",
+                    {k: evaluation[(True, 20.0)][k] for k in labels}),
+        *(ErrorFigure(f"paper_room_cdf_{snr:g}db", f"physical mode, alpha = 0.3, {snr:g} dB",
+                      f"The paper's room, alpha 0.3, {snr:g} dB.",
+                      {k: rooms[("physical", 0.3, snr)][k] for k in labels})
+          for snr in (20.0, 3.0)),
+        ErrorFigure("paper_room_heatmaps_20db", "physical mode, alpha = 0.3, 20 dB",
+                    "Absolute error per microphone, alpha 0.3, 20 dB.",
+                    {k: rooms[("physical", 0.3, 20.0)][k] for k in (PP, *new_labels)},
+                    receivers[:, :2], Scene("physical", 0.3).source_xyz),
+        ErrorFigure("long_window_cdf_20db",
+                    f"{LONG_WINDOW_S * 1e3:g} ms window, alpha = 0.3, 20 dB",
+                    f"The paper's room with a {LONG_WINDOW_S * 1e3:g} ms window, 20 dB.",
+                    {k: long_window[20.0][k] for k in labels}),
+    )
+    return ReportResults(
+        config=config, labapp_version=__version__, recommended_id=RECOMMENDED,
+        recommended=recommended, labels=labels, new_labels=new_labels,
+        targets=_targets(rooms, anechoic, signed_anechoic, recommended, config.sweep_snr_db),
+        tuning=_tuning(tuned_table, best, scores),
+        evaluation=tuple(EvaluationCase(with_error, snr, _stats(errors, labels))
+                         for (with_error, snr), errors in evaluation.items()),
+        paper_room=paper_room,
+        crest=CrestBounds(BOUND_SPANS_M, tuple(crest_rows)),
+        margin=tuple(MarginRow.of(snr, errors) for snr, errors in margin.items()),
+        long_window=LongWindowResult(
+            LONG_WINDOW_S, long_scene.window_samples,
+            abs(long_scene.chirp.rate_hz_per_s) * LONG_WINDOW_S / 1e3,
+            EnergyComparison.of(TAU_RX_S, LONG_WINDOW_S),
+            tuple(RoomCase("physical", 0.3, snr, _stats(errors, labels))
+                  for snr, errors in long_window.items())),
+        montecarlo=mc,
+        cost=_cost(runs, timing),
+        figures=figure_data,
+        run_time_s=time.monotonic() - started,
+    )
 
-Generated by `labapp simulate estimators-report` (labapp {__version__}); every number below
+
+def write_report(out: Path, seed: int = 0, workers: int | None = None,
+                 config: ReportConfig | None = None) -> Path:
+    """Compute, then write estimators.json (the records), estimators.md and its figures."""
+    results = compute_report(config or ReportConfig(seed=seed), workers)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "estimators.json").write_text(dumps(results.to_json()) + "\n")
+    render_figures(results, out)
+    path = out / "estimators.md"
+    path.write_text(render_markdown(results))
+    return path
+
+
+# --- render ---------------------------------------------------------------------------------
+
+def render_figures(results: ReportResults, out: Path) -> list[Path]:
+    written = []
+    for fig in results.figures:
+        if fig.points_xy is None:
+            drawn = figures.cdf_figure(fig.errors, fig.title)
+        else:
+            drawn = figures.heatmap_panels(fig.errors, fig.points_xy, fig.title, fig.source_xyz)
+        written += figures.save(drawn, out / FIGURES / fig.name)
+    return written
+
+
+def _figure_link(fig: ErrorFigure) -> str:
+    return f"![{fig.caption}]({FIGURES}/{fig.name}.png)\n\n*{fig.caption}*"
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "**not met**"
+
+
+def _stats_table(stats: Mapping[str, Stats]) -> str:
+    return md_table(STAT_HEADER, [[k, s.mean, s.p50, s.p95, s.p100, s.n_failed]
+                                  for k, s in stats.items()])
+
+
+def render_markdown(results: ReportResults) -> str:
+    """docs/estimators.md from the records alone."""
+    r, cfg = results, results.config
+    parts: list[str] = []
+
+    def add(text: str) -> None:
+        parts.append(text.strip("\n") + "\n")
+
+    add(f"""# Estimators beyond the paper
+
+Generated by `labapp simulate estimators-report` (labapp {r.labapp_version}); every number below
 is computed by that command. Physical mode (fractional delays, ISO 9613-1 air absorption, the
 25..45 kHz receiver band-pass, 343.2 m/s at 20 C) with the 12-bit ADC unless a table says
 otherwise; SNR is the window's (signal power of the noise-free window over noise power).
-The recommended estimator is **`{RECOMMENDED}`**.
+The recommended estimator is **`{r.recommended_id}`**.
 
-New estimators (`labapp/ranging/superres.py`, `dechirp.py`):
+New estimators (`labapp/ranging/dechirp.py`, `multipath.py`, `pencil.py`, `adaptive.py`):
 
 - `dechirp-phase`: stretch processing (window x conjugate chirp, one 2048-point FFT) gives the
   correlation envelope on a 4.9 cm grid; the first envelope peak at least
@@ -224,12 +685,13 @@ New estimators (`labapp/ranging/superres.py`, `dechirp.py`):
   spectrum) is at least `switch_snr_db`, `multipath` below it: the pencil resolves close
   echoes best and breaks up in noise, the fit is the more robust in noise.
 """)
-    doc.add(_targets_section(rooms, anechoic, signed_anechoic, recommended))
-    doc.add(f"""## Tuning and evaluation sets
+    add(_targets_section(r.targets, r.recommended, cfg.microphones))
+    tuning = r.tuning
+    add(f"""## Tuning and evaluation sets
 
-Parameters were chosen on **{TUNING_ROOMS} tuning rooms** (seed {roomsets.TUNING_SEED}) and
-everything else is reported on **{EVALUATION_ROOMS} evaluation rooms** (seed
-{roomsets.EVALUATION_SEED}), {RECEIVERS_PER_ROOM} receivers each. Each room: size
+Parameters were chosen on **{cfg.tuning_rooms} tuning rooms** (seed {roomsets.TUNING_SEED}) and
+everything else is reported on **{cfg.evaluation_rooms} evaluation rooms** (seed
+{roomsets.EVALUATION_SEED}), {cfg.receivers_per_room} receivers each. Each room: size
 {roomsets.SIZE_RANGE_M[0]} x {roomsets.SIZE_RANGE_M[1]} x {roomsets.SIZE_RANGE_M[2]} m
 (uniform), one uniform absorption in {roomsets.ALPHA_RANGE}, air at
 {roomsets.TEMPERATURE_RANGE_C} C, the receiver's assumed temperature off by a uniform draw in
@@ -238,48 +700,40 @@ everything else is reported on **{EVALUATION_ROOMS} evaluation rooms** (seed
 from the walls; 12-bit ADC and the band-pass. The paper's room (6 x 4 x 2.5 m, 600
 microphones) is in neither set.
 
-Tuning score, summed over {', '.join(f'{s:g}' for s in TUNING_SNR_DB)} dB: P50 / {TARGET_P50_M}
-m + P95 / {TARGET_P95_M} m (the targets); `dechirp-pencil` is scored at 20 dB only, the regime
+Tuning score, summed over {', '.join(f'{s:g}' for s in tuning.snr_db)} dB: P50 / \
+{TARGET_20DB.p50_m}
+m + P95 / {TARGET_20DB.p95_m} m (the targets); `dechirp-pencil` is scored at 20 dB only, the regime
 where `adaptive` uses it. Chosen parameters (the code's defaults are
-{'the same' if all(p == type(p)() for p in best.values()) else '**different**'}):
+{'the same' if tuning.defaults_unchanged else '**different**'}):
 
-""" + "\n".join(f"- `{i}`: {best[i]} (best score {scores[i]:.2f})" for i in scores.index)
-            + f"\n\nLowest score: `{scores.index[0]}`; the code recommends `{RECOMMENDED}`.\n")
-    doc.add(_tuning_table(tuned_table))
-    doc.add("## Evaluation rooms\n")
-    for with_error in (True, False):
-        for snr in TUNING_SNR_DB:
-            errors = evaluation[(with_error, snr)]
-            doc.add(f"### {snr:g} dB, {'with' if with_error else 'without'} the +-2 C "
-                    "temperature error\n")
-            doc.add(md_table(STAT_HEADER, _stats_rows(errors, labels)))
-    doc.save_figure(figures.cdf_figure({k: evaluation[(True, 20.0)][k] for k in labels},
-                                  "evaluation rooms, 20 dB, +-2 C error"),
-               "evaluation_cdf_20db", "Evaluation rooms at 20 dB with the temperature error.")
-    doc.add(f"## The paper's room ({_microphones()} microphones), both modes\n")
+""" + "\n".join(f"- `{c.estimator}`: {c.params} (best score {c.best_score:.2f})"
+                for c in tuning.chosen)
+        + f"\n\nLowest score: `{tuning.chosen[0].estimator}`; the code recommends "
+          f"`{r.recommended_id}`.\n")
+    add(_tuning_table(tuning))
+    add("## Evaluation rooms\n")
+    for case in r.evaluation:
+        add(f"### {case.snr_db:g} dB, {'with' if case.temperature_error else 'without'} the "
+            "+-2 C temperature error\n")
+        add(_stats_table(case.stats))
+    add(_figure_link(r.figure("evaluation_cdf_20db")))
+    add(f"## The paper's room ({cfg.microphones} microphones), both modes\n")
     for mode in ("physical", "paper"):
         for alpha in ALPHAS:
-            doc.add(f"### {mode} mode, alpha = {alpha:g}, 20 dB\n")
-            doc.add(md_table(STAT_HEADER, _stats_rows(rooms[(mode, alpha, 20.0)], labels)))
-        doc.add(f"### {mode} mode, alpha = 0.3, SNR sweep (P50 / P95, metres)\n")
-        header = ["SNR dB", *labels]
-        rows = [[f"{snr:g}", *[f"{summarize(rooms[(mode, 0.3, snr)][k])['p50']:.4f} / "
-                               f"{summarize(rooms[(mode, 0.3, snr)][k])['p95']:.4f}"
-                               for k in labels]] for snr in SWEEP_SNR_DB]
-        doc.add(md_table(header, rows))
-    for snr in (20.0, 3.0):
-        doc.save_figure(figures.cdf_figure({k: rooms[("physical", 0.3, snr)][k] for k in labels},
-                                      f"physical mode, alpha = 0.3, {snr:g} dB"),
-                   f"paper_room_cdf_{snr:g}db", f"The paper's room, alpha 0.3, {snr:g} dB.")
-    doc.save_figure(figures.heatmap_panels(
-        {k: rooms[("physical", 0.3, 20.0)][k] for k in (PP, *new_labels)}, receivers[:, :2],
-        "physical mode, alpha = 0.3, 20 dB", Scene("physical", 0.3).source_xyz),
-        "paper_room_heatmaps_20db", "Absolute error per microphone, alpha 0.3, 20 dB.")
-    doc.add(f"""## How often the right carrier crest can be chosen (Cramer-Rao)
+            add(f"### {mode} mode, alpha = {alpha:g}, 20 dB\n")
+            add(_stats_table(r.room(mode, alpha, 20.0)))
+        add(f"### {mode} mode, alpha = 0.3, SNR sweep (P50 / P95, metres)\n")
+        rows = [[f"{snr:g}", *[f"{r.room(mode, 0.3, snr)[k].p50:.4f} / "
+                               f"{r.room(mode, 0.3, snr)[k].p95:.4f}" for k in r.labels]]
+                for snr in cfg.sweep_snr_db]
+        add(md_table(["SNR dB", *r.labels], rows))
+    for name in ("paper_room_cdf_20db", "paper_room_cdf_3db", "paper_room_heatmaps_20db"):
+        add(_figure_link(r.figure(name)))
+    add(f"""## How often the right carrier crest can be chosen (Cramer-Rao)
 
 Every new estimator ends with the carrier phase, exact once the right crest is chosen and a
 whole period (about 11 mm) off otherwise; choosing it needs the unknown-phase delay to within
-half a period. Below, for every {BOUND_STRIDE}th microphone of the paper's alpha 0.3 room, the
+half a period. Below, for every {cfg.bound_stride}th microphone of the paper's alpha 0.3 room, the
 Cramer-Rao bound on that delay when the echoes within a span of the direct path are unknown
 (delay and complex amplitude each; later echoes known; "all unknown": none known): the expected
 fraction of microphones an efficient unbiased estimator would put on the right crest (median
@@ -288,109 +742,91 @@ of 5 mm needs more than half. Each unknown echo can only lower the fraction. The
 {LONG_WINDOW_S * 1e3:g} ms rows are the same room with a receive window twice the paper's
 (next section).
 """)
-    doc.add(md_table(["window", "SNR dB",
-                      *[f"unknown within {s:g} m" if math.isfinite(s) else "all unknown"
-                        for s in BOUND_SPANS_M],
-                      *new_labels], bound_rows))
-    doc.add(_margin_section(margin, recommended))
-    doc.add(f"""## A {LONG_WINDOW_S * 1e3:g} ms receive window
+    add(_crest_table(r.crest, r.new_labels))
+    add(_margin_section(r.margin, r.recommended, cfg.microphones))
+    long = r.long_window
+    add(f"""## A {long.window_s * 1e3:g} ms receive window
 
 The paper's room, alpha 0.3, physical mode, with the receiver sampling for
-{LONG_WINDOW_S * 1e3:g} ms ({long_scene.window_samples} samples) instead of 1 ms, the window
-again closing when the chirp ends: twice the awake time ({_energy_text()}) and twice the
-in-window bandwidth ({abs(long_scene.chirp.rate_hz_per_s) * LONG_WINDOW_S / 1e3:.2f} kHz).
+{long.window_s * 1e3:g} ms ({long.samples} samples) instead of 1 ms, the window
+again closing when the chirp ends: twice the awake time ({_energy_text(long.energy)}) and twice the
+in-window bandwidth ({long.bandwidth_khz:.2f} kHz).
 Every estimator parameter is unchanged (tuned on 1 ms windows).
 """)
-    for snr, errors in long_window.items():
-        doc.add(f"### {LONG_WINDOW_S * 1e3:g} ms window, {snr:g} dB\n")
-        doc.add(md_table(STAT_HEADER, _stats_rows(errors, labels)))
-    doc.save_figure(figures.cdf_figure({k: long_window[20.0][k] for k in labels},
-                                       f"{LONG_WINDOW_S * 1e3:g} ms window, alpha = 0.3, 20 dB"),
-                    "long_window_cdf_20db",
-                    f"The paper's room with a {LONG_WINDOW_S * 1e3:g} ms window, 20 dB.")
-    doc.add(_montecarlo_section(mc, labels))
-    doc.add(_cost_section(runs, timing))
-    if "not met" in doc.parts[1]:  # the targets table
-        doc.add(_limits_section(bounds, right_crest, _lowest_passing_snr(margin)))
-    doc.add(f"\n---\nRun time: {time.monotonic() - started:.0f} s.\n")
-    path = out / "estimators.md"
-    path.write_text("\n".join(doc.parts))
-    return path
+    for window in long.cases:
+        add(f"### {long.window_s * 1e3:g} ms window, {window.snr_db:g} dB\n")
+        add(_stats_table(window.stats))
+    add(_figure_link(r.figure("long_window_cdf_20db")))
+    add(_montecarlo_section(r.montecarlo, r.labels, cfg.monte_carlo_draws))
+    add(_cost_section(r.cost))
+    if not r.targets.all_met:
+        add(_limits_section(r.crest, r.recommended, long.energy, r.margin))
+    add(f"\n---\nRun time: {r.run_time_s:.0f} s.\n")
+    return "\n".join(parts)
 
 
-def _microphones() -> int:
-    return len(paper_grid().xyz())
-
-
-def _verdict(ok: bool) -> str:
-    return "met" if ok else "**not met**"
-
-
-def _targets_section(rooms: dict, anechoic: dict[str, np.ndarray],
-                     signed: dict[str, float], rec: str) -> str:
-    s20 = summarize(rooms[("physical", 0.3, 20.0)][rec])
-    s3 = summarize(rooms[("physical", 0.3, 3.0)][rec])
-    rows = [
-        ["alpha 0.3, 20 dB: P50 <= 0.005 m", f"{s20['p50']:.4f}", _verdict(s20["p50"] <= 0.005)],
-        ["alpha 0.3, 20 dB: P95 <= 0.10 m", f"{s20['p95']:.4f}", _verdict(s20["p95"] <= 0.10)],
-        ["alpha 0.3, 3 dB: P50 <= 0.03 m", f"{s3['p50']:.4f}", _verdict(s3["p50"] <= 0.03)],
-        ["alpha 0.3, 3 dB: P95 <= 0.5 m", f"{s3['p95']:.4f}", _verdict(s3["p95"] <= 0.5)],
-        ["anechoic, 20 dB: median error within 1 mm", f"{signed[rec] * 1e3:+.3f} mm",
-         _verdict(abs(signed[rec]) <= 1e-3)],
-    ]
-    for alpha in (0.05, 0.9):
-        mine = summarize(rooms[("physical", alpha, 20.0)][rec])["p95"]
-        pp = summarize(rooms[("physical", alpha, 20.0)][PP])["p95"]
-        rows.append([f"alpha {alpha:g}, 20 dB: P95 <= peak prominence", f"{mine:.4f} vs {pp:.4f}",
-                     _verdict(mine <= pp)])
-    for snr in SWEEP_SNR_DB:
-        mine = summarize(rooms[("physical", 0.3, snr)][rec])["p95"]
-        pp = summarize(rooms[("physical", 0.3, snr)][PP])["p95"]
-        rows.append([f"alpha 0.3, {snr:g} dB: P95 <= peak prominence",
-                     f"{mine:.4f} vs {pp:.4f}", _verdict(mine <= pp)])
-    grid = summarize(anechoic[rec])
+def _targets_section(targets: TargetsResult, rec: str, microphones: int) -> str:
+    rows = []
+    for c in targets.checks:
+        if c.kind == "at-most":
+            shown = f"{c.measured_m:.4f}"
+        elif c.kind == "median-within":
+            shown = f"{c.measured_m * 1e3:+.3f} mm"
+        else:
+            shown = f"{c.measured_m:.4f} vs {c.bound_m:.4f}"
+        rows.append([c.target, shown, _verdict(c.met)])
+    grid = targets.anechoic_grid
     return (f"## Targets (recommended `{rec}`, physical mode, the paper's room)\n\n"
             + md_table(["target", "measured", "verdict"], rows)
-            + f"\n\nAnechoic grid ({_microphones()} microphones, 20 dB): P50 {grid['p50']:.5f} m, "
-              f"P95 {grid['p95']:.5f} m. Median signed error at one receiver over 200 draws: "
-            + ", ".join(f"`{k}` {v * 1e3:+.3f} mm" for k, v in signed.items()) + ".\n")
+            + f"\n\nAnechoic grid ({microphones} microphones, 20 dB): P50 {grid.p50:.5f} m, "
+              f"P95 {grid.p95:.5f} m. Median signed error at one receiver over 200 draws: "
+            + ", ".join(f"`{k}` {v * 1e3:+.3f} mm" for k, v in targets.signed_median_m.items())
+            + ".\n")
 
 
-def _tuning_table(table: pd.DataFrame) -> str:
-    rows = []
-    for (estimator, params), row in table.iterrows():
-        rows.append([estimator, params,
-                     *[f"{row[('p50', s)]:.4f} / {row[('p95', s)]:.4f}" for s in TUNING_SNR_DB],
-                     f"{row[('score', '')]:.2f}"])
+def _tuning_table(tuning: TuningResult) -> str:
+    rows = [[row.estimator, row.params,
+             *[f"{p50:.4f} / {p95:.4f}" for p50, p95 in zip(row.p50_m, row.p95_m, strict=True)],
+             f"{row.score:.2f}"] for row in tuning.rows]
     return md_table(["estimator", "parameters",
-                     *[f"{s:g} dB P50 / P95" for s in TUNING_SNR_DB], "score"], rows)
+                     *[f"{s:g} dB P50 / P95" for s in tuning.snr_db], "score"], rows)
 
 
-def _montecarlo_section(mc: pd.DataFrame, labels: Sequence[str]) -> str:
+def _mm(sigma_m: float) -> str:
+    return f"{sigma_m * 1e3:.1f}" if math.isfinite(sigma_m) else "inf"
+
+
+def _crest_table(crest: CrestBounds, new_labels: Sequence[str]) -> str:
+    rows = [[f"{row.window_s * 1e3:g} ms", f"{row.snr_db:g}",
+             *[f"{f:.2f} ({_mm(s)} mm)" for f, s in zip(row.fractions, row.sigmas_m,
+                                                        strict=True)],
+             *[f"{row.right_crest[k]:.2f}" for k in new_labels]] for row in crest.rows]
+    return md_table(["window", "SNR dB",
+                     *[f"unknown within {s:g} m" if math.isfinite(s) else "all unknown"
+                       for s in crest.spans_m],
+                     *new_labels], rows)
+
+
+def _montecarlo_section(mc: Sequence[MonteCarloRow], labels: Sequence[str], draws: int) -> str:
+    by_snr: dict[float, dict[str, MonteCarloRow]] = {}
+    for row in mc:
+        by_snr.setdefault(row.snr_db, {})[row.estimator] = row
     rows = []
-    for snr, group in mc.groupby("snr_db", sort=False):
-        g = group.set_index("estimator")
-        rows.append([f"{snr:g}", f"{g['crlb_known_m'].iloc[0]:.5f}",
-                     f"{g['crlb_unknown_m'].iloc[0]:.4f}",
-                     *[f"{g.loc[k, 'sigma_m']:.4f} ({g.loc[k, 'bias_m']:.4f})" for k in labels]])
+    for snr, group in by_snr.items():
+        first = next(iter(group.values()))
+        rows.append([f"{snr:g}", f"{first.crlb_known_m:.5f}", f"{first.crlb_unknown_m:.4f}",
+                     *[f"{group[k].sigma_m:.4f} ({group[k].bias_m:.4f})" for k in labels]])
     return ("## Monte Carlo against the Cramer-Rao bounds\n\n"
             f"One receiver 1.553 m from the source in the alpha 0.9 room (the paper's Monte Carlo "
-            f"case), 45..25 kHz chirp, {MONTE_CARLO_DRAWS} draws per SNR, 12-bit. Bounds for the "
+            f"case), 45..25 kHz chirp, {draws} draws per SNR, 12-bit. Bounds for the "
             "direct path alone (simulate/crlb.py): known carrier phase and unknown phase. Cells: "
             "sigma (|bias|), metres.\n\n"
             + md_table(["SNR dB", "CRLB known phase", "CRLB unknown phase", *labels], rows))
 
 
-def _cost_section(runs: Sequence[EstimatorRun], timing: dict[str, float]) -> str:
-    from labapp.config import RangingConfig
-
-    comp = PulseCompressor.from_config(RangingConfig.paper())
-    base = runs[0].estimator.cost(comp, runs[0].params).macs
-    rows = []
-    for run in runs:
-        c = run.estimator.cost(comp, run.params)
-        rows.append([run.label, f"{c.macs:,}", f"{c.macs / base:.3f}", f"{c.memory_bytes:,}",
-                     c.dominant, f"{timing[run.label]:.2f}"])
+def _cost_section(cost: Sequence[CostRow]) -> str:
+    rows = [[c.label, f"{c.macs:,}", f"{c.vs_correlation:.3f}", f"{c.memory_bytes:,}",
+             c.dominant, f"{c.pc_ms_per_window:.2f}"] for c in cost]
     return ("## On-node cost per 196-sample window\n\n"
             "Counted from the loops (labapp/ranging/cost.py; `labapp estimators --json` prints "
             "the same): real multiply-accumulates, working memory, the dominant operation; the "
@@ -400,49 +836,35 @@ def _cost_section(runs: Sequence[EstimatorRun], timing: dict[str, float]) -> str
                         "PC ms/window"], rows))
 
 
-def _meets_20db_targets(errors: np.ndarray) -> bool:
-    s = summarize(errors)
-    return s["p50"] <= TARGET_P50_M and s["p95"] <= TARGET_P95_M
-
-
-def _lowest_passing_snr(margin: dict[float, np.ndarray]) -> float | None:
-    return next((snr for snr, e in margin.items() if _meets_20db_targets(e)), None)
-
-
-def _margin_section(margin: dict[float, np.ndarray], recommended: str) -> str:
+def _margin_section(margin: Sequence[MarginRow], recommended: str, microphones: int) -> str:
     """How much more SNR the 1 ms window needs for the 20 dB targets."""
-    rows = []
-    for snr, errors in margin.items():
-        s = summarize(errors)
-        rows.append([f"{snr:g}", f"{s['p50']:.4f}", f"{s['p95']:.4f}",
-                     f"{np.mean(errors < RIGHT_CREST_M):.2f}",
-                     _verdict(_meets_20db_targets(errors))])
+    rows = [[f"{m.snr_db:g}", f"{m.p50_m:.4f}", f"{m.p95_m:.4f}", f"{m.right_crest:.2f}",
+             _verdict(m.meets_20db_targets)] for m in margin]
     return (f"## SNR the 1 ms window needs\n\n`{recommended}` in the paper's room (alpha 0.3, "
-            f"{_microphones()} microphones, physical mode, 1 ms) just above 20 dB, the ADC "
+            f"{microphones} microphones, physical mode, 1 ms) just above 20 dB, the ADC "
             "range set for each SNR as in the targets table: the 20 dB targets (P50 <= "
-            f"{TARGET_P50_M} m, P95 <= {TARGET_P95_M} m) against the SNR, and the fraction on "
-            "the right crest.\n\n"
+            f"{TARGET_20DB.p50_m} m, P95 <= {TARGET_20DB.p95_m} m) against the SNR, and the "
+            "fraction on the right crest.\n\n"
             + md_table(["SNR dB", "P50", "P95", "right crest", "20 dB targets"], rows))
 
 
-def _energy_text() -> str:
+def _energy_text(energy: EnergyComparison) -> str:
     """What the longer window costs the node, from the paper's prototype budget (labapp power)."""
-    short, long = PowerBudget(awake_s=TAU_RX_S), PowerBudget(awake_s=LONG_WINDOW_S)
     return (f"with the paper's prototype power budget at one measurement per second, "
-            f"{long.energy_per_measurement_j * 1e6:.1f} instead of "
-            f"{short.energy_per_measurement_j * 1e6:.1f} uJ per measurement, "
-            f"{long.battery_life_years:.1f} instead of {short.battery_life_years:.1f} years "
+            f"{energy.long_energy_j * 1e6:.1f} instead of "
+            f"{energy.short_energy_j * 1e6:.1f} uJ per measurement, "
+            f"{energy.long_battery_years:.1f} instead of {energy.short_battery_years:.1f} years "
             "on a CR2032")
 
 
-def _limits_section(bounds: dict[tuple[float, float, float], float],
-                    right_crest: dict[tuple[float, float], float],
-                    passing_snr: float | None) -> str:
+def _limits_section(crest: CrestBounds, recommended: str, energy: EnergyComparison,
+                    margin: Sequence[MarginRow]) -> str:
     short, long, every = TAU_RX_S, LONG_WINDOW_S, math.inf
-    margin = (f"The same 1 ms window meets both 20 dB targets from {passing_snr:g} dB (its "
-              f"table above), {passing_snr - 20.0:g} dB more than the targets allow."
-              if passing_snr is not None else
-              f"The same window misses them up to {MARGIN_SNR_DB[-1]:g} dB too.")
+    passing_snr = lowest_passing_snr(margin)
+    margin_text = (f"The same 1 ms window meets both 20 dB targets from {passing_snr:g} dB (its "
+                   f"table above), {passing_snr - 20.0:g} dB more than the targets allow."
+                   if passing_snr is not None else
+                   f"The same window misses them up to {margin[-1].snr_db:g} dB too.")
     return f"""## Where the targets are missed, and why
 
 The errors of the new estimators cluster at whole carrier periods (the CDF steps at 11 and
@@ -451,9 +873,10 @@ the anechoic room), but choosing the crest needs the delay to half a period from
 in-window bandwidth (667 Hz), and about 75 image paths reach each window of the alpha 0.3
 room, many within the 0.45 m lobe. The Cramer-Rao table above measures what one 1 ms window
 holds at 20 dB: an efficient unbiased estimator would choose the right crest for
-{bounds[(short, 20.0, 3.0)]:.2f} of the microphones with the echoes within 3 m of the
-direct path unknown, and {bounds[(short, 20.0, every)]:.2f} with every echo unknown; the
-recommended estimator does so for {right_crest[(short, 20.0)]:.2f}, and a P50 of 5 mm needs
+{crest.fraction(short, 20.0, 3.0):.2f} of the microphones with the echoes within 3 m of the
+direct path unknown, and {crest.fraction(short, 20.0, every):.2f} with every echo unknown; the
+recommended estimator does so for {crest.row(short, 20.0).right_crest[recommended]:.2f}, and a \
+P50 of 5 mm needs
 more than half.
 Tried and dropped while building these: more echoes in the greedy fit (8, 12, 20: worse, the
 fit starts to explain noise), Hann or Tukey tapers in the fit, known phase for every path, a
@@ -463,9 +886,10 @@ undid the pencil's gain), a noise-aware pencil order, Cadzow denoising, a narrow
 around the first arrival before the pencil, and GCC-PHAT whitening before the paper's
 pickers (far worse: a window holds about 667 Hz of each path, so whitening the 20 kHz band
 mostly lifts noise). What meets the target is more signal per measurement: with a
-{long * 1e3:g} ms window (its section above; {_energy_text()}) the bound with
-every echo unknown is {bounds[(long, 20.0, every)]:.2f}, and the unchanged recommended
-estimator chooses the right crest for {right_crest[(long, 20.0)]:.2f}. {margin} A second
+{long * 1e3:g} ms window (its section above; {_energy_text(energy)}) the bound with
+every echo unknown is {crest.fraction(long, 20.0, every):.2f}, and the unchanged recommended
+estimator chooses the right crest for {crest.row(long, 20.0).right_crest[recommended]:.2f}. \
+{margin_text} A second
 window at another chirp time, or a calibration of the early reflections per receiver
 position, would be the other ways.
 """

@@ -10,20 +10,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from labapp.ranging.dechirp import samples_per_cycle
+from labapp.ranging.adaptive import AdaptiveParams
+from labapp.ranging.dechirp import DechirpPhaseParams, samples_per_cycle
 from labapp.ranging.estimators import EstimatorRun, get, params_text
+from labapp.ranging.multipath import MultipathParams
+from labapp.ranging.pencil import PencilParams
 from labapp.ranging.stats import absolute_errors
-from labapp.ranging.superres import (
-    AdaptiveParams,
-    DechirpPhaseParams,
-    MultipathParams,
-    PencilParams,
-)
 from labapp.simulate.engine import Batch, full_scale_v, run_jobs, seeds
 from labapp.simulate.roomsets import DrawnRoom
 from labapp.simulate.scene import Scene, simulation_runs
@@ -34,8 +32,25 @@ TUNING_SNR_DB = (3.0, 10.0, 20.0)
 # The pencil is chosen for the regime where `adaptive` uses it (above its switch); the rest
 # by the score over every tuning SNR.
 REGIME_SNR_DB = {"dechirp-pencil": (20.0,)}
-TARGET_P50_M = 0.005
-TARGET_P95_M = 0.10
+
+
+@dataclass(frozen=True)
+class ErrorTarget:
+    """Upper bounds on the recommended estimator's |error| at one SNR (the paper's room, alpha
+    0.3, physical mode): the targets table's verdicts, and the tuning score's units."""
+
+    snr_db: float
+    p50_m: float
+    p95_m: float
+
+    def met_by(self, p50_m: float, p95_m: float) -> bool:
+        return p50_m <= self.p50_m and p95_m <= self.p95_m
+
+
+# The targets, the one place they are written down (docs/estimators.md reads them from here).
+TARGET_20DB = ErrorTarget(20.0, p50_m=0.005, p95_m=0.10)
+TARGET_3DB = ErrorTarget(3.0, p50_m=0.03, p95_m=0.5)
+TARGET_ANECHOIC_BIAS_M = 1e-3  # anechoic room, 20 dB: the median signed error within this
 
 
 def compared_runs(params: dict[str, Any] | None = None) -> tuple[EstimatorRun, ...]:
@@ -66,8 +81,8 @@ def room_set_errors(rooms: Sequence[DrawnRoom], runs: Sequence[EstimatorRun],
 
 
 def _score(errors: np.ndarray) -> float:
-    return float(np.nanpercentile(errors, 50) / TARGET_P50_M
-                 + np.nanpercentile(errors, 95) / TARGET_P95_M)
+    return float(np.nanpercentile(errors, 50) / TARGET_20DB.p50_m
+                 + np.nanpercentile(errors, 95) / TARGET_20DB.p95_m)
 
 
 def tune(rooms: Sequence[DrawnRoom], options: StudyOptions | None = None

@@ -1,0 +1,157 @@
+"""`dechirp-pencil`: a forward-backward matrix pencil on the dechirped window.
+
+Each path is one exponential of the dechirped window; the earliest component at least
+`first_path_fraction` of the strongest is the first arrival, then its carrier phase. It
+separates echoes closer than the 0.45 m lobe, but breaks up in noise (adaptive.py switches to
+the multipath fit there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache, partial
+
+import numpy as np
+from scipy.linalg import eigh
+from scipy.signal import firwin
+
+from labapp.acoustics.transducers import group_delay_s
+from labapp.config import ConfigError
+from labapp.ranging.compression import PulseCompressor
+from labapp.ranging.dechirp import dechirp_reference, finish_lag
+from labapp.ranging.fits import FitCache
+from labapp.ranging.params import check_range, check_whole
+
+
+@dataclass(frozen=True)
+class PencilParams:
+    order: int = 10
+    pencil_fraction: float = 0.5
+    first_path_fraction: float = 0.3
+    taps: int = 11
+    carrier_phase: bool = True
+    phase_offset_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_whole("dechirp-pencil.order", self.order, 1, 40, "exponentials")
+        check_range("dechirp-pencil.pencil_fraction", self.pencil_fraction, 0.1, 0.9,
+                    "it must be a fraction of the dechirped samples from 0.1 to 0.9")
+        check_range("dechirp-pencil.first_path_fraction", self.first_path_fraction, 1e-6, 1.0,
+                    "it must be a fraction of the strongest component, above 0 and at most 1")
+        if not (isinstance(self.taps, int) and 3 <= self.taps <= 63 and self.taps % 2):
+            raise ConfigError(f"dechirp-pencil.taps = {self.taps!r} is not allowed: it must be "
+                              "an odd whole number from 3 to 63.")
+        check_range("dechirp-pencil.phase_offset_rad", self.phase_offset_rad, -np.pi, np.pi,
+                    "it must be an angle from -pi to pi")
+
+
+_PENCIL_MERGE_LAGS = 20.0  # poles closer than this (3.5 cm) are one echo split by the pencil
+_PENCIL_RANK_DB = 40.0  # singular values this far under the largest are rounding, not echoes
+
+
+class Pencil:
+    """Dechirped window -> complex band-pass (drops the negative-frequency image) -> forward-
+    backward matrix pencil: every path is one undamped exponential whose frequency is the
+    chirp rate times its delay, so close paths are separated below the 0.45 m lobe width."""
+
+    def __init__(self, comp: PulseCompressor, taps: int) -> None:
+        self.comp = comp
+        rate = comp.chirp.rate_hz_per_s
+        self.conjugate = dechirp_reference(comp)
+        # pass the tones of every delay the window can hear, stop the image near -2 f
+        nu_lo, nu_hi = sorted(-rate * comp.lags[[0, -1]] / comp.fs_hz)
+        centre, half = 0.5 * (nu_lo + nu_hi), 0.5 * (nu_hi - nu_lo) + 2e3
+        self.band = firwin(taps, half, fs=comp.fs_hz) * np.exp(
+            2j * np.pi * centre * np.arange(taps) / comp.fs_hz)
+        self.front_end_lags = _group_delay_lags(comp)
+
+    def components(self, window: np.ndarray, order: int, fraction: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Delays (lags, front-end group delay removed) and |amplitudes| of the echoes heard,
+        split components merged (see _clusters)."""
+        _, poles, amplitude = self._pencil(window, order, fraction)
+        lags = self._lags(poles)
+        audible = np.flatnonzero(self._audible(lags, poles))
+        clusters = [audible[c] for c in _clusters(lags[audible], amplitude[audible])]
+        return (np.array([lags[c[0]] for c in clusters]),
+                np.array([amplitude[c[0]] for c in clusters]))
+
+    def first_path(self, window: np.ndarray, p: PencilParams) -> float:
+        """The earliest echo at least first_path_fraction of the strongest (NaN if none)."""
+        lags, amplitude = self.components(window, p.order, p.pencil_fraction)
+        if not lags.size:
+            return math.nan
+        return float(lags[np.argmax(amplitude >= p.first_path_fraction * amplitude.max())])
+
+    def _pencil(self, window: np.ndarray, order: int, fraction: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        z = np.convolve(window * self.conjugate, self.band, mode="valid")
+        n = z.size
+        width = round(n * fraction)
+        hankel = np.lib.stride_tricks.sliding_window_view(z, width + 1)
+        hankel = np.concatenate([hankel, np.conj(hankel[::-1, ::-1])])
+        # the signal subspace: the top right singular vectors of the Hankel matrix, as the
+        # top eigenvectors of its Gram matrix (the same to rounding, a fraction of an SVD)
+        top = min(order, width + 1)
+        power, vectors = eigh(hankel.conj().T @ hankel, subset_by_index=[width + 1 - top, width],
+                              driver="evx")
+        # no more exponentials than the numerical rank: a lone clean echo is one pole
+        keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
+        rows = vectors[:, ::-1][:, :keep].conj().T
+        poles = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+        vandermonde = poles[None, :] ** np.arange(n)[:, None]
+        amplitude = np.abs(np.linalg.lstsq(vandermonde, z, rcond=None)[0])
+        return z, poles, amplitude
+
+    def _lags(self, poles: np.ndarray) -> np.ndarray:
+        comp = self.comp
+        lags = -np.angle(poles) * comp.fs_hz ** 2 / (2 * np.pi * comp.chirp.rate_hz_per_s)
+        return lags - np.interp(lags, comp.lags, self.front_end_lags)
+
+    def _audible(self, lags: np.ndarray, poles: np.ndarray) -> np.ndarray:
+        return ((lags > self.comp.lags[0]) & (lags < self.comp.lags[-1])
+                & (np.abs(np.abs(poles) - 1.0) < 0.1))
+
+
+def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
+    """Indices of components closer than _PENCIL_MERGE_LAGS (one echo split by the pencil),
+    in order of delay, each cluster's strongest first."""
+    order = np.argsort(lags)
+    gaps = np.flatnonzero(np.diff(lags[order]) > _PENCIL_MERGE_LAGS) + 1
+    return [c[np.argsort(-amplitude[c])] for c in np.split(order, gaps)]
+
+
+@lru_cache(maxsize=16)
+def cached_pencil(comp: PulseCompressor, taps: int) -> Pencil:
+    """The Pencil of a compressor, built once: a table of its layout alone (band-pass taps,
+    dechirp reference, front-end group delay), so the cache changes no result."""
+    return Pencil(comp, taps)
+
+
+def _group_delay_lags(comp: PulseCompressor) -> np.ndarray:
+    """The front end's group delay (lags) at each lag's mid-window frequency (0 without one)."""
+    if comp.front_end is None:
+        return np.zeros(comp.lags.size)
+    t = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - comp.lags) / comp.fs_hz
+    f = np.clip(comp.chirp.instantaneous_frequency_hz(t), 1.0, None)
+    return group_delay_s(comp.front_end, f) * comp.fs_hz
+
+
+def locate_pencil(windows: np.ndarray, comp: PulseCompressor, sets: Sequence[PencilParams],
+                  fits: FitCache | None = None) -> np.ndarray:
+    """Fractional lags (n_sets, n), NaN where no component is heard. First paths go through
+    `fits` (one per call if none is given), so `adaptive` reuses them."""
+    fits = FitCache() if fits is None else fits
+    out = np.full((len(sets), windows.shape[0]), np.nan)
+    for j, p in enumerate(sets):
+        pencil = cached_pencil(comp, p.taps)
+        for i, window in enumerate(windows):
+            if not np.any(window):
+                continue
+            lag = fits.get("pencil", window, p, partial(pencil.first_path, window, p))
+            if math.isfinite(lag):
+                out[j, i] = finish_lag(comp, window, lag, None, p.carrier_phase,
+                                       p.phase_offset_rad)
+    return out
