@@ -8,8 +8,9 @@ is one clear sentence, never a half-configured device.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal
 
 import numpy as np
 
@@ -223,6 +224,11 @@ class BaseDriver:
         """Stop every task and drive AO to 0 V; configure() must run again afterwards."""
         raise NotImplementedError
 
+    def receiver_motion(self) -> Callable[[tuple[float, float, float]], None] | None:
+        """How a simulated receiver moves itself to a point (x, y, z in m), or None for real
+        hardware, where a person moves the microphone."""
+        return None
+
     def capture(self) -> CaptureRecord:
         """Arm the receiver, then play, then read; on any failure AO goes back to 0 V."""
         try:
@@ -238,26 +244,3 @@ class BaseDriver:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-@runtime_checkable
-class Driver(Protocol):
-    """configure once, then arm + play + read per capture (capture() does all three)."""
-
-    spec: DeviceSpec
-
-    def configure(self, config: MeasurementConfig) -> None: ...
-
-    def arm(self) -> None: ...
-
-    def play(self) -> None: ...
-
-    def read(self) -> CaptureRecord: ...
-
-    def capture(self) -> CaptureRecord: ...
-
-    def close(self) -> None: ...
-
-    def __enter__(self) -> Driver: ...
-
-    def __exit__(self, *exc: object) -> None: ...

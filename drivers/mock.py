@@ -90,6 +90,9 @@ class MockUSB6212(BaseDriver):
         """Move the virtual microphone (the procedure does this at each grid point)."""
         self.receiver_xyz = (float(xyz[0]), float(xyz[1]), float(xyz[2]))
 
+    def receiver_motion(self) -> Callable[[tuple[float, float, float]], None]:
+        return self.set_receiver
+
     def configure(self, config: MeasurementConfig) -> None:
         self._alive()
         validate(config, self.spec)

@@ -58,12 +58,11 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
 
 def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float]:
     """Median time per window of each estimator beyond the paper (each refines itself), each
-    on a fresh compressor: adaptive reuses the fits the others memoise on theirs."""
+    alone: fits are shared only within one estimate_distances call, so none is reused here."""
     out = {}
     for run in default_runs():
         if run.estimator.paper:
             continue
-        comp = comp.fresh()
         times = []
         for w in windows:
             t0 = time.perf_counter()
@@ -98,8 +97,9 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
 
     from labapp.defaults import DEFAULT_CONFIG
     from labapp.ranging.estimators import paper_runs
-    from labapp.record import build_driver, create_session, procedure_for
-    from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
+    from labapp.record import build_driver, procedure_for
+    from labapp.replay import estimates, replay_runs, statistics, write_outputs
+    from labapp.session.session import Session, create_session
     from labapp.setup import load_setup
     from labapp.simulate.engine import default_workers
 

@@ -9,12 +9,12 @@ from pathlib import Path
 from typing import Any
 
 from labapp.argtypes import absorption, adc_bits, positive_int, sound_speed
-from labapp.defaults import DEFAULT_CONFIG
-from labapp.replay import Session, estimates, replay_runs, statistics, write_outputs
-from labapp.session.store import SessionError, SessionStore
+from labapp.defaults import DEFAULT_CONFIG, DEFAULT_REPLAY_OUT
+from labapp.replay import estimates, replay_runs, statistics, write_outputs
+from labapp.session.provenance import provenance
+from labapp.session.session import Session, create_session
+from labapp.session.store import RunStatus, SessionError, SessionStore
 from labapp.simulate.engine import default_workers
-
-DEFAULT_REPLAY_OUT = Path("out")
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -76,7 +76,6 @@ def cmd_record(args: argparse.Namespace) -> int:
     from labapp.record import (
         TerminalProgress,
         build_driver,
-        create_session,
         procedure_for,
         resume_session,
         terminal_confirm,
@@ -105,10 +104,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         try:
             state = procedure.run()
         except KeyboardInterrupt:
-            store.set_status("aborted", "interrupted from the keyboard")
+            store.set_status(RunStatus.ABORTED, "interrupted from the keyboard")
             raise
         print(f"\n{store.path}: {store.status().status}, {store.count()} captures")
-    return 0 if state == "finished" else 1
+    return 0 if state == RunStatus.COMPLETED else 1
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -121,6 +120,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                            "give a folder (new or existing) for the tables and figures.")
     labels = [r.label for r in runs]
     results, tables = [], []
+    provenances: dict[str, str] = {}
     for path in args.sessions:
         session = Session.load(path)
         frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
@@ -130,8 +130,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if args.predict_alpha is not None:
             _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,
+                        "recorded_with": session.provenance.as_meta(),
                         "estimators": _stats_json(stats)})
         tables.append(stats.assign(session=session.name).reset_index())
+        provenances[session.name] = session.provenance.label
     if len(tables) > 1:
         import pandas as pd
 
@@ -141,7 +143,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     else:
         for table in tables:
             name = table["session"].iloc[0]
-            print(f"\n{name} (|error| in metres)")
+            print(f"\n{name} ({provenances[name]}; |error| in metres)")
             print(table.drop(columns="session").set_index("estimator").to_string(
                 float_format=lambda v: f"{v:.4f}"))
         print(f"\ntables and figures in {args.out}/", file=sys.stderr)
@@ -160,7 +162,7 @@ def _write_prediction(session: Session, frame: Any, runs: Any, alpha: float, out
         fig = figures.heatmap_panels(
             {"measured": measured[label].to_numpy(),
              f"predicted (alpha {alpha:g})": model[label].to_numpy()},
-            measured[["x", "y"]].to_numpy(), f"{session.name}, {label}",
+            measured[["x", "y"]].to_numpy(), f"{session.title}, {label}",
             session.setup.speaker.position_m, 2)
         figures.save(fig, out / f"{session.name}_predicted_{safe_name(label)}")
 
@@ -211,12 +213,13 @@ def cmd_info(args: argparse.Namespace) -> int:
                 "points": len(points),
                 "repetitions": meta.get("setup", {}).get("session", {}).get("repetitions"),
                 "events": len(store.events()), "software": meta.get("software"),
-                "setup": meta.get("setup")}
+                "recorded_with": provenance(meta).as_meta(), "setup": meta.get("setup")}
     if args.json:
         print(json.dumps(info, indent=1))
         return 0
     print(f"{info['session']}: {status.status}" + (f" ({status.reason})" if status.reason
                                                      else ""))
+    print(f"  {provenance(meta).label}")
     print(f"  {info['captures']} captures at {info['points']} points, "
           f"{info['repetitions']} repetition(s) each; {info['superseded']} superseded")
     setup = info["setup"] or {}

@@ -12,21 +12,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from labapp.errors import UserError
+from labapp.errors import ConfigError
+from labapp.schema import build
 from labapp.waveforms import speed_of_sound_mps, standard_wake_delay_s
 
 MIN_WINDOW_SAMPLES = 8
 
-
-class ConfigError(UserError):
-    """A set-up value that is not allowed: the message is one sentence, and `field` (its
-    dotted TOML path, e.g. ranging.chirp.f_start_hz), `value` and `allowed` let a form mark
-    the field without reading the sentence."""
-
-    def __init__(self, message: str, field: str | None = None, value: object = None,
-                 allowed: object = None) -> None:
-        super().__init__(message)
-        self.field, self.value, self.allowed = field, value, allowed
 
 
 def _require(ok: bool, name: str, value: object, allowed: str) -> None:
@@ -206,6 +197,4 @@ class RangingConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> RangingConfig:
         """Build from nested mappings (parsed TOML/JSON) through the set-up schema: unknown
         keys and wrong types are errors naming the field, not ignored or a traceback."""
-        from labapp.schema import build
-
         return build(cls, "ranging", data)

@@ -28,3 +28,4 @@ def data_file(name: str) -> Path:
 
 # The paper's set-up: `labapp record` without --config, the GUI's first start, `bench --sessions`.
 DEFAULT_CONFIG: Path = data_file(DEFAULT_CONFIG_NAME)
+DEFAULT_REPLAY_OUT = Path("out")  # replay's tables and figures, relative to the current folder

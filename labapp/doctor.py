@@ -82,7 +82,7 @@ def check_mock() -> dict[str, Any]:
             problems.append(f"{name} cannot be imported ({type(exc).__name__}: {exc})")
     default_setup = setup = None
     try:
-        from labapp.commands import DEFAULT_CONFIG
+        from labapp.defaults import DEFAULT_CONFIG
         from labapp.setup import load_setup
 
         default_setup = str(DEFAULT_CONFIG)
@@ -228,7 +228,7 @@ def check_paths() -> dict[str, Any]:
     except Exception as exc:
         paths["settings_error"] = f"the GUI cannot be imported ({type(exc).__name__}: {exc})"
     try:
-        from labapp.commands import DEFAULT_REPLAY_OUT
+        from labapp.defaults import DEFAULT_REPLAY_OUT
 
         paths["replay_out"] = str(DEFAULT_REPLAY_OUT.resolve())
     except Exception as exc:

@@ -3,3 +3,14 @@
 
 class UserError(ValueError):
     """Bad input (a setting, a file, an option); the message says what to change."""
+
+
+class ConfigError(UserError):
+    """A set-up value that is not allowed: the message is one sentence, and `field` (its
+    dotted TOML path, e.g. ranging.chirp.f_start_hz), `value` and `allowed` let a form mark
+    the field without reading the sentence."""
+
+    def __init__(self, message: str, field: str | None = None, value: object = None,
+                 allowed: object = None) -> None:
+        super().__init__(message)
+        self.field, self.value, self.allowed = field, value, allowed

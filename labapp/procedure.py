@@ -12,7 +12,6 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
@@ -20,12 +19,10 @@ from drivers.base import BaseDriver, CaptureRecord, DaqError, MeasurementConfig
 from labapp.acquisition import compressor_for
 from labapp.config import RangingConfig
 from labapp.geometry import Point
+from labapp.positioner import Confirm, Positioner
 from labapp.ranging import estimate_distances
 from labapp.ranging.estimators import EstimatorRun, default_runs
-from labapp.session.store import SessionStore
-
-State = Literal["idle", "running", "paused", "finished", "failed", "aborted"]
-Confirm = Literal["capture", "skip", "abort"]
+from labapp.session.store import RunStatus, SessionStore
 
 
 @dataclass(frozen=True)
@@ -64,7 +61,7 @@ class Resumed:
 
 @dataclass(frozen=True)
 class Finished:
-    status: Literal["completed", "aborted"]
+    status: RunStatus  # completed or aborted
     captured: int
 
 
@@ -90,13 +87,12 @@ class GridProcedure:
     points: list[Point]
     repetitions: int
     true_distance_m: dict[int, float]
+    positioner: Positioner
     on_event: Callable[[Event], None] = lambda event: None
-    move: Callable[[Point], None] | None = None
-    confirm: Callable[[Point], Confirm] | None = None
     runs: tuple[EstimatorRun, ...] = field(default_factory=default_runs)
 
     def __post_init__(self) -> None:
-        self.state: State = "idle"
+        self.state = RunStatus.IDLE
         self._lock = threading.Lock()
         self._resume = threading.Event()
         self._resume.set()
@@ -129,10 +125,11 @@ class GridProcedure:
     def total(self) -> int:
         return len(self.points) * self.repetitions
 
-    def run(self) -> State:
-        """Run to the end, to an abort or to a fault; returns the final state."""
-        self.state = "running"
-        self.store.set_status("running")
+    def run(self) -> RunStatus:
+        """Run to the end, to an abort or to a fault; returns the final state (completed,
+        aborted or failed: the status the session then has)."""
+        self.state = RunStatus.RUNNING
+        self.store.set_status(RunStatus.RUNNING)
         try:
             self.driver.configure(self.measurement)
             queue = list(self.points)
@@ -141,28 +138,29 @@ class GridProcedure:
                 point = queue.pop(0)
                 position += 1
                 if self._visit(point, position) == "abort" or self._abort:
-                    return self._finish("aborted")
+                    return self._finish(RunStatus.ABORTED)
                 with self._lock:
                     redo, self._redo = self._redo, []
                 for idx in redo:
                     self.store.supersede(idx)
                     queue[:0] = [p for p in self.points if p.index == idx]
-            return self._finish("completed")
+            return self._finish(RunStatus.COMPLETED)
         except DaqError as exc:
-            self.state = "failed"
-            self.store.set_status("failed", str(exc))
+            self.state = RunStatus.FAILED
+            self.store.set_status(RunStatus.FAILED, str(exc))
             self.on_event(Failed(str(exc)))
             return self.state
         except BaseException as exc:
-            self.state = "failed"
-            self.store.set_status("failed", f"{type(exc).__name__}: {exc}")
+            self.state = RunStatus.FAILED
+            self.store.set_status(RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
             raise
         finally:
             self.driver.close()
 
-    def _finish(self, status: Literal["completed", "aborted"]) -> State:
-        self.state = "finished" if status == "completed" else "aborted"
-        self.store.set_status(status, "" if status == "completed" else "stopped by the operator")
+    def _finish(self, status: RunStatus) -> RunStatus:
+        self.state = status
+        self.store.set_status(status, "" if status == RunStatus.COMPLETED
+                              else "stopped by the operator")
         self.on_event(Finished(status, self.store.count()))
         return self.state
 
@@ -172,14 +170,11 @@ class GridProcedure:
         if not todo:
             return "capture"
         self.on_event(PointStarted(point, position, len(self.points), instruction(point)))
-        if self.move is not None:
-            self.move(point)
-        if self.confirm is not None:
-            answer = self.confirm(point)
-            if answer != "capture":
-                if answer == "skip":
-                    self.store.log_event("skip", str(point.index))
-                return answer
+        answer = self.positioner.move_to(point)
+        if answer != "capture":
+            if answer == "skip":
+                self.store.log_event("skip", str(point.index))
+            return answer
         for rep in todo:
             if not self._safe_point():
                 return "abort"
@@ -198,11 +193,11 @@ class GridProcedure:
     def _safe_point(self) -> bool:
         """Between captures: wait while paused; False when aborted."""
         if not self._resume.is_set():
-            self.state = "paused"
+            self.state = RunStatus.PAUSED
             self.on_event(Paused())
             self._resume.wait()
             if not self._abort:
-                self.state = "running"
+                self.state = RunStatus.RUNNING
                 self.on_event(Resumed())
         return not self._abort
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -10,43 +9,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-import labapp
 from drivers.base import BaseDriver
 from drivers.mock import FaultPlan, MockUSB6212
-from labapp.acoustics import AcousticChannel, ChannelModel, ShoeboxRoom
-from labapp.acoustics.microphone import RoomMicrophone
-from labapp.acoustics.transducers import (
-    BandPass,
-    Directivity,
-    Omni,
-    PistonTweeter,
-    QuasiOmni,
-)
-from labapp.acquisition import chirp_of, measurement_config
-from labapp.geometry import true_distances
-from labapp.procedure import CaptureDone, Confirm, Event, Failed, GridProcedure, PointStarted
+from labapp.acquisition import measurement_config
+from labapp.positioner import Confirm, ManualPositioner, Positioner, VirtualPositioner
+from labapp.procedure import CaptureDone, Event, Failed, GridProcedure, PointStarted
 from labapp.ranging.estimators import EstimatorRun, default_runs
-from labapp.session.provenance import recorded_with
-from labapp.session.store import SessionError, SessionStore
+from labapp.session.store import RunStatus, SessionError, SessionStore
 from labapp.setup import SessionSetup, setup_from_dict
-
-
-def mock_room(setup: SessionSetup) -> RoomMicrophone:
-    """The simulated replica of the set-up's room that the mock DAQ hears."""
-    r = setup.ranging
-    band = r.acquisition.front_end_band_hz
-    model = ChannelModel.of(setup.mock.mode)
-    if model.mode == "physical":
-        model = ChannelModel("physical", False, True, BandPass(*band) if band else None)
-    directivities: dict[str, Directivity] = {
-        "omni": Omni(), "quasi-omni": QuasiOmni(), "tweeter": PistonTweeter(aim=setup.speaker.aim)}
-    directivity = directivities[setup.speaker.directivity]
-    channel = AcousticChannel(ShoeboxRoom(setup.room.size_m, setup.room.absorption),
-                              np.asarray(setup.speaker.position_m), chirp_of(r), model,
-                              r.environment, directivity)
-    return RoomMicrophone(channel, r.chirp, noise_v=setup.mock.noise_v, seed=setup.mock.seed)
+from labapp.simulated_room import mock_room
 
 
 def build_driver(setup: SessionSetup) -> BaseDriver:
@@ -65,31 +36,10 @@ def build_driver(setup: SessionSetup) -> BaseDriver:
                        jitter_s=m.jitter_s, seed=m.seed, faults=faults, realtime=m.realtime)
 
 
-def session_meta(setup: SessionSetup) -> dict[str, Any]:
-    import scipy
-
-    return {
-        "setup": setup.to_dict(),
-        "recorded_with": recorded_with(setup.device.kind).as_meta(),
-        "software": {"labapp": labapp.__version__, "python": platform.python_version(),
-                     "numpy": np.__version__, "scipy": scipy.__version__},
-        "host": platform.node(), "created_at": time.time(),
-    }
-
-
-def create_session(setup: SessionSetup, out: Path,
-                   fill: Callable[[SessionStore], None] | None = None) -> SessionStore:
-    """A new session of the set-up, created whole (see SessionStore.create)."""
-    truth = true_distances(setup.grid, setup.speaker)
-    points = [(p.index, p.x, p.y, p.z, float(d), p.label)
-              for p, d in zip(setup.grid.points, truth, strict=True)]
-    return SessionStore.create(out, session_meta(setup), points, fill)
-
-
 def resume_session(path: Path) -> tuple[SessionStore, SessionSetup]:
     store = SessionStore.open_for_recording(path)
     status = store.status()
-    if status.status == "completed":
+    if status.status == RunStatus.COMPLETED:
         store.close()
         raise SessionError(f"session {path} is already complete: nothing to resume.")
     setup = setup_from_dict(store.meta("setup"))
@@ -101,18 +51,25 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
                   on_event: Callable[[Event], None],
                   confirm: Callable[..., Confirm] | None = None,
                   runs: tuple[EstimatorRun, ...] | None = None) -> GridProcedure:
-    """runs: the estimators shown live with each capture (default: every one; () for none,
-    when nobody looks at them, so the estimators never pace the recording)."""
+    """The grid procedure on this driver. Its positioner: a simulated receiver moves itself;
+    real hardware asks `confirm` (the operator) at each point. runs: the estimators shown
+    live with each capture (default: every one; () for none, when nobody looks at them, so
+    the estimators never pace the recording)."""
     d = setup.device
     measurement = measurement_config(setup.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
                                      d.loopback_channel, d.timeout_s, d.pfi)
     truth = {p[0]: p[4] for p in store.points()}
-    mock = driver if isinstance(driver, MockUSB6212) else None
+    place = driver.receiver_motion()
+    positioner: Positioner
+    if place is not None:
+        positioner = VirtualPositioner(place)
+    elif confirm is not None:
+        positioner = ManualPositioner(confirm)
+    else:
+        raise SessionError("a real device needs an operator to confirm each point: this "
+                           "recording has no way to ask one.")
     return GridProcedure(store, driver, setup.ranging, measurement, setup.grid.visiting_order(),
-                         setup.repetitions, truth, on_event,
-                         # the virtual microphone moves itself; a real one is moved and confirmed
-                         move=(lambda p: mock.set_receiver(p.xyz)) if mock else None,
-                         confirm=None if mock else confirm,
+                         setup.repetitions, truth, positioner, on_event,
                          runs=default_runs() if runs is None else runs)
 
 

@@ -9,48 +9,24 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
-from labapp.ranging.compression import config_layout
+from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
-from labapp.session.provenance import Provenance, provenance
-from labapp.session.store import Captures, SessionStore, Status
-from labapp.setup import SessionSetup, setup_from_dict
+from labapp.session.session import Session
+from labapp.setup import SessionSetup
 from labapp.simulate.engine import Batch, Processing, run_jobs
 from labapp.waveforms import quantize
 
 JOB_WINDOWS = 64  # windows per job: enough to amortise a worker round trip, few enough to share
-
-
-@dataclass
-class Session:
-    name: str
-    path: Path
-    setup: SessionSetup
-    status: Status
-    points: pd.DataFrame
-    captures: Captures
-    logs: dict[str, list[dict[str, Any]]]
-    provenance: Provenance
-
-    @classmethod
-    def load(cls, path: Path) -> Session:
-        with SessionStore.open(path) as store:
-            points = pd.DataFrame(store.points(),
-                                  columns=["point", "x", "y", "z", "true_distance_m", "label"])
-            return cls(Path(path).stem, Path(path), setup_from_dict(store.meta("setup")),
-                       store.status(), points.set_index("point"), store.captures(),
-                       {kind: store.logs(kind) for kind in ("rt60", "power")},
-                       provenance(store.all_meta()))
 
 
 def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> RangingConfig:
@@ -63,8 +39,9 @@ def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> Ran
 def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
                 runs: Sequence[EstimatorRun], refine: bool) -> Processing:
     """The compressor PulseCompressor.from_config builds, as a job a worker process can run."""
-    return Processing(*config_layout(config, fs_hz, wake_delay_s=wake_delay_s), tuple(runs),
-                      refine)
+    layout = CompressorLayout.from_config(config, fs_hz, wake_delay_s=wake_delay_s)
+    return Processing(layout.chirp, layout.fs_hz, layout.wake_delay_s, layout.n_rx,
+                      layout.sound_speed_mps, layout.front_end, tuple(runs), refine)
 
 
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
@@ -125,17 +102,19 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
     """Per-capture CSV, statistics CSV, one heatmap per estimator and the CDF of all."""
     out.mkdir(parents=True, exist_ok=True)
     written = [out / f"{session.name}_captures.csv", out / f"{session.name}_statistics.csv"]
-    frame.to_csv(written[0], index=False)
-    stats.to_csv(written[1])
+    origin = {"recorded_with": session.provenance.driver,
+              "simulated": session.provenance.simulated}
+    frame.assign(**origin).to_csv(written[0], index=False)
+    stats.assign(**origin).to_csv(written[1])
     per_point = point_errors(frame, labels)
     xy = per_point[["x", "y"]].to_numpy()
     speaker = session.setup.speaker.position_m
     for label in labels:
         fig = figures.heatmap_panels({label: per_point[label].to_numpy()}, xy,
-                                     f"{session.name}: mean |error| per point", speaker, 1)
+                                     f"{session.title}: mean |error| per point", speaker, 1)
         written += figures.save(fig, out / f"{session.name}_heatmap_{safe_name(label)}", formats)
     errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
-    written += figures.save(figures.cdf_figure(errors, f"{session.name}: CDF of |error|"),
+    written += figures.save(figures.cdf_figure(errors, f"{session.title}: CDF of |error|"),
                             out / f"{session.name}_cdf", formats)
     return written + write_logs(session, out)
 
@@ -170,7 +149,7 @@ def predicted_frame(session: Session, alpha: float, runs: Sequence[EstimatorRun]
     from labapp.acoustics.room import GeometryError
     from labapp.acquisition import ao_volts
     from labapp.geometry import Room
-    from labapp.record import mock_room
+    from labapp.simulated_room import mock_room
 
     if not (0.0 <= alpha < 1.0):
         raise GeometryError(f"alpha = {alpha!r} is not allowed: it must be in [0, 1).")

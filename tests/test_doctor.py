@@ -84,9 +84,9 @@ def test_json_has_every_section_and_the_settings_path(capsys):
 
 
 def test_exit_1_when_the_default_setup_does_not_load(capsys, monkeypatch, tmp_path):
-    import labapp.commands
+    import labapp.defaults
 
-    monkeypatch.setattr(labapp.commands, "DEFAULT_CONFIG", tmp_path / "gone.toml")
+    monkeypatch.setattr(labapp.defaults, "DEFAULT_CONFIG", tmp_path / "gone.toml")
     assert main(["doctor"]) == 1
     out = capsys.readouterr().out
     assert "Mock session: NOT ready: the default set-up does not load" in out

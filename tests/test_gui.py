@@ -11,7 +11,8 @@ pytest.importorskip("PySide6")
 from PySide6.QtCore import QSettings
 
 from labapp.gui.app import MainWindow
-from labapp.replay import Session, estimates, replay_runs, statistics
+from labapp.replay import estimates, replay_runs, statistics
+from labapp.session.session import Session
 from labapp.session.store import SessionStore
 
 

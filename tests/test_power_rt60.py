@@ -165,7 +165,8 @@ def test_power_and_rt60_logs_reach_the_headless_report(small_setup, tmp_path, ca
 
 
 def test_a_session_grid_is_predicted_in_an_absorbing_room(small_setup, tmp_path):
-    from labapp.replay import Session, predicted_frame, replay_runs, statistics
+    from labapp.replay import predicted_frame, replay_runs, statistics
+    from labapp.session.session import Session
 
     session = tmp_path / "s.labapp"
     main(["record", "--mock", "--config", str(small_setup(repetitions=1)), "--out",

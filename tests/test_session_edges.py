@@ -4,6 +4,7 @@ creates files beside it (item 3)."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
@@ -13,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from labapp.cli import main
@@ -169,3 +171,56 @@ def test_writing_a_log_into_a_finished_session_leaves_one_file(tmp_path):
     assert _side_files(tmp_path) == []
     with SessionStore.open(session) as store:
         assert store.logs("power")[-1] == {"note": "test"}
+
+
+def test_a_session_in_a_folder_that_cannot_be_made_is_one_sentence(tmp_path, capsys):
+    (tmp_path / "afile").write_text("")
+    config = Path("sessions/paper-room.toml")
+    assert main(["record", "--mock", "--config", str(config), "--out",
+                 str(tmp_path / "afile" / "x.labapp")]) == 2
+    assert "cannot be created: its folder" in capsys.readouterr().err
+
+
+def test_a_failed_import_leaves_nothing_behind(tmp_path):
+    bundle = tmp_path / "b.npz"
+    assert main(["export", "sessions/demo.labapp", "--format", "npz", "--out", str(bundle)]) == 0
+    with np.load(bundle) as npz:
+        data = dict(npz)
+    assert bool(data["simulated"]) is True  # the export of a mock session says so
+    data["simulated"] = np.array(7)
+    np.savez(tmp_path / "bad.npz", **data)
+    assert main(["import", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "s.labapp")]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.npz", "bad.npz"]
+
+
+def test_a_mock_session_says_simulated_in_info_replay_json_and_csv(tmp_path, capsys):
+    assert main(["info", "sessions/demo.labapp"]) == 0
+    assert "SIMULATED: recorded with the mock DAQ" in capsys.readouterr().out
+    out = tmp_path / "out"
+    assert main(["replay", "sessions/demo.labapp", "--estimators", "maximum", "--out",
+                 str(out)]) == 0
+    assert "demo (SIMULATED: recorded with the mock DAQ" in capsys.readouterr().out
+    assert main(["replay", "sessions/demo.labapp", "--estimators", "maximum", "--json",
+                 "--out", str(out)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["recorded_with"] == {"driver": "mock", "simulated": True}
+    for table in ("captures", "statistics"):
+        frame = pd.read_csv(out / f"demo_{table}.csv")
+        assert set(frame["simulated"]) == {True} and set(frame["recorded_with"]) == {"mock"}
+
+
+def test_an_import_keeps_whether_it_was_simulated(tmp_path, capsys):
+    bundle = tmp_path / "b.npz"
+    assert main(["export", "sessions/demo.labapp", "--format", "npz", "--out", str(bundle)]) == 0
+    assert main(["import", str(bundle), "--out", str(tmp_path / "again.labapp")]) == 0
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "again.labapp")]) == 0
+    assert "SIMULATED: imported from a bundle" in capsys.readouterr().out
+    with np.load(bundle) as npz:
+        data = {k: v for k, v in npz.items() if k != "simulated"}
+    np.savez(tmp_path / "unknown.npz", **data)
+    assert main(["import", str(tmp_path / "unknown.npz"), "--out",
+                 str(tmp_path / "unknown.labapp")]) == 0
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "unknown.labapp")]) == 0
+    assert "origin unknown: imported from a bundle" in capsys.readouterr().out

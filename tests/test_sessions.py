@@ -17,8 +17,9 @@ from scipy.io import savemat
 
 from labapp.cli import main
 from labapp.procedure import CaptureDone, GridProcedure
-from labapp.record import build_driver, create_session, procedure_for
-from labapp.replay import Session, estimates, replay_runs
+from labapp.record import build_driver, procedure_for
+from labapp.replay import estimates, replay_runs
+from labapp.session.session import Session, create_session
 from labapp.session.store import SCHEMA_VERSION, SessionError, SessionStore
 from labapp.setup import load_setup
 
@@ -48,7 +49,7 @@ def test_replay_agrees_with_the_live_estimates(small_setup, tmp_path):
     live = []
     with create_session(setup, tmp_path / "s.labapp") as store:
         proc = procedure_for(setup, store, build_driver(setup), live.append)
-        assert proc.run() == "finished"
+        assert proc.run() == "completed"
     done = [e for e in live if isinstance(e, CaptureDone)]
     frame = estimates(Session.load(tmp_path / "s.labapp"), replay_runs(None))
     for event, (_, row) in zip(done, frame.iterrows(), strict=True):
@@ -258,7 +259,7 @@ def test_pause_holds_at_a_safe_point(small_setup, tmp_path):
         reader.close()
         proc.resume()
         worker.join(10)
-        assert proc.state == "finished" and store.count() == 6
+        assert proc.state == "completed" and store.count() == 6
 
 
 def test_killing_the_recorder_loses_at_most_the_capture_in_flight(small_setup, tmp_path):

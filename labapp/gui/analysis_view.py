@@ -35,8 +35,9 @@ from labapp.gui.threads import start_worker, wait_for
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
-from labapp.replay import Session, estimates, point_errors, replay_runs, statistics, write_outputs
+from labapp.replay import estimates, point_errors, replay_runs, statistics, write_outputs
 from labapp.report import figures
+from labapp.session.session import Session
 
 
 class FigureView(FigureCanvasQTAgg):

@@ -31,6 +31,7 @@ from labapp.gui.analysis_view import AnalysisView
 from labapp.gui.logs_view import PowerView, RT60View
 from labapp.gui.run_view import RunView
 from labapp.gui.setup_view import SetupView
+from labapp.session.store import RunStatus
 
 
 def settings_path() -> Path:
@@ -147,7 +148,7 @@ class MainWindow(QMainWindow):
         self.start_button.setEnabled(self.setup_view.setup is not None)
         self.rt60_view.session = self.power_view.session = Path(path)
         self.analysis.open_session(Path(path))
-        if state == "finished":
+        if state == RunStatus.COMPLETED:
             self.tabs.setCurrentWidget(self.analysis)
 
     def closeEvent(self, event: QCloseEvent) -> None:

@@ -32,9 +32,9 @@ from PySide6.QtWidgets import (
 
 from labapp.acquisition import compressor_for
 from labapp.gui.threads import start_worker, wait_for
+from labapp.positioner import Confirm, ManualPositioner
 from labapp.procedure import (
     CaptureDone,
-    Confirm,
     Event,
     Failed,
     Finished,
@@ -45,7 +45,9 @@ from labapp.procedure import (
     instruction,
 )
 from labapp.ranging import default_runs
-from labapp.record import build_driver, create_session, procedure_for, resume_session
+from labapp.record import build_driver, procedure_for, resume_session
+from labapp.session.session import create_session
+from labapp.session.store import RunStatus
 from labapp.setup import SessionSetup
 
 PICK_COLOURS = ["#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
@@ -86,7 +88,7 @@ class Worker(QObject):
             state = self.procedure.run()
         except Exception as exc:  # an unexpected bug: report it, the session says 'failed'
             self.happened.emit(Update(Failed(f"{type(exc).__name__}: {exc}")))
-            state = "failed"
+            state = RunStatus.FAILED
         finally:
             self.procedure.store.close()
         self.done.emit(state)
@@ -194,8 +196,8 @@ class RunView(QWidget):
         self.message.setText("")
         driver = build_driver(setup)
         self.procedure = procedure_for(setup, store, driver, lambda e: None, self._confirm)
-        if self.manual.isChecked():
-            self.procedure.confirm = self._confirm
+        if self.manual.isChecked():  # step through the mock's points by hand
+            self.procedure.positioner = ManualPositioner(self._confirm, driver.receiver_motion())
         self._draw_grid(None)
         self.progress.setMaximum(self.procedure.total())
         self.progress.setValue(store.count())
@@ -222,7 +224,7 @@ class RunView(QWidget):
         self._step.set()
 
     def capture(self) -> None:
-        if self.procedure is not None and self.procedure.confirm is not None:
+        if self.procedure is not None and self.procedure.positioner.manual:
             self._answer_with("capture")
 
     def skip(self) -> None:
@@ -258,7 +260,7 @@ class RunView(QWidget):
         event, profile = update.event, update.profile
         if isinstance(event, PointStarted):
             self._current = event.point
-            manual = self.procedure is not None and self.procedure.confirm is not None
+            manual = self.procedure is not None and self.procedure.positioner.manual
             text = instruction(event.point) if manual else (
                 f"Point {event.position} of {event.total}: the virtual microphone moves to "
                 f"({event.point.x:.2f}, {event.point.y:.2f}, {event.point.z:.2f}) m")

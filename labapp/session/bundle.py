@@ -21,8 +21,9 @@ from scipy.io.matlab import MatReadError
 
 from drivers.base import CaptureRecord
 from labapp.config import ConfigError
-from labapp.replay import Session
-from labapp.session.store import SessionError, SessionStore
+from labapp.session.provenance import Provenance
+from labapp.session.session import Session, create_session
+from labapp.session.store import RunStatus, SessionError, SessionStore
 
 # what reading a damaged or foreign file can raise (zip, deflate, the .npy header, pickles)
 UNREADABLE = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError,
@@ -187,8 +188,18 @@ def import_npz(source: Path, out: Path) -> SessionStore:
     return _store_bundle(bundle, out, f"imported from {source}")
 
 
+def _simulated(bundle: dict[str, np.ndarray]) -> bool | None:
+    """The bundle's optional `simulated` flag (an export of a mock session sets it)."""
+    if "simulated" not in bundle:
+        return None
+    flag = np.asarray(bundle["simulated"])
+    if flag.shape != () or flag.dtype.kind not in "bi" or int(flag) not in (0, 1):
+        raise SessionError(f"bundle key 'simulated' = {flag!r} is not allowed: it must be "
+                           "true or false (0 or 1).")
+    return bool(flag)
+
+
 def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str) -> SessionStore:
-    from labapp.record import create_session
     from labapp.setup import setup_from_dict
 
     data = setup_dict_from_bundle(bundle)
@@ -197,6 +208,7 @@ def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str) -> Sess
     except ConfigError as exc:
         raise SessionError(f"bundle does not describe a valid set-up: {exc}") from None
     fs, wake = _scalar(bundle, "fs_hz"), _scalar(bundle, "wake_delay_s")
+    simulated = _simulated(bundle)
     mic = np.asarray(bundle["mic_xyz"], dtype=float)
     index = (np.asarray(bundle["point_index"], dtype=int) if "point_index" in bundle
              else _index_by_position(mic))
@@ -204,13 +216,14 @@ def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str) -> Sess
     def fill(store: SessionStore) -> None:
         """Every window, then 'completed': the session appears only once it is whole."""
         store.set_meta("origin", origin)
+        store.set_meta("recorded_with", Provenance("import", simulated).as_meta())
         seen: dict[int, int] = {}
         for k, window in enumerate(np.asarray(bundle["samples"], dtype=float)):
             rep = seen.get(int(index[k]), 0)
             seen[int(index[k])] = rep + 1
             store.add_capture(int(index[k]), rep, CaptureRecord(
                 window, fs, 0.0, "import", wake, 0.0, 0.0, "import"))
-        store.set_status("completed", origin)
+        store.set_status(RunStatus.COMPLETED, origin)
 
     return create_session(setup, out, fill)
 
@@ -229,6 +242,8 @@ def export_npz(session: Session, out: Path) -> Path:
     env: dict[str, Any] = {}
     if r.acquisition.front_end_band_hz is not None:
         env["front_end_band_hz"] = np.asarray(r.acquisition.front_end_band_hz)
+    if session.provenance.simulated is not None:
+        env["simulated"] = session.provenance.simulated
     if r.environment.sound_speed_mps is not None:
         env["sound_speed_mps"] = r.environment.sound_speed_mps
     else:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-DRIVERS = {"mock": "the mock DAQ (simulated room)", "nidaq": "an NI USB-6212",
-           "import": "an imported recording"}
+DRIVERS = {"mock": "recorded with the mock DAQ (simulated room)",
+           "nidaq": "recorded with an NI USB-6212", "import": "imported from a bundle"}
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ class Provenance:
     def label(self) -> str:
         """One phrase for tables, titles and banners: SIMULATED stands out in any of them."""
         kind = {True: "SIMULATED", False: "measured", None: "origin unknown"}[self.simulated]
-        return f"{kind}: recorded with {DRIVERS.get(self.driver, self.driver)}"
+        return f"{kind}: {DRIVERS.get(self.driver, f'recorded with {self.driver}')}"
 
 
 def recorded_with(kind: str) -> Provenance:

@@ -21,6 +21,7 @@ import zlib
 from collections.abc import Callable, Iterable
 from contextlib import suppress
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,23 @@ from labapp.session.lock import RecorderLock, is_held
 APPLICATION_ID = 0x4C414231  # "LAB1"
 SCHEMA_VERSION = 1
 SQLITE_MAGIC = b"SQLite format 3\x00"
-STATUSES = ("running", "completed", "aborted", "failed", "interrupted")
+
+
+class RunStatus(StrEnum):
+    """One vocabulary for a run, shared by the store, the procedure, the CLI and the GUI.
+    A session file stores the five of STORED; idle and paused are the procedure's alone."""
+
+    IDLE = "idle"
+    RUNNING = "running"
+    PAUSED = "paused"
+    COMPLETED = "completed"
+    ABORTED = "aborted"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"
+
+
+STORED = (RunStatus.RUNNING, RunStatus.COMPLETED, RunStatus.ABORTED, RunStatus.FAILED,
+          RunStatus.INTERRUPTED)
 
 SCHEMA_V1 = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -69,7 +86,7 @@ class SessionError(UserError):
 
 @dataclass(frozen=True)
 class Status:
-    status: str
+    status: RunStatus
     reason: str
     at: float
 
@@ -95,7 +112,11 @@ class SessionStore:
         kill at any moment leaves either no session or a resumable one. An existing file is
         never overwritten."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SessionError(f"session {path} cannot be created: its folder {path.parent} "
+                               f"cannot be made ({exc.strerror or exc}).") from None
         exists = SessionError(f"session {path} already exists: choose another file name, or "
                               "resume it.")
         if path.exists():
@@ -106,16 +127,18 @@ class SessionStore:
         try:
             _remove_leftovers(path)  # of creations killed before they finished
             tmp = path.with_name(f".{path.name}.{os.getpid()}.creating")
-            _build(tmp, meta, points, fill)
             try:
-                os.link(tmp, path)  # atomic, and fails rather than overwrite
-            except FileExistsError:
-                raise exists from None
-            except OSError:  # a file system without hard links (FAT): rename, checked first
-                if path.exists():
+                _build(tmp, meta, points, fill)
+                try:
+                    os.link(tmp, path)  # atomic, and fails rather than overwrite
+                except FileExistsError:
                     raise exists from None
-                os.replace(tmp, path)
-            _remove_leftovers(path)
+                except OSError:  # a file system without hard links (FAT): rename, checked
+                    if path.exists():
+                        raise exists from None
+                    os.replace(tmp, path)
+            finally:
+                _remove_leftovers(path)
             return cls._opened(path, lock)
         except BaseException:
             lock.release()
@@ -238,13 +261,13 @@ class SessionStore:
 
     # --- status and events -------------------------------------------------------------
 
-    def set_status(self, status: str, reason: str = "") -> None:
-        if status not in STATUSES:
-            raise ValueError(f"status = {status!r} is not one of {STATUSES}")
+    def set_status(self, status: RunStatus, reason: str = "") -> None:
+        if status not in STORED:
+            raise ValueError(f"status = {status!r} is not one of {STORED}")
         with self._transaction():
             self._insert_status(status, reason)
 
-    def _insert_status(self, status: str, reason: str) -> None:
+    def _insert_status(self, status: RunStatus, reason: str) -> None:
         self.conn.execute(
             "INSERT INTO status_log(at, status, reason, pid, host) VALUES (?, ?, ?, ?, ?)",
             (time.time(), status, reason, os.getpid(), socket.gethostname()))
@@ -255,10 +278,10 @@ class SessionStore:
         row = self.conn.execute("SELECT status, reason, at FROM status_log "
                                 "ORDER BY id DESC LIMIT 1").fetchone()
         status, reason, at = row if row is not None else ("running", "", 0.0)
-        if status == "running" and self.lock is None and not is_held(self.path):
-            return Status("interrupted", "the recording process stopped without closing the "
-                                         "session", at)
-        return Status(status, reason, at)
+        if status == RunStatus.RUNNING and self.lock is None and not is_held(self.path):
+            return Status(RunStatus.INTERRUPTED, "the recording process stopped without "
+                                                 "closing the session", at)
+        return Status(RunStatus(status), reason, at)
 
     def log(self, kind: str, data: dict[str, Any]) -> None:
         """Append an RT60 or power record (JSON) to the session."""
@@ -399,7 +422,7 @@ def _build(path: Path, meta: dict[str, Any], points: Iterable[PointRow],
             store._set_meta(key, value)
         conn.executemany("INSERT INTO points(idx, x, y, z, true_distance_m, label) "
                          "VALUES (?, ?, ?, ?, ?, ?)", list(points))
-        store._insert_status("running", "")
+        store._insert_status(RunStatus.RUNNING, "")
         conn.execute("COMMIT")
         if fill is not None:
             fill(store)

@@ -1,0 +1,69 @@
+"""A session as a whole: created (the set-up, its points, where it came from) and loaded
+(everything replay, export and the GUI need) in one place, below every command that uses it."""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import labapp
+from labapp.geometry import true_distances
+from labapp.session.provenance import Provenance, provenance, recorded_with
+from labapp.session.store import Captures, SessionStore, Status
+from labapp.setup import SessionSetup, setup_from_dict
+
+
+@dataclass
+class Session:
+    name: str
+    path: Path
+    setup: SessionSetup
+    status: Status
+    points: pd.DataFrame
+    captures: Captures
+    logs: dict[str, list[dict[str, Any]]]
+    provenance: Provenance
+
+    @property
+    def title(self) -> str:
+        """The session's name for figure titles and tables: simulated data say so wherever
+        they are shown, so a mock session is never published as a measurement."""
+        return f"{self.name} (SIMULATED)" if self.provenance.simulated else self.name
+
+    @classmethod
+    def load(cls, path: Path) -> Session:
+        with SessionStore.open(path) as store:
+            points = pd.DataFrame(store.points(),
+                                  columns=["point", "x", "y", "z", "true_distance_m", "label"])
+            return cls(Path(path).stem, Path(path), setup_from_dict(store.meta("setup")),
+                       store.status(), points.set_index("point"), store.captures(),
+                       {kind: store.logs(kind) for kind in ("rt60", "power")},
+                       provenance(store.all_meta()))
+
+
+def session_meta(setup: SessionSetup) -> dict[str, Any]:
+    import scipy
+
+    return {
+        "setup": setup.to_dict(),
+        "recorded_with": recorded_with(setup.device.kind).as_meta(),
+        "software": {"labapp": labapp.__version__, "python": platform.python_version(),
+                     "numpy": np.__version__, "scipy": scipy.__version__},
+        "host": platform.node(), "created_at": time.time(),
+    }
+
+
+def create_session(setup: SessionSetup, out: Path,
+                   fill: Callable[[SessionStore], None] | None = None) -> SessionStore:
+    """A new session of the set-up, created whole (see SessionStore.create)."""
+    truth = true_distances(setup.grid, setup.speaker)
+    points = [(p.index, p.x, p.y, p.z, float(d), p.label)
+              for p, d in zip(setup.grid.points, truth, strict=True)]
+    return SessionStore.create(out, session_meta(setup), points, fill)
