@@ -96,12 +96,12 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
     from pathlib import Path
 
     from labapp.defaults import DEFAULT_CONFIG
+    from labapp.jobs import default_workers
     from labapp.ranging.estimators import paper_runs
     from labapp.record import build_driver, procedure_for
     from labapp.replay import estimates, replay_runs, statistics, write_outputs
     from labapp.session.session import Session, create_session
     from labapp.setup import load_setup
-    from labapp.simulate.engine import default_workers
 
     setup = load_setup(DEFAULT_CONFIG)
     setup = replace(setup, repetitions=points_reps[1])

@@ -10,11 +10,11 @@ from typing import Any
 
 from labapp.argtypes import absorption, adc_bits, positive_int, sound_speed
 from labapp.defaults import DEFAULT_CONFIG, DEFAULT_REPLAY_OUT
+from labapp.jobs import default_workers
 from labapp.replay import estimates, replay_runs, statistics, write_outputs
 from labapp.session.provenance import provenance
 from labapp.session.session import Session, create_session
 from labapp.session.store import RunStatus, SessionError, SessionStore
-from labapp.simulate.engine import default_workers
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:

@@ -19,6 +19,7 @@ from drivers.base import BaseDriver, CaptureRecord, DaqError, MeasurementConfig
 from labapp.acquisition import compressor_for
 from labapp.config import RangingConfig
 from labapp.geometry import Point
+from labapp.jobs import CancelToken
 from labapp.positioner import Confirm, Positioner
 from labapp.ranging import estimate_distances
 from labapp.ranging.estimators import EstimatorRun, default_runs
@@ -96,7 +97,8 @@ class GridProcedure:
         self._lock = threading.Lock()
         self._resume = threading.Event()
         self._resume.set()
-        self._abort = self._skip = False
+        self.cancel = CancelToken()  # abort(): the run stops at its next safe point
+        self._skip = False
         self._redo: list[int] = []
 
     # --- commands (any thread) ---------------------------------------------------------
@@ -108,7 +110,7 @@ class GridProcedure:
         self._resume.set()
 
     def abort(self) -> None:
-        self._abort = True
+        self.cancel.cancel()
         self._resume.set()
 
     def skip(self) -> None:
@@ -137,7 +139,7 @@ class GridProcedure:
             while queue:
                 point = queue.pop(0)
                 position += 1
-                if self._visit(point, position) == "abort" or self._abort:
+                if self._visit(point, position) == "abort" or self.cancel.cancelled:
                     return self._finish(RunStatus.ABORTED)
                 with self._lock:
                     redo, self._redo = self._redo, []
@@ -196,10 +198,10 @@ class GridProcedure:
             self.state = RunStatus.PAUSED
             self.on_event(Paused())
             self._resume.wait()
-            if not self._abort:
+            if not self.cancel.cancelled:
                 self.state = RunStatus.RUNNING
                 self.on_event(Resumed())
-        return not self._abort
+        return not self.cancel.cancelled
 
     def _estimate(self, record: CaptureRecord) -> dict[str, float]:
         if not self.runs:

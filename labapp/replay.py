@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from labapp.config import RangingConfig
+from labapp.jobs import Batch, CancelToken, Processing, run_jobs
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
 from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
@@ -23,7 +24,6 @@ from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
 from labapp.session.session import Session
 from labapp.setup import SessionSetup
-from labapp.simulate.engine import Batch, Processing, run_jobs
 from labapp.waveforms import quantize
 
 JOB_WINDOWS = 64  # windows per job: enough to amortise a worker round trip, few enough to share
@@ -46,12 +46,12 @@ def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
 
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
               sound_speed_mps: float | None = None, refine: bool = False,
-              workers: int = 1, on_advance: Callable[[int, int], None] | None = None
-              ) -> pd.DataFrame:
+              workers: int = 1, on_advance: Callable[[int, int], None] | None = None,
+              cancel: CancelToken | None = None) -> pd.DataFrame:
     """One row per capture: point, position, truth, repetition, one column per run label.
 
     workers > 1 shares the windows between that many processes. Progress: a bar on stderr,
-    or on_advance(jobs done, jobs) (see engine.run_jobs: raising there stops the replay)."""
+    or on_advance(jobs done, jobs); setting `cancel` stops it (jobs.Cancelled)."""
     config = processing_config(session.setup, sound_speed_mps)
     cap = session.captures
     windows = cap.windows
@@ -67,7 +67,7 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
         for start in range(0, rows.size, JOB_WINDOWS):
             job_rows.append(rows[start:start + JOB_WINDOWS])
             jobs.append((processing, Batch(windows[job_rows[-1]])))
-    results = run_jobs(jobs, f"replay {session.name}", workers, on_advance)
+    results = run_jobs(jobs, f"replay {session.name}", workers, on_advance, cancel)
     for rows, result in zip(job_rows, results, strict=True):
         for label, values in result.items():
             columns[label][rows] = values

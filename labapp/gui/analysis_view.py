@@ -32,6 +32,7 @@ from PySide6.QtWidgets import (
 
 from labapp.errors import UserError
 from labapp.gui.threads import start_worker, wait_for
+from labapp.jobs import Cancelled, CancelToken
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
@@ -51,10 +52,6 @@ class FigureView(FigureCanvasQTAgg):
         self.draw_idle()
 
 
-class ReplayStopped(Exception):
-    """The operator pressed Stop while a session was being replayed."""
-
-
 class ReplayJob(QObject):
     """Loads and replays one session on a worker thread, so the window stays live."""
 
@@ -64,13 +61,13 @@ class ReplayJob(QObject):
 
     def __init__(self, path: Path, runs: tuple[EstimatorRun, ...]) -> None:
         super().__init__()
-        self.path, self.runs, self.stop = path, runs, False
+        self.path, self.runs, self.cancel = path, runs, CancelToken()
 
     def run(self) -> None:
         try:
             session = Session.load(self.path)
-            frame = estimates(session, self.runs, on_advance=self._advance)
-        except ReplayStopped:
+            frame = estimates(session, self.runs, on_advance=self._advance, cancel=self.cancel)
+        except Cancelled:
             self.failed.emit(f"{self.path}: replay stopped; press Refresh or open it again.")
         except UserError as exc:
             self.failed.emit(str(exc))
@@ -80,8 +77,6 @@ class ReplayJob(QObject):
             self.replayed.emit(session, frame)
 
     def _advance(self, done: int, total: int) -> None:
-        if self.stop:
-            raise ReplayStopped
         self.progressed.emit(done, total)
 
 
@@ -186,7 +181,7 @@ class AnalysisView(QWidget):
 
     def stop_replay(self) -> None:
         if self._job is not None:
-            self._job.stop = True
+            self._job.cancel.cancel()
 
     def wait(self, timeout_s: float = 60.0) -> None:
         """Block until the replay's thread has ended (closing the window)."""

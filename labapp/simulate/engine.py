@@ -1,79 +1,13 @@
-"""Batch processing for the simulation studies: noise, ADC, compression, estimators, on 2 cores.
-
-Work is cut into batches, each carrying its own seed (spawned from the study seed), so results
-do not depend on how many workers ran them or in which order. Workers ignore Ctrl-C; the parent
-cancels what has not started and stops cleanly.
-"""
+"""Helpers of the simulation studies: the ADC range of a study and its batch seeds (the
+batches themselves run in labapp.jobs)."""
 
 from __future__ import annotations
 
-import atexit
-import multiprocessing
-import os
-import signal
-import sys
-import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
-from typing import TextIO
+from collections.abc import Sequence
 
 import numpy as np
 
-from labapp.acoustics.noise import SnrReference, add_noise, noise_sigma
-from labapp.acoustics.transducers import BandPass
-from labapp.ranging import PulseCompressor, estimate_distances
-from labapp.ranging.compression import CompressorLayout, cached_compressor
-from labapp.ranging.estimators import EstimatorRun
-from labapp.waveforms import Chirp, quantize
-
-
-@dataclass(frozen=True)
-class Processing:
-    """What a receiver does with a window: ADC, compression (matched to its front end), runs."""
-
-    chirp: Chirp
-    fs_hz: float
-    wake_delay_s: float
-    n_rx: int
-    sound_speed_mps: float
-    front_end: BandPass | None
-    runs: tuple[EstimatorRun, ...]
-    refine: bool = False
-    adc_bits: int | None = None
-    adc_full_scale_v: float | None = None
-
-    def compressor(self) -> PulseCompressor:
-        """The compressor of this layout, one per layout and process (cached_compressor)."""
-        return cached_compressor(CompressorLayout(self.chirp, self.fs_hz, self.wake_delay_s,
-                                                  self.n_rx, self.sound_speed_mps,
-                                                  self.front_end))
-
-
-@dataclass(frozen=True)
-class Batch:
-    """Noise-free windows, each drawn `repeats` times with noise at snr_db (None: no noise)."""
-
-    clean: np.ndarray
-    snr_db: float | None = None
-    repeats: int = 1
-    seed: int = 0
-    snr_reference: SnrReference = "window"
-
-
-def process(processing: Processing, batch: Batch) -> dict[str, np.ndarray]:
-    """Estimates per run label, (n_windows * repeats,) ordered window-major."""
-    windows = np.repeat(np.atleast_2d(batch.clean), batch.repeats, axis=0)
-    if batch.snr_db is not None:
-        windows = add_noise(windows, batch.snr_db, np.random.default_rng(batch.seed),
-                            batch.snr_reference)
-    if processing.adc_bits is not None:
-        fs = processing.adc_full_scale_v
-        if fs is None:
-            raise ValueError("adc_full_scale_v is needed with adc_bits (see full_scale_v)")
-        windows = quantize(windows, processing.adc_bits, -fs, fs).volts
-    return estimate_distances(processing.compressor(), windows, processing.runs,
-                              processing.refine)
+from labapp.acoustics.noise import SnrReference, noise_sigma
 
 
 def full_scale_v(clean: np.ndarray, snr_db: Sequence[float | None],
@@ -87,92 +21,3 @@ def full_scale_v(clean: np.ndarray, snr_db: Sequence[float | None],
 def seeds(seed: int, n: int) -> list[int]:
     """n independent batch seeds from one study seed."""
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
-
-
-class Progress:
-    """A one-line progress bar on stderr, redrawn at most twice a second."""
-
-    def __init__(self, total: int, label: str, stream: TextIO | None = None) -> None:
-        self.total, self.label, self.done = total, label, 0
-        self.stream = stream if stream is not None else sys.stderr
-        self.start = self._last = time.monotonic()
-
-    def advance(self, n: int = 1) -> None:
-        self.done += n
-        now = time.monotonic()
-        if now - self._last >= 0.5 or self.done >= self.total:
-            self._last = now
-            frac = self.done / max(self.total, 1)
-            bar = "#" * int(30 * frac)
-            end = "\n" if self.done >= self.total else ""
-            self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% "
-                              f"{now - self.start:6.1f} s{end}")
-            self.stream.flush()
-
-
-def default_workers() -> int:
-    return min(2, os.cpu_count() or 1)
-
-
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-_POOLS: dict[int, ProcessPoolExecutor] = {}
-
-
-def _pool(workers: int) -> ProcessPoolExecutor:
-    """One pool per worker count, kept for the whole command (workers start once)."""
-    if workers not in _POOLS:
-        # spawn, not fork: forking a process whose BLAS/FFT threads exist can deadlock the child
-        _POOLS[workers] = ProcessPoolExecutor(
-            max_workers=workers, initializer=_ignore_sigint,
-            mp_context=multiprocessing.get_context("spawn"))
-    return _POOLS[workers]
-
-
-@atexit.register
-def shutdown_pools() -> None:
-    """Stop the workers; what has not started is cancelled (Ctrl-C and normal exit alike)."""
-    while _POOLS:
-        _POOLS.popitem()[1].shutdown(wait=True, cancel_futures=True)
-
-
-def _bar_advance(progress: Progress) -> Callable[[int, int], None]:
-    return lambda done, total: progress.advance()
-
-
-def run_batches(processing: Processing, batches: Sequence[Batch], label: str,
-                workers: int | None = None) -> list[dict[str, np.ndarray]]:
-    """process(processing, batch) for every batch, in order, with a progress bar."""
-    return run_jobs([(processing, b) for b in batches], label, workers)
-
-
-def run_jobs(jobs: Sequence[tuple[Processing, Batch]], label: str,
-             workers: int | None = None,
-             on_advance: Callable[[int, int], None] | None = None
-             ) -> list[dict[str, np.ndarray]]:
-    """process(*job) for every job (each its own processing, e.g. one room each), in order.
-
-    Progress goes to a bar on stderr, or to on_advance(done, total) when given (a GUI); an
-    exception raised there stops the work (what has not started is cancelled)."""
-    workers = default_workers() if workers is None else workers
-    advance = on_advance or _bar_advance(Progress(len(jobs), label))
-    if workers <= 1 or len(jobs) <= 1:
-        results = []
-        for job in jobs:
-            results.append(process(*job))
-            advance(len(results), len(jobs))
-        return results
-    out: list[dict[str, np.ndarray] | None] = [None] * len(jobs)
-    futures = {_pool(workers).submit(process, *job): k for k, job in enumerate(jobs)}
-    try:
-        for done, fut in enumerate(as_completed(futures), 1):
-            out[futures[fut]] = fut.result()
-            advance(done, len(jobs))
-    except BaseException:
-        for fut in futures:
-            fut.cancel()
-        shutdown_pools()
-        raise
-    return out  # type: ignore[return-value]

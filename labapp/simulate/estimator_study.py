@@ -16,13 +16,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from labapp.jobs import Batch, run_jobs
 from labapp.ranging.adaptive import AdaptiveParams
 from labapp.ranging.dechirp import DechirpPhaseParams, samples_per_cycle
 from labapp.ranging.estimators import EstimatorRun, get, params_text
 from labapp.ranging.multipath import MultipathParams
 from labapp.ranging.pencil import PencilParams
 from labapp.ranging.stats import absolute_errors
-from labapp.simulate.engine import Batch, full_scale_v, run_jobs, seeds
+from labapp.simulate.engine import full_scale_v, seeds
 from labapp.simulate.roomsets import DrawnRoom
 from labapp.simulate.scene import Scene, simulation_runs
 from labapp.simulate.studies import PAPER_METHODS, StudyOptions

@@ -11,11 +11,12 @@ import pandas as pd
 from scipy.stats import norm
 
 from labapp.acoustics.noise import noise_sigma
+from labapp.jobs import Batch, run_batches
 from labapp.ranging.estimators import default_runs
 from labapp.ranging.stats import epanechnikov_kde
 from labapp.report import figures
 from labapp.simulate.crlb import delay_crlb_s
-from labapp.simulate.engine import Batch, full_scale_v, run_batches, seeds
+from labapp.simulate.engine import full_scale_v, seeds
 from labapp.simulate.scene import (
     MONTE_CARLO_ALPHA,
     MONTE_CARLO_RECEIVER,

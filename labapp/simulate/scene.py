@@ -11,8 +11,8 @@ from labapp.acoustics import AcousticChannel, ChannelModel, Mode, ShoeboxRoom
 from labapp.acoustics.transducers import BandPass
 from labapp.config import ConfigError, EnvironmentConfig
 from labapp.geometry import Grid
+from labapp.jobs import Processing
 from labapp.ranging.estimators import EstimatorRun, PeakProminenceParams, paper_runs
-from labapp.simulate.engine import Processing
 from labapp.waveforms import Chirp, standard_wake_delay_s
 
 ROOM_SIZE_M = (6.0, 4.0, 2.5)

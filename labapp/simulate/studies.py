@@ -14,11 +14,12 @@ from scipy.optimize import curve_fit
 from labapp.acoustics import Mode
 from labapp.acoustics.noise import SnrReference
 from labapp.geometry import Grid
+from labapp.jobs import Batch, run_batches
 from labapp.ranging import error_table
 from labapp.ranging.estimators import REGISTRY, EstimatorRun, PeakProminenceParams
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
-from labapp.simulate.engine import Batch, full_scale_v, run_batches, seeds
+from labapp.simulate.engine import full_scale_v, seeds
 from labapp.simulate.scene import (
     ALPHAS,
     ROOM_SIZE_M,
