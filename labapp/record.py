@@ -58,7 +58,7 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
     d = setup.device
     measurement = measurement_config(setup.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
                                      d.loopback_channel, d.timeout_s, d.pfi)
-    truth = {p[0]: p[4] for p in store.points()}
+    truth = {p.idx: p.true_distance_m for p in store.points()}
     place = driver.receiver_motion()
     positioner: Positioner
     if place is not None:

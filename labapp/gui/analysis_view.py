@@ -34,7 +34,7 @@ from labapp.errors import UserError
 from labapp.gui.threads import start_worker, wait_for
 from labapp.jobs import Cancelled, CancelToken
 from labapp.ranging import PulseCompressor
-from labapp.ranging.estimators import EstimatorRun
+from labapp.ranging.estimators import EstimatorRun, paper_highlights
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
 from labapp.replay import estimates, point_errors, replay_runs, statistics, write_outputs
 from labapp.report import figures
@@ -238,8 +238,7 @@ class AnalysisView(QWidget):
             {label: per_point[label].to_numpy()}, per_point[["x", "y"]].to_numpy(),
             f"{session.name}: mean |error| per point", session.setup.speaker.position_m, 1))
         errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in self.labels
-                  if k in (label, self.labels[0], "maximum", "peak-prominence[ppf=0.65]",
-                           "window-quadratic-pos", "delta-peak[variant=score]")}
+                  if k in (label, self.labels[0], *paper_highlights())}
         self.cdf.show_figure(figures.cdf_figure(errors, f"{session.name}: CDF of |error|"))
 
     def _fill_table(self, widget: QTableWidget, table: pd.DataFrame) -> None:

@@ -45,15 +45,14 @@ from labapp.procedure import (
     instruction,
 )
 from labapp.ranging import default_runs
+from labapp.ranging.estimators import paper_highlights
 from labapp.record import build_driver, procedure_for, resume_session
 from labapp.session.session import create_session
 from labapp.session.store import RunStatus
 from labapp.setup import SessionSetup
 
 PICK_COLOURS = ["#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
-SHOWN_PICKS = (default_runs()[0].label,  # the recommended estimator first
-               "maximum", "window-quadratic-pos", "peak-prominence[ppf=0.65]",
-               "delta-peak[variant=score]")
+SHOWN_PICKS = (default_runs()[0].label, *paper_highlights())  # the recommended one first
 
 
 @dataclass(frozen=True)

@@ -355,6 +355,20 @@ def paper_runs() -> tuple[EstimatorRun, ...]:
 
 
 @cache
+def run_label(estimator_id: str, **params: Any) -> str:
+    """The column label of an estimator run with these parameters (the others at their
+    defaults), from the registry: the one name tables, figures and the GUI use for it."""
+    est = get(estimator_id)
+    return EstimatorRun(est, est.params_type(**params)).label
+
+
+def paper_highlights(ppf: float = 0.65) -> tuple[str, ...]:
+    """The paper's methods that its figures show: maximum, the positive quadratic window,
+    peak prominence (PPF 0.65 on measurements, 0.63 in its simulations) and delta peak."""
+    return (run_label("maximum"), run_label("window-quadratic-pos"),
+            run_label("peak-prominence", ppf=ppf), run_label("delta-peak", variant="score"))
+
+
 def default_runs(ids: tuple[str, ...] = ()) -> tuple[EstimatorRun, ...]:
     """'Every estimator': each registered id (or those given) with each default parameter set;
     the recommended estimator comes first, so tables and the GUI show it first."""

@@ -16,7 +16,7 @@ import pandas as pd
 import labapp
 from labapp.geometry import true_distances
 from labapp.session.provenance import Provenance, provenance, recorded_with
-from labapp.session.store import Captures, SessionStore, Status
+from labapp.session.store import Captures, PointRow, SessionStore, Status
 from labapp.setup import SessionSetup, setup_from_dict
 
 
@@ -64,6 +64,6 @@ def create_session(setup: SessionSetup, out: Path,
                    fill: Callable[[SessionStore], None] | None = None) -> SessionStore:
     """A new session of the set-up, created whole (see SessionStore.create)."""
     truth = true_distances(setup.grid, setup.speaker)
-    points = [(p.index, p.x, p.y, p.z, float(d), p.label)
+    points = [PointRow(p.index, p.x, p.y, p.z, float(d), p.label)
               for p, d in zip(setup.grid.points, truth, strict=True)]
     return SessionStore.create(out, session_meta(setup), points, fill)

@@ -23,7 +23,7 @@ from contextlib import suppress
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -77,7 +77,29 @@ CREATE TABLE power_log (id INTEGER PRIMARY KEY, at REAL NOT NULL, data TEXT NOT 
 MIGRATIONS: dict[int, str] = {}  # version n -> SQL bringing it to n + 1
 
 
-PointRow = tuple[int, float, float, float, float, str]  # index, x, y, z, truth (m), label
+class PointRow(NamedTuple):
+    """A grid point as the session stores it (idx: the grid's point index)."""
+
+    idx: int
+    x: float
+    y: float
+    z: float
+    true_distance_m: float
+    label: str
+
+
+class _CaptureRow(NamedTuple):
+    id: int
+    point_idx: int
+    repetition: int
+    acquired_at: float
+    ai_rate_hz: float
+    ao_rate_hz: float
+    trigger: str
+    trigger_instant_s: float
+    n_samples: int
+    samples: bytes
+    crc32: int
 
 
 class SessionError(UserError):
@@ -306,8 +328,8 @@ class SessionStore:
     # --- points and captures -----------------------------------------------------------
 
     def points(self) -> list[PointRow]:
-        return list(self.conn.execute("SELECT idx, x, y, z, true_distance_m, label FROM points "
-                                      "ORDER BY idx"))
+        return [PointRow(*row) for row in self.conn.execute(
+            "SELECT idx, x, y, z, true_distance_m, label FROM points ORDER BY idx")]
 
     def add_capture(self, point_idx: int, repetition: int, record: CaptureRecord) -> int:
         """Store one window as acquired, in its own transaction; returns its id."""
@@ -361,24 +383,29 @@ class SessionStore:
     def captures(self) -> Captures:
         """Every current window with its per-capture clocks, in acquisition order."""
         try:
-            rows = list(self.conn.execute(
-                "SELECT c.id, c.point_idx, c.repetition, c.acquired_at, c.ai_rate_hz, "
-                "c.ao_rate_hz, c.trigger, c.trigger_instant_s, c.n_samples, c.samples, c.crc32 "
-                "FROM captures c WHERE c.superseded = 0 ORDER BY c.id"))
+            rows = [_CaptureRow(*row) for row in self.conn.execute(
+                f"SELECT {', '.join(_CaptureRow._fields)} FROM captures WHERE superseded = 0 "
+                "ORDER BY id")]
         except sqlite3.DatabaseError as exc:
             raise SessionError(f"{self.path} is damaged and its captures cannot be read "
                                f"({exc}).") from None
         for r in rows:
-            self._check_window(r[0], r[8], r[9], r[10])
-        lengths = {r[8] for r in rows}
+            self._check_window(r.id, r.n_samples, r.samples, r.crc32)
+        lengths = {r.n_samples for r in rows}
         if len(lengths) > 1:
             raise SessionError(f"{self.path} mixes window lengths {sorted(lengths)}: replay "
                                "needs one window length per session.")
         n = lengths.pop() if lengths else 0
-        windows = np.array([np.frombuffer(r[9], dtype="<f8") for r in rows]).reshape(len(rows), n)
-        col = lambda k, t=float: np.array([r[k] for r in rows], dtype=t)  # noqa: E731
-        return Captures(col(0, int), col(1, int), col(2, int), col(3), col(4), col(5),
-                        np.array([r[6] for r in rows]), col(7), windows)
+        windows = np.array([np.frombuffer(r.samples, dtype="<f8") for r in rows]).reshape(
+            len(rows), n)
+
+        def column(name: str, kind: type = float) -> np.ndarray:
+            return np.array([getattr(r, name) for r in rows], dtype=kind)
+
+        return Captures(column("id", int), column("point_idx", int), column("repetition", int),
+                        column("acquired_at"), column("ai_rate_hz"), column("ao_rate_hz"),
+                        np.array([r.trigger for r in rows]), column("trigger_instant_s"),
+                        windows)
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+from labapp.ranging.estimators import paper_highlights
+from labapp.simulate.scene import SIMULATION_PPF
+
+# the paper's methods under their registry labels (PPF as in its simulations)
+MAXIMUM, QUADRATIC_POS, PEAK_PROMINENCE, DELTA_PEAK = paper_highlights(SIMULATION_PPF)
+
 # Table "P50, P95 and mean values ... when no noise is added" (maximum method)
 P_VALUES = {
     0.05: {"mean": 1.5330, "p50": 0.4158, "p95": 5.1463},
@@ -12,22 +18,22 @@ P_VALUES = {
 # Table "SNR influence on the distance error", alpha = 0.3: method -> stat -> SNR (dB) -> value
 SNR_DB = (0.1, 1.0, 3.0, 6.0, 10.0, 20.0, 60.0)
 _SNR_ROWS = {
-    "maximum": {
+    MAXIMUM: {
         "mean": (1.223, 1.149, 0.879, 0.742, 0.626, 0.572, 0.547),
         "p50": (0.105, 0.107, 0.074, 0.054, 0.041, 0.036, 0.030),
         "p95": (5.776, 5.024, 4.039, 3.429, 3.275, 3.205, 3.149),
     },
-    "window-quadratic-pos": {
+    QUADRATIC_POS: {
         "mean": (0.673, 0.590, 0.424, 0.223, 0.103, 0.093, 0.090),
         "p50": (0.078, 0.074, 0.054, 0.042, 0.036, 0.030, 0.031),
         "p95": (2.844, 2.828, 2.754, 1.563, 0.663, 0.602, 0.581),
     },
-    "peak-prominence[ppf=0.63]": {
+    PEAK_PROMINENCE: {
         "mean": (0.465, 0.375, 0.262, 0.160, 0.099, 0.094, 0.086),
         "p50": (0.068, 0.063, 0.050, 0.037, 0.030, 0.024, 0.022),
         "p95": (2.340, 2.085, 1.490, 0.833, 0.358, 0.302, 0.263),
     },
-    "delta-peak[variant=score]": {
+    DELTA_PEAK: {
         "mean": (1.365, 1.229, 0.888, 0.556, 0.342, 0.268, 0.264),
         "p50": (0.121, 0.098, 0.055, 0.041, 0.030, 0.025, 0.024),
         "p95": (5.509, 5.003, 4.499, 3.382, 3.057, 2.678, 2.746),

@@ -16,7 +16,13 @@ from labapp.acoustics.noise import SnrReference
 from labapp.geometry import Grid
 from labapp.jobs import Batch, run_batches
 from labapp.ranging import error_table
-from labapp.ranging.estimators import REGISTRY, EstimatorRun, PeakProminenceParams
+from labapp.ranging.estimators import (
+    REGISTRY,
+    EstimatorRun,
+    PeakProminenceParams,
+    paper_highlights,
+    run_label,
+)
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
 from labapp.simulate.engine import full_scale_v, seeds
@@ -33,8 +39,7 @@ from labapp.simulate.scene import (
 )
 
 ROWS_PER_BATCH = 100
-PAPER_METHODS = ("maximum", "window-quadratic-pos", f"peak-prominence[ppf={SIMULATION_PPF:g}]",
-                 "delta-peak[variant=score]")
+PAPER_METHODS = paper_highlights(SIMULATION_PPF)
 
 
 @dataclass(frozen=True)
@@ -147,7 +152,7 @@ def snr_sweep_study(options: StudyOptions) -> StudyResult:
             errors = _errors(est, truth)
             title = f"{options.mode} mode, alpha = {alpha:g}, SNR {snr:g} dB"
             result.figures[f"snr{snr:g}_cdf"] = deferred(figures.cdf_figure, {
-                m: errors[m] for m in (*PAPER_METHODS, "peak-prominence[ppf=0.65]")}, title)
+                m: errors[m] for m in (*PAPER_METHODS, run_label("peak-prominence"))}, title)
             result.figures[f"snr{snr:g}_heatmaps"] = deferred(
                 figures.heatmap_panels, {m: errors[m] for m in PAPER_METHODS},
                 receivers[:, :2], title, options.source_xyz, 2)
@@ -170,7 +175,7 @@ def windows_study(options: StudyOptions) -> StudyResult:
     title = f"{options.mode} mode, alpha = {alpha:g}, no noise"
     linear_quad = {k: v for k, v in errors.items() if "exponential" not in k}
     exponential = {k: v for k, v in errors.items()
-                   if k in ("maximum", "window-quadratic-pos") or "exponential" in k}
+                   if k in PAPER_METHODS[:2] or k.startswith("window-exponential")}
     return StudyResult(
         "windows", options.mode,
         {"study": "windows", "mode": options.mode,
