@@ -4,61 +4,37 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
+from typing import TypeVar
+
+T = TypeVar("T", int, float)
 
 
-def positive_int(text: str) -> int:
-    """A whole number of at least 1."""
+def _parsed(text: str, kind: Callable[[str], T]) -> T | None:
+    """The text as an int or a finite float, or None."""
     try:
-        value = int(text)
+        value = kind(text)
     except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a whole number >= 1")
-    return value
+        return None
+    return value if math.isfinite(value) else None
 
 
-def _number(text: str) -> float:
-    """A finite number, or NaN (which fails every range check below)."""
-    try:
-        value = float(text)
-    except ValueError:
-        return math.nan
-    return value if math.isfinite(value) else math.nan
+def _checked(kind: Callable[[str], T], ok: Callable[[T], bool], allowed: str
+             ) -> Callable[[str], T]:
+    """An argparse type: the text as `kind`, accepted when ok(value), else one sentence."""
+    def check(text: str) -> T:
+        value = _parsed(text, kind)
+        if value is None or not ok(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed: {allowed}")
+        return value
+    return check
 
 
-def positive_float(text: str) -> float:
-    """A finite number above 0 (a length, a rate, a duration, a frequency)."""
-    value = _number(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a number > 0")
-    return value
-
-
-def adc_bits(text: str) -> int:
-    """An ADC resolution, as acquisition.adc_bits allows: 1 to 24 bits."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not 1 <= value <= 24:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a whole number of bits "
-                                         "from 1 to 24")
-    return value
-
-
-def sound_speed(text: str) -> float:
-    """A speed of sound in air, as environment.sound_speed_mps allows: 250 to 400 m/s."""
-    value = _number(text)
-    if not 250.0 <= value <= 400.0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give a speed of sound from "
-                                         "250 to 400 m/s")
-    return value
-
-
-def absorption(text: str) -> float:
-    """An energy absorption coefficient, as the room's walls allow: 0 <= alpha < 1."""
-    value = _number(text)
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give an absorption "
-                                         "coefficient from 0 up to (not including) 1")
-    return value
+positive_int = _checked(int, lambda v: v >= 1, "give a whole number >= 1")
+positive_float = _checked(float, lambda v: v > 0, "give a number > 0")
+# as acquisition.adc_bits, environment.sound_speed_mps and a wall's absorption allow
+adc_bits = _checked(int, lambda v: 1 <= v <= 24, "give a whole number of bits from 1 to 24")
+sound_speed = _checked(float, lambda v: 250.0 <= v <= 400.0,
+                       "give a speed of sound from 250 to 400 m/s")
+absorption = _checked(float, lambda v: 0.0 <= v < 1.0,
+                      "give an absorption coefficient from 0 up to (not including) 1")
