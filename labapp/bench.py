@@ -8,7 +8,10 @@ throughput for a batch, both on one core (scipy.fft with one worker, no threads)
 from __future__ import annotations
 
 import statistics
+import subprocess
+import sys
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -70,6 +73,39 @@ def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float
             times.append(time.perf_counter() - t0)
         out[run.label] = 1e3 * statistics.median(times)
     return out
+
+
+def _wall_s(argv: Sequence[str], repeats: int) -> float:
+    """Median wall time of a fresh process running argv (output discarded)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def run_startup(repeats: int = 5) -> dict[str, Any]:
+    """Wall time of the instant commands, each as a ratio to the floor measured in the same
+    run: a fresh Python that imports numpy and does nothing else (target: at most 5x)."""
+    import tempfile
+    from pathlib import Path
+
+    from labapp.defaults import DEFAULT_CONFIG
+    from labapp.session.session import create_session
+    from labapp.setup import load_setup
+
+    cli = [sys.executable, "-m", "labapp.cli"]
+    with tempfile.TemporaryDirectory() as tmp:
+        session = Path(tmp) / "startup.labapp"
+        create_session(load_setup(DEFAULT_CONFIG), session).close()
+        floor = _wall_s([sys.executable, "-c", "import numpy"], repeats)
+        commands = {"labapp --help": [*cli, "--help"],
+                    "labapp info S": [*cli, "info", str(session)],
+                    "labapp estimators": [*cli, "estimators"]}
+        wall = {name: _wall_s(argv, repeats) for name, argv in commands.items()}
+    return {"floor": "python -c 'import numpy'", "floor_s": floor, "repeats": repeats,
+            "commands": {name: {"s": s, "ratio": s / floor} for name, s in wall.items()}}
 
 
 def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str, Any]:

@@ -1,5 +1,9 @@
 """The `labapp` command."""
 
+# Starting it must stay instant (`labapp --help`, `info`, `estimators`): this module and the
+# parsers it builds import nothing heavy (no scipy.signal, pandas, matplotlib, Qt); each
+# command imports what it needs when it runs. tests/test_startup.py keeps it that way.
+
 from __future__ import annotations
 
 import argparse
@@ -12,18 +16,19 @@ from dataclasses import asdict
 from typing import Any
 
 from drivers.base import DaqError
-from labapp import __version__, bench, commands, doctor, logs_cli
+from labapp import __version__, commands, doctor, logs_cli
 from labapp.argtypes import positive_int
-from labapp.config import RangingConfig
 from labapp.errors import UserError
-from labapp.ranging import PulseCompressor
-from labapp.ranging.estimators import REGISTRY, EstimatorRun
 from labapp.simulate import cli as simulate_cli
 
 
 def _estimator_rows() -> list[dict[str, Any]]:
     """Every estimator, the recommended one first, with its on-node cost per window for the
     paper's set-up (labapp.ranging.cost: MACs, memory, dominant operation)."""
+    from labapp.config import RangingConfig
+    from labapp.ranging.compression import PulseCompressor
+    from labapp.ranging.estimators import REGISTRY, EstimatorRun
+
     comp = PulseCompressor.from_config(RangingConfig.paper())
     rows = []
     for est in sorted(REGISTRY.values(), key=lambda e: not e.recommended):
@@ -57,7 +62,11 @@ def cmd_estimators(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    from labapp import bench
+
     result = bench.run(repeats=args.repeats, batch=args.batch, refine=args.refine)
+    if args.startup:
+        result["startup"] = bench.run_startup()
     if args.studies:
         result["studies"] = [bench.run_studies(mode) for mode in ("paper", "physical")]
     if args.sessions:
@@ -73,6 +82,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s")
     for label, ms in result["beyond_paper_ms_median"].items():
         print(f"  {label} alone: median {ms:.2f} ms per window")
+    if "startup" in result:
+        s = result["startup"]
+        print(f"start-up, median of {s['repeats']} fresh processes, as a ratio to the floor "
+              f"{s['floor']} ({s['floor_s']:.2f} s; target <= 5x):")
+        for name, row in s["commands"].items():
+            print(f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor")
     if "sessions" in result:
         s = result["sessions"]
         print(f"  mock recording: {s['record_captures_per_s']:.0f} captures/s; replay of "
@@ -101,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=positive_int, default=300, help="single captures timed")
     p.add_argument("--batch", type=positive_int, default=1000, help="captures in the batch run")
     p.add_argument("--refine", action="store_true", help="include sub-sample refinement")
+    p.add_argument("--startup", action="store_true",
+                   help="also time --help, info and estimators against `import numpy`")
     p.add_argument("--studies", action="store_true",
                    help="also time the room study and the full Monte Carlo in both modes")
     p.add_argument("--sessions", action="store_true",

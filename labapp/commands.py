@@ -10,11 +10,10 @@ from typing import Any
 
 from labapp.argtypes import absorption, adc_bits, positive_int, sound_speed
 from labapp.defaults import DEFAULT_CONFIG, DEFAULT_REPLAY_OUT
-from labapp.jobs import default_workers
-from labapp.replay import estimates, replay_runs, statistics, write_outputs
-from labapp.session.provenance import provenance
-from labapp.session.session import Session, create_session
 from labapp.session.store import RunStatus, SessionError, SessionStore
+
+# Building these parsers imports nothing heavy (labapp.cli's start-up): replay, recording and
+# the session loader (pandas, scipy, matplotlib) are imported by the command that runs.
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +39,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
                    help="folder for the CSV tables and PNG/SVG figures (default: out/)")
     p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
-    p.add_argument("--workers", type=positive_int, default=default_workers(),
+    p.add_argument("--workers", type=positive_int,
                    help="processes sharing the windows (default: 2 or the core count)")
     p.add_argument("--predict-alpha", type=absorption, metavar="ALPHA",
                    help="also simulate the grid in the room with this uniform absorption "
@@ -80,6 +79,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         resume_session,
         terminal_confirm,
     )
+    from labapp.session.session import create_session
     from labapp.setup import load_setup
 
     if args.resume:
@@ -111,6 +111,10 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from labapp.jobs import default_workers
+    from labapp.replay import estimates, replay_runs, statistics, write_outputs
+    from labapp.session.session import Session
+
     runs = replay_runs(args.estimators)
     folder = Path(args.out)
     while not folder.exists() and folder != folder.parent:  # the part that exists already
@@ -124,7 +128,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     for path in args.sessions:
         session = Session.load(path)
         frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
-                          args.workers)
+                          args.workers or default_workers())
         stats = statistics(frame, labels)
         write_outputs(session, frame, stats, labels, args.out)
         if args.predict_alpha is not None:
@@ -150,8 +154,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_prediction(session: Session, frame: Any, runs: Any, alpha: float, out: Path) -> None:
-    from labapp.replay import point_errors, predicted_frame, safe_name
+def _write_prediction(session: Any, frame: Any, runs: Any, alpha: float, out: Path) -> None:
+    from labapp.replay import point_errors, predicted_frame, safe_name, statistics
     from labapp.report import figures
 
     labels = [r.label for r in runs]
@@ -186,6 +190,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     from labapp.session.bundle import export_csv, export_hdf5, export_npz
+    from labapp.session.session import Session
 
     session = Session.load(args.session)
     suffix = {"csv": ".csv", "npz": ".npz", "hdf5": ".h5"}[args.format]
@@ -202,6 +207,8 @@ def cmd_gui(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    from labapp.session.provenance import provenance
+
     with SessionStore.open(args.session) as store:
         store.verify()
         status = store.status()

@@ -10,10 +10,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from labapp.acoustics import rt60
 from labapp.argtypes import positive_float
 from labapp.power import LifeGrid, PowerBudget, components_from_csv
-from labapp.report import figures
+
+# labapp.acoustics (scipy.signal, pandas) and the figures (matplotlib) are imported by the
+# command that runs, so building these parsers stays instant (labapp.cli's start-up).
 
 SWEEP_FS_HZ = (8_000.0, 384_000.0)  # the rates sound cards play
 SWEEP_S = (0.1, 600.0)  # 0.1 s holds pyfar's fade-out at any rate; 10 min is plenty
@@ -28,8 +29,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    "(first channel)")
     p.add_argument("--sweep", type=Path,
                    help="the sweep that was played (deconvolve first; first channel)")
-    p.add_argument("--bands", type=positive_float, nargs="+", default=list(rt60.OCTAVES_HZ),
-                   metavar="HZ", help="octave band centres (Hz)")
+    p.add_argument("--bands", type=positive_float, nargs="+", metavar="HZ",
+                   help="octave band centres (Hz; default: the octaves 250 Hz .. 8 kHz)")
     p.add_argument("--room", type=positive_float, nargs=3, metavar=("LX", "LY", "LZ"),
                    help="room size (m, each > 0): also print its Sabine and Eyring absorption")
     p.add_argument("--session", type=Path, help="log the result in this session")
@@ -65,6 +66,8 @@ def _warn(message: str) -> None:
 
 
 def cmd_rt60(args: argparse.Namespace) -> int:
+    from labapp.acoustics import rt60
+
     data, fs = rt60.read_wav(args.file, _warn)
     if args.sweep:
         sweep, fs_sweep = rt60.read_wav(args.sweep, _warn)
@@ -75,7 +78,7 @@ def cmd_rt60(args: argparse.Namespace) -> int:
             raise rt60.RT60Error(f"--sweep {args.sweep} is empty or silent ({sweep.size} "
                                  "samples): give the WAV of the sweep that was played.")
         data = rt60.impulse_response_from_sweep(data, sweep, fs)
-    results = rt60.rt60_from_ir(data, fs, args.bands)
+    results = rt60.rt60_from_ir(data, fs, args.bands or list(rt60.OCTAVES_HZ))
     out: dict[str, Any] = {"file": str(args.file), "fs_hz": fs,
                            "bands": [vars(r) for r in results]}
     if args.room:
@@ -102,6 +105,8 @@ def cmd_rt60(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from scipy.io import wavfile
+
+    from labapp.acoustics import rt60
 
     for option, value, (low, high), unit in (("--fs", args.fs, SWEEP_FS_HZ, "Hz"),
                                               ("--duration", args.duration, SWEEP_S, "s")):
@@ -144,6 +149,8 @@ def cmd_power(args: argparse.Namespace) -> int:
     budget = budget_from(args)
     summary = budget.summary()
     if args.out:
+        from labapp.report import figures
+
         grid = LifeGrid()
         fig = figures.battery_life_figure(grid.rates_hz, grid.years(budget),
                                           "Battery life against measurement rate")

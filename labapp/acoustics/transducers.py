@@ -14,8 +14,9 @@ from functools import cached_property
 from typing import Protocol
 
 import numpy as np
-from scipy.signal import butter, freqs
-from scipy.special import j1
+
+# scipy.signal and scipy.special are imported where they are used: a compressor's layout names
+# a BandPass, and `labapp estimators` should not wait 0.7 s for scipy.signal to describe one.
 
 REFERENCE_C_MPS = 343.2
 
@@ -57,6 +58,8 @@ class PistonTweeter:
         return x_6db / (k * math.sin(math.radians(self.beam_deg / 2)))
 
     def gain(self, direction: np.ndarray, frequency_hz: np.ndarray) -> np.ndarray:
+        from scipy.special import j1
+
         cos_t = np.clip(direction @ _unit(self.aim), -1.0, 1.0)
         sin_t = np.sqrt(1.0 - cos_t**2)
         x = 2 * np.pi * np.asarray(frequency_hz) / REFERENCE_C_MPS * self.radius_m * sin_t
@@ -93,10 +96,14 @@ class BandPass:
 
     @cached_property
     def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        from scipy.signal import butter
+
         return butter(self.order, [2 * np.pi * self.low_hz, 2 * np.pi * self.high_hz],
                       btype="bandpass", analog=True)
 
     def response(self, frequency_hz: np.ndarray) -> np.ndarray:
+        from scipy.signal import freqs
+
         b, a = self._coefficients
         f = np.asarray(frequency_hz, dtype=float)
         return freqs(b, a, 2 * np.pi * f.ravel())[1].reshape(f.shape)

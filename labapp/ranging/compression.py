@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
-import scipy.fft
 
 from labapp.acoustics.transducers import BandPass
 from labapp.config import RangingConfig
@@ -76,21 +75,49 @@ class PulseCompressor:
         self.sound_speed_mps = float(sound_speed_mps)
         self.n0 = round(self.wake_delay_s * self.fs_hz)
         self.n_ref = math.floor(chirp.duration_s * self.fs_hz + 1e-9) + 1
-        # Shift the grid by the fraction of a sample that T_A * fs leaves, so that lag 0 is
-        # exactly zero delay on the receiver's clock.
-        t_ref = self.wake_delay_s + (np.arange(self.n_ref) - self.n0) / self.fs_hz
-        self.reference = chirp.analytic(t_ref)
-        if front_end is not None:
-            inside = chirp.support(t_ref)
-            self.reference = self.reference * np.where(
-                inside, front_end(chirp.instantaneous_frequency_hz(t_ref)), 0.0)
         self.lags = np.arange(self.n0 - self.n_ref, self.n0 + self.n_rx + 1)
         self.distance_m = self.lags * self.sound_speed_mps / self.fs_hz
         self.paper_index = self.lags + self.n_ref
-        self.nfft = scipy.fft.next_fast_len(self.n_ref + self.n_rx + 1, real=True)
-        self._gather = (self.lags - self.n0) % self.nfft
-        self._ref_fft = np.conj(scipy.fft.fft(self.reference, self.nfft))
-        self._ref_rfft = np.conj(scipy.fft.rfft(self.reference.real, self.nfft))
+
+    # The reference, the FFT size and the spectra are built on first use: the layout alone
+    # (lags, costs: `labapp estimators`) needs neither scipy.fft (0.3 s to import) nor the
+    # front end's response (scipy.signal, 0.7 s).
+
+    @cached_property
+    def nfft(self) -> int:
+        import scipy.fft
+
+        return int(scipy.fft.next_fast_len(self.n_ref + self.n_rx + 1, real=True))
+
+    @cached_property
+    def _gather(self) -> np.ndarray:
+        return (self.lags - self.n0) % self.nfft
+
+    @cached_property
+    def reference(self) -> np.ndarray:
+        """The chirp on the receiver's grid (through the front end if there is one)."""
+        # Shift the grid by the fraction of a sample that T_A * fs leaves, so that lag 0 is
+        # exactly zero delay on the receiver's clock.
+        chirp = self.chirp
+        t_ref = self.wake_delay_s + (np.arange(self.n_ref) - self.n0) / self.fs_hz
+        reference = chirp.analytic(t_ref)
+        if self.front_end is not None:
+            inside = chirp.support(t_ref)
+            reference = reference * np.where(
+                inside, self.front_end(chirp.instantaneous_frequency_hz(t_ref)), 0.0)
+        return reference
+
+    @cached_property
+    def _ref_fft(self) -> np.ndarray:
+        import scipy.fft
+
+        return np.conj(scipy.fft.fft(self.reference, self.nfft))
+
+    @cached_property
+    def _ref_rfft(self) -> np.ndarray:
+        import scipy.fft
+
+        return np.conj(scipy.fft.rfft(self.reference.real, self.nfft))
 
     @classmethod
     def from_config(cls, config: RangingConfig, fs_hz: float | None = None,
@@ -122,12 +149,16 @@ class PulseCompressor:
 
     def correlate(self, windows: np.ndarray) -> np.ndarray:
         """Real correlation R over the lag axis, for one window (n_rx,) or a batch (n, n_rx)."""
+        import scipy.fft
+
         w = self._check(windows)
         spec = scipy.fft.rfft(w, self.nfft, axis=-1) * self._ref_rfft
         return scipy.fft.irfft(spec, self.nfft, axis=-1)[..., self._gather]
 
     def correlate_analytic(self, windows: np.ndarray) -> np.ndarray:
         """Complex correlation with the analytic chirp: real part R, modulus the envelope."""
+        import scipy.fft
+
         w = self._check(windows)
         spec = scipy.fft.fft(w, self.nfft, axis=-1) * self._ref_fft
         return scipy.fft.ifft(spec, self.nfft, axis=-1)[..., self._gather]

@@ -27,8 +27,6 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
-import scipy.fft
-from scipy.signal import find_peaks
 
 from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
@@ -44,6 +42,8 @@ class Dechirper:
     """Envelope of a window on a coarse delay grid, by dechirp and FFT."""
 
     def __init__(self, comp: PulseCompressor, nfft: int = DEFAULT_NFFT) -> None:
+        import scipy.fft  # 0.3 s to import: on first use, not when the registry loads
+
         self.comp = comp
         self.nfft = int(nfft)
         self.conjugate = dechirp_reference(comp)
@@ -62,6 +62,8 @@ class Dechirper:
 
     def envelope(self, windows: np.ndarray) -> np.ndarray:
         """|R| at self.lags for one window (n_rx,) or a batch (n, n_rx)."""
+        import scipy.fft
+
         w = np.asarray(windows, dtype=float)
         spectrum = scipy.fft.fft(w * self.conjugate, self.nfft, axis=-1)
         return np.abs(spectrum[..., self.bins])
@@ -159,6 +161,8 @@ def locate_dechirp_phase(windows: np.ndarray, comp: PulseCompressor,
                          fits: FitCache | None = None) -> np.ndarray:
     """Fractional lags (n_sets, n), NaN where the envelope has no peak. Shares no fit (fits
     is accepted as every locator's is)."""
+    from scipy.signal import find_peaks  # 0.7 s to import: not at the registry's load
+
     out = np.full((len(sets), windows.shape[0]), np.nan)
     for j, p in enumerate(sets):
         dc = cached_dechirper(comp, p.nfft)

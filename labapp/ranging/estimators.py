@@ -19,8 +19,6 @@ from functools import cache, cached_property, lru_cache
 from typing import Any, Literal
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.signal import find_peaks
 
 from labapp.config import ConfigError
 from labapp.ranging import cost
@@ -204,6 +202,8 @@ def _windowed(weights: Weights) -> Picker:
 def pick_peak_prominence(mag: np.ndarray, comp: PulseCompressor,
                          sets: Sequence[PeakProminenceParams]) -> np.ndarray:
     """First peak whose prominence is at least ppf times the largest (peaks >= 300 lags apart)."""
+    from scipy.signal import find_peaks  # 0.7 s to import: not at the registry's load
+
     out = np.full((len(sets), mag.shape[0]), -1)
     for distance_m in {p.min_peak_distance_m for p in sets}:
         distance = comp.samples_for_distance(distance_m)
@@ -220,6 +220,9 @@ def pick_peak_prominence(mag: np.ndarray, comp: PulseCompressor,
 
 def peak_envelope(row: np.ndarray, span: int) -> np.ndarray:
     """MATLAB envelope(x, span, 'peak'), upper: a not-a-knot spline through peaks >= span apart."""
+    from scipy.interpolate import CubicSpline
+    from scipy.signal import find_peaks
+
     n = row.size
     peaks = find_peaks(row, distance=span)[0] if n > span + 1 else np.array([], dtype=int)
     knots = peaks if peaks.size >= 2 else np.concatenate(([0], peaks, [n - 1]))
@@ -232,6 +235,8 @@ def pick_delta_peak(mag: np.ndarray, comp: PulseCompressor,
 
     The profile starts at a zero guard lag, so the first peak's rise is its own height.
     """
+    from scipy.signal import find_peaks
+
     out = np.full((len(sets), mag.shape[0]), -1)
     for i, row in enumerate(mag):
         found: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.dechirp import (
@@ -112,6 +111,8 @@ class _Projection:
 def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
                noise_gain: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes."""
+    from scipy.optimize import least_squares  # 0.3 s to import: not at the registry's load
+
     dc = cached_dechirper(comp, nfft)
     lags: list[float] = []
     residual = window

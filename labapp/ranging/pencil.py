@@ -14,8 +14,6 @@ from dataclasses import dataclass
 from functools import lru_cache, partial
 
 import numpy as np
-from scipy.linalg import eigh
-from scipy.signal import firwin
 
 from labapp.acoustics.transducers import group_delay_s
 from labapp.config import ConfigError
@@ -57,6 +55,8 @@ class Pencil:
     chirp rate times its delay, so close paths are separated below the 0.45 m lobe width."""
 
     def __init__(self, comp: PulseCompressor, taps: int) -> None:
+        from scipy.signal import firwin  # 0.7 s to import: not at the registry's load
+
         self.comp = comp
         rate = comp.chirp.rate_hz_per_s
         self.conjugate = dechirp_reference(comp)
@@ -87,6 +87,8 @@ class Pencil:
 
     def _pencil(self, window: np.ndarray, order: int, fraction: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from scipy.linalg import eigh
+
         z = np.convolve(window * self.conjugate, self.band, mode="valid")
         n = z.size
         width = round(n * fraction)

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.fft
 
 from labapp.ranging.compression import PulseCompressor
 
@@ -27,6 +26,8 @@ def noise_variance(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
     would be under-read). A Hann-windowed FFT keeps the echoes' leakage 80 dB down 15 kHz from
     the band, so the bins outside it hold noise only.
     """
+    import scipy.fft  # 0.3 s to import: on first use, not when the registry loads
+
     w = np.atleast_2d(np.asarray(windows, dtype=float))
     taper = np.hanning(comp.n_rx)
     spectrum = np.abs(scipy.fft.rfft(w * taper, axis=-1)) ** 2

@@ -8,9 +8,12 @@ and keep the CDF below 1: they are never silently dropped.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 STAT_COLUMNS = ["mean", "p50", "p95", "p100", "n", "n_failed"]
 
@@ -33,6 +36,8 @@ def summarize(errors_m: np.ndarray) -> dict[str, float | int]:
 
 def error_table(estimates_m: Mapping[str, np.ndarray], true_m: np.ndarray) -> pd.DataFrame:
     """One row per estimator label: mean, P50, P95, P100 of |estimate - truth|, n, n_failed."""
+    import pandas as pd  # imported here: `labapp estimators` and `info` start without it
+
     rows = {label: summarize(absolute_errors(est, true_m)) for label, est in estimates_m.items()}
     table = pd.DataFrame.from_dict(rows, orient="index", columns=STAT_COLUMNS)
     table.index.name = "estimator"

@@ -8,19 +8,15 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from labapp.argtypes import positive_int
-from labapp.geometry import Grid
-from labapp.report import figures
-from labapp.simulate.studies import (
-    StudyOptions,
-    StudyResult,
-    ppf_sweep_study,
-    room_study,
-    snr_sweep_study,
-    windows_study,
-)
+
+if TYPE_CHECKING:
+    from labapp.simulate.studies import StudyOptions, StudyResult
+
+# The studies (scipy, pandas) and the figures (matplotlib) are imported when a study runs,
+# so building this parser stays instant (labapp.cli's start-up).
 
 
 def _montecarlo(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
@@ -30,12 +26,36 @@ def _montecarlo(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
     return montecarlo_study(options, draws=args.draws, receiver=receiver)
 
 
+def _room(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from labapp.simulate.studies import room_study
+
+    return room_study(options)
+
+
+def _snr_sweep(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from labapp.simulate.studies import snr_sweep_study
+
+    return snr_sweep_study(options)
+
+
+def _ppf_sweep(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from labapp.simulate.studies import ppf_sweep_study
+
+    return ppf_sweep_study(options, repeats=args.ppf_draws)
+
+
+def _windows(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from labapp.simulate.studies import windows_study
+
+    return windows_study(options)
+
+
 STUDIES: dict[str, Callable[[StudyOptions, argparse.Namespace], StudyResult]] = {
     "montecarlo": _montecarlo,
-    "room": lambda o, a: room_study(o),
-    "snr-sweep": lambda o, a: snr_sweep_study(o),
-    "ppf-sweep": lambda o, a: ppf_sweep_study(o, repeats=a.ppf_draws),
-    "windows": lambda o, a: windows_study(o),
+    "room": _room,
+    "snr-sweep": _snr_sweep,
+    "ppf-sweep": _ppf_sweep,
+    "windows": _windows,
 }
 
 
@@ -85,6 +105,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def options_from(args: argparse.Namespace) -> StudyOptions:
+    from labapp.geometry import Grid
+    from labapp.simulate.studies import StudyOptions
+
     kwargs: dict[str, Any] = {}
     if args.room:
         kwargs["room_size_m"] = tuple(args.room)
@@ -127,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def write_outputs(result: StudyResult, out: Path) -> list[Path]:
+    from labapp.report import figures
+
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, table in result.tables.items():
