@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -89,7 +90,6 @@ def run_startup(repeats: int = 5) -> dict[str, Any]:
     """Wall time of the instant commands, each as a ratio to the floor measured in the same
     run: a fresh Python that imports numpy and does nothing else (target: at most 5x)."""
     import tempfile
-    from pathlib import Path
 
     from labapp.defaults import DEFAULT_CONFIG
     from labapp.session.session import create_session
@@ -106,6 +106,57 @@ def run_startup(repeats: int = 5) -> dict[str, Any]:
         wall = {name: _wall_s(argv, repeats) for name, argv in commands.items()}
     return {"floor": "python -c 'import numpy'", "floor_s": floor, "repeats": repeats,
             "commands": {name: {"s": s, "ratio": s / floor} for name, s in wall.items()}}
+
+
+# The issue's targets in seconds, and the floor they were set against (issue 16: `python -c
+# "import numpy"` took 0.11 s there); bench prints each figure as a ratio to the floor it
+# measures in the same run, beside the target's own ratio.
+ISSUE_FLOOR_S = 0.11
+REPLAY_TARGETS_S = {"every estimator, every figure": 4.0, "paper's estimators, --json": 1.5,
+                    "figures alone": 1.0}
+
+
+def demo_session() -> Path | None:
+    """The bundled demo session (a source checkout has it; an installed wheel does not)."""
+    path = Path(__file__).resolve().parents[1] / "sessions" / "demo.labapp"
+    return path if path.is_file() else None
+
+
+def run_replay(session: Path, repeats: int = 3) -> dict[str, Any]:
+    """`labapp replay` end to end on a session (fresh processes: start-up, loading, every
+    estimator, the tables and figures), the paper's estimators alone with --json, and the
+    figures alone (in this process); each also as a ratio to `python -c "import numpy"`."""
+    import tempfile
+
+    from labapp.ranging.estimators import paper_runs
+    from labapp.replay import estimates, replay_runs, write_outputs
+    from labapp.replay import statistics as error_table
+    from labapp.session.session import Session
+
+    cli = [sys.executable, "-m", "labapp.cli", "replay", str(session)]
+    paper = sorted({r.estimator.id for r in paper_runs()})
+    with tempfile.TemporaryDirectory() as tmp:
+        floor = _wall_s([sys.executable, "-c", "import numpy"], 5)
+        wall = {"every estimator, every figure": _wall_s([*cli, "--out", f"{tmp}/a"], repeats),
+                "paper's estimators, --json": _wall_s(
+                    [*cli, "--json", "--estimators", *paper, "--out", f"{tmp}/p"], repeats)}
+        loaded = Session.load(session)
+        runs = replay_runs(None)
+        labels = [r.label for r in runs]
+        frame = estimates(loaded, runs)
+        stats = error_table(frame, labels)
+        times = []
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            files = write_outputs(loaded, frame, stats, labels, Path(tmp) / f"f{k}", ("png",),
+                                  lambda done, total: None)
+            times.append(time.perf_counter() - t0)
+        wall["figures alone"] = statistics.median(times)
+    return {"session": session.name, "captures": len(frame), "files": len(files),
+            "floor": "python -c 'import numpy'", "floor_s": floor, "repeats": repeats,
+            "steps": {name: {"s": s, "ratio": s / floor, "target_s": REPLAY_TARGETS_S[name],
+                             "target_ratio": REPLAY_TARGETS_S[name] / ISSUE_FLOOR_S}
+                      for name, s in wall.items()}}
 
 
 def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str, Any]:
@@ -129,7 +180,6 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
     processing with the paper's estimators only, in one process."""
     import tempfile
     from dataclasses import replace
-    from pathlib import Path
 
     from labapp.defaults import DEFAULT_CONFIG
     from labapp.jobs import default_workers

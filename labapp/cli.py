@@ -67,6 +67,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     result = bench.run(repeats=args.repeats, batch=args.batch, refine=args.refine)
     if args.startup:
         result["startup"] = bench.run_startup()
+    if args.replay:
+        demo = bench.demo_session()
+        if demo is None:
+            raise UserError("bench --replay needs sessions/demo.labapp (a source checkout).")
+        result["replay"] = bench.run_replay(demo)
     if args.studies:
         result["studies"] = [bench.run_studies(mode) for mode in ("paper", "physical")]
     if args.sessions:
@@ -88,6 +93,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"{s['floor']} ({s['floor_s']:.2f} s; target <= 5x):")
         for name, row in s["commands"].items():
             print(f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor")
+    if "replay" in result:
+        s = result["replay"]
+        print(f"replay of {s['session']} ({s['captures']} captures, {s['files']} files), median "
+              f"of {s['repeats']}, as a ratio to the floor {s['floor']} ({s['floor_s']:.2f} s; "
+              f"the issue's targets were set at {bench.ISSUE_FLOOR_S} s):")
+        for name, row in s["steps"].items():
+            print(f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor (target "
+                  f"{row['target_s']:g} s = {row['target_ratio']:.0f}x)")
     if "sessions" in result:
         s = result["sessions"]
         print(f"  mock recording: {s['record_captures_per_s']:.0f} captures/s; replay of "
@@ -118,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refine", action="store_true", help="include sub-sample refinement")
     p.add_argument("--startup", action="store_true",
                    help="also time --help, info and estimators against `import numpy`")
+    p.add_argument("--replay", action="store_true",
+                   help="also time `labapp replay` of the demo session end to end")
     p.add_argument("--studies", action="store_true",
                    help="also time the room study and the full Monte Carlo in both modes")
     p.add_argument("--sessions", action="store_true",

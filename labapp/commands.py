@@ -37,10 +37,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="override the speed of sound (250 to 400 m/s)")
     p.add_argument("--refine", action="store_true", help="sub-sample refinement of each pick")
     p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
-                   help="folder for the CSV tables and PNG/SVG figures (default: out/)")
+                   help="folder for the CSV tables and PNG figures (default: out/)")
+    p.add_argument("--svg", action="store_true", help="also write every figure as SVG")
     p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
     p.add_argument("--workers", type=positive_int,
-                   help="processes sharing the windows (default: 2 or the core count)")
+                   help="processes sharing the windows (default: this one alone below 2,000 "
+                        "windows, else 2 or the core count)")
     p.add_argument("--predict-alpha", type=absorption, metavar="ALPHA",
                    help="also simulate the grid in the room with this uniform absorption "
                         "(0 <= ALPHA < 1; e.g. Sabine's, from a measured RT60) and write it "
@@ -111,7 +113,6 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from labapp.jobs import default_workers
     from labapp.replay import estimates, replay_runs, statistics, write_outputs
     from labapp.session.session import Session
 
@@ -128,9 +129,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     for path in args.sessions:
         session = Session.load(path)
         frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
-                          args.workers or default_workers())
+                          args.workers)
         stats = statistics(frame, labels)
-        write_outputs(session, frame, stats, labels, args.out)
+        write_outputs(session, frame, stats, labels, args.out,
+                      ("png", "svg") if args.svg else ("png",))
         if args.predict_alpha is not None:
             _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from labapp.config import RangingConfig
-from labapp.jobs import Batch, CancelToken, Processing, run_jobs
+from labapp.jobs import Batch, CancelToken, Processing, Progress, default_workers, run_jobs
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
 from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
@@ -27,6 +27,7 @@ from labapp.setup import SessionSetup
 from labapp.waveforms import quantize
 
 JOB_WINDOWS = 64  # windows per job: enough to amortise a worker round trip, few enough to share
+POOL_MIN_WINDOWS = 2000  # fewer windows are done in-process sooner than workers can start
 
 
 def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> RangingConfig:
@@ -46,14 +47,18 @@ def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
 
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
               sound_speed_mps: float | None = None, refine: bool = False,
-              workers: int = 1, on_advance: Callable[[int, int], None] | None = None,
+              workers: int | None = 1, on_advance: Callable[[int, int], None] | None = None,
               cancel: CancelToken | None = None) -> pd.DataFrame:
     """One row per capture: point, position, truth, repetition, one column per run label.
 
-    workers > 1 shares the windows between that many processes. Progress: a bar on stderr,
-    or on_advance(jobs done, jobs); setting `cancel` stops it (jobs.Cancelled)."""
+    workers > 1 shares the windows between that many processes; None: in this process below
+    POOL_MIN_WINDOWS windows (a worker takes longer to start than they take), else
+    jobs.default_workers(). Results never depend on it. Progress: a bar on stderr, or
+    on_advance(jobs done, jobs); setting `cancel` stops it (jobs.Cancelled)."""
     config = processing_config(session.setup, sound_speed_mps)
     cap = session.captures
+    if workers is None:
+        workers = default_workers() if len(cap.ids) >= POOL_MIN_WINDOWS else 1
     windows = cap.windows
     if adc_bits is not None:
         acq = config.acquisition
@@ -97,25 +102,41 @@ def safe_name(label: str) -> str:
 
 
 def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
-                  labels: Sequence[str], out: Path, formats: Sequence[str] = ("png", "svg")
-                  ) -> list[Path]:
-    """Per-capture CSV, statistics CSV, one heatmap per estimator and the CDF of all."""
+                  labels: Sequence[str], out: Path, formats: Sequence[str] = ("png", "svg"),
+                  on_advance: Callable[[int, int], None] | None = None) -> list[Path]:
+    """Per-capture CSV, statistics CSV, one heatmap per estimator and the CDF of all, each
+    figure in every one of `formats`. Progress: a bar on stderr, or on_advance(done, total)
+    after each figure file."""
     out.mkdir(parents=True, exist_ok=True)
     written = [out / f"{session.name}_captures.csv", out / f"{session.name}_statistics.csv"]
     origin = {"recorded_with": session.provenance.driver,
               "simulated": session.provenance.simulated}
     frame.assign(**origin).to_csv(written[0], index=False)
     stats.assign(**origin).to_csv(written[1])
+    total = (len(labels) + 1) * len(formats)
+    bar = Progress(total, f"figures {session.name}") if on_advance is None else None
+    done = 0
+
+    def advance() -> None:
+        nonlocal done
+        done += 1
+        if bar is not None:
+            bar.advance()
+        elif on_advance is not None:
+            on_advance(done, total)
+
     per_point = point_errors(frame, labels)
-    xy = per_point[["x", "y"]].to_numpy()
-    speaker = session.setup.speaker.position_m
-    for label in labels:
-        fig = figures.heatmap_panels({label: per_point[label].to_numpy()}, xy,
-                                     f"{session.title}: mean |error| per point", speaker, 1)
-        written += figures.save(fig, out / f"{session.name}_heatmap_{safe_name(label)}", formats)
+    written += figures.save_heatmaps(
+        {label: per_point[label].to_numpy() for label in labels},
+        per_point[["x", "y"]].to_numpy(), f"{session.title}: mean |error| per point",
+        session.setup.speaker.position_m,
+        {label: out / f"{session.name}_heatmap_{safe_name(label)}" for label in labels},
+        formats, advance)
     errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
-    written += figures.save(figures.cdf_figure(errors, f"{session.title}: CDF of |error|"),
-                            out / f"{session.name}_cdf", formats)
+    cdf = figures.cdf_figure(errors, f"{session.title}: CDF of |error|")
+    for fmt in formats:
+        written += figures.save(cdf, out / f"{session.name}_cdf", (fmt,))
+        advance()
     return written + write_logs(session, out)
 
 

@@ -32,7 +32,8 @@ def test_record_then_replay_gives_every_estimator_per_capture(small_setup, tmp_p
     session = tmp_path / "s.labapp"
     assert record(small_setup(repetitions=2), session) == 0
     capsys.readouterr()
-    assert main(["replay", str(session), "--out", str(tmp_path / "out"), "--json"]) == 0
+    assert main(["replay", str(session), "--out", str(tmp_path / "out"), "--json",
+                 "--svg"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["session"] == "s" and out["status"] == "completed"
     assert set(out["estimators"]) == {r.label for r in replay_runs(None)}

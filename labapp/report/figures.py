@@ -7,16 +7,19 @@ metre-sized outliers are both visible.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.image import imsave
 
 from labapp.ranging.stats import cdf_points
 
 ERROR_NORM = (1e-3, 10.0)
+DPI = 120
 
 
 def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",)) -> list[Path]:
@@ -24,7 +27,7 @@ def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",)) -> list[Pat
     paths = []
     for fmt in formats:
         path = stem.parent / f"{stem.name}.{fmt}"
-        fig.savefig(path, dpi=120)  # constrained layout already fits; "tight" draws twice
+        fig.savefig(path, dpi=DPI)  # constrained layout already fits; "tight" draws twice
         paths.append(path)
     return paths
 
@@ -35,6 +38,15 @@ def _cell_edges(centres: np.ndarray) -> np.ndarray:
         return np.array([c[0] - 0.05, c[0] + 0.05])
     mid = (c[:-1] + c[1:]) / 2
     return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
+
+
+def _on_grid(points_xy: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Values placed on the regular grid their points' coordinates span (NaN where none)."""
+    xs, ys = np.unique(points_xy[:, 0]), np.unique(points_xy[:, 1])
+    grid = np.full((ys.size, xs.size), np.nan)
+    ix, iy = np.searchsorted(xs, points_xy[:, 0]), np.searchsorted(ys, points_xy[:, 1])
+    grid[iy, ix] = np.clip(values, ERROR_NORM[0], None)
+    return grid
 
 
 def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, title: str,
@@ -53,9 +65,7 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     norm = LogNorm(*ERROR_NORM)
     mesh = None
     for ax, label in zip(axes.ravel(), labels, strict=False):
-        grid = np.full((ys.size, xs.size), np.nan)
-        ix, iy = np.searchsorted(xs, points_xy[:, 0]), np.searchsorted(ys, points_xy[:, 1])
-        grid[iy, ix] = np.clip(errors[label], ERROR_NORM[0], None)
+        grid = _on_grid(points_xy, errors[label])
         mesh = ax.pcolormesh(_cell_edges(xs), _cell_edges(ys), grid, norm=norm, cmap="viridis")
         if source_xy is not None:
             # the source usually sits outside the grid: draw it beyond the axes, unclipped
@@ -71,6 +81,61 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
         fig.colorbar(mesh, ax=axes, label="|error| (m)", shrink=0.8)
     fig.suptitle(title)
     return fig
+
+
+def save_heatmaps(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, title: str,
+                  source_xy: Sequence[float] | None, stems: Mapping[str, Path],
+                  formats: Sequence[str] = ("png",),
+                  advance: Callable[[], None] | None = None) -> list[Path]:
+    """heatmap_panels({label: errors[label]}, ...) saved to stems[label] for every label, all
+    drawn on one figure: the panels differ only in their cells and their title.
+
+    The figure is built and laid out once. PNGs are blitted (matplotlib's own technique for
+    animations): what never changes is rendered once, and each label redraws over it only
+    the cells, the source marker, the frame and the title, in their usual z-order. Other
+    formats (SVG) are saved whole from the same figure. advance() follows every file.
+    """
+    labels = list(errors)
+    if not labels:
+        return []
+    fig = heatmap_panels({labels[0]: errors[labels[0]]}, points_xy, title, source_xy, 1)
+    ax = fig.axes[0]
+    mesh = ax.collections[0]
+    changing = [mesh, *ax.lines, *ax.spines.values(), ax.title]
+
+    def show(label: str) -> Path:
+        mesh.set_array(np.ma.masked_invalid(_on_grid(points_xy, errors[label])))
+        ax.title.set_text(label)
+        stems[label].parent.mkdir(parents=True, exist_ok=True)
+        return stems[label]
+
+    written = []
+    if "png" in formats:
+        canvas = FigureCanvasAgg(fig)
+        fig.set_dpi(DPI)
+        for artist in changing:
+            artist.set_animated(True)
+        canvas.draw()  # lays the figure out and renders what never changes
+        background = canvas.copy_from_bbox(fig.bbox)
+        for label in labels:
+            stem = show(label)
+            canvas.restore_region(background)
+            for artist in changing:
+                fig.draw_artist(artist)
+            path = stem.parent / f"{stem.name}.png"
+            imsave(path, np.asarray(canvas.buffer_rgba()), format="png", dpi=DPI)
+            written.append(path)
+            if advance is not None:
+                advance()
+        for artist in changing:
+            artist.set_animated(False)
+    for fmt in (f for f in formats if f != "png"):
+        for label in labels:
+            stem = show(label)
+            written += save(fig, stem, (fmt,))
+            if advance is not None:
+                advance()
+    return written
 
 
 _LEGEND_INSIDE_MAX = 8  # more curves than this and the legend moves beside the axes

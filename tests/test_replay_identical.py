@@ -1,0 +1,73 @@
+"""Speed-ups never change a result: the demo session replays to the very estimates recorded
+before them (tests/data/demo_estimates.csv, written by `labapp replay` at commit c5c9928,
+every estimator, as repr'd floats).
+
+Equality is exact, to the last bit: the in-process path (one worker) and the command's
+per-capture CSV are both compared.
+"""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from labapp.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "sessions" / "demo.labapp"
+REFERENCE = Path(__file__).parent / "data" / "demo_estimates.csv"
+
+
+def reference_text() -> dict[str, list[str]]:
+    """The reference as text, column by column (capture ids included)."""
+    with REFERENCE.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    return {name: [r[k] for r in rows[1:]] for k, name in enumerate(rows[0])}
+
+
+def test_demo_estimates_are_the_recorded_ones():
+    from labapp.replay import estimates, replay_runs
+    from labapp.session.session import Session
+
+    reference = reference_text()
+    frame = estimates(Session.load(DEMO), replay_runs(None), workers=1)
+    assert [int(c) for c in reference["capture"]] == frame["capture"].tolist()
+    labels = [k for k in reference if k != "capture"]
+    assert labels == [c for c in frame.columns if c in reference and c != "capture"]
+    for label in labels:
+        expected = np.array([float(v) for v in reference[label]])
+        np.testing.assert_array_equal(frame[label].to_numpy(), expected, err_msg=label)
+
+
+def test_the_replay_command_writes_the_recorded_estimates(tmp_path, capsys):
+    assert main(["replay", str(DEMO), "--out", str(tmp_path), "--json", "--workers", "2"]) == 0
+    capsys.readouterr()
+    with (tmp_path / "demo_captures.csv").open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    written = {name: [r[k] for r in rows[1:]] for k, name in enumerate(rows[0])}
+    for name, column in reference_text().items():
+        assert written[name] == column, name  # the same text: the same bits
+    assert not list(tmp_path.glob("*.svg"))  # SVG only where asked (--svg)
+
+
+def test_heatmaps_drawn_on_one_shared_figure_are_the_separate_figures(tmp_path):
+    """save_heatmaps blits every PNG on one figure: pixel for pixel what building each
+    figure on its own and saving it gives (the SVGs come from that same figure)."""
+    from matplotlib.image import imread
+
+    from labapp.report import figures
+
+    rng = np.random.default_rng(1)
+    xy = np.array([(x, y) for y in (1.0, 1.5, 2.0) for x in (2.0, 2.5, 3.0, 3.5)])
+    errors = {f"est{k}[p={k}]": 10 ** rng.uniform(-3.5, 1.2, len(xy)) for k in range(3)}
+    errors["est0[p=0]"][4] = np.nan  # a failed point leaves its cell empty
+    stems = {label: tmp_path / f"shared_{k}" for k, label in enumerate(errors)}
+    written = figures.save_heatmaps(errors, xy, "t: mean |error|", (0.5, 0.5), stems,
+                                    ("png", "svg"))
+    assert len(written) == 6 and all(p.exists() for p in written)
+    for k, label in enumerate(errors):
+        alone = figures.heatmap_panels({label: errors[label]}, xy, "t: mean |error|",
+                                       (0.5, 0.5), 1)
+        figures.save(alone, tmp_path / f"alone_{k}")
+        np.testing.assert_array_equal(imread(tmp_path / f"shared_{k}.png"),
+                                      imread(tmp_path / f"alone_{k}.png"), err_msg=label)
