@@ -22,7 +22,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     dev.add_argument("--mock", action="store_true", help="the mock DAQ in a simulated room")
     dev.add_argument("--device", help="NI device name, e.g. Dev1")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
-                   help="set-up TOML (default: sessions/paper-room.toml)")
+                   help="set-up TOML (default: the paper's, packaged as "
+                        "labapp/data/paper-room.toml; sessions/paper-room.toml is a copy to edit)")
     p.add_argument("--out", type=Path, help="new session file")
     p.add_argument("--resume", type=Path, metavar="SESSION",
                    help="continue an interrupted or failed session")
@@ -43,6 +44,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=positive_int,
                    help="processes sharing the windows (default: this one alone below 2,000 "
                         "windows, else 2 or the core count)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="share the windows between the workers of this Dask scheduler "
+                        "(tcp://host:8786), or local:N for a LocalCluster (docs/cluster.md)")
     p.add_argument("--predict-alpha", type=absorption, metavar="ALPHA",
                    help="also simulate the grid in the room with this uniform absorption "
                         "(0 <= ALPHA < 1; e.g. Sabine's, from a measured RT60) and write it "
@@ -113,6 +117,13 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from labapp.cluster import connected
+
+    with connected(args.scheduler):
+        return _replay(args)
+
+
+def _replay(args: argparse.Namespace) -> int:
     from labapp.replay import estimates, replay_runs, statistics, write_outputs
     from labapp.session.session import Session
 
@@ -123,9 +134,20 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not folder.is_dir():
         raise SessionError(f"--out {args.out} is not allowed: {folder} is an existing file; "
                            "give a folder (new or existing) for the tables and figures.")
+    try:  # before any work: a folder that cannot be made fails now, not after the replay
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SessionError(f"--out {args.out} cannot be made ({exc.strerror or exc}).") from None
+    names = [Path(p).stem for p in args.sessions]
+    twins = sorted({n for n in names if names.count(n) > 1})
+    if twins:
+        raise SessionError(f"sessions {', '.join(twins)} are given twice under one name: their "
+                           "tables and figures would overwrite each other; replay them into "
+                           "different --out folders.")
     labels = [r.label for r in runs]
     results, tables = [], []
     provenances: dict[str, str] = {}
+    origins: dict[str, dict[str, Any]] = {}
     for path in args.sessions:
         session = Session.load(path)
         frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
@@ -140,10 +162,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
                         "estimators": _stats_json(stats)})
         tables.append(stats.assign(session=session.name).reset_index())
         provenances[session.name] = session.provenance.label
+        origins[session.name] = {"recorded_with": session.provenance.driver,
+                                 "simulated": session.provenance.simulated}
     if len(tables) > 1:
         import pandas as pd
 
-        pd.concat(tables).set_index(["session", "estimator"]).to_csv(args.out / "compare.csv")
+        compare = pd.concat([t.assign(**origins[t["session"].iloc[0]]) for t in tables])
+        compare.set_index(["session", "estimator"]).to_csv(args.out / "compare.csv")
     if args.json:
         print(json.dumps(results[0] if len(results) == 1 else {"sessions": results}, indent=1))
     else:
@@ -166,7 +191,8 @@ def _write_prediction(session: Any, frame: Any, runs: Any, alpha: float, out: Pa
     measured, model = point_errors(frame, labels), point_errors(predicted, labels)
     for label in labels:
         fig = figures.heatmap_panels(
-            {"measured": measured[label].to_numpy(),
+            {"recorded (SIMULATED)" if session.provenance.simulated else "measured":
+             measured[label].to_numpy(),
              f"predicted (alpha {alpha:g})": model[label].to_numpy()},
             measured[["x", "y"]].to_numpy(), f"{session.title}, {label}",
             session.setup.speaker.position_m, 2)
@@ -198,11 +224,21 @@ def cmd_export(args: argparse.Namespace) -> int:
     suffix = {"csv": ".csv", "npz": ".npz", "hdf5": ".h5"}[args.format]
     out = args.out or args.session.with_suffix(suffix)
     writer = {"csv": export_csv, "npz": export_npz, "hdf5": export_hdf5}[args.format]
-    print(f"wrote {writer(session, out)}")
+    try:
+        print(f"wrote {writer(session, out)}")
+    except OSError as exc:
+        raise SessionError(f"--out {out} cannot be written ({exc.strerror or exc}).") from None
     return 0
 
 
 def cmd_gui(args: argparse.Namespace) -> int:
+    import os
+
+    from labapp.doctor import no_display
+
+    reason = no_display(os.environ)
+    if reason is not None:  # Qt would abort the process with its own messages
+        raise SessionError(f"the GUI cannot start: {reason}.")
     from labapp.gui.app import main
 
     return main(mock=args.mock, session=args.session)

@@ -155,13 +155,27 @@ def xcb_missing(plugin_dir: Path | None, run: Run = subprocess.run) -> list[str]
 def _qt_failure(stderr: str, returncode: int) -> str:
     """One line from Qt's complaint: the 'is needed' or 'Could not' line, else the last."""
     lines = [line.strip() for line in stderr.splitlines() if line.strip()]
-    for pattern in ("is needed", "could not connect", "Could not load", "Could not"):
+    for pattern in ("could not connect", "is needed", "Could not load", "Could not"):
         hit = next((line for line in lines if pattern in line), None)
         if hit:
             break
     else:
         hit = lines[-1] if lines else "no message"
     return f"{hit} (exit code {returncode})"
+
+
+def no_display(env: Mapping[str, str], system: str = sys.platform) -> str | None:
+    """Why no window can open here (Linux without a display and no off-screen platform
+    asked for), or None: a cheap check the GUI makes before Qt aborts the process."""
+    requested = env.get("QT_QPA_PLATFORM", "").strip()
+    names = [part.split(":")[0].strip() for part in requested.split(";") if part.strip()]
+    display = env.get("WAYLAND_DISPLAY") or env.get("DISPLAY") or None
+    if system.startswith("linux") and display is None and not (
+            names and set(names) <= NO_DISPLAY_NEEDED):
+        return ("no display: DISPLAY and WAYLAND_DISPLAY are unset, so no window can open "
+                "here (log in graphically or use ssh -X; QT_QPA_PLATFORM=offscreen runs the "
+                "GUI without a screen)")
+    return None
 
 
 def check_qt(env: Mapping[str, str] | None = None, run: Run = subprocess.run,
@@ -184,10 +198,8 @@ def check_qt(env: Mapping[str, str] | None = None, run: Run = subprocess.run,
     if plugin_dir is None:
         result.update(window=False, message="PySide6 is not installed "
                                              "(pip install PySide6-Essentials)")
-    elif linux and display is None and not (names and set(names) <= NO_DISPLAY_NEEDED):
-        result.update(window=False, message="no display: DISPLAY and WAYLAND_DISPLAY are "
-                      "unset, so no window can open here (log in graphically or use ssh -X; "
-                      "QT_QPA_PLATFORM=offscreen runs the GUI without a screen)")
+    elif (reason := no_display(env, system)) is not None:
+        result.update(window=False, message=reason)
     else:
         result.update(_probe(env, run))
         if result["window"] is False and result["xcb_missing"]:

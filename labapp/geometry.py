@@ -99,8 +99,14 @@ class Grid:
     @classmethod
     def from_csv(cls, path: Path, order: Order = "serpentine") -> Grid:
         """A CSV with columns x, y, z (metres) and optionally label; one row a point."""
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
+        try:
+            with open(path, newline="") as fh:
+                rows = list(csv.DictReader(fh))
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            reason = getattr(exc, "strerror", None) or "it is not a UTF-8 CSV file"
+            raise ConfigError(f"grid.csv = {str(path)!r} is not allowed: it cannot be read "
+                              f"({reason}).", field="grid.csv", value=str(path),
+                              allowed="a readable CSV file with x, y, z columns") from None
         points = []
         for i, row in enumerate(rows):
             try:

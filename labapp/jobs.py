@@ -16,10 +16,12 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
-from typing import TextIO
+from typing import Protocol, TextIO
 
 import numpy as np
 
@@ -153,7 +155,30 @@ def shutdown_pools() -> None:
 
 
 def _bar_advance(progress: Progress) -> Callable[[int, int], None]:
-    return lambda done, total: progress.advance()
+    return lambda done, total: progress.advance(done - progress.done)
+
+
+Results = list[dict[str, np.ndarray]]
+
+
+class Runner(Protocol):
+    """Somewhere else to run the jobs (a Dask cluster: labapp.cluster)."""
+
+    def run(self, jobs: Sequence[tuple[Processing, Batch]],
+            advance: Callable[[int, int], None], cancel: CancelToken) -> Results: ...
+
+
+_RUNNER: ContextVar[Runner | None] = ContextVar("labapp_jobs_runner", default=None)
+
+
+@contextmanager
+def running_on(runner: Runner) -> Iterator[None]:
+    """Every run_jobs inside the block runs on `runner` instead of the local pool."""
+    token = _RUNNER.set(runner)
+    try:
+        yield
+    finally:
+        _RUNNER.reset(token)
 
 
 def run_batches(processing: Processing, batches: Sequence[Batch], label: str,
@@ -174,6 +199,9 @@ def run_jobs(jobs: Sequence[tuple[Processing, Batch]], label: str,
     workers = default_workers() if workers is None else workers
     advance = on_advance or _bar_advance(Progress(len(jobs), label))
     cancel = cancel or CancelToken()
+    runner = _RUNNER.get()
+    if runner is not None:
+        return runner.run(jobs, advance, cancel)
     if workers <= 1 or len(jobs) <= 1:
         results = []
         for job in jobs:

@@ -15,13 +15,23 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from drivers.base import USB_6212, UnsupportedSettingError, validate
 from drivers.mock import FAULT_KINDS
+from labapp.acquisition import measurement_config
 from labapp.config import ConfigError, RangingConfig
 from labapp.geometry import Grid, Order, Point, Room, Speaker, check_inside, true_distances
 from labapp.schema import build
 from labapp.waveforms import coverage
 
 AI_RANGES_V = (10.0, 5.0, 1.0, 0.2)  # the USB-6212's input ranges, +- volts
+# the set-up field behind each setting drivers.base.validate checks
+DEVICE_SETTINGS = {
+    "ao_rate_hz": "ranging.acquisition.ao_rate_hz", "ai_rate_hz": "ranging.acquisition.ai_rate_hz",
+    "ai_samples": "ranging.timing.tau_rx_s", "ao_volts peak": "ranging.chirp.amplitude_v",
+    "ao_volts shape": "ranging.chirp.duration_s", "ai_range_v": "device.ai_range_v",
+    "channel": "device.pfi", "wake-up pulse": "ranging.chirp.amplitude_v",
+    "trigger_delay_s": "ranging.timing.wake_delay_s", "timeout_s": "device.timeout_s",
+}
 
 
 def _non_negative(name: str, value: float, strictly: bool = False) -> None:
@@ -92,6 +102,7 @@ class SessionSetup:
                               field="session.repetitions", value=self.repetitions,
                               allowed="1 .. 10000")
         check_inside(self.room, self.grid, self.speaker)
+        self._check_device_limits()
         r = self.ranging
         cov = coverage(r.chirp.duration_s, r.timing.tau_rx_s, r.wake_delay_s, r.sound_speed_mps)
         for p, d in zip(self.grid.points, true_distances(self.grid, self.speaker), strict=True):
@@ -101,6 +112,20 @@ class SessionSetup:
                     f"wake-up time covers {cov.min_m:.2f} .. {cov.max_m:.2f} m.",
                     field="grid.x_m", value=p.index,
                     allowed=f"{cov.min_m:.2f} .. {cov.max_m:.2f} m from the speaker")
+
+    def _check_device_limits(self) -> None:
+        """The measurement this set-up asks of the USB-6212 (which the mock emulates), so a
+        rate, a voltage or a channel the device cannot do is refused before any session
+        exists, naming the set-up's field, not the driver's."""
+        d = self.device
+        measurement = measurement_config(self.ranging, d.name, d.trigger, d.ai_range_v,
+                                         d.rx_name, d.loopback_channel, d.timeout_s, d.pfi)
+        try:
+            validate(measurement, USB_6212)
+        except UnsupportedSettingError as exc:
+            field = DEVICE_SETTINGS.get(exc.setting, f"device.{exc.setting}")
+            raise ConfigError(f"{field}: {exc}", field=field, value=exc.value,
+                              allowed=exc.limit) from None
 
     def to_dict(self) -> dict[str, Any]:
         grid = {"order": self.grid.order,
@@ -127,6 +152,19 @@ class GridSection:
     order: Order = "serpentine"
 
     def grid(self, base: Path | None) -> Grid:
+        forms = {"points": self.points is not None, "csv": self.csv is not None,
+                 "x_m and y_m": self.x_m is not None or self.y_m is not None,
+                 "origin_m, pitch_m, columns and rows": any(
+                     v is not None for v in (self.origin_m, self.pitch_m, self.columns,
+                                             self.rows))}
+        given = [name for name, present in forms.items() if present]
+        if len(given) > 1:
+            raise ConfigError(f"[grid] gives {' and also '.join(given)}: give one of them, so "
+                              "the points recorded are the ones meant.", field="grid.x_m",
+                              value=given, allowed="one grid form")
+        if self.z_m is None and not forms["points"] and not forms["csv"]:
+            raise ConfigError("grid.z_m is missing: give the microphone height (m).",
+                              field="grid.z_m", value=None, allowed="a number")
         z = math.nan if self.z_m is None else self.z_m
         if self.points is not None:
             return Grid(tuple(Point(*row) for row in self.points), self.order)
@@ -200,6 +238,9 @@ def load_setup(path: Path) -> SessionSetup:
         text = Path(path).read_text()
     except OSError as exc:
         raise ConfigError(f"config file {path} could not be read: {exc.strerror}.") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is not allowed: it is not UTF-8 text (a set-up "
+                          "is a TOML file).") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

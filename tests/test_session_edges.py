@@ -224,3 +224,36 @@ def test_an_import_keeps_whether_it_was_simulated(tmp_path, capsys):
     capsys.readouterr()
     assert main(["info", str(tmp_path / "unknown.labapp")]) == 0
     assert "origin unknown: imported from a bundle" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", [
+    ["record", "--mock", "--out", "/proc/s.labapp"],
+    ["replay", "sessions/demo.labapp", "--out", "/proc/out"],
+    ["export", "sessions/demo.labapp", "--format", "npz", "--out", "/proc/x.npz"],
+], ids=["record", "replay", "export"])
+def test_an_output_that_cannot_be_written_is_one_sentence_before_the_work(command, capsys):
+    assert main(command) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("labapp: ") and "/proc" in err and err.count("\n") == 1
+
+
+def test_two_sessions_of_one_name_are_not_replayed_over_each_other(tmp_path, capsys):
+    other = tmp_path / "demo.labapp"
+    other.write_bytes(Path("sessions/demo.labapp").read_bytes())
+    assert main(["replay", "sessions/demo.labapp", str(other), "--out", str(tmp_path)]) == 2
+    assert "given twice under one name" in capsys.readouterr().err
+
+
+def test_a_session_killed_while_created_says_to_record_again(tmp_path, capsys):
+    (tmp_path / ".s.labapp.123.creating").write_bytes(b"")
+    assert main(["info", str(tmp_path / "s.labapp")]) == 2
+    assert "run the same record command again" in capsys.readouterr().err
+
+
+def test_the_gui_without_a_display_is_one_sentence(monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.delenv("QT_QPA_PLATFORM", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert main(["gui", "--mock"]) == 2
+    assert "the GUI cannot start: no display" in capsys.readouterr().err

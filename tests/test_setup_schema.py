@@ -172,3 +172,55 @@ def test_any_value_of_a_known_field_gives_a_set_up_or_one_sentence(field, value)
         setup_from_dict(data)
     except UserError as exc:
         assert getattr(exc, "field", None), str(exc)
+
+
+@pytest.mark.parametrize(("line", "new", "field"), [
+    ("ai_rate_hz = 196000.0", "ai_rate_hz = 1e7", "ranging.acquisition.ai_rate_hz"),
+    ("ao_rate_hz = 250000.0", "ao_rate_hz = 5e6", "ranging.acquisition.ao_rate_hz"),
+    ("amplitude_v = 2.5", "amplitude_v = 10.0", "ranging.chirp.amplitude_v"),
+    ('pfi = "PFI0"', 'pfi = "PFI99"', "device.pfi"),
+])
+def test_what_the_device_cannot_do_is_refused_before_a_session_exists(line, new, field,
+                                                                         tmp_path, capsys):
+    config = tmp_path / "limits.toml"
+    config.write_text(PAPER_ROOM.read_text().replace(line, new, 1))
+    with pytest.raises(ConfigError) as err:
+        load_setup(config)
+    assert err.value.field == field and "is not supported by the device" in str(err.value)
+    assert main(["record", "--mock", "--config", str(config), "--out",
+                 str(tmp_path / "s.labapp")]) == 2
+    assert capsys.readouterr().err.startswith(f"labapp: {field}: ")
+    assert not (tmp_path / "s.labapp").exists()
+
+
+@pytest.mark.parametrize("target", ["missing.csv", "."], ids=["missing", "a folder"])
+def test_a_grid_csv_that_cannot_be_read_is_one_sentence(target, tmp_path):
+    config = tmp_path / "csv.toml"
+    text = PAPER_ROOM.read_text()
+    start, end = text.index("x_m = ["), text.index('order = "serpentine"')
+    config.write_text(text[:start] + f'csv = "{target}"\n' + text[end:])
+    with pytest.raises(ConfigError, match=r"grid.csv = .* cannot be read") as err:
+        load_setup(config)
+    assert err.value.field == "grid.csv"
+
+
+def test_a_set_up_that_is_not_utf8_is_one_sentence(tmp_path):
+    config = tmp_path / "latin1.toml"
+    config.write_bytes(b"\xff\xfe" + PAPER_ROOM.read_bytes())
+    with pytest.raises(ConfigError, match="is not UTF-8 text"):
+        load_setup(config)
+
+
+def test_two_grid_forms_at_once_are_refused():
+    data = copy.deepcopy(BASE)
+    data["grid"].update(origin_m=[0.2, 0.31], pitch_m=0.3, columns=9, rows=7)
+    with pytest.raises(ConfigError, match=r"\[grid\] gives x_m and y_m and also origin_m"):
+        setup_from_dict(data)
+
+
+def test_a_grid_without_its_height_says_so():
+    data = copy.deepcopy(BASE)
+    del data["grid"]["z_m"]
+    with pytest.raises(ConfigError, match=r"grid\.z_m is missing") as err:
+        setup_from_dict(data)
+    assert err.value.field == "grid.z_m"

@@ -144,8 +144,12 @@ class SessionStore:
         if path.exists():
             raise exists
         lock = RecorderLock(path)
-        if not lock.acquire():
-            raise SessionError(f"session {path} is being created by another process.")
+        try:
+            if not lock.acquire():
+                raise SessionError(f"session {path} is being created by another process.")
+        except OSError as exc:
+            raise SessionError(f"session {path} cannot be created in {path.parent} "
+                               f"({exc.strerror or exc}).") from None
         try:
             _remove_leftovers(path)  # of creations killed before they finished
             tmp = path.with_name(f".{path.name}.{os.getpid()}.creating")
@@ -187,6 +191,10 @@ class SessionStore:
             with open(path, "rb") as fh:
                 head = fh.read(100)
         except FileNotFoundError:
+            if any(path.parent.glob(f".{path.name}.*.creating")):
+                raise SessionError(f"session {path} does not exist: its recording was stopped "
+                                   "while the file was being created, before any capture; "
+                                   "run the same record command again.") from None
             raise SessionError(f"session {path} does not exist.") from None
         except IsADirectoryError:
             raise SessionError(f"session {path} is a folder, not a session file.") from None

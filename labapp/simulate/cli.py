@@ -101,6 +101,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--draws", type=positive_int, default=10_000, help="montecarlo noise draws")
     p.add_argument("--ppf-draws", type=positive_int, default=3,
                    help="ppf-sweep noise draws per receiver and SNR")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the jobs on this Dask scheduler (tcp://host:8786), or local:N for "
+                        "a LocalCluster of N worker processes (docs/cluster.md)")
     p.set_defaults(func=run)
 
 
@@ -124,6 +127,13 @@ def options_from(args: argparse.Namespace) -> StudyOptions:
 
 
 def run(args: argparse.Namespace) -> int:
+    from labapp.cluster import connected
+
+    with connected(args.scheduler):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     if args.study == "report":
         from labapp.simulate.report import write_report
 

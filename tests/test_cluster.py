@@ -1,0 +1,120 @@
+"""Jobs on a Dask LocalCluster: the same numbers as the local pool, whatever the cluster's
+size, a killed worker's jobs re-run, cancellation, and one-sentence errors (issue 19)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+
+from labapp.cli import main
+from labapp.cluster import DaskRunner, _client, chunks, connected
+from labapp.errors import UserError
+from labapp.jobs import Batch, Cancelled, CancelToken, run_jobs, running_on
+from labapp.ranging.estimators import default_runs
+from labapp.replay import _processing
+from labapp.session.session import Session
+
+RUNS = default_runs(("maximum", "peak-prominence", "dechirp-phase"))
+
+
+@pytest.fixture(scope="module")
+def jobs():
+    """24 jobs over the demo session's windows, each with its own noise seed."""
+    session = Session.load("sessions/demo.labapp")
+    cap = session.captures
+    processing = _processing(session.setup.ranging, float(cap.ai_rate_hz[0]),
+                             float(cap.trigger_instant_s[0]), RUNS, False)
+    return [(processing, Batch(cap.windows[k:k + 8], snr_db=10.0, repeats=3, seed=k))
+            for k in range(0, 189, 8)]
+
+
+@pytest.fixture(scope="module")
+def local(jobs):
+    return run_jobs(jobs, "local", workers=1, on_advance=lambda d, t: None)
+
+
+def _equal(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert x.keys() == y.keys()
+        for label in x:
+            np.testing.assert_array_equal(x[label], y[label])
+
+
+@pytest.mark.parametrize("scheduler", ["local:1", "local:2"])
+def test_a_cluster_of_any_size_gives_the_local_numbers(jobs, local, scheduler):
+    seen = []
+    with connected(scheduler):
+        result = run_jobs(jobs, "cluster", on_advance=lambda done, total: seen.append(done))
+    _equal(result, local)
+    assert seen[-1] == len(jobs) and seen == sorted(seen)  # progress from the futures
+
+
+def test_a_killed_worker_loses_nothing(jobs, local):
+    client = _client("local:2")
+    try:
+        pids = list(client.run(os.getpid).values())
+        killed = []
+
+        def kill_one(done: int, total: int) -> None:
+            if not killed:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+
+        with running_on(DaskRunner(client)):
+            result = run_jobs(jobs, "cluster", on_advance=kill_one)
+        assert killed
+        _equal(result, local)
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+
+
+def test_cancelling_stops_the_cluster_jobs(jobs):
+    token = CancelToken()
+
+    def cancel_at_first(done: int, total: int) -> None:
+        token.cancel()
+
+    with connected("local:1"), pytest.raises(Cancelled):
+        run_jobs(jobs, "cluster", on_advance=cancel_at_first, cancel=token)
+
+
+def test_jobs_go_in_chunks_of_one_processing(jobs):
+    parts = chunks(jobs, 5)
+    assert [len(batches) for _, batches, _ in parts] == [5, 5, 5, 5, 4]
+    assert [first for _, _, first in parts] == [0, 5, 10, 15, 20]
+    other = (object(), jobs[0][1])
+    mixed = chunks([jobs[0], jobs[1], other, jobs[2]], 5)  # type: ignore[list-item]
+    assert [len(b) for _, b, _ in mixed] == [2, 1, 1]
+
+
+@pytest.mark.parametrize("scheduler", ["local:0", "local:two"])
+def test_a_bad_local_scheduler_is_one_sentence(scheduler):
+    with pytest.raises(UserError, match="is not allowed: give local:N"):
+        _client(scheduler)
+
+
+def test_an_unreachable_scheduler_is_one_sentence():
+    with pytest.raises(UserError, match="could not be reached"):
+        _client("tcp://127.0.0.1:9", timeout_s=1.0)
+
+
+@pytest.mark.parametrize("command", [
+    ["replay", "sessions/demo.labapp", "--estimators", "maximum", "dechirp-phase", "--json"],
+    ["simulate", "montecarlo", "--draws", "40", "--json"],
+], ids=["replay", "simulate"])
+def test_the_command_line_gives_the_same_numbers_on_a_cluster(command, tmp_path, capsys):
+    if command[0] == "replay":
+        command = [*command, "--out", str(tmp_path)]
+    assert main(command) == 0
+    alone = json.loads(capsys.readouterr().out)
+    assert main([*command, "--scheduler", "local:2"]) == 0
+    assert json.loads(capsys.readouterr().out) == alone
