@@ -11,7 +11,7 @@ import statistics
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,9 +44,8 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         t0 = time.perf_counter()
         estimate_distances(comp, w, runs, refine)
         per_capture.append(time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    estimate_distances(comp, windows[:batch], runs, refine)
-    batch_s = time.perf_counter() - t0
+    batch_s = _best_s(lambda: estimate_distances(comp, windows[:batch], runs, refine))
+    floor_ms = correlation_floor_ms(comp, windows[:batch])
     return {
         "estimator_runs": len(runs),
         "window_samples": comp.n_rx,
@@ -56,8 +55,32 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "per_capture_ms_p95": 1e3 * float(np.percentile(per_capture, 95)),
         "batch": batch,
         "captures_per_s": batch / batch_s,
+        "batch_ms_per_capture": 1e3 * batch_s / batch,
+        "floor": "the bare batched FFT correlation of the same windows",
+        "floor_ms_per_capture": floor_ms,
+        "batch_ratio": 1e3 * batch_s / batch / floor_ms,
         "beyond_paper_ms_median": _beyond_paper(comp, windows[:min(repeats, 100)]),
+        "targets_ms": PER_WINDOW_TARGETS_MS,
     }
+
+
+PER_WINDOW_TARGETS_MS = {"paper": 0.4, "adaptive": 1.0, "multipath": 1.5}  # issue 16, target 3
+
+
+def _best_s(work: Callable[[], object], repeats: int = 3) -> float:
+    """The shortest of `repeats` runs (other load on the machine only ever adds time)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        work()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def correlation_floor_ms(comp: PulseCompressor, windows: np.ndarray) -> float:
+    """The floor the estimators are measured against: one batched FFT correlation of all
+    the windows (PulseCompressor.correlate on the 2-D array), per window."""
+    return 1e3 * _best_s(lambda: comp.correlate(windows)) / len(windows)
 
 
 def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float]:

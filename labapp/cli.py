@@ -84,9 +84,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
           f"{', sub-sample refinement' if result['refine'] else ''}:")
     print(f"  per capture: median {result['per_capture_ms_median']:.3f} ms, "
           f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures")
-    print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s")
+    floor = result["floor_ms_per_capture"]
+    targets = result["targets_ms"]
+    print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s, "
+          f"{result['batch_ms_per_capture']:.3f} ms per capture = {result['batch_ratio']:.1f}x "
+          f"the floor (target {targets['paper']} ms = {targets['paper'] / floor:.1f}x)")
+    print(f"  floor, {result['floor']}: {floor:.3f} ms per window")
     for label, ms in result["beyond_paper_ms_median"].items():
-        print(f"  {label} alone: median {ms:.2f} ms per window")
+        target = targets.get(label)
+        aim = f" (target {target} ms = {target / floor:.1f}x)" if target else ""
+        print(f"  {label} alone: median {ms:.2f} ms per window = {ms / floor:.1f}x the "
+              f"floor{aim}")
     if "startup" in result:
         s = result["startup"]
         print(f"start-up, median of {s['repeats']} fresh processes, as a ratio to the floor "

@@ -32,6 +32,7 @@ from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.fits import FitCache
 from labapp.ranging.params import check_range, paper_samples_m
+from labapp.ranging.peaks import peaks
 from labapp.ranging.refine import parabolic_offset
 
 DEFAULT_NFFT = 2048
@@ -161,19 +162,17 @@ def locate_dechirp_phase(windows: np.ndarray, comp: PulseCompressor,
                          fits: FitCache | None = None) -> np.ndarray:
     """Fractional lags (n_sets, n), NaN where the envelope has no peak. Shares no fit (fits
     is accepted as every locator's is)."""
-    from scipy.signal import find_peaks  # 0.7 s to import: not at the registry's load
-
     out = np.full((len(sets), windows.shape[0]), np.nan)
     for j, p in enumerate(sets):
         dc = cached_dechirper(comp, p.nfft)
         envelopes = dc.envelope(windows)
         spacing = dc.samples_for_distance(p.min_peak_distance_m)
         for i, env in enumerate(envelopes):
-            peaks = find_peaks(env, distance=spacing)[0]
-            if not peaks.size:
+            found = peaks(env, spacing)[0]
+            if not found.size:
                 continue
-            heights = env[peaks]
-            first = peaks[np.argmax(heights >= p.first_peak_fraction * heights.max())]
+            heights = env[found]
+            first = found[np.argmax(heights >= p.first_peak_fraction * heights.max())]
             lag = lobe_top(comp, windows[i], float(dc.lags[first]), dc.lag_step)
             out[j, i] = finish_lag(comp, windows[i], lag, None, p.carrier_phase,
                                    p.phase_offset_rad)

@@ -28,6 +28,7 @@ from labapp.ranging.dechirp import DechirpPhaseParams, locate_dechirp_phase
 from labapp.ranging.fits import FitCache
 from labapp.ranging.multipath import MAX_EVALUATIONS, MultipathParams, locate_multipath
 from labapp.ranging.params import PAPER_FS_HZ, check_range, paper_samples_m
+from labapp.ranging.peaks import peak_envelopes, peaks
 from labapp.ranging.pencil import PencilParams, locate_pencil
 
 
@@ -202,56 +203,56 @@ def _windowed(weights: Weights) -> Picker:
 def pick_peak_prominence(mag: np.ndarray, comp: PulseCompressor,
                          sets: Sequence[PeakProminenceParams]) -> np.ndarray:
     """First peak whose prominence is at least ppf times the largest (peaks >= 300 lags apart)."""
-    from scipy.signal import find_peaks  # 0.7 s to import: not at the registry's load
-
     out = np.full((len(sets), mag.shape[0]), -1)
     for distance_m in {p.min_peak_distance_m for p in sets}:
         distance = comp.samples_for_distance(distance_m)
         chosen = [j for j, p in enumerate(sets) if p.min_peak_distance_m == distance_m]
         for i, row in enumerate(mag):
-            peaks, props = find_peaks(row, distance=distance, prominence=0.0)
-            if not peaks.size:
+            found, prom = peaks(row, distance, prominences=True)
+            if not found.size:
                 continue
-            prom = props["prominences"]
+            assert prom is not None
             for j in chosen:
-                out[j, i] = peaks[np.argmax(prom >= sets[j].ppf * prom.max())]
+                out[j, i] = found[np.argmax(prom >= sets[j].ppf * prom.max())]
     return out
+
+
+def envelope_knots(row: np.ndarray, span: int) -> np.ndarray:
+    """The knots of MATLAB's envelope(x, span, 'peak'): its peaks >= span apart, or the ends."""
+    n = row.size
+    found = peaks(row, span)[0] if n > span + 1 else np.array([], dtype=int)
+    return found if found.size >= 2 else np.concatenate(([0], found, [n - 1]))
 
 
 def peak_envelope(row: np.ndarray, span: int) -> np.ndarray:
     """MATLAB envelope(x, span, 'peak'), upper: a not-a-knot spline through peaks >= span apart."""
-    from scipy.interpolate import CubicSpline
-    from scipy.signal import find_peaks
-
-    n = row.size
-    peaks = find_peaks(row, distance=span)[0] if n > span + 1 else np.array([], dtype=int)
-    knots = peaks if peaks.size >= 2 else np.concatenate(([0], peaks, [n - 1]))
-    return CubicSpline(knots, row[knots])(np.arange(n))
+    return peak_envelopes(row[None, :], [envelope_knots(row, span)])[0]
 
 
 def pick_delta_peak(mag: np.ndarray, comp: PulseCompressor,
                     sets: Sequence[DeltaPeakParams]) -> np.ndarray:
     """Peaks of the peak envelope; score = height + rise from the previous peak, or the rise.
 
-    The profile starts at a zero guard lag, so the first peak's rise is its own height.
+    The profile starts at a zero guard lag, so the first peak's rise is its own height. The
+    envelopes of all rows are built together (peaks.peak_envelopes), once per envelope span
+    and peak spacing that the sets ask for.
     """
-    from scipy.signal import find_peaks
-
     out = np.full((len(sets), mag.shape[0]), -1)
-    for i, row in enumerate(mag):
-        found: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
-        for j, p in enumerate(sets):
-            key = (p.envelope_span_m, p.min_peak_distance_m)
-            if key not in found:
-                env = peak_envelope(row, comp.samples_for_distance(p.envelope_span_m))
-                spacing = comp.samples_for_distance(p.min_peak_distance_m)
-                peaks = find_peaks(env, distance=spacing)[0]
-                found[key] = (peaks, env[peaks])
-            peaks, heights = found[key]
-            if peaks.size:
-                rise = np.diff(heights, prepend=0.0)
+    for key in dict.fromkeys((p.envelope_span_m, p.min_peak_distance_m) for p in sets):
+        span = comp.samples_for_distance(key[0])
+        spacing = comp.samples_for_distance(key[1])
+        envelopes = peak_envelopes(mag, [envelope_knots(row, span) for row in mag])
+        chosen = [(j, p) for j, p in enumerate(sets)
+                  if (p.envelope_span_m, p.min_peak_distance_m) == key]
+        for i, env in enumerate(envelopes):
+            found = peaks(env, spacing)[0]
+            if not found.size:
+                continue
+            heights = env[found]
+            rise = np.diff(heights, prepend=0.0)
+            for j, p in chosen:
                 score = heights + rise if p.variant == "score" else rise
-                out[j, i] = peaks[np.argmax(score)]
+                out[j, i] = found[np.argmax(score)]
     return out
 
 
