@@ -5,13 +5,14 @@ the Cramer-Rao bounds."""
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pandas as pd
 from scipy.stats import norm
 
 from labapp.acoustics.noise import noise_sigma
-from labapp.jobs import Batch, run_batches
+from labapp.jobs import Batch, Processing, run_jobs
 from labapp.ranging.estimators import default_runs
 from labapp.ranging.stats import epanechnikov_kde
 from labapp.report import figures
@@ -43,6 +44,9 @@ def montecarlo_study(options: StudyOptions, draws: int = 10_000,
         "study": "montecarlo", "mode": options.mode, "alpha": alpha, "receiver_xyz": receiver,
         "draws": draws, "snr_reference": options.snr_reference, "results": []})
     rows = []
+    # every chirp and SNR in one run of jobs: the workers never wait for a slowest batch
+    cases: list[tuple[Any, ...]] = []
+    jobs: list[tuple[Processing, Batch]] = []
     for k, top in enumerate(tops_hz):
         scene = options.scene(alpha, chirp=Chirp(top, LOW_HZ, 0.03))
         scene.channel().room.check_inside("receiver", rx)
@@ -52,34 +56,36 @@ def montecarlo_study(options: StudyOptions, draws: int = 10_000,
         u, u_dt = _analytic_with_derivative(replace(scene, max_reflections=0), rx)
         processing = scene.processing(runs, options.refine, options.resolved_adc_bits,
                                       full_scale_v(clean, snrs, options.snr_reference))
-        c = processing.sound_speed_mps
         for m, snr in enumerate(snrs):
             n_batches = -(-draws // DRAWS_PER_BATCH)
             sizes = [min(DRAWS_PER_BATCH, draws - b * DRAWS_PER_BATCH) for b in range(n_batches)]
             batch_seeds = seeds(options.seed + 1000 * k + m, n_batches)
-            batches = [Batch(clean, snr, n, s, options.snr_reference)
-                       for n, s in zip(sizes, batch_seeds, strict=True)]
-            parts = run_batches(processing, batches,
-                                f"montecarlo {top / 1e3:g}-25 kHz {snr:g} dB", options.workers)
-            est = np.concatenate([p["maximum"] for p in parts])
-            valid = est[np.isfinite(est)]
-            mu, sd = norm.fit(valid)
-            sigma_noise = float(noise_sigma(clean, snr, options.snr_reference)[0, 0])
-            known, unknown = delay_crlb_s(u, u_dt, sigma_noise)
-            row = {"chirp_top_hz": top, "chirp_bottom_hz": LOW_HZ,
-                   "bandwidth_hz": top - LOW_HZ, "snr_db": snr,
-                   "epsilon_m": abs(mu - truth), "sigma_m": sd,
-                   "crlb_known_phase_m": c * known, "crlb_unknown_phase_m": c * unknown,
-                   "n": int(valid.size), "n_failed": int(est.size - valid.size)}
-            rows.append(row)
-            result.data["results"].append(row)
-            if (top, snr) == KDE_CASE:
-                grid = np.linspace(truth - 0.15, truth + 0.15, 600)
-                kde = (grid, epanechnikov_kde(valid, grid))
-                result.figures["montecarlo_distribution"] = deferred(
-                    figures.distribution_figure, valid, truth, (mu, sd), kde,
-                    f"{options.mode} mode: {top / 1e3:g}-25 kHz chirp, SNR {snr:g} dB, "
-                    f"{valid.size} draws")
+            first = len(jobs)
+            jobs += [(processing, Batch(clean, snr, n, s, options.snr_reference))
+                     for n, s in zip(sizes, batch_seeds, strict=True)]
+            cases.append((top, snr, truth, clean, u, u_dt, processing.sound_speed_mps,
+                          slice(first, len(jobs))))
+    parts = run_jobs(jobs, f"montecarlo ({len(cases)} chirps x SNRs)", options.workers)
+    for top, snr, truth, clean, u, u_dt, c, part in cases:
+        est = np.concatenate([p["maximum"] for p in parts[part]])
+        valid = est[np.isfinite(est)]
+        mu, sd = norm.fit(valid)
+        sigma_noise = float(noise_sigma(clean, snr, options.snr_reference)[0, 0])
+        known, unknown = delay_crlb_s(u, u_dt, sigma_noise)
+        row = {"chirp_top_hz": top, "chirp_bottom_hz": LOW_HZ,
+               "bandwidth_hz": top - LOW_HZ, "snr_db": snr,
+               "epsilon_m": abs(mu - truth), "sigma_m": sd,
+               "crlb_known_phase_m": c * known, "crlb_unknown_phase_m": c * unknown,
+               "n": int(valid.size), "n_failed": int(est.size - valid.size)}
+        rows.append(row)
+        result.data["results"].append(row)
+        if (top, snr) == KDE_CASE:
+            grid = np.linspace(truth - 0.15, truth + 0.15, 600)
+            kde = (grid, epanechnikov_kde(valid, grid))
+            result.figures["montecarlo_distribution"] = deferred(
+                figures.distribution_figure, valid, truth, (mu, sd), kde,
+                f"{options.mode} mode: {top / 1e3:g}-25 kHz chirp, SNR {snr:g} dB, "
+                f"{valid.size} draws")
     table = pd.DataFrame(rows)
     result.tables["montecarlo"] = table.set_index(["bandwidth_hz", "snr_db"])
     return result
