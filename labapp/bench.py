@@ -140,8 +140,9 @@ REPLAY_TARGETS_S = {"every estimator, every figure": 4.0, "paper's estimators, -
 
 
 def demo_session() -> Path | None:
-    """The bundled demo session (a source checkout has it; an installed wheel does not)."""
-    path = Path(__file__).resolve().parents[1] / "sessions" / "demo.labapp"
+    """The bundled demo session, from the source checkout the bench runs in (an installed
+    wheel has none: a path from __file__ would point into site-packages)."""
+    path = Path("sessions") / "demo.labapp"
     return path if path.is_file() else None
 
 
