@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextlib import nullcontext
 from functools import cache
 
 import numpy as np
@@ -18,6 +19,11 @@ CHUNK = 32  # windows compressed together: large enough to amortise calls, small
 
 @cache
 def _blas() -> ThreadpoolController:
+    """The BLAS libraries the locators use, scipy's LAPACK among them: the controller sees
+    only libraries already loaded, and scipy.linalg is otherwise imported on first use (an
+    unlimited scipy BLAS in each of two workers makes them slower than one process)."""
+    import scipy.linalg  # noqa: F401
+
     return ThreadpoolController()
 
 
@@ -50,13 +56,14 @@ def _positions(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun
         groups.setdefault(run.estimator.id, []).append(k)
     pickers = [m for m in groups.values() if runs[m[0]].estimator.locate is None]
     fits = FitCache()  # these windows' fits, shared by the locators below (adaptive's)
+    locators = [m for m in groups.values() if runs[m[0]].estimator.locate is not None]
     # the locators' matrices are small (at most 196 x 94): BLAS threads only cost them time
-    with _blas().limit(limits=1, user_api="blas"):
-        for members in groups.values():
+    with _blas().limit(limits=1, user_api="blas") if locators else nullcontext():
+        for members in locators:
             locate = runs[members[0]].estimator.locate
-            if locate is not None:
-                params = [runs[k].params for k in members]
-                positions[members] = locate(w, comp, params, fits) - comp.lags[0]
+            assert locate is not None
+            params = [runs[k].params for k in members]
+            positions[members] = locate(w, comp, params, fits) - comp.lags[0]
     if not pickers:
         return positions
     if refine:
