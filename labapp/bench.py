@@ -183,6 +183,73 @@ def run_replay(session: Path, repeats: int = 3) -> dict[str, Any]:
                       for name, s in wall.items()}}
 
 
+SCALE_TARGETS = {"paper": 2000.0, "every": 300.0}  # captures/s (issue 16, target 5)
+SCALE_RSS_LIMIT_MB = 1024.0
+
+
+def record_mock_session(path: Path, captures: int) -> float:
+    """Record a paper-room session of at least `captures` windows with the mock DAQ, not in
+    real time; returns captures per second."""
+    from dataclasses import replace
+
+    from labapp.defaults import DEFAULT_CONFIG
+    from labapp.record import build_driver, procedure_for
+    from labapp.session.session import create_session
+    from labapp.setup import load_setup
+
+    setup = load_setup(DEFAULT_CONFIG)
+    setup = replace(setup, repetitions=-(-captures // len(setup.grid.points)),
+                    mock=replace(setup.mock, realtime=False))
+    t0 = time.perf_counter()
+    with create_session(setup, path) as store:
+        procedure_for(setup, store, build_driver(setup), lambda e: None, runs=()).run()
+        n = store.count()
+    return n / (time.perf_counter() - t0)
+
+
+def _replay_process(argv: Sequence[str]) -> tuple[float, float]:
+    """Wall time (s) and peak RSS (MB, its largest process: the command or a worker) of a
+    replay command run in a fresh process."""
+    import os
+
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode:
+        raise RuntimeError(f"{' '.join(argv)} exited with {proc.returncode}")
+    return wall, usage.ru_maxrss / 1024.0
+
+
+def run_scale(captures: int = 50_000, session: Path | None = None) -> dict[str, Any]:
+    """A session of `captures` windows (recorded with the mock unless given) replayed by the
+    command end to end (start-up, streaming from SQLite, the estimators on the default
+    workers, the tables written as they come, the figures): the paper's estimators, then
+    every estimator, each in captures/s with its peak RSS."""
+    import tempfile
+
+    from labapp.ranging.estimators import paper_runs
+    from labapp.session.store import SessionStore
+
+    paper = sorted({r.estimator.id for r in paper_runs()})
+    with tempfile.TemporaryDirectory() as tmp:
+        record_rate = None
+        if session is None:
+            session = Path(tmp) / "scale.labapp"
+            record_rate = record_mock_session(session, captures)
+        with SessionStore.open(session) as store:
+            n = store.count()
+        cli = [sys.executable, "-m", "labapp.cli", "replay", str(session), "--json"]
+        rows = {}
+        for name, extra in (("paper", ["--estimators", *paper]), ("every", [])):
+            wall, rss = _replay_process([*cli, *extra, "--out", f"{tmp}/{name}"])
+            rows[name] = {"s": wall, "captures_per_s": n / wall, "peak_rss_mb": rss,
+                          "target_captures_per_s": SCALE_TARGETS[name]}
+    return {"captures": n, "record_captures_per_s": record_rate, "replays": rows,
+            "rss_limit_mb": SCALE_RSS_LIMIT_MB}
+
+
 def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str, Any]:
     """Wall time of the room study (3 rooms x 600 receivers, every estimator) and of the full
     Monte Carlo table (5 chirps x 6 SNRs x 10,000 draws)."""

@@ -72,6 +72,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if demo is None:
             raise UserError("bench --replay needs sessions/demo.labapp (a source checkout).")
         result["replay"] = bench.run_replay(demo)
+    if args.scale:
+        result["scale"] = bench.run_scale(args.scale)
     if args.studies:
         result["studies"] = [bench.run_studies(mode) for mode in ("paper", "physical")]
     if args.sessions:
@@ -116,6 +118,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"processing, {s['replay_with_outputs_s']:.1f} s with its {s['replay_files']} "
               f"tables and figures written; the paper's estimators alone, one process: "
               f"{s['replay_paper_methods_s']:.2f} s")
+    if "scale" in result:
+        s = result["scale"]
+        recorded = (f", recorded with the mock at {s['record_captures_per_s']:.0f} captures/s"
+                    if s["record_captures_per_s"] else "")
+        print(f"scale: a session of {s['captures']:,} captures{recorded}, replayed end to end "
+              f"(streamed from SQLite, tables written as they come):")
+        for name, row in s["replays"].items():
+            what = "the paper's estimators" if name == "paper" else "every estimator"
+            print(f"  {what}: {row['s']:.1f} s = {row['captures_per_s']:.0f} captures/s "
+                  f"(target >= {row['target_captures_per_s']:.0f}), peak RSS "
+                  f"{row['peak_rss_mb']:.0f} MB (limit {s['rss_limit_mb']:.0f})")
     for study in result.get("studies", []):
         print(f"  {study['mode']} mode: room study (3 rooms x 600 receivers, every estimator) "
               f"{study['room_study_s']:.1f} s; Monte Carlo (5 x 6 x 10,000) "
@@ -141,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time --help, info and estimators against `import numpy`")
     p.add_argument("--replay", action="store_true",
                    help="also time `labapp replay` of the demo session end to end")
+    p.add_argument("--scale", type=positive_int, nargs="?", const=50_000, metavar="CAPTURES",
+                   help="also record a mock session of CAPTURES windows (default 50,000) and "
+                        "time its replay, paper's estimators and every estimator, with the peak "
+                        "RSS")
     p.add_argument("--studies", action="store_true",
                    help="also time the room study and the full Monte Carlo in both modes")
     p.add_argument("--sessions", action="store_true",

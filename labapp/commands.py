@@ -124,7 +124,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from labapp.replay import estimates, replay_runs, statistics, write_outputs
+    from labapp.replay import CapturesCsv, estimates, replay_runs, statistics, write_outputs
     from labapp.session.session import Session
 
     runs = replay_runs(args.estimators)
@@ -149,12 +149,18 @@ def _replay(args: argparse.Namespace) -> int:
     provenances: dict[str, str] = {}
     origins: dict[str, dict[str, Any]] = {}
     for path in args.sessions:
-        session = Session.load(path)
-        frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
-                          args.workers)
+        session = Session.load(path, windows=False)  # streamed: any size in bounded memory
+        table = CapturesCsv(session, args.out)
+        try:
+            frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
+                              args.workers, on_rows=table.write)
+        except BaseException:
+            table.discard()
+            raise
+        table.finish(frame)
         stats = statistics(frame, labels)
         write_outputs(session, frame, stats, labels, args.out,
-                      ("png", "svg") if args.svg else ("png",))
+                      ("png", "svg") if args.svg else ("png",), captures_csv=False)
         if args.predict_alpha is not None:
             _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,

@@ -177,6 +177,7 @@ class GridProcedure:
             if answer == "skip":
                 self.store.log_event("skip", str(point.index))
             return answer
+        captured = self.store.count()  # once per point: a count scans the whole table
         for rep in todo:
             if not self._safe_point():
                 return "abort"
@@ -186,8 +187,9 @@ class GridProcedure:
                 break
             record = self.driver.capture()
             self.store.add_capture(point.index, rep, record)
+            captured += 1  # this process holds the recorder lock: no one else adds any
             self.on_event(CaptureDone(point, rep, record, self._estimate(record),
-                                      self.true_distance_m[point.index], self.store.count(),
+                                      self.true_distance_m[point.index], captured,
                                       self.total()))
         self.on_event(PointDone(point))
         return "capture"

@@ -23,6 +23,7 @@ from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
 from labapp.session.session import Session
+from labapp.session.store import CAPTURE_CHUNK, Captures
 from labapp.setup import SessionSetup
 from labapp.waveforms import quantize
 
@@ -48,17 +49,51 @@ def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
               sound_speed_mps: float | None = None, refine: bool = False,
               workers: int | None = 1, on_advance: Callable[[int, int], None] | None = None,
-              cancel: CancelToken | None = None) -> pd.DataFrame:
+              cancel: CancelToken | None = None,
+              on_rows: Callable[[pd.DataFrame], None] | None = None) -> pd.DataFrame:
     """One row per capture: point, position, truth, repetition, one column per run label.
 
+    The windows are streamed from the session CAPTURE_CHUNK at a time (a session loaded
+    with windows=False is never held in memory whole), and on_rows(rows) receives each
+    chunk's rows as soon as they are done, in capture order (replay writes them out then).
     workers > 1 shares the windows between that many processes; None: in this process below
     POOL_MIN_WINDOWS windows (a worker takes longer to start than they take), else
-    jobs.default_workers(). Results never depend on it. Progress: a bar on stderr, or
-    on_advance(jobs done, jobs); setting `cancel` stops it (jobs.Cancelled)."""
+    jobs.default_workers(). Results never depend on either. Progress: a bar on stderr, or
+    on_advance(captures done, captures); setting `cancel` stops it (jobs.Cancelled)."""
     config = processing_config(session.setup, sound_speed_mps)
-    cap = session.captures
+    total = session.count
     if workers is None:
-        workers = default_workers() if len(cap.ids) >= POOL_MIN_WINDOWS else 1
+        workers = default_workers() if total >= POOL_MIN_WINDOWS else 1
+    cancel = cancel or CancelToken()
+    bar = Progress(total, f"replay {session.name}") if on_advance is None else None
+    parts, done = [], 0
+    for cap in session.iter_captures(CAPTURE_CHUNK):
+        cancel.check()
+
+        def advance(jobs_done: int, jobs: int, base: int = done, n: int = len(cap.ids)) -> None:
+            now = base + min(n, jobs_done * JOB_WINDOWS) if jobs_done < jobs else base + n
+            if bar is not None:
+                bar.advance(now - bar.done)
+            elif on_advance is not None:
+                on_advance(now, total)
+
+        part = _chunk_estimates(session, cap, config, runs, adc_bits, refine, workers,
+                                advance, cancel)
+        done += len(cap.ids)
+        parts.append(part)
+        if on_rows is not None:
+            on_rows(part)
+    if not parts:
+        return _frame(session, session.captures, {run.label: np.array([]) for run in runs})
+    return pd.concat(parts, ignore_index=True) if len(parts) > 1 else parts[0]
+
+
+def _chunk_estimates(session: Session, cap: Captures, config: RangingConfig,
+                     runs: Sequence[EstimatorRun], adc_bits: int | None, refine: bool,
+                     workers: int, advance: Callable[[int, int], None], cancel: CancelToken
+                     ) -> pd.DataFrame:
+    """The rows of one chunk of captures: its windows as jobs of JOB_WINDOWS, each on its
+    capture's clock."""
     windows = cap.windows
     if adc_bits is not None:
         acq = config.acquisition
@@ -66,22 +101,25 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
     columns = {run.label: np.full(len(cap.ids), np.nan) for run in runs}
     clocks = np.stack([cap.ai_rate_hz, cap.trigger_instant_s], axis=1)
     jobs, job_rows = [], []
-    for rate, instant in np.unique(clocks, axis=0) if len(cap.ids) else []:
+    for rate, instant in np.unique(clocks, axis=0):
         rows = np.flatnonzero((clocks[:, 0] == rate) & (clocks[:, 1] == instant))
         processing = _processing(config, float(rate), float(instant), runs, refine)
         for start in range(0, rows.size, JOB_WINDOWS):
             job_rows.append(rows[start:start + JOB_WINDOWS])
             jobs.append((processing, Batch(windows[job_rows[-1]])))
-    results = run_jobs(jobs, f"replay {session.name}", workers, on_advance, cancel)
+    results = run_jobs(jobs, f"replay {session.name}", workers, advance, cancel)
     for rows, result in zip(job_rows, results, strict=True):
         for label, values in result.items():
             columns[label][rows] = values
+    return _frame(session, cap, columns)
+
+
+def _frame(session: Session, cap: Captures, columns: dict[str, np.ndarray]) -> pd.DataFrame:
     pts = session.points.loc[cap.point_idx]
-    frame = pd.DataFrame({"capture": cap.ids, "point": cap.point_idx,
-                          "repetition": cap.repetition, "x": pts["x"].to_numpy(),
-                          "y": pts["y"].to_numpy(), "z": pts["z"].to_numpy(),
-                          "true_distance_m": pts["true_distance_m"].to_numpy(), **columns})
-    return frame
+    return pd.DataFrame({"capture": cap.ids, "point": cap.point_idx,
+                         "repetition": cap.repetition, "x": pts["x"].to_numpy(),
+                         "y": pts["y"].to_numpy(), "z": pts["z"].to_numpy(),
+                         "true_distance_m": pts["true_distance_m"].to_numpy(), **columns})
 
 
 def statistics(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
@@ -101,18 +139,52 @@ def safe_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._=-]+", "_", label).strip("_")
 
 
+class CapturesCsv:
+    """The per-capture table, written as the rows come (estimates(on_rows=...)): under a
+    temporary name, given its own by finish(), so a replay that stops leaves none."""
+
+    def __init__(self, session: Session, out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.path = out / f"{session.name}_captures.csv"
+        self._partial = out / f".{session.name}_captures.csv.partial"
+        self._origin = _origin(session)
+        self._file = self._partial.open("w", encoding="utf-8", newline="")
+        self._header = True
+
+    def write(self, rows: pd.DataFrame) -> None:
+        rows.assign(**self._origin).to_csv(self._file, header=self._header, index=False)
+        self._header = False
+
+    def finish(self, frame: pd.DataFrame) -> Path:
+        """Close the table (frame: every row, for the header of a session without any)."""
+        if self._header:
+            self.write(frame)
+        self._file.close()
+        self._partial.replace(self.path)
+        return self.path
+
+    def discard(self) -> None:
+        self._file.close()
+        self._partial.unlink(missing_ok=True)
+
+
+def _origin(session: Session) -> dict[str, object]:
+    return {"recorded_with": session.provenance.driver,
+            "simulated": session.provenance.simulated}
+
+
 def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
                   labels: Sequence[str], out: Path, formats: Sequence[str] = ("png", "svg"),
-                  on_advance: Callable[[int, int], None] | None = None) -> list[Path]:
-    """Per-capture CSV, statistics CSV, one heatmap per estimator and the CDF of all, each
-    figure in every one of `formats`. Progress: a bar on stderr, or on_advance(done, total)
-    after each figure file."""
+                  on_advance: Callable[[int, int], None] | None = None,
+                  captures_csv: bool = True) -> list[Path]:
+    """Per-capture CSV (unless captures_csv=False: a CapturesCsv wrote it as the rows came),
+    statistics CSV, one heatmap per estimator and the CDF of all, each figure in every one
+    of `formats`. Progress: a bar on stderr, or on_advance(done, total) after each figure."""
     out.mkdir(parents=True, exist_ok=True)
     written = [out / f"{session.name}_captures.csv", out / f"{session.name}_statistics.csv"]
-    origin = {"recorded_with": session.provenance.driver,
-              "simulated": session.provenance.simulated}
-    frame.assign(**origin).to_csv(written[0], index=False)
-    stats.assign(**origin).to_csv(written[1])
+    if captures_csv:
+        frame.assign(**_origin(session)).to_csv(written[0], index=False)
+    stats.assign(**_origin(session)).to_csv(written[1])
     total = (len(labels) + 1) * len(formats)
     bar = Progress(total, f"figures {session.name}") if on_advance is None else None
     done = 0

@@ -39,6 +39,24 @@ def test_demo_estimates_are_the_recorded_ones():
         np.testing.assert_array_equal(frame[label].to_numpy(), expected, err_msg=label)
 
 
+def test_streamed_in_small_chunks_the_estimates_are_the_same(monkeypatch):
+    """Replay reads the windows CAPTURE_CHUNK at a time and hands each chunk's rows on as
+    they are done; chunking changes no bit."""
+    import labapp.replay
+    from labapp.replay import estimates, replay_runs
+    from labapp.session.session import Session
+
+    monkeypatch.setattr(labapp.replay, "CAPTURE_CHUNK", 50)
+    session = Session.load(DEMO, windows=False)
+    parts = []
+    frame = estimates(session, replay_runs(None), workers=1, on_rows=parts.append)
+    assert [len(p) for p in parts] == [50, 50, 50, 39]
+    assert frame["capture"].tolist() == [c for p in parts for c in p["capture"]]
+    for label, column in reference_text().items():
+        np.testing.assert_array_equal(frame[label].to_numpy(),
+                                      np.array([float(v) for v in column]), err_msg=label)
+
+
 def test_the_replay_command_writes_the_recorded_estimates(tmp_path, capsys):
     assert main(["replay", str(DEMO), "--out", str(tmp_path), "--json", "--workers", "2"]) == 0
     capsys.readouterr()

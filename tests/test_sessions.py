@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -365,3 +366,33 @@ def test_replay_jobs_build_the_compressor_from_config_builds():
     np.testing.assert_array_equal(via_job.reference, direct.reference)
     f = np.linspace(20e3, 50e3, 7)
     np.testing.assert_array_equal(via_job.front_end(f), direct.front_end(f))
+
+
+def test_windows_stream_in_chunks_as_captures_reads_them(small_setup, tmp_path):
+    session = tmp_path / "s.labapp"
+    assert record(small_setup(repetitions=3), session) == 0
+    with SessionStore.open(session) as store:
+        whole = store.captures()
+        chunks = list(store.iter_captures(chunk=5))
+    assert [len(c.ids) for c in chunks] == [5, 5, 5, 3]
+    for name in ("ids", "point_idx", "repetition", "ai_rate_hz", "trigger_instant_s",
+                 "windows"):
+        np.testing.assert_array_equal(np.concatenate([getattr(c, name) for c in chunks]),
+                                      getattr(whole, name))
+    streamed = Session.load(session, windows=False)
+    assert streamed.count == 18 and streamed._captures is None  # nothing read yet
+    np.testing.assert_array_equal(streamed.captures.windows, whole.windows)  # read when asked
+
+
+def test_a_mix_of_window_lengths_is_refused_before_any_chunk(small_setup, tmp_path):
+    session = tmp_path / "s.labapp"
+    assert record(small_setup(repetitions=1), session) == 0
+    conn = sqlite3.connect(session)
+    last = conn.execute("SELECT MAX(id) FROM captures").fetchone()[0]
+    blob = np.zeros(10).tobytes()
+    conn.execute("UPDATE captures SET n_samples = 10, samples = ?, crc32 = ? WHERE id = ?",
+                 (blob, zlib.crc32(blob), last))
+    conn.commit()
+    conn.close()
+    with SessionStore.open(session) as store, pytest.raises(SessionError, match="mixes"):
+        next(store.iter_captures(chunk=2))

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import platform
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +16,7 @@ import pandas as pd
 import labapp
 from labapp.geometry import true_distances
 from labapp.session.provenance import Provenance, provenance, recorded_with
-from labapp.session.store import Captures, PointRow, SessionStore, Status
+from labapp.session.store import CAPTURE_CHUNK, Captures, PointRow, SessionStore, Status
 from labapp.setup import SessionSetup, setup_from_dict
 
 
@@ -27,9 +27,10 @@ class Session:
     setup: SessionSetup
     status: Status
     points: pd.DataFrame
-    captures: Captures
     logs: dict[str, list[dict[str, Any]]]
     provenance: Provenance
+    count: int  # current captures
+    _captures: Captures | None = field(default=None, repr=False)
 
     @property
     def title(self) -> str:
@@ -37,15 +38,37 @@ class Session:
         they are shown, so a mock session is never published as a measurement."""
         return f"{self.name} (SIMULATED)" if self.provenance.simulated else self.name
 
+    @property
+    def captures(self) -> Captures:
+        """Every current window in memory (read on first use if load did not read them)."""
+        if self._captures is None:
+            with SessionStore.open(self.path) as store:
+                self._captures = store.captures()
+        return self._captures
+
+    def iter_captures(self, chunk: int = CAPTURE_CHUNK) -> Iterator[Captures]:
+        """The current windows `chunk` at a time: sliced from memory if they were read,
+        else streamed from the file (a session of any size in bounded memory)."""
+        if self._captures is None:
+            with SessionStore.open(self.path) as store:
+                yield from store.iter_captures(chunk)
+            return
+        cap = self._captures
+        for start in range(0, len(cap.ids), chunk):
+            yield Captures(*(getattr(cap, f.name)[start:start + chunk] for f in fields(cap)))
+
     @classmethod
-    def load(cls, path: Path) -> Session:
+    def load(cls, path: Path, windows: bool = True) -> Session:
+        """Everything a session holds; windows=False leaves its windows in the file, for
+        iter_captures to stream (replay) or `captures` to read when first asked."""
         with SessionStore.open(path) as store:
             points = pd.DataFrame(store.points(),
                                   columns=["point", "x", "y", "z", "true_distance_m", "label"])
             return cls(Path(path).stem, Path(path), setup_from_dict(store.meta("setup")),
-                       store.status(), points.set_index("point"), store.captures(),
+                       store.status(), points.set_index("point"),
                        {kind: store.logs(kind) for kind in ("rt60", "power")},
-                       provenance(store.all_meta()))
+                       provenance(store.all_meta()), store.count(),
+                       store.captures() if windows else None)
 
 
 def session_meta(setup: SessionSetup) -> dict[str, Any]:

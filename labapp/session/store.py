@@ -18,9 +18,9 @@ import socket
 import sqlite3
 import time
 import zlib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import suppress
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import StrEnum
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -34,6 +34,7 @@ from labapp.session.lock import RecorderLock, is_held
 APPLICATION_ID = 0x4C414231  # "LAB1"
 SCHEMA_VERSION = 1
 SQLITE_MAGIC = b"SQLite format 3\x00"
+CAPTURE_CHUNK = 2048  # windows read at a time: 3 MB of 196-sample windows
 
 
 class RunStatus(StrEnum):
@@ -389,21 +390,54 @@ class SessionStore:
         return int(self.conn.execute(f"SELECT COUNT(*) FROM captures{where}").fetchone()[0])
 
     def captures(self) -> Captures:
-        """Every current window with its per-capture clocks, in acquisition order."""
+        """Every current window with its per-capture clocks, in acquisition order (all in
+        memory: replay streams them with iter_captures instead)."""
+        chunks = list(self.iter_captures())
+        if len(chunks) == 1:
+            return chunks[0]
+        if not chunks:
+            return self._assemble([], 0)
+        return Captures(*(np.concatenate([getattr(c, f.name) for c in chunks])
+                          for f in fields(Captures)))
+
+    def iter_captures(self, chunk: int = CAPTURE_CHUNK) -> Iterator[Captures]:
+        """The current windows in acquisition order, `chunk` captures at a time, each window
+        checked against its checksum as it is read: a session of any size in bounded
+        memory. A session that mixes window lengths is refused before the first chunk."""
+        n = self._window_length()
+        after = -1
+        while True:
+            rows = self._rows("WHERE superseded = 0 AND id > ? ORDER BY id LIMIT ?",
+                              (after, chunk))
+            if not rows:
+                return
+            yield self._assemble(rows, n)
+            after = rows[-1].id
+
+    def _window_length(self) -> int:
+        """The one window length of the current captures (0 if there are none)."""
         try:
-            rows = [_CaptureRow(*row) for row in self.conn.execute(
-                f"SELECT {', '.join(_CaptureRow._fields)} FROM captures WHERE superseded = 0 "
-                "ORDER BY id")]
+            lengths = sorted(n for (n,) in self.conn.execute(
+                "SELECT DISTINCT n_samples FROM captures WHERE superseded = 0"))
         except sqlite3.DatabaseError as exc:
             raise SessionError(f"{self.path} is damaged and its captures cannot be read "
                                f"({exc}).") from None
+        if len(lengths) > 1:
+            raise SessionError(f"{self.path} mixes window lengths {lengths}: replay "
+                               "needs one window length per session.")
+        return lengths[0] if lengths else 0
+
+    def _rows(self, where: str, args: tuple[Any, ...]) -> list[_CaptureRow]:
+        try:
+            return [_CaptureRow(*row) for row in self.conn.execute(
+                f"SELECT {', '.join(_CaptureRow._fields)} FROM captures {where}", args)]
+        except sqlite3.DatabaseError as exc:
+            raise SessionError(f"{self.path} is damaged and its captures cannot be read "
+                               f"({exc}).") from None
+
+    def _assemble(self, rows: list[_CaptureRow], n: int) -> Captures:
         for r in rows:
             self._check_window(r.id, r.n_samples, r.samples, r.crc32)
-        lengths = {r.n_samples for r in rows}
-        if len(lengths) > 1:
-            raise SessionError(f"{self.path} mixes window lengths {sorted(lengths)}: replay "
-                               "needs one window length per session.")
-        n = lengths.pop() if lengths else 0
         windows = np.array([np.frombuffer(r.samples, dtype="<f8") for r in rows]).reshape(
             len(rows), n)
 
