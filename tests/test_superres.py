@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -308,6 +309,14 @@ def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, mo
     data = json.loads((tmp_path / "estimators.json").read_text())
     results = report.ReportResults.from_json(data)
     assert report.render_markdown(results) == text
+    # speed-ups change no number (issue 16): these records as the report wrote them before
+    # (tests/data/estimators_report_small.json, commit c5c9928), all but the measured times
+    reference = json.loads((Path(__file__).parent / "data" / "estimators_report_small.json")
+                           .read_text())
+    measured = {k: v for k, v in data.items() if k != "run_time_s"}
+    measured["cost"] = [{k: v for k, v in row.items() if k != "pc_ms_per_window"}
+                        for row in data["cost"]]
+    assert measured == reference
     assert results.config.microphones == 12 and results.config.margin_snr_db == (20.0, 24.0)
     checks = {c.target: c for c in results.targets.checks}
     p50 = checks["alpha 0.3, 20 dB: P50 <= 0.005 m"]
