@@ -28,7 +28,7 @@ from labapp.ranging.dechirp import DechirpPhaseParams, locate_dechirp_phase
 from labapp.ranging.fits import FitCache
 from labapp.ranging.multipath import MAX_EVALUATIONS, MultipathParams, locate_multipath
 from labapp.ranging.params import PAPER_FS_HZ, check_range, paper_samples_m
-from labapp.ranging.peaks import peak_envelopes, peaks
+from labapp.ranging.peaks import block_maxima, peak_envelopes, peaks, weighted_argmax
 from labapp.ranging.pencil import PencilParams, locate_pencil
 
 
@@ -185,18 +185,24 @@ Weights = Callable[[PulseCompressor, Any], np.ndarray]
 
 @lru_cache(maxsize=64)
 def _stacked_weights(comp: PulseCompressor, weights: Weights, sets: tuple[Any, ...]
-                     ) -> np.ndarray:
-    """The windows of these parameter sets on a compressor's lag axis, built once (read-only:
-    a table of the layout alone)."""
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The windows of these parameter sets on a compressor's lag axis and their block
+    maxima (peaks.weighted_argmax), built once (read-only: tables of the layout alone)."""
     stacked = np.stack([weights(comp, p) for p in sets])
+    blocks = block_maxima(stacked)
     stacked.setflags(write=False)
-    return stacked
+    blocks.setflags(write=False)
+    return stacked, blocks
 
 
 def _windowed(weights: Weights) -> Picker:
     def pick(mag: np.ndarray, comp: PulseCompressor, sets: Sequence[Any]) -> np.ndarray:
-        stacked = _stacked_weights(comp, weights, tuple(sets))
-        return np.stack([np.argmax(mag * w, axis=-1) for w in stacked])
+        """argmax of |R| w for each set's window w (peaks.weighted_argmax: np.argmax's
+        result, the products computed only where the maximum can be)."""
+        stacked, blocks = _stacked_weights(comp, weights, tuple(sets))
+        mag_blocks = block_maxima(mag)
+        return np.stack([weighted_argmax(mag, w, mag_blocks, wb)
+                         for w, wb in zip(stacked, blocks, strict=True)])
     return pick
 
 

@@ -117,3 +117,61 @@ def _not_a_knot(rows: np.ndarray, knots: Sequence[np.ndarray], length: int) -> n
         z2 = z * z
         out[r] = ((c3[j] + c2[j] * z) + c1[j] * z2) + c0[j] * (z2 * z)
     return out
+
+
+ARGMAX_BLOCK = 64  # lags per block of weighted_argmax's bounds
+
+
+def block_maxima(values: np.ndarray, block: int = ARGMAX_BLOCK) -> np.ndarray:
+    """The maximum of every run of `block` values along the last axis (the last run may be
+    shorter): (..., ceil(L / block))."""
+    length = values.shape[-1]
+    full = length // block * block
+    head = values[..., :full].reshape(*values.shape[:-1], -1, block).max(axis=-1)
+    if full == length:
+        return head
+    return np.concatenate([head, values[..., full:].max(axis=-1, keepdims=True)], axis=-1)
+
+
+def weighted_argmax(mag: np.ndarray, weight: np.ndarray, mag_blocks: np.ndarray,
+                    weight_blocks: np.ndarray, block: int = ARGMAX_BLOCK) -> np.ndarray:
+    """np.argmax(mag * weight, axis=-1), exactly, for mag >= 0 (n, L) and weight (L,), with
+    the products computed only in the blocks that can hold the maximum.
+
+    mag_blocks and weight_blocks are block_maxima of each. In a block, every product is at
+    most the product of the maxima when the weight's maximum is >= 0 (rounding is monotonic),
+    and at most 0 when the weight is negative throughout; the products of the block with the
+    highest bound give a value the maximum reaches, so only blocks whose bound reaches it are
+    computed, and the first index of the maximum among them is np.argmax's. Rows holding a
+    non-finite value, and a row whose products are all negative, take np.argmax itself.
+    """
+    n, length = mag.shape
+    out = np.empty(n, dtype=np.intp)
+    finite = np.isfinite(mag_blocks).all(axis=1)
+    bound = np.where(weight_blocks >= 0, mag_blocks * weight_blocks, 0.0)
+    rows = np.flatnonzero(finite)
+    if rows.size:
+        offsets = np.arange(block)
+
+        def products(r: np.ndarray, b: np.ndarray) -> np.ndarray:
+            index = b[:, None] * block + offsets
+            inside = index < length
+            index = np.minimum(index, length - 1)
+            return np.where(inside, mag[r[:, None], index] * weight[index], -np.inf)
+
+        top = np.argmax(bound[rows], axis=1)
+        reached = products(rows, top).max(axis=1)
+        where = bound[rows] >= reached[:, None]
+        local, b = np.nonzero(where)  # row-major: each row's blocks in order
+        r = rows[local]
+        prods = products(r, b)
+        values, at = prods.max(axis=1), prods.argmax(axis=1)
+        starts = np.flatnonzero(np.concatenate(([True], local[1:] != local[:-1])))
+        best = np.maximum.reduceat(values, starts)
+        hits = np.flatnonzero(values == np.repeat(best, np.diff(np.append(starts, local.size))))
+        first = hits[np.unique(local[hits], return_index=True)[1]]
+        out[rows] = b[first] * block + at[first]
+        finite[rows[best < 0]] = False
+    for i in np.flatnonzero(~finite):
+        out[i] = np.argmax(mag[i] * weight)
+    return out
