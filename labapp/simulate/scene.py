@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -16,6 +17,7 @@ from labapp.ranging.estimators import EstimatorRun, PeakProminenceParams, paper_
 from labapp.waveforms import Chirp, standard_wake_delay_s
 
 ROOM_SIZE_M = (6.0, 4.0, 2.5)
+CLEAN_WINDOWS_KEPT = 32  # scenes x receiver sets: the evaluation rooms' 24 at once, a grid's few
 SOURCE_XYZ = (2.95, 1.90, 1.00)
 ALPHAS = (0.05, 0.3, 0.9)
 MONTE_CARLO_RECEIVER = (4.50, 2.00, 1.00)  # grid cell (15, 0): 1.5532 m from the source
@@ -102,7 +104,10 @@ class Scene:
         return self.wake_delay_s + np.arange(self.window_samples) / FS_HZ
 
     def clean_windows(self, receivers: np.ndarray, analytic: bool = False) -> np.ndarray:
-        return self.channel().windows(receivers, self.sample_times_s(), analytic)
+        """The noise-free windows at these receivers, read-only: simulated once per scene and
+        receivers (the studies ask for the same ones at every SNR and parameter set)."""
+        r = np.ascontiguousarray(receivers, dtype=np.float64)
+        return _clean_windows(self, r.shape, r.tobytes(), analytic)
 
     def processing(self, runs: tuple[EstimatorRun, ...], refine: bool = False,
                    adc_bits: int | None = None, adc_full_scale_v: float | None = None
@@ -111,3 +116,12 @@ class Scene:
         return Processing(self.chirp, FS_HZ, self.wake_delay_s, self.window_samples,
                           assumed.resolved_sound_speed_mps, self.model.front_end,
                           runs, refine, adc_bits, adc_full_scale_v)
+
+
+@lru_cache(maxsize=CLEAN_WINDOWS_KEPT)
+def _clean_windows(scene: Scene, shape: tuple[int, ...], data: bytes, analytic: bool
+                   ) -> np.ndarray:
+    receivers = np.frombuffer(data, dtype=np.float64).reshape(shape)
+    windows = scene.channel().windows(receivers, scene.sample_times_s(), analytic)
+    windows.setflags(write=False)
+    return windows
