@@ -177,6 +177,7 @@ class GridProcedure:
             if answer == "skip":
                 self.store.log_event("skip", str(point.index))
             return answer
+        self._skip = False  # a skip that came after the previous point's last window ended it
         captured = self.store.count()  # once per point: a count scans the whole table
         for rep in todo:
             if not self._safe_point():

@@ -192,7 +192,7 @@ def test_analysis_replays_on_a_thread_with_a_progress_bar(qtbot, window, tmp_pat
     assert view.is_busy() and not view.progress.isHidden() and not view.stop_button.isHidden()
     wait_for_replay(qtbot, window)
     assert "r" in view.sessions and view.progress.isHidden()
-    assert view.progress.value() == view.progress.maximum() == 1  # 12 captures: one job
+    assert view.progress.value() == view.progress.maximum() >= 1  # done, in replay's units
 
 
 def test_a_stopped_replay_says_so_and_keeps_the_window_usable(qtbot, window, tmp_path,
@@ -217,8 +217,8 @@ def test_a_damaged_session_is_one_sentence_in_the_analysis_tab(qtbot, window, tm
     bad.write_bytes(b"not a session")
     window.analysis.open_session(bad)
     wait_for_replay(qtbot, window)
-    assert str(bad) in window.analysis.status.text()
-    assert "Traceback" not in window.analysis.status.text()
+    assert str(bad) in window.analysis.error.text() and not window.analysis.error.isHidden()
+    assert "Traceback" not in window.analysis.error.text()
 
 
 def test_closing_during_a_run_stops_it_at_once_and_keeps_the_captures(qtbot, small_setup,

@@ -7,7 +7,9 @@ sees is what the paper gets. It can follow a session while it is still being rec
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -42,13 +44,34 @@ from labapp.session.session import Session
 
 
 class FigureView(FigureCanvasQTAgg):
+    """A canvas whose figure is swapped for each new one a builder makes.
+
+    A swapped-in figure keeps the size it was built with, and the canvas's event callbacks
+    live on the figure: both are carried over here (before, a new figure drew in the top-left
+    corner of its panel beside stale pixels, and a click on it reached no handler)."""
+
     def __init__(self) -> None:
         super().__init__(Figure())
+        self._handlers: list[tuple[str, Callable[[Any], Any]]] = []
+
+    def on(self, event: str, handler: Callable[[Any], Any]) -> None:
+        """mpl_connect that survives show_figure."""
+        self._handlers.append((event, handler))
+        self.mpl_connect(event, handler)  # type: ignore[call-overload]
 
     def show_figure(self, fig: Figure) -> None:
-        """Swap in a figure built by labapp.report.figures."""
+        """Swap in a figure built by labapp.report.figures, sized to fill this canvas."""
+        ratio = self.device_pixel_ratio
+        fig._original_dpi = fig.dpi  # type: ignore[attr-defined]  # what the ratio scales
         fig.set_canvas(self)
         self.figure = fig
+        if ratio != 1:
+            fig._set_dpi(ratio * fig._original_dpi, forward=False)  # type: ignore[attr-defined]
+        w, h = self.width() * ratio, self.height() * ratio
+        if w > 1 and h > 1:
+            fig.set_size_inches(w / fig.dpi, h / fig.dpi, forward=False)
+        for event, handler in self._handlers:
+            self.mpl_connect(event, handler)  # type: ignore[call-overload]
         self.draw_idle()
 
 
@@ -58,6 +81,7 @@ class ReplayJob(QObject):
     progressed = Signal(int, int)  # jobs done, jobs
     replayed = Signal(object, object)  # Session, per-capture frame
     failed = Signal(str)
+    stopped = Signal(str)  # by the operator: not an error
 
     def __init__(self, path: Path, runs: tuple[EstimatorRun, ...]) -> None:
         super().__init__()
@@ -68,7 +92,8 @@ class ReplayJob(QObject):
             session = Session.load(self.path)
             frame = estimates(session, self.runs, on_advance=self._advance, cancel=self.cancel)
         except Cancelled:
-            self.failed.emit(f"{self.path}: replay stopped; press Refresh or open it again.")
+            self.stopped.emit(f"{self.path.name}: replay stopped; press Refresh or open it "
+                              "again.")
         except UserError as exc:
             self.failed.emit(str(exc))
         except Exception as exc:  # an unexpected bug: say it, keep the window alive
@@ -80,6 +105,8 @@ class ReplayJob(QObject):
         self.progressed.emit(done, total)
 
 
+ERROR_STYLE = ("color: #b00020; background: #fdecee; border: 1px solid #b00020; "
+               "font-weight: bold; padding: 6px")
 PROVENANCE_STYLE = {True: "background: #ffb000; color: black; font-weight: bold; padding: 3px",
                     False: "color: #1b5e20; font-weight: bold; padding: 3px",
                     None: "color: #555555; font-weight: bold; padding: 3px"}
@@ -106,6 +133,12 @@ class AnalysisView(QWidget):
         refresh = QPushButton("Refresh")
         refresh.clicked.connect(self.refresh)
         self.status = QLabel()
+        self.title = QLabel()  # the session's name (SIMULATED for a mock); its path on hover
+        self.title.setStyleSheet("font-size: 15px; font-weight: bold")
+        self.error = QLabel()  # what went wrong opening or replaying a session, unmissable
+        self.error.setWordWrap(True)
+        self.error.setStyleSheet(ERROR_STYLE)
+        self.error.hide()
         self.provenance = QLabel()  # SIMULATED, in a banner nobody can miss, for mock sessions
         self.progress = QProgressBar()
         self.progress.setFormat("%p %")
@@ -120,6 +153,7 @@ class AnalysisView(QWidget):
             top.addWidget(w)
         top.addStretch(1)
         status_row = QHBoxLayout()
+        status_row.addWidget(self.title)
         status_row.addWidget(self.provenance)
         status_row.addWidget(self.status, 1)
         status_row.addWidget(self.progress)
@@ -127,7 +161,7 @@ class AnalysisView(QWidget):
         self._show_busy(False)
 
         self.heatmap = FigureView()
-        self.heatmap.mpl_connect("button_press_event", self._clicked)
+        self.heatmap.on("button_press_event", self._clicked)
         self.cdf = FigureView()
         self.table = QTableWidget()
         self.compare = QTableWidget()
@@ -156,6 +190,7 @@ class AnalysisView(QWidget):
         layout = QVBoxLayout(self)
         layout.addLayout(top)
         layout.addLayout(status_row)
+        layout.addWidget(self.error)
         layout.addWidget(split, 1)
 
     # --- sessions ----------------------------------------------------------------------
@@ -170,14 +205,18 @@ class AnalysisView(QWidget):
         job.progressed.connect(self._progressed, Qt.ConnectionType.QueuedConnection)
         job.replayed.connect(self._replayed, Qt.ConnectionType.QueuedConnection)
         job.failed.connect(self._failed, Qt.ConnectionType.QueuedConnection)
+        job.stopped.connect(self._stopped, Qt.ConnectionType.QueuedConnection)
         self._job = job
         self.progress.setValue(0)
         self._show_busy(True)
-        self.status.setText(f"replaying {path} with {len(self.runs)} estimator runs...")
-        self._thread = start_worker(job, job.run, (job.replayed, job.failed))
+        self.error.hide()
+        self.status.setText(f"replaying {Path(path).name} with {len(self.runs)} estimator "
+                            "runs...")
+        self._thread = start_worker(job, job.run, (job.replayed, job.failed, job.stopped))
 
     def is_busy(self) -> bool:
-        return self._thread is not None and self._thread.isRunning()
+        """From open_session until its result (or failure) is shown."""
+        return self._job is not None
 
     def stop_replay(self) -> None:
         if self._job is not None:
@@ -188,6 +227,8 @@ class AnalysisView(QWidget):
         wait_for(self._thread, timeout_s)
 
     def _show_busy(self, busy: bool) -> None:
+        if not busy:
+            self._job = None
         self.progress.setVisible(busy)
         self.stop_button.setVisible(busy)
 
@@ -195,9 +236,15 @@ class AnalysisView(QWidget):
         self.progress.setMaximum(total)
         self.progress.setValue(done)
 
-    def _failed(self, message: str) -> None:
+    def _stopped(self, message: str) -> None:
         self._show_busy(False)
         self.status.setText(message)
+
+    def _failed(self, message: str) -> None:
+        self._show_busy(False)
+        self.status.setText("")
+        self.error.setText(message)
+        self.error.show()
 
     def _replayed(self, session: Session, frame: pd.DataFrame) -> None:
         self._show_busy(False)
@@ -220,8 +267,9 @@ class AnalysisView(QWidget):
         if name in self.sessions:
             self.current = name
             session, frame, stats = self.sessions[name]
-            self.status.setText(f"{session.path}: {session.status.status}, "
-                                f"{len(frame)} captures")
+            self.title.setText(session.title)
+            self.title.setToolTip(str(session.path))
+            self.status.setText(f"{session.status.status}, {len(frame)} captures")
             self.provenance.setText(session.provenance.label)
             self.provenance.setStyleSheet(PROVENANCE_STYLE[session.provenance.simulated])
             self._fill_table(self.table, stats.reset_index())
@@ -231,15 +279,20 @@ class AnalysisView(QWidget):
         if self.current is None:
             return
         session, frame, _ = self.sessions[self.current]
+        if frame.empty:  # an aborted run before its first window: nothing to draw
+            self._points = point_errors(frame, self.labels)
+            self.heatmap.show_figure(Figure())
+            self.cdf.show_figure(Figure())
+            return
         label = self.estimator_box.currentText()
         per_point = point_errors(frame, self.labels)
         self._points = per_point
         self.heatmap.show_figure(figures.heatmap_panels(
             {label: per_point[label].to_numpy()}, per_point[["x", "y"]].to_numpy(),
-            f"{session.name}: mean |error| per point", session.setup.speaker.position_m, 1))
+            f"{session.title}: mean |error| per point", session.setup.speaker.position_m, 1))
         errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in self.labels
                   if k in (label, self.labels[0], *paper_highlights())}
-        self.cdf.show_figure(figures.cdf_figure(errors, f"{session.name}: CDF of |error|"))
+        self.cdf.show_figure(figures.cdf_figure(errors, f"{session.title}: CDF of |error|"))
 
     def _fill_table(self, widget: QTableWidget, table: pd.DataFrame) -> None:
         widget.setColumnCount(len(table.columns))
@@ -264,6 +317,8 @@ class AnalysisView(QWidget):
         if x is None or y is None or self.current is None:
             return
         pts = self._points
+        if pts.empty:
+            return
         nearest = int(np.argmin((pts["x"] - x) ** 2 + (pts["y"] - y) ** 2))
         self.drill_down(int(pts.index[nearest]))
 

@@ -6,9 +6,11 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from PySide6 import QtCore
+from PySide6.QtCore import Qt
 from PySide6.QtGui import QCloseEvent
 from PySide6.QtWidgets import (
     QApplication,
@@ -20,18 +22,16 @@ from PySide6.QtWidgets import (
     QMainWindow,
     QMessageBox,
     QPushButton,
+    QSplashScreen,
     QTabWidget,
     QVBoxLayout,
     QWidget,
 )
 
-from labapp.defaults import DEFAULT_CONFIG
 from labapp.errors import UserError
-from labapp.gui.analysis_view import AnalysisView
-from labapp.gui.logs_view import PowerView, RT60View
-from labapp.gui.run_view import RunView
-from labapp.gui.setup_view import SetupView
-from labapp.session.store import RunStatus
+
+# The tabs (and with them numpy, scipy, pandas, matplotlib and pyqtgraph: seconds of imports)
+# are imported when the first window is built, after main() has put a window on the screen.
 
 
 def settings_path() -> Path:
@@ -52,8 +52,32 @@ def settings() -> QtCore.QSettings:
     return QtCore.QSettings(str(settings_path()), QtCore.QSettings.Format.IniFormat)
 
 
+def devices_note() -> str:
+    """What the DAQ choice is: the mock, and the NI devices the runtime lists (if any)."""
+    from drivers.base import DaqError
+    from drivers.nidaq import list_devices
+
+    try:
+        found = list_devices()
+    except DaqError as exc:
+        return f"Devices: Mock DAQ (simulated room). No NI devices listed: {exc}"
+    except Exception as exc:  # a broken runtime must not take the window with it
+        return f"Devices: Mock DAQ (simulated room). Listing NI devices failed: {exc}"
+    names = ", ".join(f"{n} ({p})" for n, p in found) or "none connected"
+    return f"Devices: Mock DAQ (simulated room); NI: {names}."
+
+
+_DEVICE_LISTER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labapp-devices")
+
+
 class MainWindow(QMainWindow):
     def __init__(self, mock: bool = False, session: Path | None = None) -> None:
+        from labapp.defaults import DEFAULT_CONFIG
+        from labapp.gui.analysis_view import AnalysisView
+        from labapp.gui.logs_view import PowerView, RT60View
+        from labapp.gui.run_view import RunView
+        from labapp.gui.setup_view import SetupView
+
         super().__init__()
         self.setWindowTitle("labapp: hybrid RF/ultrasonic chirp ranging")
         self.resize(1400, 900)
@@ -67,6 +91,9 @@ class MainWindow(QMainWindow):
         resume.clicked.connect(self._resume_dialog)
         self.notice = QLabel()
         self.notice.setWordWrap(True)
+        self.notice.setStyleSheet("color: #b00020; font-weight: bold")
+        self.devices = QLabel("Devices: Mock DAQ (simulated room); looking for NI devices...")
+        self.devices.setWordWrap(True)
 
         setup_page = QWidget()
         sp = QVBoxLayout(setup_page)
@@ -78,6 +105,7 @@ class MainWindow(QMainWindow):
         row.addWidget(resume)
         sp.addLayout(row)
         sp.addWidget(self.notice)
+        sp.addWidget(self.devices)
 
         self.tabs = QTabWidget()
         self.tabs.addTab(setup_page, "Set-up")
@@ -94,22 +122,22 @@ class MainWindow(QMainWindow):
             kind = self.setup_view.fields["device.kind"]
             assert isinstance(kind, QComboBox)  # a choice of device kinds
             kind.setCurrentText("mock")
-        self.notice.setText(self._devices_note())
+        # asking the NI runtime takes a second or more (nidaqmx's import alone): on a thread
+        # of its own, whose answer a timer of this window picks up (the thread never touches
+        # a Qt object, which may be gone by the time it answers)
+        self._devices_answer = _DEVICE_LISTER.submit(devices_note)
+        self._devices_timer = QtCore.QTimer(self)
+        self._devices_timer.timeout.connect(self._devices_listed)
+        self._devices_timer.start(100)
         if session is not None:
             self.analysis.open_session(session)
             self.rt60_view.session = self.power_view.session = session
             self.tabs.setCurrentWidget(self.analysis)
 
-    def _devices_note(self) -> str:
-        from drivers.base import DaqError
-        from drivers.nidaq import list_devices
-
-        try:
-            found = list_devices()
-        except DaqError as exc:
-            return f"Devices: Mock DAQ (simulated room). No NI devices listed: {exc}"
-        names = ", ".join(f"{n} ({p})" for n, p in found) or "none connected"
-        return f"Devices: Mock DAQ (simulated room); NI: {names}."
+    def _devices_listed(self) -> None:
+        if self._devices_answer.done():
+            self._devices_timer.stop()
+            self.devices.setText(self._devices_answer.result())
 
     def _setup_changed(self, setup: object) -> None:
         self.start_button.setEnabled(setup is not None and not self.run_view.is_running())
@@ -126,8 +154,13 @@ class MainWindow(QMainWindow):
         except UserError as exc:
             self.notice.setText(str(exc))
             return
+        self._running()
+
+    def _running(self) -> None:
+        self.notice.setText("")
         self.start_button.setEnabled(False)
         self.tabs.setCurrentWidget(self.run_view)
+        self.run_view.setFocus(Qt.FocusReason.OtherFocusReason)  # Space captures at once
 
     def _resume_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Resume session", "sessions",
@@ -141,13 +174,14 @@ class MainWindow(QMainWindow):
         except UserError as exc:
             self.notice.setText(str(exc))
             return
-        self.start_button.setEnabled(False)
-        self.tabs.setCurrentWidget(self.run_view)
+        self._running()
 
     def _run_finished(self, state: str, path: str) -> None:
         self.start_button.setEnabled(self.setup_view.setup is not None)
         self.rt60_view.session = self.power_view.session = Path(path)
         self.analysis.open_session(Path(path))
+        from labapp.session.store import RunStatus
+
         if state == RunStatus.COMPLETED:
             self.tabs.setCurrentWidget(self.analysis)
 
@@ -170,11 +204,29 @@ def main(argv: Sequence[str] | None = None, mock: bool = False,
          session: Path | None = None) -> int:
     app = QApplication.instance() or QApplication(list(argv or sys.argv[:1]))
     quit_after = _quit_after_ms()
+    splash = splash_screen()  # painted before the seconds of imports MainWindow needs
     window = MainWindow(mock=mock, session=session)
     window.show()
+    splash.finish(window)
     if quit_after is not None:  # automation (CI's installed-wheel check): close, then exit
         QtCore.QTimer.singleShot(quit_after, window.close)
     return app.exec()
+
+
+def splash_screen() -> QSplashScreen:
+    """A light window that says what is happening, on the screen at once."""
+    from PySide6.QtGui import QColor, QPixmap
+
+    pixmap = QPixmap(520, 140)
+    pixmap.fill(QColor("#ffffff"))
+    splash = QSplashScreen(pixmap)
+    splash.showMessage("labapp: hybrid RF/ultrasonic chirp ranging\n\nloading the signal "
+                       "chain and the operator application...",
+                       Qt.AlignmentFlag.AlignCenter, QColor("#202020"))
+    splash.show()
+    for _ in range(3):
+        QApplication.processEvents()
+    return splash
 
 
 QUIT_AFTER_ENV = "LABAPP_GUI_QUIT_AFTER_MS"

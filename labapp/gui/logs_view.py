@@ -56,8 +56,15 @@ def _error_label() -> QLabel:
     return label
 
 
+SUMMARY_COLUMNS = {"n": ("n", "{:d}"), "mean_s": ("mean (s)", "{:.3f}"),
+                   "uncertainty_pct": ("uncertainty (%)", "{:.1f}"),
+                   "alpha_sabine": ("absorption, Sabine", "{:.3f}"),
+                   "alpha_eyring": ("absorption, Eyring", "{:.3f}")}
+
+
 class RT60View(QWidget):
-    """Per band: measured RT60 values (space separated); their mean, uncertainty, absorption."""
+    """Per band: measured RT60 values (separated by spaces or commas); their mean,
+    uncertainty and the room's absorption. The summary lists every band from the start."""
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -70,7 +77,13 @@ class RT60View(QWidget):
             self.table.setItem(row, 1, QTableWidgetItem(""))
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.itemChanged.connect(self.update_summary)
-        self.summary = QTableWidget()
+        self.summary = QTableWidget(len(rt60.OCTAVES_HZ), 1 + len(SUMMARY_COLUMNS))
+        self.summary.setHorizontalHeaderLabels(
+            ["band (Hz)", *(title for title, _ in SUMMARY_COLUMNS.values())])
+        self.summary.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.summary.verticalHeader().setVisible(False)
+        self.summary.horizontalHeader().setStretchLastSection(True)
+        self._fill_summary(None)
         self.error = _error_label()
         buttons = QHBoxLayout()
         for text, handler in (("Import CSV...", self._import), ("Compute from WAV...", self._wav),
@@ -97,7 +110,8 @@ class RT60View(QWidget):
                     rows.append({"band_hz": band, "rt60_s": float(token)})
                 except ValueError:
                     raise rt60.RT60Error(f"RT60 at {band:g} Hz = {token!r} is not allowed: "
-                                         "give seconds, separated by spaces.") from None
+                                         "give seconds, separated by spaces or commas."
+                                         ) from None
         return pd.DataFrame(rows, columns=["band_hz", "rt60_s"])
 
     def add(self, band_hz: float, value_s: float) -> None:
@@ -112,24 +126,26 @@ class RT60View(QWidget):
             table = rt60.summarize_log(m) if len(m) else None
         except UserError as exc:
             self.error.setText(str(exc))
+            self._fill_summary(None)  # no result stays beside an error
             return None
         self.error.setText("")
-        if table is None:
-            self.summary.setRowCount(0)
-            return None
-        if self.room_size_m is not None:
+        if table is not None and self.room_size_m is not None:
             v, s = rt60.room_volume_surface(self.room_size_m)
             table["alpha_sabine"] = [rt60.sabine_absorption(t, v, s) for t in table["mean_s"]]
             table["alpha_eyring"] = [rt60.eyring_absorption(t, v, s) for t in table["mean_s"]]
-        shown = table.reset_index()
-        self.summary.setColumnCount(len(shown.columns))
-        self.summary.setRowCount(len(shown))
-        self.summary.setHorizontalHeaderLabels(list(shown.columns))
-        for r, row in enumerate(shown.itertuples(index=False)):
-            for c, value in enumerate(row):
-                self.summary.setItem(r, c, QTableWidgetItem(
-                    f"{value:.3f}" if isinstance(value, float) else str(value)))
+        self._fill_summary(table)
         return table
+
+    def _fill_summary(self, table: pd.DataFrame | None) -> None:
+        """One row per octave band, its values where there are measurements."""
+        for r, band in enumerate(rt60.OCTAVES_HZ):
+            self.summary.setItem(r, 0, QTableWidgetItem(f"{band:g}"))
+            row = table.loc[band] if table is not None and band in table.index else None
+            for c, (column, (_, fmt)) in enumerate(SUMMARY_COLUMNS.items(), start=1):
+                value = None if row is None or column not in row else row[column]
+                text = "" if value is None or pd.isna(value) else fmt.format(
+                    int(value) if fmt == "{:d}" else float(value))
+                self.summary.setItem(r, c, QTableWidgetItem(text))
 
     def _import(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "RT60 CSV", "", "CSV (*.csv)")

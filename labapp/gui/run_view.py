@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QObject, Qt, QThread, Signal
+from PySide6.QtCore import QCoreApplication, QObject, Qt, QThread, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QCheckBox,
@@ -48,9 +48,10 @@ from labapp.ranging import default_runs
 from labapp.ranging.estimators import paper_highlights
 from labapp.record import build_driver, procedure_for, resume_session
 from labapp.session.session import create_session
-from labapp.session.store import RunStatus
+from labapp.session.store import RunStatus, SessionError
 from labapp.setup import SessionSetup
 
+PAUSED = "Paused: press Resume to go on, Abort to stop."
 PICK_COLOURS = ["#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
 SHOWN_PICKS = (default_runs()[0].label, *paper_highlights())  # the recommended one first
 
@@ -95,6 +96,7 @@ class Worker(QObject):
 
 class RunView(QWidget):
     finished = Signal(str, str)  # state, session path
+    awaiting = Signal()  # from the worker: it now waits for the operator (controls follow)
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -105,7 +107,13 @@ class RunView(QWidget):
         self.latencies_ms: list[float] = []
         self._step = threading.Event()
         self._answer: Confirm = "capture"
+        self._wait_lock = threading.Lock()  # _waiting is set on the worker, read here
         self._started = 0.0
+        self._first_count = 0  # captures stored before this launch (a resumed session)
+        self._paused = False
+        self._active = False  # from Start to the worker's last word
+        self._captured_point: Any = None  # the last point with a window: what Redo redoes
+        self.awaiting.connect(self._on_awaiting, Qt.ConnectionType.QueuedConnection)
 
         self.instruction = QLabel("Set up a session, then press Start.")
         self.instruction.setStyleSheet("font-size: 15px; font-weight: bold")
@@ -122,9 +130,12 @@ class RunView(QWidget):
                               ("Redo", self.redo), ("Pause", self.pause),
                               ("Resume", self.resume), ("Abort", self.abort)):
             self.buttons[name].clicked.connect(handler)
+        # Space captures wherever the focus is in the window, while this tab is shown (with
+        # a widget-and-children context it did nothing until the operator clicked in here)
         space = QShortcut(QKeySequence(Qt.Key.Key_Space), self)
-        space.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)  # only on this tab
-        space.activated.connect(self.capture)
+        space.setContext(Qt.ShortcutContext.WindowShortcut)
+        space.activated.connect(self._space)
+        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         bar = QHBoxLayout()
         for b in self.buttons.values():
             bar.addWidget(b)
@@ -157,6 +168,7 @@ class RunView(QWidget):
                                                   symbolBrush=colour, name=label)
                        for colour, label in zip(PICK_COLOURS, SHOWN_PICKS, strict=False)}
         self.table = QTableWidget(0, 3)
+        self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table.setHorizontalHeaderLabels(["estimator", "estimate (m)", "error (m)"])
         self.table.horizontalHeader().setStretchLastSection(True)
 
@@ -177,11 +189,15 @@ class RunView(QWidget):
         layout.addLayout(progress)
         layout.addWidget(self.message)
         layout.addLayout(plots, 1)
-        self._enable(running=False)
+        self._refresh_controls()
 
     # --- starting ----------------------------------------------------------------------
 
     def start(self, setup: SessionSetup, out: Path) -> None:
+        if Path(out).exists():  # in the GUI's words (the store's sentence is the CLI's)
+            raise SessionError(f"session {out} already exists: type another file name for "
+                               "the new session, or press Resume session... to continue "
+                               "recording into that one.")
         store = create_session(setup, out)
         self._launch(setup, store)
 
@@ -193,6 +209,9 @@ class RunView(QWidget):
         self.setup, self.session_path = setup, store.path
         self.latencies_ms.clear()
         self.message.setText("")
+        self.eta.setText("")
+        self._paused, self._captured_point, self._current = False, None, None
+        self._first_count = store.count()
         driver = build_driver(setup)
         self.procedure = procedure_for(setup, store, driver, lambda e: None, self._confirm)
         if self.manual.isChecked():  # step through the mock's points by hand
@@ -204,44 +223,88 @@ class RunView(QWidget):
         worker.happened.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._on_done, Qt.ConnectionType.QueuedConnection)
         self._started = time.monotonic()
-        self._enable(running=True)
+        self._active = True
         self._thread = start_worker(worker, worker.run, (worker.done,))
+        self._refresh_controls()
+        self.setFocus(Qt.FocusReason.OtherFocusReason)  # Space works at once
 
     def is_running(self) -> bool:
-        return self._thread is not None and self._thread.isRunning()
+        return self._active or (self._thread is not None and self._thread.isRunning())
 
     # --- operator commands -------------------------------------------------------------
 
     def _confirm(self, point: Any) -> Confirm:
         """Called on the worker thread: wait for Capture / Skip / Abort from the operator."""
-        self._step.clear()
-        self._step.wait()
+        with self._wait_lock:
+            self._step.clear()
+            self._waiting = point
+        self.awaiting.emit()
+        try:
+            self._step.wait()
+        finally:
+            with self._wait_lock:
+                self._waiting = None
         return self._answer
 
-    def _answer_with(self, answer: Confirm) -> None:
-        self._answer = answer
-        self._step.set()
+    _waiting: Any = None
+
+    def waiting_at(self) -> int | None:
+        """The index of the point the worker waits at for the operator, else None."""
+        point = self._waiting
+        return None if point is None else int(point.index)
+
+    def _answer_with(self, answer: Confirm) -> bool:
+        """Answer the confirmation the worker waits for; False when it waits for none."""
+        with self._wait_lock:
+            if self._waiting is None:
+                return False
+            self._answer = answer
+            self._step.set()
+        return True
+
+    def _space(self) -> None:
+        if self.isVisible():
+            self.capture()
 
     def capture(self) -> None:
-        if self.procedure is not None and self.procedure.positioner.manual:
+        if self._active and not self._paused:
             self._answer_with("capture")
 
     def skip(self) -> None:
-        if self.procedure is not None:
+        """Skip the point the worker waits at; while a point's windows are being taken,
+        leave the rest of them. Never both: the procedure's skip would also end the next
+        point (bug: Capture, Skip, Space skipped two points)."""
+        if self.procedure is None or self._paused:
+            return
+        if not self._answer_with("skip"):
             self.procedure.skip()
-            self._answer_with("skip")
 
     def redo(self) -> None:
-        if self.procedure is not None and self._current is not None:
-            self.procedure.redo(self._current.index)
+        if self.procedure is not None and self._captured_point is not None:
+            self.procedure.redo(self._captured_point.index)
+            self.message.setText(f"Point {self._captured_point.index} will be taken again "
+                                 "after the current one; its earlier windows are kept, "
+                                 "marked superseded.")
 
     def pause(self) -> None:
-        if self.procedure is not None:
-            self.procedure.pause()
+        if self.procedure is None or self._paused:
+            return
+        self.procedure.pause()
+        self._paused = True
+        if self.waiting_at() is not None:  # no capture to finish first: paused now
+            self.instruction.setText(PAUSED)
+        else:
+            self.instruction.setText("Pausing after the window being taken...")
+        self._refresh_controls()
 
     def resume(self) -> None:
-        if self.procedure is not None:
-            self.procedure.resume()
+        if self.procedure is None or not self._paused:
+            return
+        self._paused = False
+        self.procedure.resume()
+        if self._waiting is not None:
+            self.instruction.setText(instruction(self._waiting))
+        self._refresh_controls()
 
     def abort(self) -> None:
         if self.procedure is not None:
@@ -249,7 +312,10 @@ class RunView(QWidget):
             self._answer_with("abort")
 
     def wait(self, timeout_s: float = 10.0) -> None:
+        """Until the worker has ended and its last events are shown (closing the window)."""
         wait_for(self._thread, timeout_s)
+        if self._thread is not None and not self._thread.isRunning():
+            QCoreApplication.sendPostedEvents(self)  # the worker's queued last word
 
     # --- events ------------------------------------------------------------------------
 
@@ -259,31 +325,38 @@ class RunView(QWidget):
         event, profile = update.event, update.profile
         if isinstance(event, PointStarted):
             self._current = event.point
-            manual = self.procedure is not None and self.procedure.positioner.manual
-            text = instruction(event.point) if manual else (
+            text = instruction(event.point) if self._manual() else (
                 f"Point {event.position} of {event.total}: the virtual microphone moves to "
                 f"({event.point.x:.2f}, {event.point.y:.2f}, {event.point.z:.2f}) m")
-            self.instruction.setText(text)
+            if not self._paused:
+                self.instruction.setText(text)
             self._draw_grid(event.point)
         elif isinstance(event, CaptureDone):
+            self._captured_point = event.point
             self._show_capture(event, profile)
             self.latencies_ms.append(1e3 * (time.time() - event.record.finished_at))
         elif isinstance(event, Paused):
-            self.instruction.setText("Paused: press Resume to go on, Abort to stop.")
+            self._paused = True
+            self.instruction.setText(PAUSED)
         elif isinstance(event, Resumed):
-            self.instruction.setText("Running.")
+            if not self._paused:
+                self.instruction.setText("Running.")
         elif isinstance(event, Failed):
             self.message.setText(f"Stopped: {event.reason} The session is kept and can be "
                                  "resumed.")
         elif isinstance(event, Finished):
             self.instruction.setText(f"Session {event.status}: {event.captured} captures.")
+        self._refresh_controls()
+
+    def _on_awaiting(self) -> None:
+        self._refresh_controls()
+
+    def _manual(self) -> bool:
+        return self.procedure is not None and self.procedure.positioner.manual
 
     def _show_capture(self, event: CaptureDone, profile: Any) -> None:
         self.progress.setValue(event.captured)
-        elapsed = time.monotonic() - self._started
-        rate = event.captured / max(elapsed, 1e-9)
-        left = (event.total - event.captured) / rate if rate > 0 else 0
-        self.eta.setText(f"{event.captured}/{event.total}, about {left:.0f} s left")
+        self.eta.setText(self._eta_text(event.captured, event.total))
         self._raw.setData(event.record.samples_v)
         d = profile.distance_m
         self._magnitude.setData(d, profile.magnitude)
@@ -312,15 +385,38 @@ class RunView(QWidget):
         if current is not None:
             self._here.setData([current.x], [current.y])
 
+    def _eta_text(self, captured: int, total: int) -> str:
+        """n of N captured and, in an automatic run, the time left at this run's own pace
+        (in step mode the pace is the operator's: no estimate)."""
+        text = f"{captured} of {total} captured"
+        here = captured - self._first_count
+        if self._manual() or here < 2:
+            return text
+        rate = here / max(time.monotonic() - self._started, 1e-9)
+        return f"{text}, about {(total - captured) / rate:.0f} s left"
+
     def _on_done(self, state: str) -> None:
-        self._enable(running=False)
+        self._active = self._paused = False
+        total = self.procedure.total() if self.procedure is not None else 0
+        text = f"{self.progress.value()} of {total} captured; session {state}"
         if self.latencies_ms:
             lat = np.array(self.latencies_ms)
-            self.eta.setText(f"{self.eta.text()}  |  window to plot: median "
-                             f"{np.median(lat):.1f} ms, max {lat.max():.1f} ms")
+            text += (f"  |  window to plot: median {np.median(lat):.1f} ms, "
+                     f"max {lat.max():.1f} ms")
+        self.eta.setText(text)
+        self._refresh_controls()
         self.finished.emit(state, str(self.session_path))
 
-    def _enable(self, running: bool) -> None:
-        for button in self.buttons.values():
-            button.setEnabled(running)
+    def _refresh_controls(self) -> None:
+        """Each control is enabled only when pressing it would do something."""
+        running = self._active
+        waiting = running and self._waiting is not None
+        can = {"Capture": waiting and not self._paused,
+               "Skip": running and not self._paused and (waiting or not self._manual()),
+               "Redo": running and self._captured_point is not None,
+               "Pause": running and not self._paused,
+               "Resume": running and self._paused,
+               "Abort": running}
+        for name, button in self.buttons.items():
+            button.setEnabled(can[name])
         self.manual.setEnabled(not running)
