@@ -115,3 +115,20 @@ def test_unknown_study_is_rejected(capsys):
         main(["simulate", "rooms"])
     assert info.value.code == 2
     assert "invalid choice: 'rooms'" in capsys.readouterr().err
+
+
+def test_the_reproduction_report_keeps_its_numbers(tmp_path, monkeypatch):
+    """`labapp simulate report` on a 12-microphone grid and 200 Monte Carlo draws writes the
+    very document it wrote before the speed-ups (tests/data/reproduction_small.md, commit
+    c5c9928, its run-time line aside). Figures are built but not rendered: numbers only."""
+    import functools
+    from pathlib import Path
+
+    import labapp.simulate.report as report
+
+    monkeypatch.setattr(report, "StudyOptions", functools.partial(StudyOptions, grid=SMALL))
+    monkeypatch.setattr(report.figures, "save", lambda fig, stem, formats=("png",): [])
+    text = report.write_report(tmp_path, workers=1, draws=200).read_text()
+    expected = (Path(__file__).parent / "data" / "reproduction_small.md").read_text()
+    assert [line for line in text.splitlines() if not line.startswith("Total run time")] == \
+        expected.splitlines()

@@ -89,9 +89,11 @@ class PulseCompressor:
 
         return int(scipy.fft.next_fast_len(self.n_ref + self.n_rx + 1, real=True))
 
-    @cached_property
-    def _gather(self) -> np.ndarray:
-        return (self.lags - self.n0) % self.nfft
+    def _on_lags(self, circular: np.ndarray) -> np.ndarray:
+        """The lags of a circular correlation (..., nfft), in order: m = -n_ref .. n_rx sits at
+        (m mod nfft), so the axis is its last n_ref values, then its first n_rx + 1."""
+        return np.concatenate((circular[..., self.nfft - self.n_ref:],
+                               circular[..., :self.n_rx + 1]), axis=-1)
 
     @cached_property
     def reference(self) -> np.ndarray:
@@ -152,16 +154,18 @@ class PulseCompressor:
         import scipy.fft
 
         w = self._check(windows)
-        spec = scipy.fft.rfft(w, self.nfft, axis=-1) * self._ref_rfft
-        return scipy.fft.irfft(spec, self.nfft, axis=-1)[..., self._gather]
+        spec = scipy.fft.rfft(w, self.nfft, axis=-1)
+        spec *= self._ref_rfft
+        return self._on_lags(scipy.fft.irfft(spec, self.nfft, axis=-1, overwrite_x=True))
 
     def correlate_analytic(self, windows: np.ndarray) -> np.ndarray:
         """Complex correlation with the analytic chirp: real part R, modulus the envelope."""
         import scipy.fft
 
         w = self._check(windows)
-        spec = scipy.fft.fft(w, self.nfft, axis=-1) * self._ref_fft
-        return scipy.fft.ifft(spec, self.nfft, axis=-1)[..., self._gather]
+        spec = scipy.fft.fft(w, self.nfft, axis=-1)
+        spec *= self._ref_fft
+        return self._on_lags(scipy.fft.ifft(spec, self.nfft, axis=-1, overwrite_x=True))
 
     def profile(self, window: np.ndarray) -> DistanceProfile:
         w = self._check(window)
