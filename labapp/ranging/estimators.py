@@ -181,6 +181,7 @@ def exponential_window(comp: PulseCompressor, base: float) -> np.ndarray:
 
 
 Weights = Callable[[PulseCompressor, Any], np.ndarray]
+BOUNDED_ARGMAX_ROWS = 8  # windows from which the bounded argmax pays (single captures: not)
 
 
 @lru_cache(maxsize=64)
@@ -200,6 +201,8 @@ def _windowed(weights: Weights) -> Picker:
         """argmax of |R| w for each set's window w (peaks.weighted_argmax: np.argmax's
         result, the products computed only where the maximum can be)."""
         stacked, blocks = _stacked_weights(comp, weights, tuple(sets))
+        if mag.shape[0] < BOUNDED_ARGMAX_ROWS:  # its fixed cost outweighs a few products
+            return np.stack([np.argmax(mag * w, axis=-1) for w in stacked])
         mag_blocks = block_maxima(mag)
         return np.stack([weighted_argmax(mag, w, mag_blocks, wb)
                          for w, wb in zip(stacked, blocks, strict=True)])
