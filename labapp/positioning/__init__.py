@@ -1,0 +1,1 @@
+"""Positions from ranges: robust multilateration and the geometry's dilution of precision."""
