@@ -51,6 +51,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="also simulate the grid in the room with this uniform absorption "
                         "(0 <= ALPHA < 1; e.g. Sabine's, from a measured RT60) and write it "
                         "beside")
+    p.add_argument("--calibration", type=Path, metavar="CAL",
+                   help="also run every estimator with this calibration (labapp calibrate); "
+                        "the points it was made from are left out of that session's statistics")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("import", help="make a session from an NPZ bundle or a MATLAB folder")
@@ -145,19 +148,36 @@ def _replay(args: argparse.Namespace) -> int:
                            "tables and figures would overwrite each other; replay them into "
                            "different --out folders.")
     labels = [r.label for r in runs]
+    cal = None
+    if args.calibration is not None:
+        from labapp.replay import CALIBRATED
+        from labapp.session import calibration
+
+        cal = calibration.load(args.calibration)
+        labels += [label + CALIBRATED for label in labels]
     results, tables = [], []
     provenances: dict[str, str] = {}
     origins: dict[str, dict[str, Any]] = {}
     for path in args.sessions:
         session = Session.load(path, windows=False)  # streamed: any size in bounded memory
+        excluded: tuple[int, ...] = ()
+        if cal is not None:
+            cal.check_applies(session.setup)
+            excluded = cal.excluded_points(session)
         table = CapturesCsv(session, args.out)
         try:
             frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
-                              args.workers, on_rows=table.write)
+                              args.workers, on_rows=table.write,
+                              correction=cal.correction if cal else None)
         except BaseException:
             table.discard()
             raise
         table.finish(frame)
+        if excluded:  # never evaluated on the points it calibrated on
+            frame = frame[~frame["point"].isin(excluded)]
+            print(f"{session.name}: points {', '.join(map(str, excluded))} made the "
+                  "calibration and are left out of the statistics and figures",
+                  file=sys.stderr)
         stats = statistics(frame, labels)
         write_outputs(session, frame, stats, labels, args.out,
                       ("png", "svg") if args.svg else ("png",), captures_csv=False)
@@ -166,6 +186,9 @@ def _replay(args: argparse.Namespace) -> int:
         results.append({"session": session.name, "status": session.status.status,
                         "recorded_with": session.provenance.as_meta(),
                         "estimators": _stats_json(stats)})
+        if cal is not None:
+            results[-1]["calibration"] = {"file": str(args.calibration),
+                                          "excluded_points": list(excluded)}
         tables.append(stats.assign(session=session.name).reset_index())
         provenances[session.name] = session.provenance.label
         origins[session.name] = {"recorded_with": session.provenance.driver,

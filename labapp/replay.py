@@ -18,6 +18,7 @@ import pandas as pd
 from labapp.config import RangingConfig
 from labapp.jobs import Batch, CancelToken, Processing, Progress, default_workers, run_jobs
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
+from labapp.ranging.calibration import PhaseCorrection, calibrated
 from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.stats import absolute_errors
@@ -38,19 +39,27 @@ def processing_config(setup: SessionSetup, sound_speed_mps: float | None) -> Ran
     return replace(setup.ranging, environment=env)
 
 
+CALIBRATED = " +cal"  # the column suffix of an estimator run with a calibration applied
+
+
 def _processing(config: RangingConfig, fs_hz: float, wake_delay_s: float,
-                runs: Sequence[EstimatorRun], refine: bool) -> Processing:
-    """The compressor PulseCompressor.from_config builds, as a job a worker process can run."""
+                runs: Sequence[EstimatorRun], refine: bool,
+                correction: PhaseCorrection | None = None) -> Processing:
+    """The compressor PulseCompressor.from_config builds, as a job a worker process can run
+    (its front end corrected by a calibration, if one is given)."""
     layout = CompressorLayout.from_config(config, fs_hz, wake_delay_s=wake_delay_s)
+    front_end = layout.front_end if correction is None else calibrated(layout.front_end,
+                                                                       correction)
     return Processing(layout.chirp, layout.fs_hz, layout.wake_delay_s, layout.n_rx,
-                      layout.sound_speed_mps, layout.front_end, tuple(runs), refine)
+                      layout.sound_speed_mps, front_end, tuple(runs), refine)
 
 
 def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | None = None,
               sound_speed_mps: float | None = None, refine: bool = False,
               workers: int | None = 1, on_advance: Callable[[int, int], None] | None = None,
               cancel: CancelToken | None = None,
-              on_rows: Callable[[pd.DataFrame], None] | None = None) -> pd.DataFrame:
+              on_rows: Callable[[pd.DataFrame], None] | None = None,
+              correction: PhaseCorrection | None = None) -> pd.DataFrame:
     """One row per capture: point, position, truth, repetition, one column per run label.
 
     The windows are streamed from the session CAPTURE_CHUNK at a time (a session loaded
@@ -59,7 +68,9 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
     workers > 1 shares the windows between that many processes; None: in this process below
     POOL_MIN_WINDOWS windows (a worker takes longer to start than they take), else
     jobs.default_workers(). Results never depend on either. Progress: a bar on stderr, or
-    on_advance(captures done, captures); setting `cancel` stops it (jobs.Cancelled)."""
+    on_advance(captures done, captures); setting `cancel` stops it (jobs.Cancelled). With a
+    calibration's `correction`, every run also runs calibrated, in a column of its label
+    and CALIBRATED."""
     config = processing_config(session.setup, sound_speed_mps)
     total = session.count
     if workers is None:
@@ -78,7 +89,7 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
                 on_advance(now, total)
 
         part = _chunk_estimates(session, cap, config, runs, adc_bits, refine, workers,
-                                advance, cancel)
+                                advance, cancel, correction)
         done += len(cap.ids)
         parts.append(part)
         if on_rows is not None:
@@ -90,27 +101,30 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
 
 def _chunk_estimates(session: Session, cap: Captures, config: RangingConfig,
                      runs: Sequence[EstimatorRun], adc_bits: int | None, refine: bool,
-                     workers: int, advance: Callable[[int, int], None], cancel: CancelToken
-                     ) -> pd.DataFrame:
+                     workers: int, advance: Callable[[int, int], None], cancel: CancelToken,
+                     correction: PhaseCorrection | None = None) -> pd.DataFrame:
     """The rows of one chunk of captures: its windows as jobs of JOB_WINDOWS, each on its
-    capture's clock."""
+    capture's clock (twice with a correction: as recorded, then calibrated)."""
     windows = cap.windows
     if adc_bits is not None:
         acq = config.acquisition
         windows = quantize(windows, adc_bits, acq.adc_min_v, acq.adc_max_v).volts
-    columns = {run.label: np.full(len(cap.ids), np.nan) for run in runs}
+    suffixes = ("",) if correction is None else ("", CALIBRATED)
+    columns = {run.label + x: np.full(len(cap.ids), np.nan) for x in suffixes for run in runs}
     clocks = np.stack([cap.ai_rate_hz, cap.trigger_instant_s], axis=1)
     jobs, job_rows = [], []
     for rate, instant in np.unique(clocks, axis=0):
         rows = np.flatnonzero((clocks[:, 0] == rate) & (clocks[:, 1] == instant))
-        processing = _processing(config, float(rate), float(instant), runs, refine)
-        for start in range(0, rows.size, JOB_WINDOWS):
-            job_rows.append(rows[start:start + JOB_WINDOWS])
-            jobs.append((processing, Batch(windows[job_rows[-1]])))
+        for suffix in suffixes:
+            processing = _processing(config, float(rate), float(instant), runs, refine,
+                                     correction if suffix else None)
+            for start in range(0, rows.size, JOB_WINDOWS):
+                job_rows.append((rows[start:start + JOB_WINDOWS], suffix))
+                jobs.append((processing, Batch(windows[job_rows[-1][0]])))
     results = run_jobs(jobs, f"replay {session.name}", workers, advance, cancel)
-    for rows, result in zip(job_rows, results, strict=True):
+    for (rows, suffix), result in zip(job_rows, results, strict=True):
         for label, values in result.items():
-            columns[label][rows] = values
+            columns[label + suffix][rows] = values
     return _frame(session, cap, columns)
 
 

@@ -72,8 +72,13 @@ class MockSetup:
     seed: int = 0
     realtime: bool = False
     faults: dict[str, str] = field(default_factory=dict)
+    receiver: str = "model"  # or a receiver of labapp.acoustics.receivers (not the model's)
 
     def __post_init__(self) -> None:
+        if self.receiver != "model":
+            from labapp.acoustics.receivers import receiver
+
+            receiver(self.receiver)
         for name in ("noise_v", "latency_s", "jitter_s"):
             _non_negative(f"mock.{name}", getattr(self, name))
         _non_negative("mock.seed", self.seed)

@@ -7,6 +7,7 @@ import numpy as np
 
 from labapp.acoustics import AcousticChannel, ChannelModel, ShoeboxRoom
 from labapp.acoustics.microphone import RoomMicrophone
+from labapp.acoustics.receivers import receiver
 from labapp.acoustics.transducers import (
     BandPass,
     Directivity,
@@ -31,4 +32,6 @@ def mock_room(setup: SessionSetup) -> RoomMicrophone:
     channel = AcousticChannel(ShoeboxRoom(setup.room.size_m, setup.room.absorption),
                               np.asarray(setup.speaker.position_m), chirp_of(r), model,
                               r.environment, directivity)
-    return RoomMicrophone(channel, r.chirp, noise_v=setup.mock.noise_v, seed=setup.mock.seed)
+    foreign = None if setup.mock.receiver == "model" else receiver(setup.mock.receiver)
+    return RoomMicrophone(channel, r.chirp, noise_v=setup.mock.noise_v, seed=setup.mock.seed,
+                          receiver=foreign)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from labapp.acoustics.channel import AcousticChannel
+from labapp.acoustics.receivers import ForeignReceiver
 from labapp.config import ChirpConfig
 from labapp.waveforms import ao_chirp_volts
 
@@ -20,7 +21,8 @@ class RoomMicrophone:
     The room plays the configured chirp exactly (closed form, at the true sample instants), so
     AO0 must carry that chirp: anything else is refused rather than heard wrongly. The
     amplifier is AC-coupled, so the drive's DC offset does not radiate. noise_v is the front
-    end's own noise (RMS), seeded.
+    end's own noise (RMS), seeded. receiver: hardware other than the modelled front end
+    (acoustics.receivers), heard through its own filter instead of the channel's.
     """
 
     channel: AcousticChannel
@@ -28,6 +30,7 @@ class RoomMicrophone:
     gain: float = DEFAULT_GAIN
     noise_v: float = 0.0
     seed: int = 0
+    receiver: ForeignReceiver | None = None
     _rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -41,7 +44,10 @@ class RoomMicrophone:
             raise ValueError("AO0 does not carry the configured chirp: the simulated room can "
                              "only play the chirp of the configuration it was built with.")
         scale = self.gain * self.chirp.amplitude_v / 2.5
-        volts = scale * self.channel.windows(np.asarray(receiver_xyz), sample_times_s)[0]
+        xyz = np.asarray(receiver_xyz, dtype=float)
+        heard = (self.channel.windows(xyz, sample_times_s) if self.receiver is None
+                 else self.receiver.windows(self.channel, xyz, sample_times_s))
+        volts = scale * heard[0]
         if self.noise_v > 0:
             volts = volts + self.noise_v * self._rng.standard_normal(volts.shape)
         return volts

@@ -1,0 +1,47 @@
+"""`labapp calibrate`: a calibration of the receive chain from captures at known distances."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+# The calibration (scipy, pandas) is imported when the command runs, so building this parser
+# stays instant (labapp.cli's start-up).
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="measure the receive chain's phase from captures at "
+                                         "known distances (docs/calibration.md)")
+    p.add_argument("session", type=Path, help="a calibration session (all its points are "
+                   "used) or a measurement session with --points")
+    p.add_argument("--points", type=int, nargs="+", metavar="I",
+                   help="grid point indices to calibrate on (default: every point); "
+                   "replay --calibration leaves them out of that session's statistics")
+    p.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
+    p.add_argument("--json", action="store_true", help="print the calibration as JSON")
+    p.set_defaults(func=cmd_calibrate)
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    session = Session.load(args.session, windows=False)
+    cal = calibration.make_calibration(session, args.points)
+    path = calibration.save(cal, args.out)
+    if args.json:
+        print(path.read_text(encoding="utf-8"))
+        return 0
+    src = cal.source
+    print(f"{path}: calibration from {src.session}, points {', '.join(map(str, src.points))} "
+          f"({src.captures} captures), labapp {cal.labapp_version}")
+    print("  frequency (Hz)  extra phase (rad)  extra group delay (us)  windows")
+    for s in cal.samples:
+        delay_us = float(cal.correction.group_delay_s(np.asarray(s.frequency_hz))) * 1e6
+        print(f"  {s.frequency_hz:14.0f}  {s.phase_rad:17.3f}  {delay_us:22.2f}  {s.windows:7d}")
+    print(f"  phase measured over {cal.correction.low_hz:.0f} .. {cal.correction.high_hz:.0f} "
+          "Hz; beyond, a constant group delay")
+    return 0
+

@@ -1,0 +1,195 @@
+"""Calibration files: a measured phase correction of the receive chain and where it came from.
+
+Made from a session's captures at known distances (all its points, or the listed ones: their
+truth is the set-up's geometry), stored as JSON (docs/formats.md, "Calibration file"), and
+applied to any session of the same hardware (`labapp replay --calibration`). The hardware is
+the set-up fields the correction depends on (HARDWARE_FIELDS); a session that differs in any
+of them is refused, naming the field.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import labapp
+from labapp.errors import ConfigError
+from labapp.ranging.calibration import (
+    PhaseCorrection,
+    PhaseSample,
+    fit_correction,
+    phase_samples,
+)
+from labapp.ranging.compression import CompressorLayout, PulseCompressor
+from labapp.session.session import Session
+from labapp.session.store import SessionStore
+from labapp.setup import SessionSetup
+
+FORMAT = "labapp-calibration"
+VERSION = 1
+
+
+def hardware(setup: SessionSetup) -> dict[str, Any]:
+    """The set-up fields a calibration holds for: the chirp, the receive clock and window,
+    the modelled front end, the device and (mock) the simulated receiver."""
+    r = setup.ranging
+    band = r.acquisition.front_end_band_hz
+    return {"ranging.chirp.f_start_hz": r.chirp.f_start_hz,
+            "ranging.chirp.f_stop_hz": r.chirp.f_stop_hz,
+            "ranging.chirp.duration_s": r.chirp.duration_s,
+            "ranging.timing.tau_rx_s": r.timing.tau_rx_s,
+            "ranging.acquisition.ai_rate_hz": r.acquisition.ai_rate_hz,
+            "ranging.acquisition.front_end_band_hz": list(band) if band else None,
+            "device.kind": setup.device.kind,
+            "device.rx_name": setup.device.rx_name or setup.device.name,
+            "mock.receiver": setup.mock.receiver if setup.device.kind == "mock" else None}
+
+
+def hardware_hash(fields: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Source:
+    """The session a calibration came from: its name, its creation time (with the name, what
+    tells it apart from another session) and the grid points used."""
+
+    session: str
+    created_at: float
+    points: tuple[int, ...]
+    captures: int
+
+
+@dataclass(frozen=True)
+class Calibration:
+    correction: PhaseCorrection
+    samples: tuple[PhaseSample, ...]
+    source: Source
+    hardware: dict[str, Any]
+    labapp_version: str
+    created_at: float
+
+    def check_applies(self, setup: SessionSetup) -> None:
+        """Refuse a session of other hardware, naming the first field that differs."""
+        theirs = hardware(setup)
+        for key, ours in self.hardware.items():
+            if theirs.get(key) != ours:
+                raise ConfigError(f"{key} = {theirs.get(key)!r} is not allowed with this "
+                                  f"calibration: it was made on {ours!r} (calibrate this "
+                                  "hardware again).", field=key, value=theirs.get(key),
+                                  allowed=ours)
+
+    def excluded_points(self, session: Session) -> tuple[int, ...]:
+        """The points this calibration was made from, if it was made from this session."""
+        with SessionStore.open(session.path) as store:
+            created = store.meta("created_at")
+        same = (session.name == self.source.session
+                and math.isclose(float(created or 0.0), self.source.created_at))
+        return self.source.points if same else ()
+
+
+def make_calibration(session: Session, points: list[int] | None = None) -> Calibration:
+    """The calibration from the session's captures at the given points (None: all of them),
+    each window processed on its own capture's clock, truth from the set-up's geometry."""
+    known = set(int(p) for p in session.points.index)
+    if points:
+        unknown = sorted(set(points) - known)
+        if unknown:
+            raise ConfigError(f"--points {unknown[0]} is not allowed: session {session.name} "
+                              f"has grid points 0 .. {max(known)}.", field="--points",
+                              value=unknown[0], allowed=f"0 .. {max(known)}")
+    chosen = sorted(set(points)) if points else sorted(known)
+    config = session.setup.ranging
+    truth = session.points["true_distance_m"]
+    used: list[tuple[PulseCompressor, np.ndarray, float]] = []
+    comps: dict[tuple[float, float], PulseCompressor] = {}
+    for cap in session.iter_captures():
+        for k in np.flatnonzero(np.isin(cap.point_idx, chosen)):
+            clock = (float(cap.ai_rate_hz[k]), float(cap.trigger_instant_s[k]))
+            if clock not in comps:
+                comps[clock] = PulseCompressor.from_layout(CompressorLayout.from_config(
+                    config, clock[0], wake_delay_s=clock[1]))
+            comp = comps[clock]
+            lag = float(truth.loc[int(cap.point_idx[k])]) * comp.fs_hz / comp.sound_speed_mps
+            used.append((comp, np.asarray(cap.windows[k], dtype=float), lag))
+    if not used:
+        raise ConfigError(f"--points {chosen} is not allowed: session {session.name} holds "
+                          "no capture at them; give points that were recorded.",
+                          field="--points", value=chosen, allowed="recorded grid points")
+    samples = phase_samples(used)
+    comp = used[0][0]
+    half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    with SessionStore.open(session.path) as store:
+        created = float(store.meta("created_at") or 0.0)
+    fields = hardware(session.setup)
+    return Calibration(fit_correction(samples, half_band), tuple(samples),
+                       Source(session.name, created, tuple(chosen), len(used)), fields,
+                       labapp.__version__, time.time())
+
+
+def save(cal: Calibration, path: Path) -> Path:
+    doc = {"format": FORMAT, "version": VERSION, "labapp_version": cal.labapp_version,
+           "created_at": cal.created_at, "hardware": cal.hardware,
+           "hardware_hash": hardware_hash(cal.hardware), "source": asdict(cal.source),
+           "correction": asdict(cal.correction),
+           "samples": [asdict(s) for s in cal.samples]}
+    path = Path(path)
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    partial.replace(path)
+    return path
+
+
+def _bad(path: Path, field: str, value: object, allowed: str) -> ConfigError:
+    return ConfigError(f"calibration {path.name}: {field} = {value!r} is not allowed: "
+                       f"{allowed}.", field=field, value=value, allowed=allowed)
+
+
+def load(path: Path) -> Calibration:
+    """A calibration file, checked: every defect is one sentence naming its field."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"calibration {path} cannot be read ({exc}): give a file written "
+                          "by 'labapp calibrate'.", field="--calibration", value=str(path),
+                          allowed="a labapp calibration file") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        value = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise _bad(path, "format", value, f"it must be {FORMAT!r}")
+    if doc.get("version") != VERSION:
+        raise _bad(path, "version", doc.get("version"), f"this labapp reads version {VERSION}")
+    try:
+        c = doc["correction"]
+        correction = PhaseCorrection(tuple(float(v) for v in c["coefficients"]),
+                                     float(c["centre_hz"]), float(c["low_hz"]),
+                                     float(c["high_hz"]))
+        samples = tuple(PhaseSample(float(s["frequency_hz"]), float(s["phase_rad"]),
+                                    float(s["slope_rad_per_hz"]), int(s["windows"]))
+                        for s in doc["samples"])
+        s = doc["source"]
+        source = Source(str(s["session"]), float(s["created_at"]),
+                        tuple(int(p) for p in s["points"]), int(s["captures"]))
+        fields = dict(doc["hardware"])
+        cal = Calibration(correction, samples, source, fields, str(doc["labapp_version"]),
+                          float(doc["created_at"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise _bad(path, str(exc).strip("'\""), None,
+                   "the file lacks it or holds a wrong type; write it again with "
+                   "'labapp calibrate'") from None
+    values = [*correction.coefficients, correction.centre_hz, correction.low_hz,
+              correction.high_hz]
+    if not all(math.isfinite(v) for v in values) or not correction.low_hz < correction.high_hz:
+        raise _bad(path, "correction", asdict(correction),
+                   "it must hold finite numbers with low_hz < high_hz")
+    if doc.get("hardware_hash") != hardware_hash(fields):
+        raise _bad(path, "hardware_hash", doc.get("hardware_hash"),
+                   "it must be the hash of its hardware fields (the file was edited)")
+    return cal
