@@ -74,7 +74,7 @@ def _adc_bits(text: str) -> int | None:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run one of the paper's simulation studies, or all "
                                         "of them into docs/reproduction.md ('report')")
-    p.add_argument("study", choices=[*STUDIES, "report", "estimators-report"],
+    p.add_argument("study", choices=[*STUDIES, "report", "estimators-report", "calibration"],
                    help="report: docs/reproduction.md; estimators-report: docs/estimators.md")
     p.add_argument("--mode", choices=["paper", "physical"], default="physical",
                    help="paper: the authors' simplifications; physical (default): exact")
@@ -138,6 +138,13 @@ def _run(args: argparse.Namespace) -> int:
         from labapp.simulate.report import write_report
 
         path = write_report(Path(args.out or "docs"), seed=args.seed, workers=args.workers)
+        print(f"wrote {path}")
+        return 0
+    if args.study == "calibration":
+        from labapp.simulate.calibration_study import write_report as write_calibration
+
+        path = write_calibration(Path(args.out or "docs"), options_from(args))
+        print(path.read_text(encoding="utf-8").split("## Results", 1)[1].split("\n\n", 2)[1])
         print(f"wrote {path}")
         return 0
     if args.study == "estimators-report":

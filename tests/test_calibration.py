@@ -1,0 +1,213 @@
+"""Calibration: the fit against analytic responses, the file, replay's exclusion, the CLI."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labapp.acoustics.receivers import ForeignReceiver
+from labapp.acoustics.transducers import BandPass
+from labapp.cli import main
+from labapp.errors import ConfigError
+from labapp.ranging.calibration import calibrated, fit_correction, phase_samples
+from labapp.simulate.scene import Scene
+
+ROOT = Path(__file__).resolve().parents[1]
+DISTANCES_M = (0.5, 1.5, 2.5, 3.5, 4.5)
+
+
+def _anechoic() -> Scene:
+    return Scene("physical", 0.3, room_size_m=(12.0, 12.0, 3.0), source_xyz=(1.0, 1.0, 1.5),
+                 max_reflections=0)
+
+
+def _along(scene: Scene, distances_m) -> np.ndarray:
+    return np.array(scene.source_xyz) + np.outer(distances_m, [0.6, 0.8, 0.0])
+
+
+def _calibrate(scene: Scene, rx: ForeignReceiver):
+    receivers = _along(scene, DISTANCES_M)
+    windows = rx.windows(scene.channel(), receivers, scene.sample_times_s())
+    comp = scene.processing(()).compressor()
+    lags = scene.distances_m(receivers) * comp.fs_hz / comp.sound_speed_mps
+    samples = phase_samples([(comp, w, float(lag)) for w, lag in zip(windows, lags, strict=True)])
+    half = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    return comp, samples, fit_correction(samples, half)
+
+
+def _wrapped(x: np.ndarray) -> np.ndarray:
+    return np.angle(np.exp(1j * x))
+
+
+def test_pure_delay_and_constant_phase_are_recovered():
+    """Windows through the model, then a constant phase phi0 and a delay: psi(f) must be
+    phi0 - 2 pi f delay (analytic), within 0.01 rad, its group delay within 0.1 us."""
+    comp = _anechoic().processing(()).compressor()
+    phi0, delay_s = 0.8, 6e-6
+    lags = np.array(DISTANCES_M) * comp.fs_hz / comp.sound_speed_mps
+    shifted = comp.segment(lags + delay_s * comp.fs_hz)
+    windows = (np.exp(1j * phi0) * shifted).real
+    samples = phase_samples([(comp, w, float(lag)) for w, lag in zip(windows, lags, strict=True)])
+    half = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    correction = fit_correction(samples, half)
+    f = np.linspace(correction.low_hz, correction.high_hz, 50)
+    expected = phi0 - 2 * np.pi * f * delay_s
+    assert np.max(np.abs(_wrapped(correction.phase_rad(f) - expected))) < 0.01
+    assert np.max(np.abs(correction.group_delay_s(f) - delay_s)) < 1e-7
+
+
+def test_latency_of_an_independent_receiver_is_recovered():
+    """The model's own band-pass through the independent (time-domain) path, sampled 5 us
+    late: the chain's extra phase is +2 pi f 5 us (the window is read early by that much)."""
+    rx = ForeignReceiver("late", latency_s=5e-6)
+    _, _, correction = _calibrate(_anechoic(), rx)
+    f = np.linspace(correction.low_hz, correction.high_hz, 50)
+    assert np.max(np.abs(_wrapped(correction.phase_rad(f) - 2 * np.pi * f * 5e-6))) < 0.03
+
+
+@pytest.mark.parametrize("rx", [ForeignReceiver("b8", order=8),
+                                ForeignReceiver("res", resonance_hz=40e3, q=8.0)])
+def test_foreign_response_is_recovered(rx):
+    """The measured phase equals arg(H_true / H_model) at the frequencies measured (scipy's
+    analog response, an independent truth), within 0.08 rad (0.2 mm of path; the
+    steep band edge bends the phase inside one window)."""
+    _, samples, correction = _calibrate(_anechoic(), rx)
+    f = np.array([s.frequency_hz for s in samples])
+    truth = np.angle(rx.response(f) / BandPass().response(f))
+    assert np.max(np.abs(_wrapped(correction.phase_rad(f) - truth))) < 0.08
+
+
+def test_independent_receiver_matches_the_model():
+    """butter2 through the time-domain path equals labapp's instantaneous-frequency model."""
+    scene = Scene("physical", 0.3)
+    receivers = np.array([[3.5, 2.5, 1.0], [5.0, 3.5, 1.0]])
+    model = scene.clean_windows(receivers)
+    foreign = ForeignReceiver("butter2").windows(scene.channel(), receivers,
+                                                 scene.sample_times_s())
+    assert np.all(np.linalg.norm(foreign - model, axis=1) / np.linalg.norm(model, axis=1) < 0.02)
+
+
+def test_calibration_moves_the_estimates_to_the_truth():
+    """Anechoic, noise-free, order-8 receiver: `adaptive` is periods off uncalibrated and
+    within 1 mm calibrated."""
+    from labapp.jobs import Batch, process
+    from labapp.ranging.estimators import EstimatorRun, get
+
+    scene = _anechoic()
+    rx = ForeignReceiver("b8", order=8)
+    _, _, correction = _calibrate(scene, rx)
+    receivers = _along(scene, [1.1, 2.2, 3.3, 4.2])
+    windows = rx.windows(scene.channel(), receivers, scene.sample_times_s())
+    truth = scene.distances_m(receivers)
+    run = EstimatorRun(get("adaptive"), get("adaptive").params_type())
+    base = scene.processing((run,))
+    cal = replace(base, front_end=calibrated(base.front_end, correction))
+    before = np.abs(process(base, Batch(windows))[run.label] - truth)
+    after = np.abs(process(cal, Batch(windows))[run.label] - truth)
+    assert np.median(before) > 0.008
+    assert np.max(after) < 0.001
+
+
+# --- the command line: record (mock, foreign receiver) -> calibrate -> replay ---
+
+def _setup(tmp: Path, receiver: str) -> Path:
+    text = (ROOT / "sessions" / "paper-room.toml").read_text(encoding="utf-8")
+    text = text.replace('receiver = "model"', f'receiver = "{receiver}"')
+    text = text.replace("repetitions = 3 ", "repetitions = 1 ")
+    path = tmp / f"{receiver}.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def butter8_session(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cal")
+    session = tmp / "b8.labapp"
+    assert main(["record", "--mock", "--config", str(_setup(tmp, "butter8")),
+                 "--out", str(session)]) == 0
+    return session
+
+
+def test_cli_calibrate_then_replay_improves_p50(butter8_session, tmp_path, capsys):
+    cal = tmp_path / "b8.cal.json"
+    assert main(["calibrate", str(butter8_session), "--points", "0", "15", "30", "45", "60",
+                 "--out", str(cal)]) == 0
+    doc = json.loads(cal.read_text())
+    assert doc["source"]["points"] == [0, 15, 30, 45, 60]
+    assert doc["source"]["session"] == "b8" and doc["hardware"]["mock.receiver"] == "butter8"
+    assert doc["labapp_version"] and doc["source"]["captures"] == 5
+    assert len(doc["samples"]) >= 3  # points hearing the same frequencies are merged
+    capsys.readouterr()
+    assert main(["replay", str(butter8_session), "--calibration", str(cal), "--estimators",
+                 "adaptive", "--json", "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert result["calibration"]["excluded_points"] == [0, 15, 30, 45, 60]
+    assert "left out of the statistics" in captured.err
+    est = result["estimators"]
+    assert est["adaptive"]["n"] == est["adaptive +cal"]["n"] == 63 - 5
+    assert est["adaptive +cal"]["p50"] < 0.5 * est["adaptive"]["p50"]
+
+
+def test_file_round_trip_and_provenance(butter8_session, tmp_path):
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    session = Session.load(butter8_session, windows=False)
+    made = calibration.make_calibration(session, [3, 7])
+    loaded = calibration.load(calibration.save(made, tmp_path / "c.json"))
+    assert loaded == made
+    assert loaded.excluded_points(session) == (3, 7)
+
+
+def test_another_session_keeps_every_point(butter8_session, tmp_path):
+    """A calibration applied to a session it was not made from excludes nothing."""
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    other = tmp_path / "other.labapp"
+    assert main(["record", "--mock", "--config", str(_setup(tmp_path, "butter8")),
+                 "--out", str(other)]) == 0
+    made = calibration.make_calibration(Session.load(butter8_session, windows=False), [3])
+    assert made.excluded_points(Session.load(other, windows=False)) == ()
+
+
+def test_bad_inputs(butter8_session, tmp_path):
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    session = Session.load(butter8_session, windows=False)
+    with pytest.raises(ConfigError, match="--points 99 is not allowed"):
+        calibration.make_calibration(session, [1, 99])
+    good = calibration.save(calibration.make_calibration(session, [1]), tmp_path / "g.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ConfigError, match="cannot be read"):
+        calibration.load(bad)
+    doc = json.loads(good.read_text())
+    bad.write_text(json.dumps({**doc, "format": "other"}))
+    with pytest.raises(ConfigError, match="format = 'other' is not allowed"):
+        calibration.load(bad)
+    edited = {**doc, "hardware": {**doc["hardware"], "mock.receiver": "model"}}
+    bad.write_text(json.dumps(edited))
+    with pytest.raises(ConfigError, match="hardware_hash"):
+        calibration.load(bad)
+    del doc["correction"]
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match="correction"):
+        calibration.load(bad)
+    # a session of other hardware (the modelled receiver) is refused, naming the field
+    other = replace(session.setup, mock=replace(session.setup.mock, receiver="model"))
+    with pytest.raises(ConfigError, match=r"mock\.receiver = 'model' is not allowed") as err:
+        calibration.load(good).check_applies(other)
+    assert err.value.field == "mock.receiver" and err.value.allowed == "butter8"
+
+
+def test_unknown_receiver_is_one_sentence():
+    from labapp.setup import MockSetup
+
+    with pytest.raises(ConfigError, match=r"mock\.receiver = 'butter99' is not allowed") as err:
+        MockSetup(receiver="butter99")
+    assert err.value.field == "mock.receiver"
