@@ -5,6 +5,7 @@ import pytest
 
 from labapp.positioning.gdop import dop, robust_sigma
 from labapp.positioning.solver import locate, minimum_ranges
+from labapp.positioning.survey import horizontal_errors, solve_points
 
 SPEAKERS = np.array([[0.1, 0.2, 2.4], [5.9, 0.3, 1.2], [5.8, 4.1, 2.2], [0.2, 4.0, 1.0]])
 
@@ -17,7 +18,7 @@ def _ranges(p: np.ndarray, anchors: np.ndarray = SPEAKERS) -> np.ndarray:
 def test_exact_ranges_give_the_true_position_2d_and_3d(p):
     p = np.array(p)
     fix2 = locate(SPEAKERS, _ranges(p), z=p[2], f_scale=0.01)
-    assert fix2.ok and fix2.dropped == []
+    assert fix2.ok and fix2.dropped == ()
     np.testing.assert_allclose(fix2.xyz, p, atol=1e-9)
     fix3 = locate(SPEAKERS, _ranges(p), z=None, f_scale=0.01)
     np.testing.assert_allclose(fix3.xyz, p, atol=1e-7)
@@ -29,10 +30,10 @@ def test_an_injected_outlier_range_is_dropped(bad):
     ranges = _ranges(p) + np.array([0.002, -0.001, 0.0, 0.001])
     ranges[bad] += 0.3  # a wrong lobe, 30 cm
     fix = locate(SPEAKERS, ranges, z=1.0, f_scale=0.005)
-    assert fix.dropped == [bad]
+    assert fix.dropped == (bad,)
     assert np.hypot(*(fix.xyz - p)[:2]) < 0.005
     kept = locate(SPEAKERS, ranges, z=1.0, f_scale=1.0)  # a scale the outlier fits within
-    assert kept.dropped == [] and np.hypot(*(kept.xyz - p)[:2]) > 0.02
+    assert kept.dropped == () and np.hypot(*(kept.xyz - p)[:2]) > 0.02
 
 
 def test_no_range_is_dropped_without_redundancy():
@@ -40,7 +41,7 @@ def test_no_range_is_dropped_without_redundancy():
     ranges = _ranges(p, SPEAKERS[:3])
     ranges[0] += 0.5
     fix = locate(SPEAKERS[:3], ranges, z=1.0, f_scale=0.005)
-    assert fix.dropped == []  # three circles: nothing to tell which one is wrong
+    assert fix.dropped == ()  # three circles: nothing to tell which one is wrong
 
 
 def test_a_known_sound_speed_scale_is_recovered():
@@ -62,7 +63,7 @@ def test_too_few_ranges_fail_and_nan_ranges_are_left_out():
     ranges = _ranges(p)
     ranges[1] = np.nan
     fix = locate(SPEAKERS, ranges, z=1.0)
-    assert fix.ok and not fix.used[1]
+    assert fix.ok and not fix.used[1] and fix.dropped == ()
     np.testing.assert_allclose(fix.xyz, p, atol=1e-9)
     assert minimum_ranges(2, True) == 4 and minimum_ranges(3, False) == 4
 
@@ -101,3 +102,32 @@ def test_collinear_anchors_have_infinite_dop_and_mad_sigma():
     assert np.isinf(gdop).all()  # in line with the anchors, and on one of them
     e = np.random.default_rng(0).standard_normal(100_000)
     assert robust_sigma(np.append(e, [50.0] * 100)) == pytest.approx(1.0, rel=0.02)
+
+
+def _grid_ranges(seed: int, slips: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """A 10 x 7 grid at 1 m heard from SPEAKERS: 1 mm noise, and a fraction of the ranges a
+    carrier period long (the estimators' commonest error)."""
+    rng = np.random.default_rng(seed)
+    xs, ys = np.meshgrid(np.linspace(1.0, 5.0, 10), np.linspace(1.0, 3.4, 7))
+    pts = np.column_stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
+    truth = np.linalg.norm(pts[:, None] - SPEAKERS[None], axis=2)
+    noisy = truth + 0.001 * rng.standard_normal(truth.shape)
+    noisy += 0.0086 * (rng.random(truth.shape) < slips)
+    return pts, noisy
+
+
+def test_one_room_scale_is_recovered_from_noisy_ranges_with_slips():
+    pts, ranges = _grid_ranges(3)
+    true_scale = 343.2 / 344.4  # the receivers assumed 22 C in a 20 C room
+    survey = solve_points(SPEAKERS, ranges / true_scale, pts[:, 2], 0.001, solve_scale=True)
+    assert survey.scale == pytest.approx(true_scale, abs=1e-4)
+    right = solve_points(SPEAKERS, ranges, pts[:, 2], 0.001)
+    p50 = np.median(horizontal_errors(survey.xyz, pts))
+    assert p50 == pytest.approx(np.median(horizontal_errors(right.xyz, pts)), abs=3e-4)
+    assert sum(len(d) for d in survey.dropped) >= 0.25 * 0.1 * ranges.size  # slips dropped
+
+
+def test_the_scale_needs_dimensions_plus_two_ranges():
+    pts, ranges = _grid_ranges(4)
+    with pytest.raises(ValueError, match="at least 4 ranges"):
+        solve_points(SPEAKERS[:3], ranges[:, :3], pts[:, 2], 0.001, solve_scale=True)

@@ -29,10 +29,7 @@ class Fix:
     used: np.ndarray
     residuals: np.ndarray
     ok: bool
-
-    @property
-    def dropped(self) -> list[int]:
-        return [int(i) for i in np.flatnonzero(~self.used)]
+    dropped: tuple[int, ...] = ()  # finite ranges left out as outliers
 
 
 def minimum_ranges(dims: int, solve_scale: bool) -> int:
@@ -104,4 +101,5 @@ def locate(anchors: np.ndarray, ranges: np.ndarray, z: float | None = None,
         used, (xyz, s, res) = best
     all_res = np.full(ranges.size, np.nan)
     all_res[used] = res
-    return Fix(xyz, s, used, all_res, True)
+    outliers = tuple(int(i) for i in np.flatnonzero(np.isfinite(ranges) & ~used))
+    return Fix(xyz, s, used, all_res, True, outliers)

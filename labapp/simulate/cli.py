@@ -50,7 +50,20 @@ def _windows(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
     return windows_study(options)
 
 
+def _positioning(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from labapp.simulate.positioning import positioning_options, positioning_study
+    from labapp.simulate.positioning_report import write_report
+
+    if args.report:
+        path, result = write_report(Path(args.out or "docs"), options)
+        print(f"wrote {path}", file=sys.stderr)
+        args.out = None  # the report wrote its figures and tables
+        return result
+    return positioning_study(options, positioning_options(args))
+
+
 STUDIES: dict[str, Callable[[StudyOptions, argparse.Namespace], StudyResult]] = {
+    "positioning": _positioning,
     "montecarlo": _montecarlo,
     "room": _room,
     "snr-sweep": _snr_sweep,
@@ -99,6 +112,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-reflections", type=int,
                    help="diagnostic: cap the reflection order (default: every audible path)")
     p.add_argument("--draws", type=positive_int, default=10_000, help="montecarlo noise draws")
+    pos = p.add_argument_group("positioning")
+    pos.add_argument("--speakers", type=float, nargs="+", metavar="X Y Z",
+                     help="speaker positions, three numbers each (default: four on the walls)")
+    pos.add_argument("--estimators", nargs="+", metavar="ID",
+                     help="estimator ids (default: adaptive, multipath, dechirp-phase, "
+                          "peak-prominence, maximum)")
+    pos.add_argument("--repeats", type=positive_int, default=3,
+                     help="windows per point and speaker (default 3)")
+    pos.add_argument("--window-ms", type=float, default=1.0,
+                     help="receive window in ms (default: the paper's 1)")
+    pos.add_argument("--temperature-error", type=float, default=0.0, metavar="C",
+                     help="the receivers assume a temperature this far off (default 0)")
+    pos.add_argument("--solve-sound-speed", action="store_true",
+                     help="estimate the speed of sound with the positions")
+    pos.add_argument("--report", action="store_true",
+                     help="write docs/positioning.md and its figures (into --out, default docs)")
     p.add_argument("--ppf-draws", type=positive_int, default=3,
                    help="ppf-sweep noise draws per receiver and SNR")
     p.add_argument("--scheduler", metavar="ADDRESS",

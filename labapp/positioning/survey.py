@@ -1,0 +1,135 @@
+"""Every point of a grid located from its ranges to the same speakers, with one sound speed.
+
+The speed of sound is one for the whole room. When it is solved (solve_scale), each point
+first gives its own range scale (its ranges and the scale fitted together) and their median
+starts the room's; the points are then located at that scale, dropping outlier ranges, and
+one joint robust fit of every point's position and the one scale, over the ranges kept,
+gives the room's scale; every point is finally located again at it. A wrong temperature
+then costs nothing, and no point's noise bends its own scale.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from labapp.positioning.solver import locate, minimum_ranges
+
+Advance = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class Survey:
+    """Fixes of m points: xyz (m, 3) (NaN where not located), the range scale applied to
+    every range, the anchors each fix dropped as outliers, and the ranges it used."""
+
+    xyz: np.ndarray
+    scale: float
+    dropped: tuple[tuple[int, ...], ...]
+    used: np.ndarray  # (m, n) ranges each fix used
+
+    @property
+    def ok(self) -> np.ndarray:
+        return np.isfinite(self.xyz).all(axis=1)
+
+
+def _heights(z: np.ndarray | None, m: int) -> list[float | None]:
+    return [None] * m if z is None else [float(v) for v in z]
+
+
+def initial_scale(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
+                  f_scale: float) -> float:
+    """The median over the points of each point's own range scale (NaN if no point has
+    dimensions + 2 ranges)."""
+    ranges = np.atleast_2d(ranges)
+    scales = [fix.scale for fix in (locate(anchors, r, h, f_scale, solve_scale=True)
+                                    for r, h in zip(ranges, _heights(z, len(ranges)),
+                                                    strict=True)) if fix.ok]
+    return float(np.median(scales)) if scales else float("nan")
+
+
+def fixes(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None, f_scale: float,
+          scale: float = 1.0, advance: Advance | None = None) -> Survey:
+    """Each point located from its ranges (m, n) times `scale` (NaN: not measured)."""
+    ranges = np.atleast_2d(np.asarray(ranges, dtype=float))
+    m = len(ranges)
+    xyz = np.full((m, 3), np.nan)
+    used = np.zeros(ranges.shape, dtype=bool)
+    dropped = []
+    for i, h in enumerate(_heights(z, m)):
+        fix = locate(anchors, ranges[i], h, f_scale, scale=scale)
+        if fix.ok:
+            xyz[i], used[i] = fix.xyz, fix.used
+        dropped.append(fix.dropped)
+        if advance is not None:
+            advance(i + 1, m)
+    return Survey(xyz, scale, tuple(dropped), used)
+
+
+def joint_scale(anchors: np.ndarray, ranges: np.ndarray, start: Survey,
+                z: np.ndarray | None, f_scale: float) -> float:
+    """The one range scale of a robust fit of every located point's position and that scale
+    together, over the ranges `start` kept (a sparse Jacobian: each residual depends on its
+    point and the scale)."""
+    dims = 2 if z is not None else 3
+    rows = [(i, j) for i in np.flatnonzero(start.ok) for j in np.flatnonzero(start.used[i])]
+    if not rows:
+        return start.scale
+    pts = np.array(sorted({i for i, _ in rows}))
+    slot = {int(i): k for k, i in enumerate(pts)}
+    ri = np.array([slot[int(i)] for i, _ in rows])
+    aj = np.array([j for _, j in rows])
+    r = ranges[[i for i, _ in rows], aj]
+    a = anchors[aj]
+    heights = None if z is None else np.asarray(z, dtype=float)[pts][ri]
+
+    def residuals(v: np.ndarray) -> np.ndarray:
+        p = v[:-1].reshape(len(pts), dims)[ri]
+        if heights is not None:
+            p = np.column_stack([p, heights])
+        return v[-1] * r - np.linalg.norm(a - p, axis=1)
+
+    sparsity = lil_matrix((len(rows), len(pts) * dims + 1), dtype=int)
+    for k, p in enumerate(ri):
+        sparsity[k, p * dims:(p + 1) * dims] = 1
+    sparsity[:, -1] = 1
+    x0 = np.append(start.xyz[pts, :dims].ravel(), start.scale)
+    fit = least_squares(residuals, x0, jac_sparsity=sparsity, loss="soft_l1",
+                        f_scale=f_scale, method="trf", x_scale="jac")
+    return float(fit.x[-1])
+
+
+def solve_points(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
+                 f_scale: float, solve_scale: bool = False, scale: float = 1.0,
+                 advance: Advance | None = None) -> Survey:
+    """ranges (m, n): point i to anchor j (NaN: not measured); z (m,): the known heights
+    (2-D fixes), None for 3-D. solve_scale: the room's scale is solved, starting from
+    `scale` (NaN or 1.0: from initial_scale); else the ranges are multiplied by `scale`.
+    advance(done, total) follows the points (it may raise to stop the work)."""
+    ranges = np.atleast_2d(np.asarray(ranges, dtype=float))
+    if not solve_scale:
+        return fixes(anchors, ranges, z, f_scale, scale, advance)
+    m = len(ranges)
+
+    def stage(k: int) -> Advance | None:
+        return None if advance is None else (lambda done, _: advance(k * m + done, 2 * m))
+
+    if not np.isfinite(scale) or scale == 1.0:
+        scale = initial_scale(anchors, ranges, z, f_scale)
+    if not np.isfinite(scale):
+        dims = 2 if z is not None else 3
+        raise ValueError(f"the sound speed needs at least {minimum_ranges(dims, True)} "
+                         "ranges at one point")
+    start = fixes(anchors, ranges, z, f_scale, scale, stage(0))
+    return fixes(anchors, ranges, z, f_scale, joint_scale(anchors, ranges, start, z, f_scale),
+                 stage(1))
+
+
+def horizontal_errors(estimated: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """|(x, y) - (x, y)_true| per point, NaN where a point was not located."""
+    d = np.asarray(estimated, dtype=float)[:, :2] - np.asarray(truth, dtype=float)[:, :2]
+    return np.hypot(d[:, 0], d[:, 1])
