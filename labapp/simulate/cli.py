@@ -50,6 +50,20 @@ def _windows(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
     return windows_study(options)
 
 
+def _fusion(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from labapp.simulate.fusion_study import fusion_study
+
+    return fusion_study(options, windows=args.fused_windows)
+
+
+def _tradeoff(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
+    from dataclasses import replace
+
+    from labapp.simulate.tradeoff import tradeoff_grid, tradeoff_study
+
+    return tradeoff_study(options if args.grid else replace(options, grid=tradeoff_grid()))
+
+
 def _positioning(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
     from labapp.simulate.positioning import positioning_options, positioning_study
     from labapp.simulate.positioning_report import write_report
@@ -69,6 +83,8 @@ STUDIES: dict[str, Callable[[StudyOptions, argparse.Namespace], StudyResult]] = 
     "snr-sweep": _snr_sweep,
     "ppf-sweep": _ppf_sweep,
     "windows": _windows,
+    "fusion": _fusion,
+    "tradeoff": _tradeoff,
 }
 
 
@@ -130,6 +146,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="write docs/positioning.md and its figures (into --out, default docs)")
     p.add_argument("--ppf-draws", type=positive_int, default=3,
                    help="ppf-sweep noise draws per receiver and SNR")
+    p.add_argument("--fused-windows", type=positive_int, default=3,
+                   help="fusion: windows per point (default 3)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the jobs on this Dask scheduler (tcp://host:8786), or local:N for "
                         "a LocalCluster of N worker processes (docs/cluster.md)")
@@ -184,7 +202,13 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     result = STUDIES[args.study](options_from(args), args)
     if args.out:
-        for path in write_outputs(result, args.out):
+        if args.study == "tradeoff":  # its section of estimators.md and its figure
+            from labapp.simulate.tradeoff import write_docs
+
+            written = write_docs(result, args.out)
+        else:
+            written = write_outputs(result, args.out)
+        for path in written:
             print(f"wrote {path}", file=sys.stderr)
     if args.json:
         print(json.dumps(_finite(result.data), indent=1))

@@ -58,6 +58,7 @@ from labapp.simulate.scene import (
     paper_grid,
 )
 from labapp.simulate.studies import PAPER_METHODS, StudyOptions, grid_estimates
+from labapp.simulate.tradeoff import kept_section, with_section
 from labapp.waveforms import quantize
 
 FIGURES = "figures/estimators"
@@ -619,7 +620,9 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None,
     (out / "estimators.json").write_text(dumps(results.to_json()) + "\n")
     render_figures(results, out)
     path = out / "estimators.md"
-    path.write_text(render_markdown(results))
+    kept = kept_section(path.read_text(encoding="utf-8")) if path.exists() else None
+    text = render_markdown(results)  # and the trade-off section `simulate tradeoff` wrote
+    path.write_text(with_section(text, kept) if kept else text, encoding="utf-8")
     return path
 
 
