@@ -127,7 +127,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from labapp.replay import CapturesCsv, estimates, replay_runs, statistics, write_outputs
+    from labapp.replay import (
+        CapturesCsv,
+        estimates,
+        point_estimates,
+        replay_runs,
+        statistics,
+        write_outputs,
+    )
     from labapp.session.session import Session
 
     runs = replay_runs(args.estimators)
@@ -156,6 +163,7 @@ def _replay(args: argparse.Namespace) -> int:
         cal = calibration.load(args.calibration)
         labels += [label + CALIBRATED for label in labels]
     results, tables = [], []
+    point_tables: dict[str, Any] = {}
     provenances: dict[str, str] = {}
     origins: dict[str, dict[str, Any]] = {}
     for path in args.sessions:
@@ -179,13 +187,22 @@ def _replay(args: argparse.Namespace) -> int:
                   "calibration and are left out of the statistics and figures",
                   file=sys.stderr)
         stats = statistics(frame, labels)
+        points = point_estimates(session, frame, runs, args.adc_bits, args.sound_speed,
+                                 args.refine, args.workers,
+                                 correction=cal.correction if cal else None)
+        point_stats = statistics(points, labels)
+        point_tables[session.name] = point_stats
         write_outputs(session, frame, stats, labels, args.out,
-                      ("png", "svg") if args.svg else ("png",), captures_csv=False)
+                      ("png", "svg") if args.svg else ("png",), captures_csv=False,
+                      points=points)
         if args.predict_alpha is not None:
             _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,
                         "recorded_with": session.provenance.as_meta(),
-                        "estimators": _stats_json(stats)})
+                        "estimators": _stats_json(stats),
+                        "points": {label: {k: v[k] for k in ("p50", "p95", "n")}
+                                   for label, v in _stats_json(point_stats).items()},
+                        "point_fusion": points["fusion"].value_counts().to_dict()})
         if cal is not None:
             results[-1]["calibration"] = {"file": str(args.calibration),
                                           "excluded_points": list(excluded)}
@@ -206,6 +223,8 @@ def _replay(args: argparse.Namespace) -> int:
             print(f"\n{name} ({provenances[name]}; |error| in metres)")
             print(table.drop(columns="session").set_index("estimator").to_string(
                 float_format=lambda v: f"{v:.4f}"))
+            print(f"\n{name}: one fused estimate per point (|error| in metres)")
+            print(point_tables[name].to_string(float_format=lambda v: f"{v:.4f}"))
         print(f"\ntables and figures in {args.out}/", file=sys.stderr)
     return 0
 

@@ -8,8 +8,10 @@ stored windows are never changed.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
+from itertools import groupby
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -190,16 +192,23 @@ def _origin(session: Session) -> dict[str, object]:
 def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
                   labels: Sequence[str], out: Path, formats: Sequence[str] = ("png", "svg"),
                   on_advance: Callable[[int, int], None] | None = None,
-                  captures_csv: bool = True) -> list[Path]:
+                  captures_csv: bool = True, points: pd.DataFrame | None = None) -> list[Path]:
     """Per-capture CSV (unless captures_csv=False: a CapturesCsv wrote it as the rows came),
     statistics CSV, one heatmap per estimator and the CDF of all, each figure in every one
-    of `formats`. Progress: a bar on stderr, or on_advance(done, total) after each figure."""
+    of `formats`; with `points` (point_estimates) also the per-point CSV, its statistics and
+    a heatmap of the fused estimates per estimator. Progress: a bar on stderr, or
+    on_advance(done, total) after each figure."""
     out.mkdir(parents=True, exist_ok=True)
     written = [out / f"{session.name}_captures.csv", out / f"{session.name}_statistics.csv"]
     if captures_csv:
         frame.assign(**_origin(session)).to_csv(written[0], index=False)
     stats.assign(**_origin(session)).to_csv(written[1])
-    total = (len(labels) + 1) * len(formats)
+    if points is not None:
+        written += [out / f"{session.name}_points.csv",
+                    out / f"{session.name}_point_statistics.csv"]
+        points.assign(**_origin(session)).to_csv(written[-2], index=False)
+        statistics(points, labels).assign(**_origin(session)).to_csv(written[-1])
+    total = (len(labels) * (1 if points is None else 2) + 1) * len(formats)
     bar = Progress(total, f"figures {session.name}") if on_advance is None else None
     done = 0
 
@@ -218,6 +227,14 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
         session.setup.speaker.position_m,
         {label: out / f"{session.name}_heatmap_{safe_name(label)}" for label in labels},
         formats, advance)
+    if points is not None:
+        written += figures.save_heatmaps(
+            {label: absolute_errors(points[label], points["true_distance_m"])
+             for label in labels},
+            points[["x", "y"]].to_numpy(), f"{session.title}: |error| of the fused windows",
+            session.setup.speaker.position_m,
+            {label: out / f"{session.name}_heatmap_fused_{safe_name(label)}" for label in labels},
+            formats, advance)
     errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
     cdf = figures.cdf_figure(errors, f"{session.title}: CDF of |error|")
     for fmt in formats:
@@ -274,3 +291,100 @@ def predicted_frame(session: Session, alpha: float, runs: Sequence[EstimatorRun]
                          "x": pts["x"].to_numpy(), "y": pts["y"].to_numpy(),
                          "z": pts["z"].to_numpy(),
                          "true_distance_m": pts["true_distance_m"].to_numpy(), **est})
+
+
+def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[EstimatorRun],
+                    adc_bits: int | None = None, sound_speed_mps: float | None = None,
+                    refine: bool = False, workers: int | None = 1,
+                    cancel: CancelToken | None = None,
+                    correction: PhaseCorrection | None = None) -> pd.DataFrame:
+    """One row per point of `frame`: its windows fused (labapp.ranging.fusion: coherent on
+    the first window's clock, else the median of frame's per-capture estimates), `fusion`
+    saying which, and with a correction the calibrated runs as well (as estimates does).
+
+    The windows are streamed again, a point at a time (a session's points are recorded one
+    after another; a point whose windows are not consecutive is read again at the end)."""
+    from labapp.ranging.fusion import Fused, align
+
+    config = processing_config(session.setup, sound_speed_mps)
+    cancel = cancel or CancelToken()
+    if workers is None:
+        workers = default_workers() if session.count >= POOL_MIN_WINDOWS else 1
+    wanted = set(frame["point"].tolist())
+    fused: dict[int, tuple[Fused, float, float]] = {}
+    seen: set[int] = set()
+    split: set[int] = set()
+
+    def fuse(point: int, windows: np.ndarray, clocks: np.ndarray) -> None:
+        rate, instant = float(clocks[0, 0]), float(clocks[0, 1])
+        comp = _processing(config, rate, instant, (), refine).compressor()
+        one_clock = bool(np.all(clocks == clocks[0]))  # else not one signal to average
+        fused[point] = (align(comp, windows).fused() if one_clock else
+                        Fused(windows[0], 0.0, False, len(windows)), rate, instant)
+
+    for point, windows, clocks in _point_windows(session, config, adc_bits):
+        cancel.check()
+        if point in seen:
+            split.add(point)
+        elif point in wanted:
+            seen.add(point)
+            fuse(point, windows, clocks)
+    if split:
+        parts: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {p: [] for p in split}
+        for point, windows, clocks in _point_windows(session, config, adc_bits):
+            if point in parts:
+                parts[point].append((windows, clocks))
+        for point, pieces in parts.items():
+            fuse(point, np.concatenate([w for w, _ in pieces]),
+                 np.concatenate([c for _, c in pieces]))
+    suffixes = ("",) if correction is None else ("", CALIBRATED)
+    coherent = [p for p, (f, _, _) in fused.items() if f.coherent]
+    jobs, owners = [], []
+    for clock in dict.fromkeys(fused[p][1:] for p in coherent):
+        mine = [p for p in coherent if fused[p][1:] == clock]
+        for suffix in suffixes:
+            processing = _processing(config, *clock, runs, refine,
+                                     correction if suffix else None)
+            for start in range(0, len(mine), JOB_WINDOWS):
+                owners.append((mine[start:start + JOB_WINDOWS], suffix))
+                jobs.append((processing, Batch(np.array([fused[p][0].window
+                                                         for p in owners[-1][0]]))))
+    results = run_jobs(jobs, f"fusion {session.name}", workers, cancel=cancel)
+    on_fused: dict[int, dict[str, float]] = {p: {} for p in coherent}
+    for (mine, suffix), result in zip(owners, results, strict=True):
+        for label, values in result.items():
+            for p, value in zip(mine, values, strict=True):
+                on_fused[p][label + suffix] = float(value)
+    per_capture = frame.groupby("point")
+    rows = []
+    for point in sorted(fused):
+        f, rate, instant = fused[point]
+        comp, mine = _processing(config, rate, instant, (), refine).compressor(), \
+            per_capture.get_group(point)
+        row: dict[str, object] = {"windows": f.windows,
+                                  "fusion": "coherent" if f.coherent else "median"}
+        for label in (run.label + x for x in suffixes for run in runs):
+            row[label] = f.distance_m(on_fused.get(point, {}).get(label, np.nan),
+                                      mine[label].to_numpy(), comp)
+        rows.append(row)
+    pts = session.points.loc[sorted(fused)]
+    table = pd.DataFrame(rows, index=pts.index)
+    return pd.concat([pts[["x", "y", "z", "true_distance_m"]], table], axis=1).reset_index()
+
+
+def _point_windows(session: Session, config: RangingConfig, adc_bits: int | None
+                   ) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """Each run of consecutive captures of one point, streamed: (point, its windows, their
+    (rate, trigger instant)), the windows through the emulated ADC if asked."""
+    def rows() -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        for cap in session.iter_captures(CAPTURE_CHUNK):
+            windows = cap.windows
+            if adc_bits is not None:
+                acq = config.acquisition
+                windows = quantize(windows, adc_bits, acq.adc_min_v, acq.adc_max_v).volts
+            clocks = np.stack([cap.ai_rate_hz, cap.trigger_instant_s], axis=1)
+            yield from zip(cap.point_idx.tolist(), windows, clocks, strict=True)
+
+    for point, group in groupby(rows(), key=itemgetter(0)):
+        items = list(group)
+        yield point, np.array([r[1] for r in items]), np.array([r[2] for r in items])

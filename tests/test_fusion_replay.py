@@ -1,0 +1,88 @@
+"""Replay's per-point fusion: the demo's three windows per point, the JSON "points", the
+per-point CSV and heatmaps, a point recorded in two pieces, a damaged window."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labapp.cli import main
+from labapp.replay import estimates, point_estimates, replay_runs
+from labapp.session.session import Session
+from labapp.session.store import Captures
+
+DEMO = Path(__file__).resolve().parents[1] / "sessions" / "demo.labapp"
+RUNS = replay_runs(["adaptive", "maximum"])
+
+
+@pytest.fixture(scope="module")
+def demo() -> tuple[Session, object, object]:
+    session = Session.load(DEMO)
+    frame = estimates(session, RUNS, workers=1)
+    return session, frame, point_estimates(session, frame, RUNS, workers=1)
+
+
+def test_every_demo_point_fuses_its_three_windows_coherently(demo) -> None:
+    session, frame, points = demo
+    assert points["point"].tolist() == sorted(session.points.index)
+    assert (points["windows"] == 3).all() and (points["fusion"] == "coherent").all()
+    truth = session.points.loc[points["point"], "true_distance_m"].to_numpy()
+    np.testing.assert_array_equal(points["true_distance_m"].to_numpy(), truth)
+    label = RUNS[0].label
+    single = np.abs(frame[label] - frame["true_distance_m"])
+    fused = np.abs(points[label] - points["true_distance_m"])
+    # the demo's mock has no trigger jitter: the fused window is the plain mean of three
+    assert np.median(fused) <= np.median(single)
+
+
+def test_a_point_recorded_in_two_pieces_fuses_as_one(demo) -> None:
+    """One window of point 5 recorded amid point 3's, the other two at the end (as if
+    resumed later): both points fuse as when their windows were consecutive."""
+    session, frame, points = demo
+    cap = session.captures
+    others = np.flatnonzero(cap.point_idx != 5).tolist()
+    five = np.flatnonzero(cap.point_idx == 5).tolist()
+    moved = others[:10] + five[:1] + others[10:] + five[1:]
+    shuffled = Captures(*(getattr(cap, f.name)[moved] for f in fields(cap)))
+    again = point_estimates(replace(session, _captures=shuffled), frame, RUNS, workers=1)
+    assert again.equals(points)
+
+
+def test_a_damaged_window_makes_its_point_the_median(demo) -> None:
+    session, frame, _ = demo
+    cap = session.captures
+    windows = cap.windows.copy()
+    k = int(np.flatnonzero(cap.point_idx == 20)[1])
+    windows[k, 40:56] = np.abs(windows[k]).max() * np.sign(np.sin(np.arange(16)))
+    damaged = replace(session, _captures=replace(cap, windows=windows))
+    frame = estimates(damaged, RUNS, workers=1)
+    points = point_estimates(damaged, frame, RUNS, workers=1).set_index("point")
+    assert points.loc[20, "fusion"] == "median"
+    assert (points.drop(index=20)["fusion"] == "coherent").all()
+    for run in RUNS:
+        mine = frame.loc[frame["point"] == 20, run.label]
+        assert points.loc[20, run.label] == pytest.approx(float(np.median(mine)))
+
+
+def test_the_replay_command_reports_points(tmp_path: Path, capsys: pytest.CaptureFixture
+                                           ) -> None:
+    assert main(["replay", str(DEMO), "--estimators", "adaptive", "maximum", "--json",
+                 "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out["points"]) == list(out["estimators"])
+    for label, row in out["points"].items():
+        assert set(row) == {"p50", "p95", "n"} and row["n"] == 63, label
+    assert out["point_fusion"] == {"coherent": 63}
+    import pandas as pd
+
+    points = pd.read_csv(tmp_path / "demo_points.csv")
+    assert len(points) == 63 and {"point", "fusion", "windows", "adaptive"} <= set(points)
+    stats = pd.read_csv(tmp_path / "demo_point_statistics.csv", index_col=0)
+    assert stats.loc["adaptive", "p50"] == pytest.approx(out["points"]["adaptive"]["p50"])
+    for label in ("adaptive", "maximum"):
+        assert (tmp_path / f"demo_heatmap_fused_{label}.png").stat().st_size > 0
+        assert (tmp_path / f"demo_heatmap_{label}.png").stat().st_size > 0
