@@ -1,6 +1,5 @@
 """The operator application, driven through its widgets offscreen (pytest-qt)."""
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -58,38 +57,38 @@ def test_a_full_grid_session_matches_headless_replay(qtbot, window, tmp_path):
                                headless[["mean", "p50", "p95", "p100"]].to_numpy())
     assert window.tabs.currentWidget() is window.analysis
     assert window.run_view.progress.value() == 12
-    assert len(window.run_view.latencies_ms) == 12
+    # the plots follow at most ten times a second; the last capture is always drawn
+    assert 1 <= len(window.run_view.latencies_ms) <= 12
+    assert window.run_view.table.rowCount() == len(labels)
 
 
 def test_invalid_setup_blocks_start_and_marks_the_field(qtbot, window):
-    field = window.setup_view.fields["ranging.chirp.f_start_hz"]
-    field.setText("120000")
-    window.setup_view.validate()
+    view = window.setup_view
+    view.set_value("ranging.chirp.f_start_hz", "120000")
     assert not window.start_button.isEnabled()
-    message = window.setup_view.error.text()
+    assert not window.run_view.start_button.isEnabled()
+    message = view.error.text()
     assert "chirp.f_start_hz = 120000.0 is not allowed" in message and "Nyquist" in message
-    assert "ffd6d6" in field.styleSheet()
-    field.setText("45000.0")
-    window.setup_view.validate()
-    assert window.start_button.isEnabled() and window.setup_view.error.text() == ""
+    assert view.marked() == ["ranging.chirp.f_start_hz"]
+    item = next(iter(view.params["ranging.chirp.f_start_hz"].items))
+    assert item.background(0).color().name() == "#ffd6d6" and item.toolTip(1) == message
+    view.set_value("ranging.chirp.f_start_hz", "45000.0")
+    assert window.start_button.isEnabled() and view.error.text() == ""
+    assert window.run_view.start_button.isEnabled() and view.marked() == []
 
 
 def test_a_wrong_type_marks_its_field_from_the_error_attributes(qtbot, window):
-    field = window.setup_view.fields["ranging.acquisition.ai_rate_hz"]
-    field.setText("fast")
-    window.setup_view.validate()
+    window.setup_view.set_value("ranging.acquisition.ai_rate_hz", "fast")
     assert "ranging.acquisition.ai_rate_hz = 'fast' is not allowed: it must be a number" in (
         window.setup_view.error.text())
-    marked = [p for p, w in window.setup_view.fields.items() if "ffd6d6" in w.styleSheet()]
-    assert marked == ["ranging.acquisition.ai_rate_hz"]
+    assert window.setup_view.marked() == ["ranging.acquisition.ai_rate_hz"]
     assert not window.start_button.isEnabled()
 
 
 def test_the_choices_come_from_the_setup_schema(window):
-    kinds = window.setup_view.fields["device.kind"]
-    assert [kinds.itemText(k) for k in range(kinds.count())] == ["mock", "nidaq"]
-    modes = window.setup_view.fields["mock.mode"]
-    assert [modes.itemText(k) for k in range(modes.count())] == ["paper", "physical"]
+    params = window.setup_view.params
+    assert params["device.kind"].opts["limits"] == ["mock", "nidaq"]
+    assert params["mock.mode"].opts["limits"] == ["paper", "physical"]
 
 
 def test_a_device_fault_shows_its_sentence_and_leaves_a_resumable_session(qtbot, small_setup,
@@ -143,12 +142,10 @@ def test_drill_down_shows_the_point_windows(qtbot, window, tmp_path):
 
 
 def test_the_setup_is_remembered(qtbot, window, tmp_path):
-    window.setup_view.fields["session.repetitions"].setText("5")
-    window.setup_view.validate()
+    window.setup_view.set_value("session.repetitions", "5")
     again = MainWindow(mock=True)
     qtbot.addWidget(again)
-    assert again.setup_view.fields["session.repetitions"].text() == "5"
-    time.sleep(0)
+    assert again.setup_view.value("session.repetitions") == "5"
 
 
 def test_power_tab_computes_the_paper_budget_and_flags_bad_input(qtbot, window):
@@ -239,7 +236,7 @@ def test_closing_during_a_run_stops_it_at_once_and_keeps_the_captures(qtbot, sma
 
 def test_a_choice_left_out_of_the_file_shows_its_default(window, small_setup):
     window.setup_view.load_file(small_setup(repetitions=1))  # no mock.mode, no speaker.aim
-    assert window.setup_view.fields["mock.mode"].currentText() == "physical"
+    assert window.setup_view.value("mock.mode") == "physical"
     assert window.setup_view.form_dict()["mock"]["mode"] == "physical"
 
 

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("PySide6")
 
-from PySide6.QtCore import QPoint, Qt
+from PySide6.QtCore import Qt
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication
 
@@ -152,11 +152,7 @@ def test_space_captures_right_after_start(qtbot, small_setup, tmp_path):
 # --- bug 3: clicking a heatmap cell never opened its drill-down ---------------------------
 
 def click_cell(qtbot, canvas, x, y):
-    ax = canvas.figure.axes[0]
-    px, py = ax.transData.transform((x, y))
-    ratio = canvas.device_pixel_ratio
-    pos = QPoint(int(px / ratio), int(canvas.height() - py / ratio))
-    qtbot.mouseClick(canvas, Qt.MouseButton.LeftButton, pos=pos)
+    qtbot.mouseClick(canvas, Qt.MouseButton.LeftButton, pos=canvas.to_widget(x, y).toPoint())
 
 
 def test_clicking_a_heatmap_cell_opens_its_drill_down(qtbot, window, tmp_path):
@@ -165,19 +161,25 @@ def test_clicking_a_heatmap_cell_opens_its_drill_down(qtbot, window, tmp_path):
     run_to_end(qtbot, window, tmp_path / "click.labapp")
     view = window.analysis
     window.tabs.setCurrentWidget(view)
-    qtbot.wait(200)
+    drawn(qtbot, view.heatmap)
     point = int(view._points.index[4])
     row = view._points.loc[point]
     click_cell(qtbot, view.heatmap, float(row["x"]), float(row["y"]))
-    qtbot.waitUntil(lambda: view.drill_label.text().startswith(f"Point {point}:"),
+    qtbot.waitUntil(lambda: view.drill_label.text().startswith(f"Point {point} at"),
                     timeout=5_000)
 
 
 # --- bug 4: changing the estimator shrank both figures into a corner ----------------------
 
+def drawn(qtbot, *views):
+    """Until each figure view shows its latest figure at its size (rendered off-thread)."""
+    for v in views:
+        qtbot.waitUntil(v.is_current, timeout=30_000)
+
+
 def fills(canvas):
     ratio = canvas.device_pixel_ratio
-    w, h = canvas.figure.bbox.width, canvas.figure.bbox.height
+    w, h = canvas.size_px
     return abs(w - canvas.width() * ratio) <= 2 and abs(h - canvas.height() * ratio) <= 2
 
 
@@ -188,11 +190,12 @@ def test_changing_the_estimator_keeps_both_figures_filling_their_panels(qtbot, w
     run_to_end(qtbot, window, tmp_path / "size.labapp")
     view = window.analysis
     window.tabs.setCurrentWidget(view)
-    qtbot.wait(200)
+    drawn(qtbot, view.heatmap, view.cdf)
     assert fills(view.heatmap) and fills(view.cdf)
     view.estimator_box.setCurrentIndex(3)
-    qtbot.wait(200)
+    drawn(qtbot, view.heatmap, view.cdf)
     assert fills(view.heatmap) and fills(view.cdf)
+    assert view.heatmap.axes[0].title.startswith("window-linear[slope=0.5]")
 
 
 # --- bug 5: the Analysis title showed a temporary file's path ------------------------------
@@ -200,12 +203,13 @@ def test_changing_the_estimator_keeps_both_figures_filling_their_panels(qtbot, w
 def test_the_analysis_names_the_session_not_its_temporary_path(qtbot, window, tmp_path):
     run_to_end(qtbot, window, tmp_path / "paper-room.labapp")
     view = window.analysis
+    drawn(qtbot, view.heatmap, view.cdf)
     assert str(tmp_path) not in view.status.text()
     shown = [view.status.text(), view.title.text(),
-             view.heatmap.figure.get_suptitle(), view.cdf.figure.axes[0].get_title()]
+             view.heatmap.suptitle, view.cdf.axes[0].title]
     assert all(str(tmp_path) not in text for text in shown)
     assert "paper-room (SIMULATED)" in view.title.text()
-    assert "paper-room (SIMULATED)" in view.heatmap.figure.get_suptitle()
+    assert "paper-room (SIMULATED)" in view.heatmap.suptitle
     assert view.title.toolTip().startswith(str(tmp_path))  # the path is still one hover away
 
 
@@ -222,7 +226,8 @@ def test_step_mode_shows_no_estimate_of_time_left_and_abort_clears_it(qtbot, sma
     wait_at(qtbot, view, order(setup)[0])
     view.capture()
     wait_at(qtbot, view, order(setup)[1])
-    assert "left" not in view.eta.text() and "2 of 12" in view.eta.text()
+    qtbot.waitUntil(lambda: "2 of 12" in view.eta.text())  # the captures' queued events
+    assert "left" not in view.eta.text()
     stop(qtbot, view)
     assert "left" not in view.eta.text()
 

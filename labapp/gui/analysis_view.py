@@ -1,27 +1,28 @@
 """Analysis: heatmap, CDF and statistics of a session, per-point drill-down, comparison.
 
-It shows the very figures the headless replay writes (labapp.report.figures, drawn by
-matplotlib into the window), from the same data path (labapp.replay), so what the operator
-sees is what the paper gets. It can follow a session while it is still being recorded.
+Its numbers come from the same data path as the headless replay (labapp.replay), so what the
+operator sees is what the paper gets; its figures (labapp.gui.plots) use the replay's colour
+scale and curve colours, drawn for a resizable panel: the heatmap fills it and a click on a
+cell opens that point's windows, the CDF shows the estimators ticked beside it on a log or
+linear axis that hides no estimate. Replay and export run on worker threads with a progress
+bar and Stop; Export writes exactly the replay's files.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 import pyqtgraph as pg
-from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
-from matplotlib.figure import Figure
-from PySide6.QtCore import QObject, Qt, QThread, Signal
+from PySide6.QtCore import QObject, Qt, QThread, Signal, SignalInstance
 from PySide6.QtWidgets import (
     QComboBox,
     QFileDialog,
     QHBoxLayout,
     QLabel,
+    QListWidget,
+    QListWidgetItem,
     QProgressBar,
     QPushButton,
     QSplitter,
@@ -33,46 +34,16 @@ from PySide6.QtWidgets import (
 )
 
 from labapp.errors import UserError
+from labapp.gui import plots, theme
+from labapp.gui.figure_view import FigureView
+from labapp.gui.render import Plot
 from labapp.gui.threads import start_worker, wait_for
 from labapp.jobs import Cancelled, CancelToken
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun, paper_highlights
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
 from labapp.replay import estimates, point_errors, replay_runs, statistics, write_outputs
-from labapp.report import figures
 from labapp.session.session import Session
-
-
-class FigureView(FigureCanvasQTAgg):
-    """A canvas whose figure is swapped for each new one a builder makes.
-
-    A swapped-in figure keeps the size it was built with, and the canvas's event callbacks
-    live on the figure: both are carried over here (before, a new figure drew in the top-left
-    corner of its panel beside stale pixels, and a click on it reached no handler)."""
-
-    def __init__(self) -> None:
-        super().__init__(Figure())
-        self._handlers: list[tuple[str, Callable[[Any], Any]]] = []
-
-    def on(self, event: str, handler: Callable[[Any], Any]) -> None:
-        """mpl_connect that survives show_figure."""
-        self._handlers.append((event, handler))
-        self.mpl_connect(event, handler)  # type: ignore[call-overload]
-
-    def show_figure(self, fig: Figure) -> None:
-        """Swap in a figure built by labapp.report.figures, sized to fill this canvas."""
-        ratio = self.device_pixel_ratio
-        fig._original_dpi = fig.dpi  # type: ignore[attr-defined]  # what the ratio scales
-        fig.set_canvas(self)
-        self.figure = fig
-        if ratio != 1:
-            fig._set_dpi(ratio * fig._original_dpi, forward=False)  # type: ignore[attr-defined]
-        w, h = self.width() * ratio, self.height() * ratio
-        if w > 1 and h > 1:
-            fig.set_size_inches(w / fig.dpi, h / fig.dpi, forward=False)
-        for event, handler in self._handlers:
-            self.mpl_connect(event, handler)  # type: ignore[call-overload]
-        self.draw_idle()
 
 
 class ReplayJob(QObject):
@@ -127,6 +98,7 @@ class AnalysisView(QWidget):
         self.estimator_box.addItems(self.labels)
         self.estimator_box.setCurrentText(self.labels[0])  # the recommended estimator
         self.estimator_box.currentTextChanged.connect(self._draw)
+        self.estimator_box.setToolTip("The estimator the heatmap shows (its CDF is drawn too)")
         open_button, export_button = QPushButton("Open session..."), QPushButton("Export...")
         open_button.clicked.connect(self._open_dialog)
         export_button.clicked.connect(self._export_dialog)
@@ -144,11 +116,11 @@ class AnalysisView(QWidget):
         self.progress.setFormat("%p %")
         self.progress.setMinimumWidth(200)
         self.stop_button = QPushButton("Stop")
-        self.stop_button.clicked.connect(self.stop_replay)
+        self.stop_button.clicked.connect(self.stop)
         self._thread: QThread | None = None  # not "thread": QObject.thread() is Qt's
-        self._job: ReplayJob | None = None
+        self._job: ReplayJob | ExportJob | None = None
         top = QHBoxLayout()
-        for w in (QLabel("Session"), self.session_box, QLabel("Estimator"), self.estimator_box,
+        for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
                   open_button, refresh, export_button):
             top.addWidget(w)
         top.addStretch(1)
@@ -162,31 +134,73 @@ class AnalysisView(QWidget):
 
         self.heatmap = FigureView()
         self.heatmap.on("button_press_event", self._clicked)
+        self.heatmap.setToolTip("Click a cell: its windows and correlations in Point "
+                                "drill-down")
         self.cdf = FigureView()
+        self.scale_box = QComboBox()
+        self.scale_box.addItems(["log", "linear"])
+        self.scale_box.setToolTip("log: from the decade of the smallest error (none hidden "
+                                  "below the axis); linear: from 0 to the largest P95")
+        self.scale_box.currentTextChanged.connect(self._draw_cdf)
+        self.cdf_runs = QListWidget()
+        self.cdf_runs.setToolTip("The estimators the CDF shows")
+        for label in self.labels:
+            item = QListWidgetItem(label)
+            item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
+            item.setCheckState(Qt.CheckState.Checked if label in self.default_cdf()
+                               else Qt.CheckState.Unchecked)
+            self.cdf_runs.addItem(item)
+        self.cdf_runs.itemChanged.connect(self._draw_cdf)
+        choose = QVBoxLayout()
+        choose.addWidget(QLabel("Error axis"))
+        choose.addWidget(self.scale_box)
+        choose.addWidget(QLabel("Estimators shown"))
+        choose.addWidget(self.cdf_runs, 1)
+        for text, chosen in (("Paper's best + new", self.default_cdf),
+                             ("All", lambda: list(self.labels))):
+            button = QPushButton(text)
+            button.clicked.connect(lambda _=False, c=chosen: self.show_in_cdf(c()))
+            choose.addWidget(button)
+        cdf_page = QWidget()
+        cl = QHBoxLayout(cdf_page)
+        cl.setContentsMargins(0, 0, 0, 0)
+        cl.addWidget(self.cdf, 1)
+        cl.addLayout(choose)
+        self.cdf_runs.setFixedWidth(250)
         self.table = QTableWidget()
         self.compare = QTableWidget()
-        self.drill_windows = pg.PlotWidget(title="Windows at the chosen point")
-        self.drill_corr = pg.PlotWidget(title="Correlation envelopes at the chosen point")
-        self.drill_corr.setLabel("bottom", "distance", units="m")
+        for table in (self.table, self.compare):
+            table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.drill_windows = pg.PlotWidget()
+        theme.style_plot(self.drill_windows, "Windows at the chosen point",
+                         ("time after wake-up", "s"), ("microphone", "V"))
+        self.drill_corr = pg.PlotWidget()
+        theme.style_plot(self.drill_corr, "Correlation envelopes; true distance dashed",
+                         ("distance", "m"), ("envelope / max (normalised)", None))
+        for plot in (self.drill_windows, self.drill_corr):
+            plot.addLegend(offset=(-10, 10), labelTextColor=theme.TEXT,
+                           brush=(255, 255, 255, 220), pen=theme.GRID)
         self._drill_items: list = []
-        self._drill_truth = pg.InfiniteLine(0.0, pen=pg.mkPen("w", width=2))
+        self._drill_truth = pg.InfiniteLine(0.0, pen=theme.pen(theme.TRUTH, 2, dashed=True))
         self.drill_corr.addItem(self._drill_truth)
         drill = QWidget()
         dl = QVBoxLayout(drill)
-        self.drill_label = QLabel("Click a point on the heatmap.")
+        self.drill_label = QLabel("Click a cell of the heatmap.")
+        self.drill_label.setStyleSheet("font-weight: bold")
         dl.addWidget(self.drill_label)
         dl.addWidget(self.drill_windows)
         dl.addWidget(self.drill_corr)
 
         tabs = QTabWidget()
-        tabs.addTab(self.cdf, "CDF")
+        self.inner_tabs = tabs
+        tabs.addTab(cdf_page, "CDF")
         tabs.addTab(self.table, "Statistics")
         tabs.addTab(drill, "Point drill-down")
         tabs.addTab(self.compare, "Compare sessions")
         split = QSplitter()
         split.addWidget(self.heatmap)
         split.addWidget(tabs)
-        split.setSizes([500, 600])
+        split.setSizes([600, 800])
         layout = QVBoxLayout(self)
         layout.addLayout(top)
         layout.addLayout(status_row)
@@ -202,25 +216,33 @@ class AnalysisView(QWidget):
                                 f"{path} again.")
             return
         job = ReplayJob(Path(path), self.runs)
-        job.progressed.connect(self._progressed, Qt.ConnectionType.QueuedConnection)
         job.replayed.connect(self._replayed, Qt.ConnectionType.QueuedConnection)
+        self._begin(job, job.replayed, f"replaying {Path(path).name} with {len(self.runs)} "
+                    "estimator runs...")
+
+    def _begin(self, job: ReplayJob | ExportJob, result: SignalInstance, status: str) -> None:
+        """Run a job on a worker thread, with the progress bar and Stop, until its result,
+        failure or stop."""
+        job.progressed.connect(self._progressed, Qt.ConnectionType.QueuedConnection)
         job.failed.connect(self._failed, Qt.ConnectionType.QueuedConnection)
         job.stopped.connect(self._stopped, Qt.ConnectionType.QueuedConnection)
         self._job = job
         self.progress.setValue(0)
         self._show_busy(True)
         self.error.hide()
-        self.status.setText(f"replaying {Path(path).name} with {len(self.runs)} estimator "
-                            "runs...")
-        self._thread = start_worker(job, job.run, (job.replayed, job.failed, job.stopped))
+        self.status.setText(status)
+        self._thread = start_worker(job, job.run, (result, job.failed, job.stopped))
 
     def is_busy(self) -> bool:
         """From open_session until its result (or failure) is shown."""
         return self._job is not None
 
-    def stop_replay(self) -> None:
+    def stop(self) -> None:
+        """Stop the replay or export running (the Stop button)."""
         if self._job is not None:
             self._job.cancel.cancel()
+
+    stop_replay = stop
 
     def wait(self, timeout_s: float = 60.0) -> None:
         """Block until the replay's thread has ended (closing the window)."""
@@ -281,18 +303,50 @@ class AnalysisView(QWidget):
         session, frame, _ = self.sessions[self.current]
         if frame.empty:  # an aborted run before its first window: nothing to draw
             self._points = point_errors(frame, self.labels)
-            self.heatmap.show_figure(Figure())
-            self.cdf.show_figure(Figure())
+            self.heatmap.clear()
+            self.cdf.clear()
             return
         label = self.estimator_box.currentText()
         per_point = point_errors(frame, self.labels)
         self._points = per_point
-        self.heatmap.show_figure(figures.heatmap_panels(
-            {label: per_point[label].to_numpy()}, per_point[["x", "y"]].to_numpy(),
-            f"{session.title}: mean |error| per point", session.setup.speaker.position_m, 1))
-        errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in self.labels
-                  if k in (label, self.labels[0], *paper_highlights())}
-        self.cdf.show_figure(figures.cdf_figure(errors, f"{session.title}: CDF of |error|"))
+        values, xy = per_point[label].to_numpy(), per_point[["x", "y"]].to_numpy()
+        title, setup = f"{session.title}: mean |error| per point", session.setup
+        self.heatmap.show_plot(Plot(plots.heatmap_figure, (  # drawn in the render process
+            values, xy, title, label, setup.speaker.position_m, setup.room.size_m)))
+        self._draw_cdf()
+
+    def default_cdf(self) -> list[str]:
+        """The CDF's curves unless the operator picks others: the recommended estimator, the
+        paper's best methods and every estimator beyond the paper."""
+        beyond = [r.label for r in self.runs if not r.estimator.paper]
+        return [k for k in self.labels if k in (self.labels[0], *paper_highlights(), *beyond)]
+
+    def cdf_shown(self) -> list[str]:
+        """The ticked estimators, and the heatmap's."""
+        ticked = {self.cdf_runs.item(k).text() for k in range(self.cdf_runs.count())
+                  if self.cdf_runs.item(k).checkState() == Qt.CheckState.Checked}
+        return [k for k in self.labels if k in ticked or k == self.estimator_box.currentText()]
+
+    def show_in_cdf(self, labels: list[str]) -> None:
+        self.cdf_runs.blockSignals(True)
+        for k in range(self.cdf_runs.count()):
+            item = self.cdf_runs.item(k)
+            item.setCheckState(Qt.CheckState.Checked if item.text() in labels
+                               else Qt.CheckState.Unchecked)
+        self.cdf_runs.blockSignals(False)
+        self._draw_cdf()
+
+    def _draw_cdf(self) -> None:
+        if self.current is None:
+            return
+        session, frame, _ = self.sessions[self.current]
+        if frame.empty:
+            return
+        errors = {k: absolute_errors(frame[k], frame["true_distance_m"])
+                  for k in self.cdf_shown()}
+        scale: plots.Scale = "linear" if self.scale_box.currentText() == "linear" else "log"
+        title, order = f"{session.title}: CDF of |error|", list(self.labels)
+        self.cdf.show_plot(Plot(plots.cdf_figure, (errors, title, scale, order)))
 
     def _fill_table(self, widget: QTableWidget, table: pd.DataFrame) -> None:
         widget.setColumnCount(len(table.columns))
@@ -319,27 +373,45 @@ class AnalysisView(QWidget):
         pts = self._points
         if pts.empty:
             return
-        nearest = int(np.argmin((pts["x"] - x) ** 2 + (pts["y"] - y) ** 2))
-        self.drill_down(int(pts.index[nearest]))
+        row = plots.cell_at(float(x), float(y), pts[["x", "y"]].to_numpy())
+        if row is not None:
+            self.drill_down(int(pts.index[row]))
+            self.inner_tabs.setCurrentIndex(2)  # show what the click asked for
 
     def drill_down(self, point: int) -> None:
         session = self.sessions[self.current][0]  # type: ignore[index]
         cap = session.captures
         rows = np.flatnonzero(cap.point_idx == point)
         truth = float(session.points.loc[point, "true_distance_m"])
-        self.drill_label.setText(f"Point {point}: {len(rows)} window(s), true distance "
-                                 f"{truth:.3f} m")
-        for item in self._drill_items:  # remove our own items; PlotItem.clear() crashes
+        where = session.points.loc[point]
+        self.drill_label.setText(
+            f"Point {point} at ({where['x']:.2f}, {where['y']:.2f}, {where['z']:.2f}) m: "
+            f"{len(rows)} window(s), true distance {truth:.3f} m")
+        for plot in (self.drill_windows, self.drill_corr):  # our own items only:
+            legend = plot.getPlotItem().legend            # PlotItem.clear() crashes
+            if legend is not None:
+                legend.clear()
+        for item in self._drill_items:
             item.getViewBox().removeItem(item) if item.getViewBox() else None
         self._drill_items = []
+        profiles = []
         for k in rows:
-            self._drill_items.append(self.drill_windows.plot(cap.windows[k]))
             comp = PulseCompressor.from_config(session.setup.ranging,
                                                fs_hz=float(cap.ai_rate_hz[k]),
                                                wake_delay_s=float(cap.trigger_instant_s[k]))
-            prof = comp.profile(cap.windows[k])
-            self._drill_items.append(self.drill_corr.plot(prof.distance_m, prof.envelope))
+            profiles.append(comp.profile(cap.windows[k]))
+        top = max((float(p.envelope.max()) for p in profiles), default=1.0) or 1.0
+        for n, (k, prof) in enumerate(zip(rows, profiles, strict=True)):
+            colour = theme.COLOURS[n % len(theme.COLOURS)]
+            name = f"window {n + 1}"
+            t = np.arange(cap.windows[k].size) / float(cap.ai_rate_hz[k])
+            self._drill_items.append(self.drill_windows.plot(
+                t, cap.windows[k], pen=theme.pen(colour, 1.2), name=name))
+            self._drill_items.append(self.drill_corr.plot(
+                prof.distance_m, prof.envelope / top, pen=theme.pen(colour, 1.6), name=name))
         self._drill_truth.setValue(truth)
+        x, y, xy = float(where["x"]), float(where["y"]), self._points[["x", "y"]].to_numpy()
+        self.heatmap.change(plots.mark_cell, x, y, xy)
 
     # --- files -------------------------------------------------------------------------
 
@@ -359,6 +431,56 @@ class AnalysisView(QWidget):
             return
         folder = QFileDialog.getExistingDirectory(self, "Export tables and figures to")
         if folder:
-            written = self.export(Path(folder))
-            self.status.setText(f"wrote {len(written)} files to {folder}")
+            self.export_in_background(Path(folder))
+
+    def export_in_background(self, folder: Path) -> None:
+        """export() on a worker thread, with the progress bar and Stop (one figure at a
+        time: seconds for a session of many estimators)."""
+        if self.current is None or self.is_busy():
+            return
+        session, frame, stats = self.sessions[self.current]
+        job = ExportJob(session, frame, stats, self.labels, folder)
+        job.written.connect(self._exported, Qt.ConnectionType.QueuedConnection)
+        self._begin(job, job.written, f"exporting {session.name} to {folder}...")
+
+    def _exported(self, written: list[Path]) -> None:
+        self._show_busy(False)
+        folder = written[0].parent if written else ""
+        self.status.setText(f"wrote {len(written)} files to {folder}")
+
+
+class ExportJob(QObject):
+    """Writes the replay's tables and figures on a worker thread; Stop ends it between two
+    figures (the files written so far stay)."""
+
+    progressed = Signal(int, int)
+    written = Signal(object)  # list of paths
+    failed = Signal(str)
+    stopped = Signal(str)
+
+    def __init__(self, session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
+                 labels: list[str], folder: Path) -> None:
+        super().__init__()
+        self.session, self.frame, self.stats = session, frame, stats
+        self.labels, self.folder, self.cancel = labels, folder, CancelToken()
+
+    def run(self) -> None:
+        try:
+            paths = write_outputs(self.session, self.frame, self.stats, self.labels,
+                                  self.folder, on_advance=self._advance)
+        except Cancelled:
+            self.stopped.emit(f"export to {self.folder} stopped; the files written so far "
+                              "are kept.")
+        except (OSError, UserError) as exc:
+            self.failed.emit(f"{self.folder}: the export failed ({exc}).")
+        except Exception as exc:  # an unexpected bug: say it, keep the window alive
+            self.failed.emit(f"the export to {self.folder} failed: {type(exc).__name__}: "
+                             f"{exc}")
+        else:
+            self.written.emit(paths)
+
+    def _advance(self, done: int, total: int) -> None:
+        self.progressed.emit(done, total)
+        if self.cancel.cancelled:
+            raise Cancelled()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import time
@@ -14,7 +15,6 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QCloseEvent
 from PySide6.QtWidgets import (
     QApplication,
-    QComboBox,
     QFileDialog,
     QHBoxLayout,
     QLabel,
@@ -73,11 +73,13 @@ _DEVICE_LISTER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labapp-de
 class MainWindow(QMainWindow):
     def __init__(self, mock: bool = False, session: Path | None = None) -> None:
         from labapp.defaults import DEFAULT_CONFIG
+        from labapp.gui import theme
         from labapp.gui.analysis_view import AnalysisView
         from labapp.gui.logs_view import PowerView, RT60View
         from labapp.gui.run_view import RunView
         from labapp.gui.setup_view import SetupView
 
+        theme.apply()  # before the first plot exists
         super().__init__()
         self.setWindowTitle("labapp: hybrid RF/ultrasonic chirp ranging")
         self.resize(1400, 900)
@@ -94,6 +96,10 @@ class MainWindow(QMainWindow):
         self.notice.setStyleSheet("color: #b00020; font-weight: bold")
         self.devices = QLabel("Devices: Mock DAQ (simulated room); looking for NI devices...")
         self.devices.setWordWrap(True)
+        self.mock_banner = QLabel(MOCK_BANNER)  # shown while the set-up's device is the mock
+        self.mock_banner.setWordWrap(True)
+        self.mock_banner.setStyleSheet(f"background: {theme.WARNING_FILL}; color: black; "
+                                       "font-weight: bold; padding: 5px")
 
         setup_page = QWidget()
         sp = QVBoxLayout(setup_page)
@@ -114,14 +120,18 @@ class MainWindow(QMainWindow):
         self.rt60_view, self.power_view = RT60View(), PowerView()
         self.tabs.addTab(self.rt60_view, "RT60")
         self.tabs.addTab(self.power_view, "Power")
-        self.setCentralWidget(self.tabs)
+        central = QWidget()
+        cl = QVBoxLayout(central)
+        cl.setContentsMargins(4, 4, 4, 4)
+        cl.addWidget(self.mock_banner)
+        cl.addWidget(self.tabs, 1)
+        self.setCentralWidget(central)
         self.setup_view.changed.connect(self._setup_changed)
         self.run_view.finished.connect(self._run_finished)
+        self.run_view.start_requested.connect(self.start)
         self.setup_view.restore_last(DEFAULT_CONFIG)
         if mock:
-            kind = self.setup_view.fields["device.kind"]
-            assert isinstance(kind, QComboBox)  # a choice of device kinds
-            kind.setCurrentText("mock")
+            self.setup_view.set_value("device.kind", "mock")
         # asking the NI runtime takes a second or more (nidaqmx's import alone): on a thread
         # of its own, whose answer a timer of this window picks up (the thread never touches
         # a Qt object, which may be gone by the time it answers)
@@ -129,6 +139,9 @@ class MainWindow(QMainWindow):
         self._devices_timer = QtCore.QTimer(self)
         self._devices_timer.timeout.connect(self._devices_listed)
         self._devices_timer.start(100)
+        # everything imported and built so far lives as long as the window: out of the
+        # garbage collector's sight, a full collection no longer pauses the GUI for 100 ms+
+        gc.freeze()
         if session is not None:
             self.analysis.open_session(session)
             self.rt60_view.session = self.power_view.session = session
@@ -140,7 +153,11 @@ class MainWindow(QMainWindow):
             self.devices.setText(self._devices_answer.result())
 
     def _setup_changed(self, setup: object) -> None:
-        self.start_button.setEnabled(setup is not None and not self.run_view.is_running())
+        can = setup is not None and not self.run_view.is_running()
+        self.start_button.setEnabled(can)
+        self.run_view.set_can_start(setup is not None)
+        kind = self.setup_view.value("device.kind")
+        self.mock_banner.setVisible(kind == "mock")
         if setup is not None:
             self.rt60_view.room_size_m = setup.room.size_m  # type: ignore[attr-defined]
             self.rt60_view.update_summary()
@@ -227,6 +244,11 @@ def splash_screen() -> QSplashScreen:
     for _ in range(3):
         QApplication.processEvents()
     return splash
+
+
+MOCK_BANNER = ("MOCK DAQ: the set-up's device is the mock USB-6212 in a simulated room. "
+               "What it records is SIMULATED data, and the session says so wherever it is "
+               "shown. Choose device kind 'nidaq' on the Set-up tab to measure.")
 
 
 QUIT_AFTER_ENV = "LABAPP_GUI_QUIT_AFTER_MS"

@@ -10,6 +10,7 @@ from PySide6.QtWidgets import (
     QFileDialog,
     QFormLayout,
     QHBoxLayout,
+    QHeaderView,
     QLabel,
     QLineEdit,
     QPushButton,
@@ -21,7 +22,9 @@ from PySide6.QtWidgets import (
 
 from labapp.acoustics import rt60
 from labapp.errors import UserError
-from labapp.gui.analysis_view import FigureView
+from labapp.gui.figure_view import FigureView
+from labapp.gui.render import Plot
+from labapp.gui.setup_view import label_of
 from labapp.power import (
     PAPER_COMPONENTS,
     Component,
@@ -82,6 +85,8 @@ class RT60View(QWidget):
             ["band (Hz)", *(title for title, _ in SUMMARY_COLUMNS.values())])
         self.summary.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.summary.verticalHeader().setVisible(False)
+        self.summary.horizontalHeader().setSectionResizeMode(
+            QHeaderView.ResizeMode.ResizeToContents)
         self.summary.horizontalHeader().setStretchLastSection(True)
         self._fill_summary(None)
         self.error = _error_label()
@@ -202,7 +207,8 @@ class PowerView(QWidget):
         form = QFormLayout()
         for name, line in self.fields.items():
             line.textEdited.connect(self.update)
-            form.addRow(name, line)
+            line.setToolTip(name)
+            form.addRow(label_of(name), line)
         add = QPushButton("Add component")
         add.clicked.connect(lambda: self._add_row("component", 0.0, 0.0))
         load = QPushButton("Import CSV...")
@@ -285,8 +291,8 @@ class PowerView(QWidget):
             f"{b.total_w * 1e9:.1f} nW; {b.energy_per_measurement_j * 1e6:.3f} uJ per "
             f"measurement; battery life {b.battery_life_years:.2f} years.")
         grid = LifeGrid()
-        self.figure.show_figure(figures.battery_life_figure(
-            grid.rates_hz, grid.years(b), "Battery life against measurement rate"))
+        self.figure.show_plot(Plot(figures.battery_life_figure, (
+            grid.rates_hz, grid.years(b), "Battery life against measurement rate")))
         return b
 
     def log_in_session(self) -> None:

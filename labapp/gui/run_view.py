@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QCoreApplication, QObject, Qt, QThread, Signal
+from PySide6.QtCore import QCoreApplication, QObject, Qt, QThread, QTimer, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QCheckBox,
@@ -30,7 +32,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from drivers.base import BaseDriver
 from labapp.acquisition import compressor_for
+from labapp.errors import UserError
+from labapp.gui import live, theme
 from labapp.gui.threads import start_worker, wait_for
 from labapp.positioner import Confirm, ManualPositioner
 from labapp.procedure import (
@@ -44,16 +49,16 @@ from labapp.procedure import (
     Resumed,
     instruction,
 )
-from labapp.ranging import default_runs
+from labapp.ranging import default_runs, estimate_distances
 from labapp.ranging.estimators import paper_highlights
-from labapp.record import build_driver, procedure_for, resume_session
+from labapp.record import procedure_for, resume_session
 from labapp.session.session import create_session
-from labapp.session.store import RunStatus, SessionError
+from labapp.session.store import RunStatus, SessionError, SessionStore
 from labapp.setup import SessionSetup
 
 PAUSED = "Paused: press Resume to go on, Abort to stop."
-PICK_COLOURS = ["#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
 SHOWN_PICKS = (default_runs()[0].label, *paper_highlights())  # the recommended one first
+RUN_LABELS = [r.label for r in default_runs()]  # an estimator's colour: its place here
 
 
 @dataclass(frozen=True)
@@ -66,37 +71,71 @@ class Update:
 
 
 class Worker(QObject):
-    """Owns the procedure on its thread; forwards every event with the capture's profile."""
+    """Builds the driver and the procedure on its thread (a mock room takes seconds to set
+    up), runs it, and forwards every event; a capture comes with its estimates and distance
+    profile, computed in the live-estimates process (labapp.gui.live)."""
 
     happened = Signal(object)  # not "event": that would shadow QObject.event()
+    ready = Signal(object)  # the procedure, once it exists
     done = Signal(str)
 
-    def __init__(self, procedure: GridProcedure, setup: SessionSetup) -> None:
+    def __init__(self, setup: SessionSetup, open_store: Callable[[], SessionStore],
+                 confirm: Callable[[Any], Confirm], manual: bool,
+                 make_driver: Callable[[SessionSetup], BaseDriver] = live.driver_for) -> None:
         super().__init__()
-        self.procedure, self.setup = procedure, setup
-        procedure.on_event = self._forward
+        self.setup, self.open_store = setup, open_store
+        self.confirm, self.manual = confirm, manual
+        self.store: SessionStore | None = None
+        self.make_driver = make_driver
+        self.abort_early = threading.Event()  # Abort pressed before the procedure existed
+        self.runs = default_runs()
 
     def _forward(self, event: Event) -> None:
         profile = None
         if isinstance(event, CaptureDone):
-            profile = compressor_for(self.setup.ranging, event.record).profile(
-                event.record.samples_v)
+            try:
+                estimates, profile = live.live_estimates(self.setup.ranging, event.record,
+                                                         self.runs)
+            except (BrokenProcessPool, OSError):  # no child process: here, as before
+                comp = compressor_for(self.setup.ranging, event.record)
+                profile = comp.profile(event.record.samples_v)
+                estimates = {k: float(np.asarray(v)[0]) for k, v in estimate_distances(
+                    comp, event.record.samples_v, self.runs).items()}
+            event = replace(event, estimates_m=estimates)
         self.happened.emit(Update(event, profile))
 
     def run(self) -> None:
+        state = RunStatus.FAILED
         try:
-            state = self.procedure.run()
+            try:  # the session file (written and synced) and the driver: off the GUI thread
+                self.store = store = self.open_store()
+                driver = self.make_driver(self.setup)
+                procedure = procedure_for(self.setup, store, driver, self._forward,
+                                          self.confirm, runs=())  # estimates: _forward
+            except UserError as exc:  # a session or a driver that cannot start: one sentence
+                if self.store is not None:
+                    self.store.set_status(RunStatus.FAILED, str(exc))
+                self.happened.emit(Update(Failed(str(exc))))
+                return
+            if self.manual:  # step through the mock's points by hand
+                procedure.positioner = ManualPositioner(self.confirm, driver.receiver_motion())
+            self.ready.emit(procedure)
+            if self.abort_early.is_set():
+                procedure.abort()
+            state = procedure.run()
         except Exception as exc:  # an unexpected bug: report it, the session says 'failed'
             self.happened.emit(Update(Failed(f"{type(exc).__name__}: {exc}")))
             state = RunStatus.FAILED
         finally:
-            self.procedure.store.close()
-        self.done.emit(state)
+            if self.store is not None:
+                self.store.close()
+            self.done.emit(state)
 
 
 class RunView(QWidget):
     finished = Signal(str, str)  # state, session path
     awaiting = Signal()  # from the worker: it now waits for the operator (controls follow)
+    start_requested = Signal()  # the Start button here; the window starts the set-up
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -114,18 +153,37 @@ class RunView(QWidget):
         self._active = False  # from Start to the worker's last word
         self._captured_point: Any = None  # the last point with a window: what Redo redoes
         self.awaiting.connect(self._on_awaiting, Qt.ConnectionType.QueuedConnection)
+        self._latest: tuple[CaptureDone, Any] | None = None  # the capture still to draw
+        self._redraw = QTimer(self)
+        self._redraw.setSingleShot(True)
+        self._redraw.setInterval(100)
+        self._redraw.timeout.connect(self._draw_latest)
 
-        self.instruction = QLabel("Set up a session, then press Start.")
+        self.instruction = QLabel("Check the set-up, then press Start.")
         self.instruction.setStyleSheet("font-size: 15px; font-weight: bold")
         self.instruction.setWordWrap(True)
         self.message = QLabel()
         self.message.setWordWrap(True)
-        self.message.setStyleSheet("color: #b00020; font-weight: bold")
+        self.message.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold")
         self.progress = QProgressBar()
         self.eta = QLabel()
-        self.manual = QCheckBox("Step through points (press Capture at each)")
+        self.start_button = QPushButton("Start")
+        self.start_button.setStyleSheet("font-weight: bold; padding: 4px 18px")
+        self.start_button.setToolTip("Record a new session of the set-up into the file named "
+                                     "on the Set-up tab")
+        self.start_button.clicked.connect(self.start_requested)
+        self.manual = QCheckBox("Step through points (press Capture or Space at each)")
         self.buttons = {name: QPushButton(name) for name in
                         ("Capture", "Skip", "Redo", "Pause", "Resume", "Abort")}
+        for name, tip in (("Capture", "Take this point's windows (Space)"),
+                          ("Skip", "Skip the point waiting, or the rest of this point's "
+                                   "windows"),
+                          ("Redo", "Take the last captured point again after this one"),
+                          ("Pause", "Stop after the window being taken"),
+                          ("Resume", "Go on from a pause"),
+                          ("Abort", "Stop; every window so far is kept, the session can be "
+                                    "resumed")):
+            self.buttons[name].setToolTip(tip)
         for name, handler in (("Capture", self.capture), ("Skip", self.skip),
                               ("Redo", self.redo), ("Pause", self.pause),
                               ("Resume", self.resume), ("Abort", self.abort)):
@@ -137,36 +195,52 @@ class RunView(QWidget):
         space.activated.connect(self._space)
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         bar = QHBoxLayout()
+        bar.addWidget(self.start_button)
+        bar.addSpacing(12)
         for b in self.buttons.values():
             bar.addWidget(b)
         bar.addWidget(self.manual)
         bar.addStretch(1)
 
-        self.map_plot = pg.PlotWidget(title="Grid: current point in red")
+        self.map_plot = pg.PlotWidget()
+        theme.style_plot(self.map_plot, "Grid: current point in red, speaker as a star",
+                         ("x", "m"), ("y", "m"), grid=False)
         self.map_plot.setAspectLocked(True)
-        self.raw_plot = pg.PlotWidget(title="Receive window")
-        self.raw_plot.setLabel("bottom", "sample")
-        self.raw_plot.setLabel("left", "V")
-        self.corr_plot = pg.PlotWidget(title="Correlation over distance: |R|, envelope, picks")
-        self.corr_plot.setLabel("bottom", "distance", units="m")
-        self.corr_plot.addLegend(offset=(-10, 10))
+        self.raw_plot = pg.PlotWidget()
+        theme.style_plot(self.raw_plot, "Receive window", ("time after wake-up", "s"),
+                         ("microphone", "V"), grid=False)
+        self.corr_plot = pg.PlotWidget()
+        theme.style_plot(self.corr_plot, "Correlation over distance: |R|, envelope, picks, "
+                         "true distance (dashed)", ("distance", "m"),
+                         ("|R| / max (normalised)", None), grid=False)
+        self.corr_plot.addLegend(offset=(-10, 10), labelTextColor=theme.TEXT,
+                                 brush=(255, 255, 255, 220), pen=theme.GRID)
         # persistent items updated with setData: PlotItem.clear() crashes under PySide6 6.12
-        self._room = self.map_plot.plot(pen=pg.mkPen("w", width=2))
+        self._room = self.map_plot.plot(pen=theme.pen(theme.ROOM, 2))
         self._grid = self.map_plot.plot(pen=None, symbol="o", symbolSize=6,
-                                        symbolBrush="#1f77b4")
-        self._speaker = self.map_plot.plot(pen=None, symbol="star", symbolSize=14,
-                                           symbolBrush="#ff7f0e")
+                                        symbolBrush=theme.POINTS, symbolPen=None)
+        self._speaker = self.map_plot.plot(pen=None, symbol="star", symbolSize=16,
+                                           symbolBrush=theme.SPEAKER, symbolPen=theme.TEXT)
         self._here = self.map_plot.plot(pen=None, symbol="o", symbolSize=14,
-                                        symbolBrush="#d62728")
-        self._raw = self.raw_plot.plot(pen=pg.mkPen("#1f77b4"))
-        self._magnitude = self.corr_plot.plot(pen=pg.mkPen("#7f7f7f"), name="|R|")
-        self._envelope = self.corr_plot.plot(pen=pg.mkPen("#1f77b4", width=2), name="envelope")
-        self._truth = pg.InfiniteLine(0.0, pen=pg.mkPen("w", width=2,
-                                                        style=Qt.PenStyle.DashLine))
+                                        symbolBrush=theme.CURRENT, symbolPen=theme.TEXT)
+        self._raw = self.raw_plot.plot(pen=theme.pen(theme.COLOURS[0], 1.2), antialias=False)
+        # thousands of points per curve: drawn decimated to the screen's pixels (peaks kept)
+        for plot in (self.raw_plot, self.corr_plot):
+            plot.getPlotItem().setDownsampling(auto=True, mode="peak")
+            plot.getPlotItem().setClipToView(True)
+        self._magnitude = self.corr_plot.plot(pen=theme.pen("#9aa0a6", 1), name="|R|",
+                                              antialias=False)
+        self._envelope = self.corr_plot.plot(pen=theme.pen(theme.TEXT, 1.6), name="envelope",
+                                             antialias=False)
+        self._ranges: tuple[Any, ...] = ()  # the axes' fixed ranges: an axis redrawn only
+        # when they change (auto-ranging every capture redrew all the tick labels)
+        self._truth = pg.InfiniteLine(0.0, pen=theme.pen(theme.TRUTH, 2, dashed=True))
         self.corr_plot.addItem(self._truth)
         self._picks = {label: self.corr_plot.plot(pen=None, symbol="t", symbolSize=12,
-                                                  symbolBrush=colour, name=label)
-                       for colour, label in zip(PICK_COLOURS, SHOWN_PICKS, strict=False)}
+                                                  symbolBrush=theme.run_colour(RUN_LABELS,
+                                                                               label),
+                                                  symbolPen=theme.TEXT, name=label)
+                       for label in SHOWN_PICKS}
         self.table = QTableWidget(0, 3)
         self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table.setHorizontalHeaderLabels(["estimator", "estimate (m)", "error (m)"])
@@ -198,35 +272,50 @@ class RunView(QWidget):
             raise SessionError(f"session {out} already exists: type another file name for "
                                "the new session, or press Resume session... to continue "
                                "recording into that one.")
-        store = create_session(setup, out)
-        self._launch(setup, store)
+        self._launch(setup, Path(out), lambda: create_session(setup, out), 0)
 
     def resume_session(self, path: Path) -> None:
         store, setup = resume_session(path)
-        self._launch(setup, store)
+        self._launch(setup, store.path, lambda: store, store.count())
 
-    def _launch(self, setup: SessionSetup, store: Any) -> None:
-        self.setup, self.session_path = setup, store.path
+    def _launch(self, setup: SessionSetup, path: Path, open_store: Callable[[], SessionStore],
+                stored: int,
+                make_driver: Callable[[SessionSetup], BaseDriver] = live.driver_for) -> None:
+        self.setup, self.session_path = setup, path
         self.latencies_ms.clear()
         self.message.setText("")
         self.eta.setText("")
         self._paused, self._captured_point, self._current = False, None, None
-        self._first_count = store.count()
-        driver = build_driver(setup)
-        self.procedure = procedure_for(setup, store, driver, lambda e: None, self._confirm)
-        if self.manual.isChecked():  # step through the mock's points by hand
-            self.procedure.positioner = ManualPositioner(self._confirm, driver.receiver_motion())
+        self.procedure = None  # until the worker has built it (ready)
+        self._ranges = ()
+        self._first_count = stored
+        live.warm_up()  # the estimates' process starts while the driver is built
         self._draw_grid(None)
-        self.progress.setMaximum(self.procedure.total())
-        self.progress.setValue(store.count())
-        worker = Worker(self.procedure, setup)
+        self.progress.setMaximum(len(setup.grid.points) * setup.repetitions)
+        self.progress.setValue(self._first_count)
+        self.instruction.setText("Starting: setting up the device...")
+        worker = Worker(setup, open_store, self._confirm, self.manual.isChecked(), make_driver)
         worker.happened.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
+        worker.ready.connect(self._on_ready, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._on_done, Qt.ConnectionType.QueuedConnection)
+        self._worker = worker
         self._started = time.monotonic()
         self._active = True
-        self._thread = start_worker(worker, worker.run, (worker.done,))
         self._refresh_controls()
         self.setFocus(Qt.FocusReason.OtherFocusReason)  # Space works at once
+        # the tab is painted first, then the worker starts its seconds of set-up
+        QTimer.singleShot(100, lambda: self._start(worker))
+
+    def _start(self, worker: Worker) -> None:
+        if worker is self._worker:
+            self._thread = start_worker(worker, worker.run, (worker.done,))
+
+    _worker: Worker | None = None
+
+    def _on_ready(self, procedure: GridProcedure) -> None:
+        self.procedure = procedure
+        self._started = time.monotonic()  # the pace of the captures, not of the set-up
+        self._refresh_controls()
 
     def is_running(self) -> bool:
         return self._active or (self._thread is not None and self._thread.isRunning())
@@ -307,6 +396,8 @@ class RunView(QWidget):
         self._refresh_controls()
 
     def abort(self) -> None:
+        if self._worker is not None:
+            self._worker.abort_early.set()
         if self.procedure is not None:
             self.procedure.abort()
             self._answer_with("abort")
@@ -333,8 +424,13 @@ class RunView(QWidget):
             self._draw_grid(event.point)
         elif isinstance(event, CaptureDone):
             self._captured_point = event.point
-            self._show_capture(event, profile)
-            self.latencies_ms.append(1e3 * (time.time() - event.record.finished_at))
+            self.progress.setValue(event.captured)
+            self.eta.setText(self._eta_text(event.captured, event.total))
+            # the plots and the table follow at most ten times a second: captures may come
+            # faster than anyone reads them, and drawing each would keep the GUI busy
+            self._latest = (event, profile)
+            if not self._redraw.isActive():
+                self._redraw.start()
         elif isinstance(event, Paused):
             self._paused = True
             self.instruction.setText(PAUSED)
@@ -354,19 +450,34 @@ class RunView(QWidget):
     def _manual(self) -> bool:
         return self.procedure is not None and self.procedure.positioner.manual
 
+    def _draw_latest(self) -> None:
+        if self._latest is not None:
+            event, profile = self._latest
+            self._latest = None
+            self._show_capture(event, profile)
+            self.latencies_ms.append(1e3 * (time.time() - event.record.finished_at))
+
     def _show_capture(self, event: CaptureDone, profile: Any) -> None:
-        self.progress.setValue(event.captured)
-        self.eta.setText(self._eta_text(event.captured, event.total))
-        self._raw.setData(event.record.samples_v)
+        samples = event.record.samples_v
+        t = np.arange(samples.size) / event.record.ai_rate_hz
+        self._raw.setData(t, samples)
         d = profile.distance_m
-        self._magnitude.setData(d, profile.magnitude)
-        self._envelope.setData(d, profile.envelope)
+        span = float(self.setup.device.ai_range_v) if self.setup is not None else 1.0
+        ranges = (float(t[-1]), span, float(d[0]), float(d[-1]))
+        if ranges != self._ranges:
+            self._ranges = ranges
+            self.raw_plot.setRange(xRange=(0.0, ranges[0]), yRange=(-span, span), padding=0.02)
+            self.corr_plot.setRange(xRange=(ranges[2], ranges[3]), yRange=(0.0, 1.12),
+                                    padding=0.01)
+        scale = float(profile.envelope.max()) or 1.0
+        self._magnitude.setData(d, profile.magnitude / scale)
+        self._envelope.setData(d, profile.envelope / scale)
         truth = event.true_distance_m
         self._truth.setValue(truth)
-        top = float(profile.envelope.max())
-        for label, item in self._picks.items():
+        for k, (label, item) in enumerate(self._picks.items()):  # stacked, none hidden
             value = event.estimates_m.get(label, np.nan)
-            item.setData([value], [top]) if np.isfinite(value) else item.setData([], [])
+            height = 1.04 - 0.07 * k
+            item.setData([value], [height]) if np.isfinite(value) else item.setData([], [])
         self.table.setRowCount(len(event.estimates_m))
         for row, (label, value) in enumerate(event.estimates_m.items()):
             for col, text in enumerate((label, f"{value:.4f}", f"{value - truth:+.4f}")):
@@ -396,7 +507,10 @@ class RunView(QWidget):
         return f"{text}, about {(total - captured) / rate:.0f} s left"
 
     def _on_done(self, state: str) -> None:
+        self._redraw.stop()
+        self._draw_latest()  # the last capture is on screen at the end
         self._active = self._paused = False
+        self._worker = None
         total = self.procedure.total() if self.procedure is not None else 0
         text = f"{self.progress.value()} of {total} captured; session {state}"
         if self.latencies_ms:
@@ -409,14 +523,21 @@ class RunView(QWidget):
 
     def _refresh_controls(self) -> None:
         """Each control is enabled only when pressing it would do something."""
-        running = self._active
+        running = self._active and self.procedure is not None
         waiting = running and self._waiting is not None
         can = {"Capture": waiting and not self._paused,
                "Skip": running and not self._paused and (waiting or not self._manual()),
                "Redo": running and self._captured_point is not None,
                "Pause": running and not self._paused,
                "Resume": running and self._paused,
-               "Abort": running}
+               "Abort": self._active}
         for name, button in self.buttons.items():
             button.setEnabled(can[name])
-        self.manual.setEnabled(not running)
+        self.manual.setEnabled(not self._active)
+        self.start_button.setEnabled(not self._active and self.can_start)
+
+    can_start = False  # the window says whether the set-up is valid
+
+    def set_can_start(self, can: bool) -> None:
+        self.can_start = can
+        self._refresh_controls()

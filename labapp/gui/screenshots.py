@@ -1,6 +1,11 @@
 """Render a screenshot of each main view of the real app, offscreen, into a folder.
 
 python -m labapp.gui.screenshots docs/screenshots
+
+Set-up (the paper's set-up), Run in the middle of a mock run, Analysis after the operator
+changed the heatmap's estimator, the drill-down after a click on a heatmap cell, RT60 with
+typed measurements and Power with the paper's budget: each reached through the widgets, as
+an operator would.
 """
 
 from __future__ import annotations
@@ -9,16 +14,24 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
+SESSION_NAME = "paper-room-mock"
+RT60_EXAMPLE = {250.0: "0.92, 0.95", 500.0: "0.81 0.84 0.80", 1000.0: "0.76, 0.80",
+                2000.0: "0.71, 0.69", 4000.0: "0.62, 0.65", 8000.0: "0.51, 0.55"}
+
 
 def main(out: Path) -> list[Path]:
-    from PySide6.QtWidgets import QApplication
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+    from PySide6.QtWidgets import QApplication, QTableWidgetItem
 
     from labapp.defaults import DEFAULT_CONFIG
     from labapp.gui.app import MainWindow
+    from labapp.gui.logs_view import cell_text
 
     app = QApplication.instance() or QApplication([])
     out.mkdir(parents=True, exist_ok=True)
@@ -28,42 +41,61 @@ def main(out: Path) -> list[Path]:
     window.show()
     shots: list[Path] = []
 
-    def shoot(name: str) -> None:
-        for _ in range(5):
+    def settle(seconds: float = 0.3) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
             app.processEvents()
+            time.sleep(0.01)
+
+    def wait(ready: Callable[[], bool], timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        settle(0.2)
+        while not ready() and time.monotonic() < deadline:
+            settle(0.05)
+
+    def shoot(name: str) -> None:
+        settle()
         path = out / f"{name}.png"
         window.grab().save(str(path))
         shots.append(path)
 
     shoot("setup")
     with tempfile.TemporaryDirectory() as tmp:
-        window.out.setText(str(Path(tmp) / "screenshot.labapp"))
-        window.start()
+        window.out.setText(str(Path(tmp) / f"{SESSION_NAME}.labapp"))
+        window.run_view.start_button.click()  # Start on the Run tab
         shot_run = False
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300
         while window.run_view.is_running() and time.monotonic() < deadline:
             app.processEvents()
             time.sleep(0.005)
             if not shot_run and window.run_view.progress.value() >= 40:
-                window.tabs.setCurrentWidget(window.run_view)
                 shoot("run")
                 shot_run = True
-        for _ in range(50):  # the run's end opens the session in Analysis, replayed on a thread
-            app.processEvents()
-            time.sleep(0.01)
-        while window.analysis.is_busy() and time.monotonic() < deadline:
-            app.processEvents()
-            time.sleep(0.01)
-        for _ in range(20):  # let the figures redraw at their final size
-            app.processEvents()
-            time.sleep(0.01)
-        window.tabs.setCurrentWidget(window.analysis)
+        settle(0.5)  # the run's end opens the session in Analysis, replayed on a thread
+        analysis = window.analysis
+        while analysis.is_busy() and time.monotonic() < deadline:
+            settle(0.05)
+        window.tabs.setCurrentWidget(analysis)
+        analysis.estimator_box.setCurrentText("dechirp-pencil")  # the operator's choice
+        wait(lambda: analysis.heatmap.is_current() and analysis.cdf.is_current())
         shoot("analysis")
-        window.analysis.drill_down(int(window.analysis.sessions["screenshot"][0].points.index[9]))
-        inner = window.analysis.findChild(type(window.tabs))
-        assert inner is not None  # the Analysis view's own tabs
-        inner.setCurrentIndex(2)
+        canvas = analysis.heatmap
+        wait(canvas.is_current)
+        points = analysis._points
+        x, y = float(points["x"].iloc[9]), float(points["y"].iloc[9])
+        QTest.mouseClick(canvas, Qt.MouseButton.LeftButton,
+                         pos=canvas.to_widget(x, y).toPoint())  # a click on a cell
+        wait(canvas.is_current)
         shoot("analysis_drilldown")
+    rt60 = window.rt60_view
+    for row in range(rt60.table.rowCount()):
+        band = float(cell_text(rt60.table, row, 0))
+        rt60.table.setItem(row, 1, QTableWidgetItem(RT60_EXAMPLE[band]))
+    window.tabs.setCurrentWidget(rt60)
+    shoot("rt60")
+    window.tabs.setCurrentWidget(window.power_view)
+    wait(window.power_view.figure.is_current)
+    shoot("power")
     window.close()
     return shots
 

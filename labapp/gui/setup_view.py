@@ -1,39 +1,48 @@
-"""Set-up: every field of a session set-up, validated as it is typed.
+"""Set-up: every field of a session set-up in a parameter tree, validated as it is typed.
 
-The form holds the same sections as a set-up TOML. Each edit rebuilds the set-up through
-labapp.setup (the one validator): a bad value marks its field with the one-sentence message
-and keeps Start disabled. The coverage, the sound speed, a timing diagram and a top view of
-room, speaker and grid follow every valid edit.
+The tree is made from the set-up schema (labapp.schema: the configuration dataclasses and
+their type hints), not by hand: one group per section, in the TOML's layout; one row per field
+with a human label and its unit (from the field name's suffix: _hz, _s, _m, ...), a drop-down
+where the schema lists the choices, a check box for true/false, and a tooltip that gives the
+TOML key, what the schema allows, the default and the comment of the documented default set-up
+(sessions/paper-room.toml). Each edit rebuilds the set-up through labapp.setup (the one
+validator): a bad value marks its row with the one-sentence message and keeps Start disabled.
+The coverage, the sound speed, a timing diagram and a top view of room, speaker and grid
+follow every valid edit.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
+import re
 import tomllib
+import types
 from pathlib import Path
-from typing import Any
+from typing import Any, Union, get_args, get_origin
 
 import numpy as np
 import pyqtgraph as pg
 import tomli_w
+from pyqtgraph.parametertree import Parameter, ParameterTree
 from PySide6.QtCore import QSettings, Signal
+from PySide6.QtGui import QBrush, QColor
 from PySide6.QtWidgets import (
-    QComboBox,
     QFileDialog,
-    QFormLayout,
-    QGroupBox,
     QHBoxLayout,
+    QHeaderView,
     QLabel,
-    QLineEdit,
     QPushButton,
-    QScrollArea,
+    QSplitter,
     QVBoxLayout,
     QWidget,
 )
 
+from labapp.defaults import DEFAULT_CONFIG
 from labapp.errors import UserError
 from labapp.geometry import true_distances
-from labapp.schema import choices, default
+from labapp.gui import theme
+from labapp.schema import choices, default, describe, hints
 from labapp.setup import SessionSetup, SetupFile, setup_from_dict
 from labapp.waveforms import coverage
 
@@ -45,24 +54,142 @@ def _settings() -> QSettings:
     return settings()
 
 
-GROUPS = [
-    ("Device", ["device.kind", "device.name", "device.rx_name", "device.trigger",
-                "device.ai_range_v", "device.pfi", "device.loopback_channel"]),
-    ("Signal", ["ranging.chirp.f_start_hz", "ranging.chirp.f_stop_hz",
-                "ranging.chirp.duration_s", "ranging.chirp.amplitude_v",
-                "ranging.chirp.offset_v", "ranging.timing.tau_rx_s",
-                "ranging.timing.wake_delay_s", "ranging.acquisition.ai_rate_hz",
-                "ranging.acquisition.ao_rate_hz", "ranging.acquisition.front_end_band_hz"]),
-    ("Room and geometry", ["room.size_m", "room.absorption", "speaker.position_m",
-                           "speaker.aim", "speaker.directivity", "grid.x_m", "grid.y_m",
-                           "grid.z_m", "grid.order", "session.repetitions"]),
-    ("Environment", ["ranging.environment.temperature_c",
-                     "ranging.environment.relative_humidity_pct",
-                     "ranging.environment.sound_speed_mps"]),
-    ("Mock room", ["mock.mode", "mock.noise_v", "mock.latency_s", "mock.seed"]),
-]
 SETTINGS_KEY = "setup/last_toml"
+SECTION_ORDER = ("device", "ranging", "room", "speaker", "grid", "session", "mock")
+UNITS = {"hz": "Hz", "s": "s", "m": "m", "v": "V", "c": "°C", "pct": "%", "kpa": "kPa",
+         "mps": "m/s", "ah": "Ah"}
+# words of field names as an operator says them (a vocabulary, not per-field text)
+WORDS = {"ai": "AI", "ao": "AO", "adc": "ADC", "rx": "RX", "pfi": "PFI", "tau": "τ",
+         "csv": "CSV", "min": "minimum", "max": "maximum"}
+SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)"}
 
+
+# --- the schema as a tree ------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Field:
+    path: str  # the dotted TOML key, as errors name it
+    hint: Any
+    default: Any
+
+    @property
+    def name(self) -> str:
+        return self.path.rsplit(".", 1)[-1]
+
+    @property
+    def unit(self) -> str | None:
+        return unit_of(self.name)
+
+    @property
+    def kind(self) -> str:
+        """The parameter type: a drop-down (choices), a check box (bool), else typed text."""
+        if choices(SetupFile, self.path) is not None:
+            return "list"
+        return "bool" if self.hint is bool else "str"
+
+    @property
+    def takes_text(self) -> bool:
+        """A text field (the typed text is the value; no TOML quoting needed)."""
+        return all(h in (str, type(None)) for h in _alternatives(self.hint))
+
+
+def _alternatives(hint: Any) -> tuple[Any, ...]:
+    """The alternatives of a union (X | None gives (X, NoneType)), else (hint,)."""
+    return get_args(hint) if get_origin(hint) in (Union, types.UnionType) else (hint,)
+
+
+def unit_of(name: str) -> str | None:
+    """The unit a field's name ends with: f_start_hz -> Hz, temperature_c -> °C."""
+    suffix = name.rsplit("_", 1)[-1] if "_" in name else ""
+    return UNITS.get(suffix)
+
+
+def label_of(name: str) -> str:
+    """A field name as a label: f_start_hz -> "Start frequency (Hz)"."""
+    words = name.split("_")
+    unit = unit_of(name)
+    if unit is not None:
+        words = words[:-1]
+    if words[0] == "f" and len(words) > 1:  # f_start: the start frequency
+        words = [*words[1:], "frequency"]
+    text = " ".join(WORDS.get(w, w) for w in words)
+    if text[0].isascii():
+        text = text[0].upper() + text[1:]
+    return f"{text} ({unit})" if unit else text
+
+
+def section_title(path: str) -> str:
+    last = path.rsplit(".", 1)[-1]
+    return SECTION_TITLES.get(path, last[0].upper() + last[1:])
+
+
+def schema_tree(cls: type = SetupFile, prefix: str = "") -> list[tuple[str, list[Any]]]:
+    """[(section path, [Field or (subsection path, [...])])] from the dataclasses' fields.
+    Tables of free keys (mock.faults), explicit point lists and arrays of tables stay in the
+    file as they are."""
+    items: list[Any] = []
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        hint = hints(cls)[f.name]
+        path = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(hint):
+            items.append((path, schema_tree(hint, path + ".")))  # type: ignore[arg-type]
+        elif get_origin(hint) is dict or _nested_list(hint):
+            continue
+        else:
+            items.append(Field(path, hint, None if f.default is dataclasses.MISSING
+                               else f.default))
+    return items
+
+
+def _nested_list(hint: Any) -> bool:
+    """A list of lists or of tables (grid.points, [[extra_speakers]]): no one-line value."""
+    for alternative in _alternatives(hint):
+        if get_origin(alternative) is tuple and any(
+                get_origin(a) is tuple or dataclasses.is_dataclass(a)
+                for a in get_args(alternative)):
+            return True
+    return False
+
+
+def _section_rank(item: Any) -> int:
+    """The TOML's order of sections; a section it does not list goes last."""
+    name = item[0] if isinstance(item, tuple) else item.path.split(".")[0]
+    return SECTION_ORDER.index(name) if name in SECTION_ORDER else len(SECTION_ORDER)
+
+
+def documented(text: str) -> dict[str, str]:
+    """The comment of each key in a documented set-up TOML: on its line, on the indented
+    comment lines after it, or on the comment lines just above it; commented-out keys too."""
+    notes: dict[str, list[str]] = {}
+    section, last, above = "", None, []  # type: tuple[str, str | None, list[str]]
+    key_line = re.compile(r"^(#\s*)?([A-Za-z_][\w]*)\s*=\s*[^#]*?(?:#\s?(.*))?$")
+    for raw in text.splitlines():
+        line = raw.rstrip()
+        header = re.match(r"^\[([\w.]+)\]", line)
+        if header:
+            section, last, above = header.group(1), None, []
+            continue
+        if re.match(r"^\s+#", line) and last is not None:  # an indented continuation
+            notes[last].append(line.strip().lstrip("#").strip())
+            continue
+        match = key_line.match(line)
+        if match and match.group(1) and line.lstrip("# ").split("#")[0].count("=") > 1:
+            match = None  # "# a = 1, b = 2": prose naming several keys, not one left out
+        if match and section:
+            last = f"{section}.{match.group(2)}"
+            notes[last] = [*above, *([match.group(3).strip()] if match.group(3) else [])]
+            above = []
+            continue
+        if line.startswith("#"):
+            above.append(line.lstrip("#").strip())
+        else:
+            above, last = [], None if not line else last
+    return {k: re.sub(r"\s+", " ", " ".join(v)).strip() for k, v in notes.items() if v}
+
+
+# --- values in and out -----------------------------------------------------------------------
 
 def _get(data: dict[str, Any], path: str) -> Any:
     for part in path.split("."):
@@ -96,7 +223,7 @@ def _show(value: Any) -> str:
         return ""
     if isinstance(value, str):
         return value
-    if isinstance(value, list):
+    if isinstance(value, list | tuple):
         return "[" + ", ".join(_show(v) for v in value) + "]"
     return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
 
@@ -108,48 +235,61 @@ class SetupView(QWidget):
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
-        self.fields: dict[str, QLineEdit | QComboBox] = {}
+        self.fields: dict[str, Field] = {}
+        self.params: dict[str, Parameter] = {}
+        self._texts: dict[str, Any] = {}  # what each row holds now, as typed
+        self._marked: list[str] = []
+        self._loading = False
         self.base: dict[str, Any] = {}
         self.setup: SessionSetup | None = None
+        self.notes = documented(Path(DEFAULT_CONFIG).read_text())
         self.error = QLabel()
         self.error.setWordWrap(True)
-        self.error.setStyleSheet("color: #b00020; font-weight: bold")
+        self.error.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold")
         self.summary = QLabel()
         self.summary.setWordWrap(True)
 
-        form_box = QWidget()
-        form_layout = QVBoxLayout(form_box)
-        for title, paths in GROUPS:
-            group = QGroupBox(title)
-            form = QFormLayout(group)
-            for path in paths:
-                widget = self._field(path)
-                form.addRow(path.split(".")[-1], widget)
-            form_layout.addWidget(group)
-        form_layout.addStretch(1)
-        scroll = QScrollArea()
-        scroll.setWidget(form_box)
-        scroll.setWidgetResizable(True)
-        scroll.setMinimumWidth(430)
+        top = sorted(schema_tree(), key=_section_rank)
+        self.root = Parameter.create(name="setup", type="group",
+                                     children=[self._spec(item) for item in top])
+        for param in self.params.values():
+            param.sigValueChanging.connect(self._typed)
+            param.sigValueChanged.connect(self._typed)
+        self.tree = ParameterTree(showHeader=True)
+        self.tree.setParameters(self.root, showTop=False)
+        self.tree.setHeaderLabels(["field", "value"])
+        header = self.tree.header()
+        header.setSectionResizeMode(0, QHeaderView.ResizeMode.ResizeToContents)
+        header.setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
+        self.tree.setMinimumWidth(560)
+        for path, param in self.params.items():  # what an empty row means
+            if self.fields[path].kind == "str":
+                for item in list(param.items):
+                    widget = getattr(item, "widget", None)
+                    if widget is not None:
+                        default_value = self.fields[path].default
+                        widget.setPlaceholderText("not set" if default_value is None else
+                                                  f"default {_show(default_value)}")
+        self.tree.setAlternatingRowColors(False)
 
-        self.timing_plot = pg.PlotWidget(title="Timing: chirp frequency, wake-up, window")
-        self.timing_plot.setLabel("bottom", "time after T0", units="s")
-        self.timing_plot.setLabel("left", "frequency", units="Hz")
-        self.map_plot = pg.PlotWidget(title="Top view: room, speaker, grid")
+        self.timing_plot = pg.PlotWidget()
+        theme.style_plot(self.timing_plot, "Timing: chirp frequency, wake-up (red), window "
+                         "(green)", ("time after T0", "s"), ("frequency", "Hz"))
+        self.map_plot = pg.PlotWidget()
+        theme.style_plot(self.map_plot, "Top view: room, speaker (star), grid",
+                         ("x", "m"), ("y", "m"))
         self.map_plot.setAspectLocked(True)
-        self.map_plot.setLabel("bottom", "x", units="m")
-        self.map_plot.setLabel("left", "y", units="m")
         # persistent items updated with setData: PlotItem.clear() crashes under PySide6 6.12
-        self._chirp_curve = self.timing_plot.plot(pen=pg.mkPen("#1f77b4", width=2))
-        self._wake_line = pg.InfiniteLine(0.0, pen=pg.mkPen("#d62728", width=2))
+        self._chirp_curve = self.timing_plot.plot(pen=theme.pen(theme.COLOURS[0], 2))
+        self._wake_line = pg.InfiniteLine(0.0, pen=theme.pen(theme.CURRENT, 2))
         self._window = pg.LinearRegionItem([0.0, 0.0], movable=False, brush=(44, 160, 44, 80))
         self.timing_plot.addItem(self._wake_line)
         self.timing_plot.addItem(self._window)
-        self._room = self.map_plot.plot(pen=pg.mkPen("w", width=2))
+        self._room = self.map_plot.plot(pen=theme.pen(theme.ROOM, 2))
         self._points = self.map_plot.plot(pen=None, symbol="o", symbolSize=7,
-                                          symbolBrush="#1f77b4")
-        self._speaker = self.map_plot.plot(pen=None, symbol="star", symbolSize=16,
-                                           symbolBrush="#d62728")
+                                          symbolBrush=theme.POINTS, symbolPen=None)
+        self._speaker = self.map_plot.plot(pen=None, symbol="star", symbolSize=18,
+                                           symbolBrush=theme.SPEAKER, symbolPen=theme.TEXT)
 
         load, save = QPushButton("Load set-up..."), QPushButton("Save set-up...")
         load.clicked.connect(self._load_dialog)
@@ -159,45 +299,109 @@ class SetupView(QWidget):
         buttons.addWidget(save)
         buttons.addStretch(1)
 
-        right = QVBoxLayout()
-        right.addWidget(self.summary)
-        right.addWidget(self.error)
-        right.addWidget(self.timing_plot, 1)
-        right.addWidget(self.map_plot, 2)
-        right.addLayout(buttons)
+        right = QWidget()
+        rl = QVBoxLayout(right)
+        rl.setContentsMargins(0, 0, 0, 0)
+        rl.addWidget(self.summary)
+        rl.addWidget(self.error)
+        rl.addWidget(self.timing_plot, 1)
+        rl.addWidget(self.map_plot, 2)
+        left = QWidget()
+        ll = QVBoxLayout(left)
+        ll.setContentsMargins(0, 0, 0, 0)
+        ll.addWidget(self.tree, 1)
+        ll.addLayout(buttons)
+        split = QSplitter()
+        split.addWidget(left)
+        split.addWidget(right)
+        split.setStretchFactor(0, 0)
+        split.setStretchFactor(1, 1)
+        split.setSizes([600, 800])
         layout = QHBoxLayout(self)
-        layout.addWidget(scroll)
-        layout.addLayout(right, 1)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(split)
 
-    def _field(self, path: str) -> QLineEdit | QComboBox:
-        options = choices(SetupFile, path)  # a drop-down for every field the schema limits
-        if options is not None:
-            box = QComboBox()
-            box.addItems(options)
-            box.currentTextChanged.connect(self.validate)
-            widget: QLineEdit | QComboBox = box
+    # --- the tree ----------------------------------------------------------------------
+
+    def _spec(self, item: Any) -> dict[str, Any]:
+        if isinstance(item, tuple):
+            path, children = item
+            return {"name": path.rsplit(".", 1)[-1], "title": section_title(path),
+                    "type": "group", "children": [self._spec(c) for c in children]}
+        f: Field = item
+        self.fields[f.path] = f
+        spec: dict[str, Any] = {"name": f.name, "title": label_of(f.name), "type": f.kind,
+                                "tip": self._tip(f), "default": None}  # no reset buttons
+        if f.kind == "list":
+            spec["limits"] = choices(SetupFile, f.path)
+            spec["value"] = str(f.default) if f.default is not None else spec["limits"][0]
+        elif f.kind == "bool":
+            spec["value"] = bool(f.default)
         else:
-            line = QLineEdit()
-            line.textEdited.connect(self.validate)
-            widget = line
-        widget.setObjectName(path)
-        self.fields[path] = widget
-        return widget
+            spec["value"] = ""
+        param = Parameter.create(**spec)
+        self.params[f.path] = param
+        self._texts[f.path] = spec["value"]
+        return param  # type: ignore[return-value]
+
+    def _tip(self, f: Field) -> str:
+        shown = "none (left out)" if f.default is None else _show(f.default) or '""'
+        parts = [f"{f.path}: {describe(f.hint)}", f"default {shown}"]
+        if f.unit:
+            parts[0] += f", in {f.unit}"
+        note = self.notes.get(f.path)
+        return "; ".join(parts) + "." + (f"\n{note}" if note else "")
+
+    def _typed(self, param: Parameter, value: Any) -> None:
+        path = self._path_of(param)
+        self._texts[path] = value
+        if not self._loading:
+            self.validate()
+
+    def _path_of(self, param: Parameter) -> str:
+        names = []
+        p: Parameter | None = param
+        while p is not None and p is not self.root:
+            names.append(p.name())
+            p = p.parent()
+        *sections, name = reversed(names)
+        return ".".join([*sections, name])
 
     # --- data in and out ----------------------------------------------------------------
 
+    def set_value(self, path: str, value: Any) -> None:
+        """Put a value into a row as the operator would (text for typed rows)."""
+        param = self.params[path]
+        param.setValue(value if self.fields[path].kind != "str" else str(value))
+        self._texts[path] = param.value()
+        self.validate()
+
+    def value(self, path: str) -> Any:
+        return self._texts[path]
+
+    def marked(self) -> list[str]:
+        """The rows marked as holding the error shown."""
+        return list(self._marked)
+
     def load_dict(self, data: dict[str, Any]) -> None:
-        """Fill the form from a set-up dict (TOML layout); unshown keys are kept as they are."""
+        """Fill the tree from a set-up dict (TOML layout); unshown keys are kept as they are."""
         self.base = data
-        for path, widget in self.fields.items():
-            value = _get(data, path)
-            if isinstance(widget, QComboBox):
-                widget.blockSignals(True)
-                widget.setCurrentText(str(value if value is not None
-                                          else default(SetupFile, path)))
-                widget.blockSignals(False)
-            else:
-                widget.setText(_show(value))
+        self._loading = True
+        try:
+            for path, param in self.params.items():
+                value = _get(data, path)
+                kind = self.fields[path].kind
+                shown: Any
+                if kind == "list":
+                    shown = str(value if value is not None else default(SetupFile, path))
+                elif kind == "bool":
+                    shown = bool(value if value is not None else self.fields[path].default)
+                else:
+                    shown = _show(value)
+                param.setValue(shown)
+                self._texts[path] = shown
+        finally:
+            self._loading = False
         self.validate()
 
     def load_file(self, path: Path) -> None:
@@ -206,13 +410,18 @@ class SetupView(QWidget):
     def form_dict(self) -> dict[str, Any]:
         data = copy.deepcopy(self.base)
         grid = data.setdefault("grid", {})
-        x_m = self.fields["grid.x_m"]
-        if "x_m" in grid or (isinstance(x_m, QLineEdit) and x_m.text().strip()):
+        x_m = self._texts.get("grid.x_m", "")
+        if "x_m" in grid or (isinstance(x_m, str) and x_m.strip()):
             for key in ("points", "csv", "origin_m", "pitch_m", "columns", "rows"):
                 grid.pop(key, None)
-        for path, widget in self.fields.items():
-            text = widget.currentText() if isinstance(widget, QComboBox) else widget.text()
-            value = _parse(text)
+        for path, f in self.fields.items():
+            text = self._texts[path]
+            if f.kind == "bool":
+                value: Any = bool(text)
+            elif f.takes_text:
+                value = str(text).strip() or None
+            else:
+                value = _parse(str(text))
             if value is None:
                 *parents, last = path.split(".")
                 parent = _get(data, ".".join(parents))
@@ -228,18 +437,14 @@ class SetupView(QWidget):
     # --- validation --------------------------------------------------------------------
 
     def validate(self) -> SessionSetup | None:
-        for widget in self.fields.values():
-            widget.setStyleSheet("")
-            widget.setToolTip("")
+        self._mark([], "")
         try:
             setup = setup_from_dict(self.form_dict())
         except UserError as exc:
             self.setup = None
             message = str(exc)
             self.error.setText(message)
-            for path in self._fields_of(exc):
-                self.fields[path].setStyleSheet("background: #ffd6d6")
-                self.fields[path].setToolTip(message)
+            self._mark(self._fields_of(exc), message)
             self.summary.setText("")
             self.changed.emit(None)
             return None
@@ -250,9 +455,25 @@ class SetupView(QWidget):
         self.changed.emit(setup)
         return setup
 
+    def _mark(self, paths: list[str], message: str) -> None:
+        """Rows with the error: red, the message as their tooltip (others as documented)."""
+        for path in set(self._marked) | set(paths):
+            bad = path in paths
+            param = self.params[path]
+            for item in list(param.items):
+                brush = QBrush(QColor(theme.ERROR_FILL)) if bad else QBrush()
+                for column in (0, 1):
+                    item.setBackground(column, brush)
+                    item.setToolTip(column, message if bad else self._tip(self.fields[path]))
+                widget = getattr(item, "widget", None)
+                if widget is not None and self.fields[path].kind == "str":
+                    widget.setStyleSheet(f"border: 0px; background: {theme.ERROR_FILL}"
+                                         if bad else "border: 0px")
+        self._marked = list(paths)
+
     def _fields_of(self, exc: UserError) -> list[str]:
-        """The form fields an error is about, from its `field` (a dotted TOML path; a
-        grid point's coverage names the grid, a list item its list)."""
+        """The rows an error is about, from its `field` (a dotted TOML path; a grid point's
+        coverage names the grid, a list item its list)."""
         path = getattr(exc, "field", None) or ""
         path = path.split("[", 1)[0]
         if path in self.fields:
@@ -316,3 +537,4 @@ class SetupView(QWidget):
             except tomllib.TOMLDecodeError:
                 pass
         self.load_file(default)
+

@@ -1,0 +1,140 @@
+"""The Analysis tab's figures: one estimator's heatmap, filling its panel, and a CDF whose
+axis hides nothing.
+
+They follow the replay's own figures (labapp.report.figures: the same log colour scale of
+|error|, the same colours per curve) but are made for a resizable panel: the heatmap keeps
+equal metres on both axes by widening the data range rather than shrinking the plot, its
+colour bar runs the plot's full height and the speaker is always inside the view; the CDF
+starts its log axis at the decade of the smallest error shown (or offers a linear one), so no
+estimate is below the axis start, and failed estimates are counted in the legend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Literal
+
+import numpy as np
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from labapp.gui import theme
+from labapp.ranging.stats import cdf_points
+from labapp.report.figures import ERROR_NORM, _on_grid
+from labapp.report.figures import _cell_edges as cell_edges
+
+Scale = Literal["log", "linear"]
+
+
+def heatmap_figure(values: np.ndarray, points_xy: np.ndarray, title: str, label: str,
+                   speaker_xy: Sequence[float], room_xy: Sequence[float] | None = None
+                   ) -> Figure:
+    """Mean |error| per grid point on the room's floor plan, in metres on both axes."""
+    grid = _on_grid(points_xy, values)  # the replay's own placement and lower clip
+    ex, ey = cell_edges(points_xy[:, 0]), cell_edges(points_xy[:, 1])
+    with theme.figure_style():
+        fig = Figure(layout="constrained")
+        ax = fig.subplots()
+        mesh = ax.pcolormesh(ex, ey, grid, norm=LogNorm(*ERROR_NORM), cmap="viridis",
+                             edgecolors=theme.BACKGROUND, linewidth=0.3)
+        if room_xy is not None:
+            ax.add_patch(Rectangle((0, 0), room_xy[0], room_xy[1], fill=False,
+                                   edgecolor=theme.ROOM, linewidth=1.5))
+        sx, sy = float(speaker_xy[0]), float(speaker_xy[1])
+        ax.plot(sx, sy, marker="*", color=theme.CURRENT, markersize=14,
+                markeredgecolor=theme.TEXT, linestyle="none", label="speaker", clip_on=False)
+        # the view: every cell and the speaker, with a margin; the cells stretch to fill the
+        # panel (the axes say the metres), never a small map in a large white panel
+        x0, x1 = min(ex[0], sx), max(ex[-1], sx)
+        y0, y1 = min(ey[0], sy), max(ey[-1], sy)
+        mx, my = 0.05 * (x1 - x0), 0.05 * (y1 - y0)
+        ax.set_xlim(x0 - mx, x1 + mx)
+        ax.set_ylim(y0 - my, y1 + my)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"{label} (\u2605 speaker): click a cell for its windows",
+                     fontsize=theme.FONT_PT)
+        below = np.nanmin(values) < ERROR_NORM[0] if np.isfinite(values).any() else False
+        above = np.nanmax(values) > ERROR_NORM[1] if np.isfinite(values).any() else False
+        extend = {(False, False): "neither", (True, False): "min", (False, True): "max",
+                  (True, True): "both"}[(bool(below), bool(above))]
+        # the colour bar runs the plot's full height, whatever the panel's shape
+        fig.colorbar(mesh, cax=ax.inset_axes((1.03, 0.0, 0.035, 1.0)),
+                     label="mean |error| per point (m)", extend=extend)
+        fig.suptitle(title)
+    return fig
+
+
+def mark_cell(fig: Figure, x: float, y: float, points_xy: np.ndarray) -> None:
+    """Outline the cell of the point at (x, y) (the one the drill-down shows)."""
+    if not fig.axes:
+        return
+    ax = fig.axes[0]
+    for patch in [p for p in ax.patches if p.get_gid() == "chosen"]:
+        patch.remove()
+    ex, ey = cell_edges(points_xy[:, 0]), cell_edges(points_xy[:, 1])
+    i = int(np.clip(np.searchsorted(ex, x) - 1, 0, ex.size - 2))
+    j = int(np.clip(np.searchsorted(ey, y) - 1, 0, ey.size - 2))
+    ax.add_patch(Rectangle((ex[i], ey[j]), ex[i + 1] - ex[i], ey[j + 1] - ey[j], fill=False,
+                           edgecolor=theme.CURRENT, linewidth=2.5, gid="chosen"))
+
+
+def cell_at(x: float, y: float, points_xy: np.ndarray) -> int | None:
+    """The row of points_xy whose cell holds (x, y), else None (a click beside the grid)."""
+    ex, ey = cell_edges(points_xy[:, 0]), cell_edges(points_xy[:, 1])
+    if not (ex[0] <= x <= ex[-1] and ey[0] <= y <= ey[-1]):
+        return None
+    return int(np.argmin((points_xy[:, 0] - x) ** 2 + (points_xy[:, 1] - y) ** 2))
+
+
+def axis_range(errors: Mapping[str, np.ndarray], scale: Scale) -> tuple[float, float]:
+    """Where the error axis starts and ends so that no estimate lies below its start.
+
+    log: from the decade at or below the smallest positive error (never above 1 mm) to the
+    decade above the largest; linear: from 0 to the largest 95th percentile of the curves
+    shown (their tails go on to the right, towards 1, past the axis end)."""
+    finite = np.concatenate([np.asarray(e, dtype=float)[np.isfinite(e)] for e in
+                             errors.values()] or [np.zeros(0)])
+    if scale == "linear":
+        p95 = [np.percentile(e[np.isfinite(e)], 95) for e in map(np.asarray, errors.values())
+               if np.isfinite(e).any()]
+        hi = 1.15 * max(p95, default=ERROR_NORM[0])
+        return 0.0, max(hi, 1e-6)
+    positive = finite[finite > 0]
+    lo = 10.0 ** np.floor(np.log10(positive.min())) if positive.size else ERROR_NORM[0]
+    hi = 10.0 ** np.ceil(np.log10(positive.max())) if positive.size else ERROR_NORM[1]
+    return min(lo, ERROR_NORM[0]), max(hi, 10 * lo)
+
+
+def cdf_figure(errors: Mapping[str, np.ndarray], title: str, scale: Scale = "log",
+               order: Sequence[str] = ()) -> Figure:
+    """The empirical CDF of |error| per estimator; failed estimates keep a curve below 1 and
+    are counted in its legend entry. errors: one array of |error| (NaN failed) per label;
+    order: every run's label, which gives each its colour (theme.run_colour)."""
+    order = list(order) or list(errors)
+    lo, hi = axis_range(errors, scale)
+    with theme.figure_style():
+        fig = Figure(layout="constrained")
+        ax = fig.subplots()
+        for label, err in errors.items():
+            x, f = cdf_points(err)
+            failed = int(np.size(err) - x.size)
+            # each curve starts at 0 on the axis start: exact zeros (only these can sit on a
+            # log axis's start) are drawn there
+            x = np.concatenate([[lo], np.maximum(x, lo)])
+            f = np.concatenate([[0.0], f])
+            name = label + (f" ({failed} failed)" if failed else "")
+            ax.step(x, f, where="post", label=name, linewidth=1.4,
+                    color=theme.run_colour(order, label),
+                    linestyle=theme.run_dashes(order, label))
+        ax.set_xscale(scale)
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(0, 1.0)
+        ax.set_xlabel("|error| (m)" + ("" if scale == "log" else
+                                       ", axis to the largest 95th percentile"))
+        ax.set_ylabel("fraction of estimates")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="upper left")  # the corner a CDF leaves empty
+        ax.set_title(title)
+    return fig

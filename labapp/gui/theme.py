@@ -1,0 +1,130 @@
+"""One visual language for the whole application: a light theme shared by Qt's widgets, the
+pyqtgraph panels and the matplotlib figures (same background, text colour, font and colours).
+
+`apply()` runs once, before the first plot widget exists (pyqtgraph reads its background and
+foreground when a plot is made); figures are built inside `figure_style()`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+BACKGROUND = "#ffffff"
+PANEL = "#f6f7f9"  # the window behind the panels
+TEXT = "#202124"
+MUTED = "#5f6368"
+GRID = "#d5d8dc"
+ERROR = "#b00020"
+ERROR_FILL = "#ffd6d6"
+WARNING_FILL = "#ffb000"  # the mock / SIMULATED banners
+FONT_FAMILY = "DejaVu Sans"
+FONT_PT = 9
+TITLE_PT = 10
+# matplotlib's tab10, the colours the replay's own figures use: curve k has colour k everywhere
+COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+           "#7f7f7f", "#bcbd22", "#17becf")
+ROOM = "#5f6368"     # walls in the maps
+POINTS = COLOURS[0]  # grid points
+SPEAKER = COLOURS[1]
+CURRENT = COLOURS[3]
+TRUTH = TEXT         # the true distance
+
+MPL_STYLE: dict[str, Any] = {
+    "figure.facecolor": BACKGROUND, "axes.facecolor": BACKGROUND,
+    "savefig.facecolor": BACKGROUND, "axes.edgecolor": MUTED, "axes.labelcolor": TEXT,
+    "text.color": TEXT, "xtick.color": TEXT, "ytick.color": TEXT, "grid.color": GRID,
+    "font.family": FONT_FAMILY, "font.size": FONT_PT, "axes.titlesize": TITLE_PT,
+    "figure.titlesize": TITLE_PT + 1, "axes.labelsize": FONT_PT, "xtick.labelsize": FONT_PT - 1,
+    "ytick.labelsize": FONT_PT - 1, "legend.fontsize": FONT_PT - 1,
+    "axes.prop_cycle": None,  # filled in below (needs matplotlib)
+}
+
+_applied = False
+
+
+def apply() -> None:
+    """Set the light theme on the application, pyqtgraph and matplotlib (once)."""
+    global _applied
+    if _applied:
+        return
+    import pyqtgraph as pg
+    from PySide6.QtGui import QColor, QFont, QPalette
+    from PySide6.QtWidgets import QApplication
+
+    app = QApplication.instance()
+    if isinstance(app, QApplication):
+        app.setStyle("Fusion")  # the same look on every desktop, never a dark system theme
+        palette = QPalette()
+        for role, colour in ((QPalette.ColorRole.Window, PANEL),
+                             (QPalette.ColorRole.Base, BACKGROUND),
+                             (QPalette.ColorRole.AlternateBase, "#eef1f4"),
+                             (QPalette.ColorRole.Button, "#eceff3"),
+                             (QPalette.ColorRole.Text, TEXT),
+                             (QPalette.ColorRole.WindowText, TEXT),
+                             (QPalette.ColorRole.ButtonText, TEXT),
+                             (QPalette.ColorRole.ToolTipBase, "#ffffe6"),
+                             (QPalette.ColorRole.ToolTipText, TEXT),
+                             (QPalette.ColorRole.Highlight, COLOURS[0]),
+                             (QPalette.ColorRole.HighlightedText, BACKGROUND)):
+            palette.setColor(role, QColor(colour))
+        palette.setColor(QPalette.ColorGroup.Disabled, QPalette.ColorRole.ButtonText,
+                         QColor("#a0a4a8"))
+        palette.setColor(QPalette.ColorGroup.Disabled, QPalette.ColorRole.WindowText,
+                         QColor("#a0a4a8"))
+        palette.setColor(QPalette.ColorGroup.Disabled, QPalette.ColorRole.Text,
+                         QColor("#a0a4a8"))
+        app.setPalette(palette)
+        app.setFont(QFont(FONT_FAMILY, FONT_PT))
+    pg.setConfigOptions(background=BACKGROUND, foreground=TEXT, antialias=True)
+    _applied = True
+
+
+@contextmanager
+def figure_style() -> Iterator[None]:
+    """matplotlib's settings for figures shown in the application."""
+    import matplotlib as mpl
+    from cycler import cycler
+
+    style = dict(MPL_STYLE, **{"axes.prop_cycle": cycler(color=list(COLOURS))})
+    with mpl.rc_context(style):  # type: ignore[arg-type]
+        yield
+
+
+def run_colour(labels: list[str], label: str) -> str:
+    """An estimator run's colour everywhere in the application: its place among the
+    registry's runs (the order of the replay's own CDF), ten colours round."""
+    k = labels.index(label) if label in labels else 0
+    return COLOURS[k % len(COLOURS)]
+
+
+def run_dashes(labels: list[str], label: str) -> str:
+    """Its line style: solid for the first ten runs, then dashed, then dotted."""
+    k = labels.index(label) if label in labels else 0
+    return ("-", "--", ":")[k // len(COLOURS) % 3]
+
+
+def style_plot(plot: Any, title: str, x: tuple[str, str | None],
+               y: tuple[str, str | None], grid: bool = True) -> None:
+    """A pyqtgraph PlotWidget in the theme: title, both axes labelled with their units; no
+    grid for plots redrawn many times a second (its lines cost more than the data)."""
+    from PySide6.QtGui import QFont
+
+    plot.setTitle(title, color=TEXT, size=f"{TITLE_PT}pt")
+    font = QFont(FONT_FAMILY, FONT_PT - 1)
+    for side, (label, unit) in (("bottom", x), ("left", y)):
+        axis = plot.getAxis(side)
+        axis.setTickFont(font)
+        axis.setTextPen(TEXT)
+        axis.setPen(MUTED)
+        plot.setLabel(side, label, units=unit, **{"color": TEXT, "font-size": f"{FONT_PT}pt"})
+    plot.showGrid(x=grid, y=grid, alpha=0.25)
+
+
+def pen(colour: str, width: float = 1.5, dashed: bool = False) -> Any:
+    import pyqtgraph as pg
+    from PySide6.QtCore import Qt
+
+    style = Qt.PenStyle.DashLine if dashed else Qt.PenStyle.SolidLine
+    return pg.mkPen(colour, width=width, style=style)
