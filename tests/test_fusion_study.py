@@ -40,3 +40,36 @@ def test_the_alignment_recovers_the_drawn_jitter() -> None:
     # the fusion of the first window alone is that window's estimate
     label = fusion_runs()[0].label
     np.testing.assert_array_equal(got.fused[label][:, 0], got.per_window[label][:, 0])
+
+
+def test_foreign_receiver_calibrated_points_are_left_out(monkeypatch) -> None:
+    """Heard through a receiver labapp does not model, calibrated on 2 of the 8 points: the
+    estimates run on a calibrated front end and the 2 points are not in the results."""
+    import labapp.simulate.fusion_study as study
+    from labapp.acoustics.receivers import RECEIVERS
+    from labapp.ranging.calibration import CalibratedBandPass
+
+    seen = []
+    estimate = study._estimate
+
+    def spy(processing, *args):
+        seen.append(processing.front_end)
+        return estimate(processing, *args)
+
+    monkeypatch.setattr(study, "_estimate", spy)
+    options = StudyOptions(grid=GRID, workers=1)
+    scene = options.scene(0.3)
+    truth = scene.distances_m(GRID.xyz())
+    got = repeated_estimates(scene, GRID.xyz(), fusion_runs()[:1], options, 2, 20.0, 1.0, 0,
+                             "test", receiver=RECEIVERS["butter8"], calibration_points=2)
+    assert got.truth_m.size == 6 and set(got.truth_m) < set(truth)
+    assert seen and all(isinstance(f, CalibratedBandPass) for f in seen)
+
+
+def test_unknown_foreign_receiver_is_one_sentence() -> None:
+    import pytest
+
+    from labapp.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="foreign receiver = 'nope' is not allowed: known"):
+        fusion_study(StudyOptions(grid=GRID, workers=1), receiver="nope")

@@ -53,7 +53,8 @@ def _windows(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
 def _fusion(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
     from labapp.simulate.fusion_study import fusion_study
 
-    return fusion_study(options, windows=args.fused_windows)
+    return fusion_study(options, windows=args.fused_windows, receiver=args.foreign_receiver,
+                        calibration_points=args.calibration_points)
 
 
 def _tradeoff(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
@@ -148,6 +149,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="ppf-sweep noise draws per receiver and SNR")
     p.add_argument("--fused-windows", type=positive_int, default=3,
                    help="fusion: windows per point (default 3)")
+    p.add_argument("--foreign-receiver", metavar="NAME",
+                   help="fusion: hear through this receiver labapp does not model "
+                        "(acoustics/receivers.py: butter8, ellip-3, resonant-40k, ...)")
+    p.add_argument("--calibration-points", type=positive_int, default=0, metavar="N",
+                   help="fusion: calibrate on N points (then left out; default: none)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the jobs on this Dask scheduler (tcp://host:8786), or local:N for "
                         "a LocalCluster of N worker processes (docs/cluster.md)")

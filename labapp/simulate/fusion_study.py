@@ -12,18 +12,22 @@ k = 2 .. K windows of each point (labapp.ranging.fusion), aligned here.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
 
 from labapp.acoustics.noise import add_noise
+from labapp.acoustics.receivers import RECEIVERS, ForeignReceiver
+from labapp.errors import ConfigError
 from labapp.jobs import Batch, CancelToken, Processing, run_jobs
 from labapp.ranging import error_table
+from labapp.ranging.calibration import calibrated, fit_correction, phase_samples
 from labapp.ranging.estimators import REGISTRY, EstimatorRun, default_runs
 from labapp.ranging.fusion import align
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
+from labapp.simulate import calibration_study
 from labapp.simulate.engine import full_scale_v, seeds
 from labapp.simulate.scene import FS_HZ, SIMULATION_PPF, SWEEP_ALPHA, Scene
 from labapp.simulate.studies import ROWS_PER_BATCH, StudyOptions, StudyResult, deferred
@@ -47,9 +51,14 @@ class RepeatedEstimates:
 def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[EstimatorRun],
                        options: StudyOptions, windows: int, snr_db: float,
                        jitter_samples: float, seed: int, label: str,
-                       cancel: CancelToken | None = None) -> RepeatedEstimates:
+                       cancel: CancelToken | None = None,
+                       receiver: ForeignReceiver | None = None,
+                       calibration_points: int = 0) -> RepeatedEstimates:
     """`windows` windows at each receiver at snr_db (12-bit in physical mode), their
-    estimates and their fusions (see the module's docstring)."""
+    estimates and their fusions (see the module's docstring). `receiver`: heard through a
+    receiver labapp does not model (acoustics.receivers); calibration_points > 0: the
+    processing calibrated on the noisy windows of that many points at known distances
+    (calibration_study.calibration_points), which are then left out of the results."""
     cancel = cancel or CancelToken()
     n, k = receivers.shape[0], windows
     starts = range(0, n, POINTS_PER_BATCH)
@@ -58,7 +67,7 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
                                      * JITTER_STEPS) for rng, s in zip(rngs, starts,
                                                                        strict=True)])
     jitter = steps * (jitter_samples / JITTER_STEPS)
-    clean = _jittered(scene, receivers, jitter)
+    clean = _jittered(scene, receivers, jitter, receiver)
     noisy = np.concatenate([add_noise(clean[s:s + POINTS_PER_BATCH], snr_db, rng)
                             for rng, s in zip(rngs, starts, strict=True)])
     bits = options.resolved_adc_bits
@@ -66,6 +75,12 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
         full_scale = full_scale_v(clean.reshape(-1, clean.shape[-1]), [snr_db])
         noisy = quantize(noisy, bits, -full_scale, full_scale).volts
     processing = scene.processing(tuple(runs), options.refine)
+    truth = scene.distances_m(receivers)
+    if calibration_points:
+        chosen = calibration_study.calibration_points(truth, calibration_points)
+        processing = _calibrated(processing, noisy[chosen], truth[chosen])
+        keep = np.setdiff1d(np.arange(n), chosen)
+        noisy, jitter, truth, n = noisy[keep], jitter[keep], truth[keep], keep.size
     per_window = _estimate(processing, noisy.reshape(n * k, -1), f"{label}: windows",
                            options, cancel)
     comp = processing.compressor()
@@ -90,20 +105,38 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
                 for m, f in enumerate(row):
                     fused[r.label][i, m + 1] = f.distance_m(float(est[i, m]), each[i], comp)
         coherent[:, 1:] = [[f.coherent for f in row] for row in fusions]
-    return RepeatedEstimates(scene.distances_m(receivers),
+    return RepeatedEstimates(truth,
                              {r.label: per_window[r.label].reshape(n, k) for r in runs},
                              fused, coherent, shift_error)
 
 
-def _jittered(scene: Scene, receivers: np.ndarray, jitter: np.ndarray) -> np.ndarray:
-    """Noise-free windows (n, K, n_rx), window (i, k) triggered jitter[i, k] samples late."""
+def _jittered(scene: Scene, receivers: np.ndarray, jitter: np.ndarray,
+              receiver: ForeignReceiver | None) -> np.ndarray:
+    """Noise-free windows (n, K, n_rx), window (i, k) triggered jitter[i, k] samples late
+    (through `receiver` if given, else labapp's own model of the receiver)."""
     t = scene.sample_times_s()
     channel = scene.channel()
     out = np.empty((*jitter.shape, t.size))
     for value in np.unique(jitter):
         rows, cols = np.nonzero(jitter == value)
-        out[rows, cols] = channel.windows(receivers[rows], t + value / FS_HZ)
+        times = t + value / FS_HZ
+        out[rows, cols] = (channel.windows(receivers[rows], times) if receiver is None
+                           else receiver.windows(channel, receivers[rows], times))
     return out
+
+
+def _calibrated(processing: Processing, windows: np.ndarray, truth_m: np.ndarray
+                ) -> Processing:
+    """The processing with its front end calibrated (ranging.calibration, as `labapp
+    calibrate` does) on every window (n, K, n_rx) of points at these true distances."""
+    comp = processing.compressor()
+    lags = truth_m * comp.fs_hz / comp.sound_speed_mps
+    samples = phase_samples([(comp, w, float(lag)) for point, lag in zip(windows, lags,
+                                                                         strict=True)
+                             for w in point])
+    half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    return replace(processing, front_end=calibrated(processing.front_end,
+                                                    fit_correction(samples, half_band)))
 
 
 def _estimate(processing: Processing, windows: np.ndarray, label: str, options: StudyOptions,
@@ -130,9 +163,16 @@ def fusion_runs() -> tuple[EstimatorRun, ...]:
 
 def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
                  jitter_samples: float = FUSION_JITTER_SAMPLES,
-                 cancel: CancelToken | None = None) -> StudyResult:
+                 cancel: CancelToken | None = None, receiver: str | None = None,
+                 calibration_points: int = 0) -> StudyResult:
     """Each grid point heard `windows` times (alpha 0.3, 20 dB unless told): every window
-    alone, the median of the point's estimates and the fused estimate, per estimator."""
+    alone, the median of the point's estimates and the fused estimate, per estimator.
+    receiver: one of acoustics.receivers' (which labapp does not model) instead of
+    labapp's own; calibration_points: calibrated on that many points, then left out."""
+    if receiver is not None and receiver not in RECEIVERS:
+        raise ConfigError(f"foreign receiver = {receiver!r} is not allowed: known receivers "
+                          f"are {', '.join(RECEIVERS)}.", "foreign_receiver", receiver,
+                          tuple(RECEIVERS))
     alpha = (options.alphas or (SWEEP_ALPHA,))[0]
     snr = (options.snr_db or (FUSION_SNR_DB,))[0]
     scene = options.scene(alpha)
@@ -140,7 +180,8 @@ def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
     scene.channel().room.check_inside("grid point", receivers)
     runs = fusion_runs()
     got = repeated_estimates(scene, receivers, runs, options, windows, snr, jitter_samples,
-                             options.seed, f"fusion {windows} windows", cancel)
+                             options.seed, f"fusion {windows} windows", cancel,
+                             RECEIVERS[receiver] if receiver else None, calibration_points)
     kinds = {"1 window": lambda e, f: e.ravel(),
              f"median of {windows}": lambda e, f: np.nanmedian(e, axis=1),
              f"fused {windows}": lambda e, f: f[:, -1]}
@@ -158,7 +199,8 @@ def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
     fused = table.loc[f"{runs[0].label}, fused {windows}"]
     data = {"study": "fusion", "mode": options.mode, "alpha": alpha, "snr_db": snr,
             "adc_bits": options.resolved_adc_bits, "windows": windows,
-            "jitter_samples": jitter_samples, "points": int(receivers.shape[0]),
+            "jitter_samples": jitter_samples, "points": int(got.truth_m.size),
+            "receiver": receiver or "modelled", "calibration_points": calibration_points,
             "coherent_fraction": coherent, "shift_rms_error_samples": shift_rms,
             "target": {"p50": FUSED_TARGET_M[0], "p95": FUSED_TARGET_M[1],
                        "met": bool(fused["p50"] <= FUSED_TARGET_M[0]
@@ -166,7 +208,10 @@ def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
             "estimators": {label: {k: (int(v) if k.startswith("n") else float(v))
                                    for k, v in row.items()}
                            for label, row in table.iterrows()}}
+    heard = f", receiver {receiver}" if receiver else ""
+    if calibration_points:
+        heard += f" calibrated on {calibration_points} points"
     title = (f"{options.mode} mode, alpha = {alpha:g}, {snr:g} dB, {windows} windows per point "
-             f"(triggers within {jitter_samples:g} sample)")
+             f"(triggers within {jitter_samples:g} sample){heard}")
     return StudyResult("fusion", options.mode, data, {"fusion": table},
                        {"fusion_cdf": deferred(figures.cdf_figure, errors, title)})
