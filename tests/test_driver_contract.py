@@ -1,4 +1,6 @@
-"""One contract, two backends: the mock USB-6212 and the nidaqmx backend on a specced fake."""
+"""One contract, three drivers: the mock USB-6212, the nidaqmx backend on a specced fake, and
+the replaying driver (windows the mock recorded, played back; it has no trigger or device to
+lose, so the tests of those faults run on the first two)."""
 
 from dataclasses import dataclass, replace
 from typing import Any
@@ -17,6 +19,7 @@ from drivers.base import (
 )
 from drivers.mock import FaultPlan, MockUSB6212
 from drivers.nidaq import NidaqDriver
+from drivers.replay import ReplayDriver
 from labapp.acquisition import measurement_config
 from labapp.config import RangingConfig
 
@@ -39,23 +42,47 @@ class Rig:
             self.hardware.read_error = DAQmxErrors.DEV_CANNOT_BE_ACCESSED
 
     def ao_at_zero(self) -> bool:
+        if isinstance(self.driver, ReplayDriver):
+            return True  # it has no AO to leave on
         if isinstance(self.driver, MockUSB6212):
             return bool(np.all(self.driver.ao_output_v == 0.0))
         zero = [data for name, data in self.hardware.written if name == "labapp-ao-zero"]
         return bool(zero) and list(zero[-1]) == [0.0, 0.0]
 
     def touched_hardware(self) -> bool:
-        if isinstance(self.driver, MockUSB6212):
+        if isinstance(self.driver, MockUSB6212 | ReplayDriver):
             return self.driver.config is not None
         return bool(self.hardware.tasks)
 
 
-@pytest.fixture(params=["mock", "nidaq"])
-def rig(request):
-    if request.param == "mock":
+def _recorded(captures: int = 3) -> ReplayDriver:
+    """A replaying driver holding `captures` windows the mock recorded at one position."""
+    with MockUSB6212(devices=("Dev1",)) as mock:
+        mock.configure(measurement_config(RangingConfig(), "Dev1"))
+        records = [mock.capture() for _ in range(captures)]
+    replay = ReplayDriver({(1.0, 2.0, 1.0): records})
+    replay.receiver_motion()((1.0, 2.0, 1.0))
+    return replay
+
+
+def _rig(kind: str) -> Rig:
+    if kind == "mock":
         return Rig(MockUSB6212(devices=("Dev1",)), None)
+    if kind == "replay":
+        return Rig(_recorded(), None)
     fake = FakeNidaqmx()
     return Rig(NidaqDriver(fake), fake)
+
+
+@pytest.fixture(params=["mock", "nidaq", "replay"])
+def rig(request):
+    return _rig(request.param)
+
+
+@pytest.fixture(params=["mock", "nidaq"])
+def device_rig(request):
+    """The drivers of a device (a trigger to miss, a device to lose or to name)."""
+    return _rig(request.param)
 
 
 @pytest.fixture
@@ -96,7 +123,8 @@ def test_a_pulse_too_high_for_a_pfi_is_refused(rig, config):
         rig.driver.configure(replace(config, ao_volts=ao))
 
 
-def test_an_unknown_device_is_named(rig, config):
+def test_an_unknown_device_is_named(device_rig, config):
+    rig = device_rig
     with pytest.raises(DeviceNotFoundError, match="device 'Dev9' was not found: NI devices "
                                                   "present are Dev1"):
         rig.driver.configure(replace(config, device="Dev9"))
@@ -107,7 +135,8 @@ def test_capturing_unconfigured_is_an_error(rig):
         rig.driver.capture()
 
 
-def test_no_trigger_times_out_with_the_cable_to_check_and_ao_at_zero(rig, config):
+def test_no_trigger_times_out_with_the_cable_to_check_and_ao_at_zero(device_rig, config):
+    rig = device_rig
     rig.driver.configure(config)
     rig.break_trigger()
     with pytest.raises(TriggerTimeoutError, match=r"^no trigger arrived within 2 s: check the "
@@ -116,7 +145,8 @@ def test_no_trigger_times_out_with_the_cable_to_check_and_ao_at_zero(rig, config
     assert rig.ao_at_zero()
 
 
-def test_a_lost_device_is_reported_and_ao_left_at_zero(rig, config):
+def test_a_lost_device_is_reported_and_ao_left_at_zero(device_rig, config):
+    rig = device_rig
     rig.driver.configure(config)
     rig.driver.capture()
     rig.lose_device()

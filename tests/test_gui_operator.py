@@ -174,7 +174,9 @@ def test_the_stall_meter_catches_a_stall_and_what_caused_it(qtbot, demo):
     qtbot.wait(100)
     meter.stop()
     assert meter.ticks > 10 and meter.longest_ms >= took[0] - 15, meter.summary()
-    assert meter.worst is not None and meter.worst.stack and "[GUI]" in meter.worst.stack[0]
+    caught = [line for stall in meter.stalls for line in stall.stack]
+    assert any(line.startswith("[GUI]") and ("heatmap_figure" in line or "matplotlib" in line)
+               for line in caught), meter.summary()
 
 
 def test_the_event_loop_during_a_mock_run_is_measured(qtbot, small_setup, tmp_path):

@@ -129,6 +129,7 @@ class MainWindow(QMainWindow):
         self.setup_view.changed.connect(self._setup_changed)
         self.run_view.finished.connect(self._run_finished)
         self.run_view.start_requested.connect(self.start)
+        self.run_view.review_requested.connect(self._review_dialog)
         self.setup_view.restore_last(DEFAULT_CONFIG)
         if mock:
             self.setup_view.set_value("device.kind", "mock")
@@ -185,6 +186,22 @@ class MainWindow(QMainWindow):
         if path:
             self.resume(Path(path))
 
+    def _review_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Review session", "sessions",
+                                              "Sessions (*.labapp)")
+        if path:
+            self.review(Path(path))
+
+    def review(self, path: Path) -> None:
+        """Play a recorded session back through the Run tab, capture by capture."""
+        try:
+            self.run_view.review_session(path)
+        except UserError as exc:
+            self.notice.setText(str(exc))
+            self.run_view.message.setText(str(exc))
+            return
+        self._running()
+
     def resume(self, path: Path) -> None:
         try:
             self.run_view.resume_session(path)
@@ -195,6 +212,8 @@ class MainWindow(QMainWindow):
 
     def _run_finished(self, state: str, path: str) -> None:
         self.start_button.setEnabled(self.setup_view.setup is not None)
+        if not path:  # a review: no new session to analyse
+            return
         self.rt60_view.session = self.power_view.session = Path(path)
         self.analysis.open_session(Path(path))
         from labapp.session.store import RunStatus

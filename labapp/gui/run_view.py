@@ -7,6 +7,7 @@ draws. The time from a window's arrival to its plots on screen is measured for e
 
 from __future__ import annotations
 
+import shutil
 import threading
 import time
 from collections.abc import Callable
@@ -36,6 +37,7 @@ from drivers.base import BaseDriver
 from labapp.acquisition import compressor_for
 from labapp.errors import UserError
 from labapp.gui import live, theme
+from labapp.gui.review import Review
 from labapp.gui.threads import start_worker, wait_for
 from labapp.positioner import Confirm, ManualPositioner
 from labapp.procedure import (
@@ -133,9 +135,10 @@ class Worker(QObject):
 
 
 class RunView(QWidget):
-    finished = Signal(str, str)  # state, session path
+    finished = Signal(str, str)  # state, session path ("" after a review: nothing new)
     awaiting = Signal()  # from the worker: it now waits for the operator (controls follow)
     start_requested = Signal()  # the Start button here; the window starts the set-up
+    review_requested = Signal()  # Review a session...: the window asks which
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -172,6 +175,17 @@ class RunView(QWidget):
         self.start_button.setToolTip("Record a new session of the set-up into the file named "
                                      "on the Set-up tab")
         self.start_button.clicked.connect(self.start_requested)
+        self.review_button = QPushButton("Review a session...")
+        self.review_button.setToolTip("Play a recorded session's windows back through the "
+                                      "procedure, capture by capture (nothing is recorded "
+                                      "into it)")
+        self.review_button.clicked.connect(self.review_requested)
+        self.review: Review | None = None  # the session being reviewed, if one is
+        self.banner = QLabel()  # REVIEW of ...: shown while a recording is played back
+        self.banner.setWordWrap(True)
+        self.banner.setStyleSheet(f"background: {theme.REVIEW_FILL}; color: black; "
+                                  "font-weight: bold; padding: 5px")
+        self.banner.hide()
         self.manual = QCheckBox("Step through points (press Capture or Space at each)")
         self.buttons = {name: QPushButton(name) for name in
                         ("Capture", "Skip", "Redo", "Pause", "Resume", "Abort")}
@@ -196,6 +210,7 @@ class RunView(QWidget):
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         bar = QHBoxLayout()
         bar.addWidget(self.start_button)
+        bar.addWidget(self.review_button)
         bar.addSpacing(12)
         for b in self.buttons.values():
             bar.addWidget(b)
@@ -255,6 +270,7 @@ class RunView(QWidget):
         plots.setColumnStretch(1, 2)
         plots.setColumnStretch(2, 2)
         layout = QVBoxLayout(self)
+        layout.addWidget(self.banner)
         layout.addWidget(self.instruction)
         layout.addLayout(bar)
         progress = QHBoxLayout()
@@ -278,10 +294,23 @@ class RunView(QWidget):
         store, setup = resume_session(path)
         self._launch(setup, store.path, lambda: store, store.count())
 
+    def review_session(self, path: Path, pace_s: float | None = None) -> None:
+        """Play a recorded session back through the procedure (drivers.replay), as if live:
+        the same plots, estimates, step-through mode and controls; a scratch copy records."""
+        review = Review.of(Path(path)) if pace_s is None else Review.of(Path(path), pace_s)
+        setup = review.setup
+        self._launch(setup, review.scratch, lambda: create_session(setup, review.scratch), 0,
+                     review.driver)
+        self.review = review
+        self.banner.setText(review.banner)
+        self.banner.show()
+
     def _launch(self, setup: SessionSetup, path: Path, open_store: Callable[[], SessionStore],
                 stored: int,
                 make_driver: Callable[[SessionSetup], BaseDriver] = live.driver_for) -> None:
         self.setup, self.session_path = setup, path
+        self.review = None
+        self.banner.hide()
         self.latencies_ms.clear()
         self.message.setText("")
         self.eta.setText("")
@@ -416,9 +445,11 @@ class RunView(QWidget):
         event, profile = update.event, update.profile
         if isinstance(event, PointStarted):
             self._current = event.point
+            where = f"({event.point.x:.2f}, {event.point.y:.2f}, {event.point.z:.2f}) m"
             text = instruction(event.point) if self._manual() else (
-                f"Point {event.position} of {event.total}: the virtual microphone moves to "
-                f"({event.point.x:.2f}, {event.point.y:.2f}, {event.point.z:.2f}) m")
+                f"Point {event.position} of {event.total}: " + (
+                    f"the windows recorded at {where}" if self.review is not None else
+                    f"the virtual microphone moves to {where}"))
             if not self._paused:
                 self.instruction.setText(text)
             self._draw_grid(event.point)
@@ -519,6 +550,12 @@ class RunView(QWidget):
                      f"max {lat.max():.1f} ms")
         self.eta.setText(text)
         self._refresh_controls()
+        if self.review is not None:  # its scratch copy goes; the recording stays as it was
+            shutil.rmtree(self.review.scratch.parent, ignore_errors=True)
+            self.instruction.setText(f"Review of {self.review.title} {state}: "
+                                     f"{self.progress.value()} captures played back.")
+            self.finished.emit(state, "")
+            return
         self.finished.emit(state, str(self.session_path))
 
     def _refresh_controls(self) -> None:
@@ -535,6 +572,7 @@ class RunView(QWidget):
             button.setEnabled(can[name])
         self.manual.setEnabled(not self._active)
         self.start_button.setEnabled(not self._active and self.can_start)
+        self.review_button.setEnabled(not self._active)
 
     can_start = False  # the window says whether the set-up is valid
 

@@ -4,10 +4,13 @@ A QTimer ticks every 10 ms on the GUI thread; the largest gap between two ticks 
 longest time the window could not repaint or react. A watchdog thread looks at the GUI
 thread's stack whenever no tick has come for `snap_ms`, so a stall names the code it was in.
 
-python -m labapp.gui.stalls [--session sessions/demo.labapp] [--out S.labapp]
+python -m labapp.gui.stalls [--session sessions/demo.labapp] [--skip-run]
 
-measures a mock run of the default set-up (189 captures, through the Run tab's Start) and a
-replay of the demo session in the Analysis tab (its figures drawn), offscreen.
+measures, offscreen, a mock run of the default set-up (189 captures, from the Run tab's Start
+to the Analysis tab's figures), a review of the demo session through the Run tab (its windows
+played back at a live run's pace) and opening the demo session in the Analysis tab (its
+replay, its figures, one change of estimator). Each starts once the window has finished
+starting up (the NI device list, asked on a thread at start-up, imports nidaqmx).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
@@ -146,16 +150,25 @@ def pump(until: Callable[[], bool], timeout_s: float) -> None:
         time.sleep(0.002)
 
 
-def measure_mock_run(out: Path) -> StallMeter:
-    """A mock run of the default set-up through the Run tab, to the replay that follows it."""
-    from labapp.defaults import DEFAULT_CONFIG
+def started_window() -> Any:
+    """The main window, shown, once its start-up work (the device list) is done."""
     from labapp.gui.app import MainWindow
 
     window = MainWindow(mock=True)
-    window.setup_view.load_file(DEFAULT_CONFIG)
     window.resize(1400, 900)
     window.show()
+    pump(lambda: not window._devices_timer.isActive(), 60)
     pump(lambda: False, 0.5)
+    return window
+
+
+def measure_mock_run(out: Path) -> StallMeter:
+    """A mock run of the default set-up through the Run tab, to the replay that follows it."""
+    from labapp.defaults import DEFAULT_CONFIG
+
+    window = started_window()
+    window.setup_view.load_file(DEFAULT_CONFIG)
+    pump(lambda: False, 0.3)
     window.out.setText(str(out))
     meter = StallMeter()
     meter.start()
@@ -168,15 +181,24 @@ def measure_mock_run(out: Path) -> StallMeter:
     return meter
 
 
+def measure_review(session: Path) -> StallMeter:
+    """A recorded session played back through the Run tab, at a live run's pace."""
+    window = started_window()
+    meter = StallMeter()
+    meter.start()
+    window.review(session)
+    pump(lambda: not window.run_view.is_running(), 600)
+    pump(lambda: False, 0.3)
+    meter.stop()
+    window.close()
+    return meter
+
+
 def measure_replay(session: Path) -> StallMeter:
     """Opening a session in the Analysis tab: its replay and its figures."""
-    from labapp.gui.app import MainWindow
-
-    window = MainWindow(mock=True)
-    window.resize(1400, 900)
-    window.show()
+    window = started_window()
     window.tabs.setCurrentWidget(window.analysis)
-    pump(lambda: False, 0.5)
+    pump(lambda: False, 0.3)
     meter = StallMeter()
     meter.start()
     window.analysis.open_session(session)
@@ -201,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             meter = measure_mock_run(Path(tmp) / "stalls.labapp")
         print(f"mock run (default set-up, Start to Analysis): {meter.summary()}")
+    meter = measure_review(args.session)
+    print(f"review of {args.session} through the Run tab: {meter.summary()}")
     meter = measure_replay(args.session)
     print(f"replay of {args.session} in Analysis: {meter.summary()}")
     return 0

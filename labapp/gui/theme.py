@@ -19,6 +19,7 @@ GRID = "#d5d8dc"
 ERROR = "#b00020"
 ERROR_FILL = "#ffd6d6"
 WARNING_FILL = "#ffb000"  # the mock / SIMULATED banners
+REVIEW_FILL = "#9fd3ff"  # a recorded session played back
 FONT_FAMILY = "DejaVu Sans"
 FONT_PT = 9
 TITLE_PT = 10
