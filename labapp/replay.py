@@ -97,7 +97,9 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
         if on_rows is not None:
             on_rows(part)
     if not parts:
-        return _frame(session, session.captures, {run.label: np.array([]) for run in runs})
+        suffixes = ("",) if correction is None else ("", CALIBRATED)
+        return _frame(session, session.captures,
+                      {run.label + x: np.array([]) for x in suffixes for run in runs})
     return pd.concat(parts, ignore_index=True) if len(parts) > 1 else parts[0]
 
 

@@ -211,3 +211,28 @@ def test_unknown_receiver_is_one_sentence():
     with pytest.raises(ConfigError, match=r"mock\.receiver = 'butter99' is not allowed") as err:
         MockSetup(receiver="butter99")
     assert err.value.field == "mock.receiver"
+
+
+def test_calibration_session_applies_to_a_measurement_session(butter8_session, tmp_path,
+                                                               capsys):
+    """A dedicated calibration session (5 points, every one used) calibrates another session
+    of the same hardware: nothing is excluded there, and P50 improves."""
+    text = _setup(tmp_path, "butter8").read_text(encoding="utf-8")
+    lines = [("x_m = [2.66, 2.04, 1.42, 0.81, 0.20]" if line.startswith("x_m =") else
+              "y_m = [2.13]" if line.startswith("y_m =") else line)
+             for line in text.splitlines()]
+    config = tmp_path / "cal5.toml"
+    config.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    session = tmp_path / "cal5.labapp"
+    assert main(["record", "--mock", "--config", str(config), "--out", str(session)]) == 0
+    cal = tmp_path / "cal5.json"
+    assert main(["calibrate", str(session), "--out", str(cal)]) == 0
+    assert json.loads(cal.read_text())["source"]["points"] == [0, 1, 2, 3, 4]
+    capsys.readouterr()
+    assert main(["replay", str(butter8_session), "--calibration", str(cal), "--estimators",
+                 "adaptive", "--json", "--out", str(tmp_path / "out")]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["calibration"]["excluded_points"] == []
+    est = result["estimators"]
+    assert est["adaptive +cal"]["n"] == 63
+    assert est["adaptive +cal"]["p50"] < 0.5 * est["adaptive"]["p50"]

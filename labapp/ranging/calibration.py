@@ -31,6 +31,7 @@ from labapp.ranging.compression import PulseCompressor
 MAX_DEGREE = 3  # psi(f) is at most cubic: filter phase over a few kHz, without ringing
 MERGE_HZ = 200.0  # points whose windows are centred this close measure the same frequencies
 SCALE_HZ = 1000.0  # the polynomial's variable is (f - centre) / SCALE_HZ
+ROBUST_RAD = 0.3  # residuals beyond this (rad, or a slope's over the half band) count less
 
 
 @dataclass(frozen=True)
@@ -109,20 +110,23 @@ class PhaseCorrection:
         return np.asarray(-slope / (2 * math.pi))
 
 
-def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float) -> PhaseCorrection:
+def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
+                   max_degree: int = MAX_DEGREE) -> PhaseCorrection:
     """The polynomial through the samples' phases (unwrapped along frequency with their
-    slopes) and slopes: degree min(MAX_DEGREE, 2 K - 1) for K samples, each sample weighted
-    by its windows; a slope row counts as a phase row over half_band_hz (the window's half
-    sweep, where the slope acts)."""
+    median slope) and slopes, fitted robustly: degree min(max_degree, 2 K - 1) for K
+    samples, each sample weighted by its windows; a slope row counts as a phase row over
+    half_band_hz (the window's half sweep, where the slope acts)."""
+    from scipy.optimize import least_squares  # 0.3 s to import: only when calibrating
     f = np.array([s.frequency_hz for s in samples])
     slope = np.array([s.slope_rad_per_hz for s in samples])
     phase = np.array([s.phase_rad for s in samples])
-    for k in range(1, phase.size):  # unwrap: the trapezoid of the slopes predicts each step
-        predicted = phase[k - 1] + 0.5 * (slope[k - 1] + slope[k]) * (f[k] - f[k - 1])
+    typical = float(np.median(slope))  # one window's slope can be an echo's: not trusted alone
+    for k in range(1, phase.size):  # unwrap: the typical slope predicts each step
+        predicted = phase[k - 1] + typical * (f[k] - f[k - 1])
         phase[k] += 2 * math.pi * round((predicted - phase[k]) / (2 * math.pi))
     centre = float(np.average(f, weights=[s.windows for s in samples]))
     x = (f - centre) / SCALE_HZ
-    degree = min(MAX_DEGREE, 2 * f.size - 1)
+    degree = min(max_degree, 2 * f.size - 1)
     powers = np.arange(degree + 1)
     values = x[:, None] ** powers
     slopes = np.where(powers > 0, powers * x[:, None] ** np.maximum(powers - 1, 0), 0.0)
@@ -130,7 +134,11 @@ def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float) -> Phase
     weight = np.sqrt([s.windows for s in samples])
     design = np.concatenate([values * weight[:, None], slopes * (lever * weight)[:, None]])
     target = np.concatenate([phase * weight, slope * SCALE_HZ * lever * weight])
-    coefficients = np.linalg.lstsq(design, target, rcond=None)[0]
+    start = np.linalg.lstsq(design, target, rcond=None)[0]
+    # robust (soft L1 beyond ROBUST_RAD): an echo that bends one window's phase or slope
+    # moves the curve little
+    coefficients = least_squares(lambda c: design @ c - target, start, loss="soft_l1",
+                                 f_scale=ROBUST_RAD).x
     return PhaseCorrection(tuple(float(c) for c in coefficients), centre,
                            float(f.min() - half_band_hz), float(f.max() + half_band_hz))
 

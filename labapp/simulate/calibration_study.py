@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pandas as pd
@@ -20,6 +21,7 @@ from labapp.acoustics.noise import add_noise
 from labapp.acoustics.receivers import RECEIVERS, ForeignReceiver
 from labapp.jobs import Batch, Processing, run_jobs
 from labapp.ranging.calibration import (
+    MAX_DEGREE,
     PhaseCorrection,
     calibrated,
     fit_correction,
@@ -36,6 +38,7 @@ SNR_DB = 20.0
 ALPHA = 0.3
 CALIBRATION_POINTS = 5
 CALIBRATION_REPEATS = 3
+CREST_M = 0.004  # under half a carrier period (4.3 mm at 40 kHz, more below)
 GRID_STEP = 2  # every other microphone of the 600 (moderate on a shared CPU)
 # chosen on these (docs/calibration.md); the others are the held-out evaluation
 TUNING_RECEIVERS = ("butter4", "cheby1-4")
@@ -51,10 +54,16 @@ def study_runs() -> tuple[EstimatorRun, ...]:
                          get("peak-prominence").params_type(ppf=SIMULATION_PPF)))
 
 
-def calibration_points(distances_m: np.ndarray, n: int = CALIBRATION_POINTS) -> np.ndarray:
+PointRule = Literal["spread", "nearest"]
+
+
+def calibration_points(distances_m: np.ndarray, n: int = CALIBRATION_POINTS,
+                       rule: PointRule = "spread") -> np.ndarray:
     """n points spread over the grid's distances (its quantiles 1/(2n) .. 1 - 1/(2n)), so
-    their windows hear n parts of the chirp's band."""
+    their windows hear n parts of the chirp's band; or the n nearest the speaker."""
     order = np.argsort(distances_m)
+    if rule == "nearest":
+        return np.sort(order[:n])
     ranks = np.round((np.arange(n) + 0.5) / n * (order.size - 1)).astype(int)
     return np.sort(order[ranks])
 
@@ -66,6 +75,7 @@ class ReceiverResult:
     correction: PhaseCorrection
     p50: dict[tuple[str, bool], float]  # (run label, calibrated) -> metres
     p95: dict[tuple[str, bool], float]
+    crest: dict[tuple[str, bool], float]  # fraction within CREST_M: on the right carrier crest
     n: int
 
 
@@ -77,32 +87,34 @@ def noisy(clean: np.ndarray, snr_db: float, seed: int, full_scale: float, repeat
 
 
 def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
-                    runs: Sequence[EstimatorRun], seed: int, options: StudyOptions
+                    runs: Sequence[EstimatorRun], seed: int, options: StudyOptions,
+                    rule: PointRule = "spread", max_degree: int = MAX_DEGREE
                     ) -> ReceiverResult:
     clean = rx.windows(scene.channel(), receivers, scene.sample_times_s())
     truth = scene.distances_m(receivers)
     fsv = full_scale_v(clean, [SNR_DB])
     base = scene.processing(tuple(runs), False, 12, fsv)
     comp = base.compressor()
-    chosen = calibration_points(truth)
+    chosen = calibration_points(truth, rule=rule)
     cal_seed, eval_seed = seeds(seed, 2)
     cal_windows = noisy(clean[chosen], SNR_DB, cal_seed, fsv, CALIBRATION_REPEATS)
     lags = np.repeat(truth[chosen], CALIBRATION_REPEATS) * comp.fs_hz / comp.sound_speed_mps
     samples = phase_samples([(comp, w, float(lag)) for w, lag in zip(cal_windows, lags,
                                                                       strict=True)])
     half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
-    correction = fit_correction(samples, half_band)
+    correction = fit_correction(samples, half_band, max_degree)
     with_cal: Processing = replace(base, front_end=calibrated(base.front_end, correction))
     keep = np.setdiff1d(np.arange(truth.size), chosen)
     jobs = [(p, Batch(clean[keep], SNR_DB, 1, eval_seed)) for p in (base, with_cal)]
     parts = run_jobs(jobs, f"calibration {rx.name}", options.workers)
-    p50, p95 = {}, {}
+    p50, p95, crest = {}, {}, {}
     for flag, part in zip((False, True), parts, strict=True):
         for run in runs:
             e = absolute_errors(part[run.label], truth[keep])
             p50[run.label, flag] = float(np.nanpercentile(e, 50))
             p95[run.label, flag] = float(np.nanpercentile(e, 95))
-    return ReceiverResult(rx.name, rx.name in TUNING_RECEIVERS, correction, p50, p95,
+            crest[run.label, flag] = float(np.mean(e < CREST_M))
+    return ReceiverResult(rx.name, rx.name in TUNING_RECEIVERS, correction, p50, p95, crest,
                           int(keep.size))
 
 
@@ -114,6 +126,25 @@ def calibration_study(options: StudyOptions, names: Sequence[str] | None = None
     runs = study_runs()
     return [receiver_result(scene, receivers, RECEIVERS[name], runs, s, options)
             for name, s in zip(names, seeds(options.seed, len(names)), strict=True)]
+
+
+TUNING_CHOICES: tuple[tuple[PointRule, int], ...] = (("spread", 3), ("spread", 1),
+                                                     ("nearest", 3))
+
+
+def tuning_study(options: StudyOptions) -> list[tuple[PointRule, int, ReceiverResult]]:
+    """The calibration's choices (which points, the polynomial's degree) on the tuning
+    receivers only; the first is the one kept."""
+    scene = Scene("physical", ALPHA)
+    receivers = paper_grid().xyz()[::GRID_STEP]
+    runs = study_runs()[:1]
+    out = []
+    for rule, degree in TUNING_CHOICES:
+        for name, s in zip(TUNING_RECEIVERS, seeds(options.seed + 1, len(TUNING_RECEIVERS)),
+                           strict=True):
+            out.append((rule, degree, receiver_result(scene, receivers, RECEIVERS[name], runs,
+                                                      s, options, rule, degree)))
+    return out
 
 
 def table(results: Sequence[ReceiverResult]) -> pd.DataFrame:
@@ -153,7 +184,8 @@ def _cell(r: ReceiverResult, label: str) -> str:
                       for flag in (False, True))
 
 
-def render(results: Sequence[ReceiverResult], command: str) -> str:
+def render(results: Sequence[ReceiverResult],
+           tuning: Sequence[tuple[PointRule, int, ReceiverResult]], command: str) -> str:
     runs = study_runs()
     adaptive, pp = runs[0].label, runs[2].label
     lines = [
@@ -194,14 +226,33 @@ def render(results: Sequence[ReceiverResult], command: str) -> str:
         "## Results",
         "",
         f"| receiver | role | `{adaptive}` uncalibrated P50 / P95 | `{adaptive}` calibrated "
-        f"| `{pp}` uncalibrated | `{pp}` calibrated | points |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        f"| `{pp}` uncalibrated | `{pp}` calibrated | `{adaptive}` on the right crest, "
+        "uncalibrated / calibrated | points |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         role = ("control" if r.receiver in CONTROL_RECEIVERS else
                 "tuning" if r.tuned_on else "held out")
         lines.append(f"| `{r.receiver}` | {role} | {_cell(r, adaptive)} | {_cell(r, pp)} "
+                     f"| {r.crest[adaptive, False]:.0%} / {r.crest[adaptive, True]:.0%} "
                      f"| {r.n} |")
+    lines += [
+        "",
+        "## Choices, made on the tuning receivers",
+        "",
+        f"Calibrated `{adaptive}`, P50 / P95, with other noise draws than the results above. "
+        "*spread*: the points at the grid's distance quantiles; *nearest*: the five nearest "
+        "the speaker (echoes arrive late there, but they all hear the same 700 Hz of the "
+        "band, so the phase elsewhere is extrapolated).",
+        "",
+        "| points | degree | " + " | ".join(f"`{n}`" for n in TUNING_RECEIVERS) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in TUNING_RECEIVERS) + " |",
+    ]
+    for rule, degree in TUNING_CHOICES:
+        cells = [f"{r.p50[adaptive, True] * 1e3:.1f} mm / {r.p95[adaptive, True]:.3f} m"
+                 for ru, de, r in tuning if (ru, de) == (rule, degree)]
+        kept = " (kept)" if (rule, degree) == TUNING_CHOICES[0] else ""
+        lines.append(f"| {rule}{kept} | {degree} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "## Targets",
@@ -217,20 +268,53 @@ def render(results: Sequence[ReceiverResult], command: str) -> str:
         lines.append(f"| `{r.receiver}` | {'met' if p50 <= 0.005 else '**not met**'} "
                      f"({p50 * 1e3:.1f} mm) | {'met' if p95 <= 0.10 else '**not met**'} "
                      f"| {'met' if p95 <= ref else '**not met**'} |")
+    control = [r for r in results if r.receiver in CONTROL_RECEIVERS]
+    foreign = [r for r in results if r.receiver not in CONTROL_RECEIVERS]
+    plain = [r for r in foreign if RECEIVERS[r.receiver].resonance_hz is None]
+
+    def _span(rs: Sequence[ReceiverResult], flag: bool) -> str:
+        values = [r.crest[adaptive, flag] for r in rs]
+        if not values:
+            return "-"
+        low, high = min(values), max(values)
+        return f"{low:.0%}" if low == high else f"{low:.0%} to {high:.0%}"
+
     lines += [
         "",
         "## Reading it",
         "",
-        "Uncalibrated, a receiver of higher order than the model puts the carrier-phase "
-        "estimators whole carrier periods off (about 8.7 mm each) at most points, at any SNR: "
-        "the crest choice is biased by the mismatch. Calibrated, the errors are those of the "
-        "control, i.e. of a receiver the model describes exactly. What remains is the crest "
-        "choice of one 1 ms window in this room: with the exact model about half of the "
-        "windows land one or more crests off (multipath within the 0.45 m lobe and noise; "
-        "docs/estimators.md's Cramer-Rao crest table), so the 20 dB median sits on the edge "
-        "between a fraction of a millimetre and one carrier period (about 11 mm) and moves "
-        "across it with the noise draw. The single-window P50 target is not met by "
-        "calibration alone; fusing the windows of a point is what moves it (issue 14, item 3).",
+        "Uncalibrated, a receiver other than the model puts the carrier-phase estimators "
+        "whole carrier periods off (about 8.7 mm each) at most points, at any SNR: the crest "
+        f"choice is biased by the mismatch (the right-crest column: {_span(foreign, False)} "
+        "of the windows). Calibrated, every receiver but the resonant ones comes near the "
+        "control, a receiver the model describes exactly "
+        f"({_span(plain, True)} against {_span(control, False)} and "
+        f"{_span(control, True)}). What remains is the crest choice of one 1 ms window in "
+        "this room: with the exact model about half of the windows land one or more crests "
+        "off (multipath within the 0.45 m lobe and noise; docs/estimators.md's Cramer-Rao "
+        "crest table), so "
+        "the 20 dB median sits on the edge between a fraction of a millimetre and one carrier "
+        "period (about 11 mm) and crosses it with the noise draw (see the control's two "
+        "columns). The "
+        "single-window P50 target is not met by calibration alone; fusing the windows of a "
+        "point is what can move it (issue 14, item 3).",
+        "",
+        "The resonant transducers make the late echoes, which arrive at higher instantaneous "
+        "frequencies, nearer the resonance, louder than the direct path (about -18 dB at "
+        "25 kHz for Q 8 at 40 kHz): every estimator's P95 is then above 0.10 m, calibrated "
+        "or not, since the calibration corrects the phase only, not the magnitude that the "
+        "first-path rules compare across echoes.",
+        "",
+        "Robust crest choice (issue 14, item 2), measured once with scripts, not "
+        "regenerated here: a session-wide constant phase offset estimated without known "
+        "distances (the circular mean of every window's phase at its envelope delay) carries "
+        "no information at 20 dB (butter2, butter4, butter8, resonant-38k-latency3us: "
+        "resultant length 0.04 to 0.06; one window's envelope delay is not precise enough "
+        "to read its phase); the pencil's first-path phase read from a joint least-squares "
+        "fit of every component it found, instead of a lone projection, changed no crest "
+        "(butter2, two draws: 46 % and 48 % on the right crest either way). The "
+        "calibration, which estimates the constant phase and the group-delay offsets (and "
+        "their variation over the band) from known distances, is what is kept.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -238,7 +322,8 @@ def render(results: Sequence[ReceiverResult], command: str) -> str:
 def write_report(out: Path, options: StudyOptions) -> Path:
     """docs/calibration.md: the study over every receiver, rendered."""
     results = calibration_study(options)
+    tuning = tuning_study(options)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.md"
-    path.write_text(render(results, "labapp simulate calibration"), encoding="utf-8")
+    path.write_text(render(results, tuning, "labapp simulate calibration"), encoding="utf-8")
     return path
