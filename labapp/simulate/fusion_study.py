@@ -211,7 +211,7 @@ def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
     heard = f", receiver {receiver}" if receiver else ""
     if calibration_points:
         heard += f" calibrated on {calibration_points} points"
-    title = (f"{options.mode} mode, alpha = {alpha:g}, {snr:g} dB, {windows} windows per point "
+    title = (f"{options.mode} mode, alpha = {alpha:g}, {snr:g} dB, {windows} windows per point\n"
              f"(triggers within {jitter_samples:g} sample){heard}")
     return StudyResult("fusion", options.mode, data, {"fusion": table},
                        {"fusion_cdf": deferred(figures.cdf_figure, errors, title)})
