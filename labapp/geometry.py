@@ -1,4 +1,4 @@
-"""Measurement geometry: the room, the speaker and the grid of microphone positions."""
+"""Measurement geometry: the room, the speakers and the grid of microphone positions."""
 
 from __future__ import annotations
 
@@ -148,10 +148,11 @@ def true_distances(grid: Grid, speaker: Speaker) -> np.ndarray:
     return np.linalg.norm(grid.xyz() - np.asarray(speaker.position_m), axis=1)
 
 
-def check_inside(room: Room, grid: Grid, speaker: Speaker) -> None:
+def check_inside(room: Room, grid: Grid, speaker: Speaker, name: str = "speaker") -> None:
+    """The speaker (its set-up field `name`) and every grid point inside the room."""
     if not room.contains(speaker.position_m):
-        raise ConfigError(f"speaker.position_m = {speaker.position_m} is not allowed: it must "
-                          f"lie inside the room {room.size_m} m.", field="speaker.position_m",
+        raise ConfigError(f"{name}.position_m = {speaker.position_m} is not allowed: it must "
+                          f"lie inside the room {room.size_m} m.", field=f"{name}.position_m",
                           value=speaker.position_m, allowed="inside the room")
     for p in grid.points:
         if not room.contains(p.xyz):

@@ -91,6 +91,10 @@ class GridProcedure:
     positioner: Positioner
     on_event: Callable[[Event], None] = lambda event: None
     runs: tuple[EstimatorRun, ...] = field(default_factory=default_runs)
+    # several speakers played in turn at every repetition: each one's true distances by
+    # point, and select_speaker(k) makes the k-th play next (() and None: one speaker)
+    truth_by_speaker: tuple[dict[int, float], ...] = ()
+    select_speaker: Callable[[int], None] | None = None
 
     def __post_init__(self) -> None:
         self.state = RunStatus.IDLE
@@ -124,8 +128,17 @@ class GridProcedure:
 
     # --- the run -----------------------------------------------------------------------
 
+    @property
+    def speakers(self) -> int:
+        return max(1, len(self.truth_by_speaker))
+
     def total(self) -> int:
-        return len(self.points) * self.repetitions
+        return len(self.points) * self.repetitions * self.speakers
+
+    def _truth(self, point: int, speaker: int) -> float:
+        if self.truth_by_speaker:
+            return self.truth_by_speaker[speaker][point]
+        return self.true_distance_m[point]
 
     def run(self) -> RunStatus:
         """Run to the end, to an abort or to a fault; returns the final state (completed,
@@ -167,8 +180,9 @@ class GridProcedure:
         return self.state
 
     def _visit(self, point: Point, position: int) -> Confirm:
-        done = self.store.done()
-        todo = [r for r in range(self.repetitions) if (point.index, r) not in done]
+        done = self.store.done_by_speaker()
+        todo = [(r, k) for r in range(self.repetitions) for k in range(self.speakers)
+                if (point.index, r, k) not in done]
         if not todo:
             return "capture"
         self.on_event(PointStarted(point, position, len(self.points), instruction(point)))
@@ -179,18 +193,20 @@ class GridProcedure:
             return answer
         self._skip = False  # a skip that came after the previous point's last window ended it
         captured = self.store.count()  # once per point: a count scans the whole table
-        for rep in todo:
+        for rep, speaker in todo:
             if not self._safe_point():
                 return "abort"
             if self._skip:
                 self._skip = False
                 self.store.log_event("skip", str(point.index))
                 break
+            if self.select_speaker is not None:
+                self.select_speaker(speaker)
             record = self.driver.capture()
-            self.store.add_capture(point.index, rep, record)
+            self.store.add_capture(point.index, rep, record, speaker)
             captured += 1  # this process holds the recorder lock: no one else adds any
             self.on_event(CaptureDone(point, rep, record, self._estimate(record),
-                                      self.true_distance_m[point.index], captured,
+                                      self._truth(point.index, speaker), captured,
                                       self.total()))
         self.on_event(PointDone(point))
         return "capture"

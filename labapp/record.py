@@ -12,12 +12,13 @@ from typing import Any
 from drivers.base import BaseDriver
 from drivers.mock import FaultPlan, MockUSB6212
 from labapp.acquisition import measurement_config
+from labapp.geometry import true_distances
 from labapp.positioner import Confirm, ManualPositioner, Positioner, VirtualPositioner
 from labapp.procedure import CaptureDone, Event, Failed, GridProcedure, PointStarted
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.session.store import RunStatus, SessionError, SessionStore
 from labapp.setup import SessionSetup, setup_from_dict
-from labapp.simulated_room import mock_room
+from labapp.simulated_room import SpeakerSwitch, mock_room
 
 
 def build_driver(setup: SessionSetup) -> BaseDriver:
@@ -59,6 +60,17 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
     measurement = measurement_config(setup.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
                                      d.loopback_channel, d.timeout_s, d.pfi)
     truth = {p.idx: p.true_distance_m for p in store.points()}
+    by_speaker: tuple[dict[int, float], ...] = ()
+    select = None
+    if len(setup.played) > 1:
+        by_speaker = tuple({p.index: float(d) for p, d in
+                            zip(setup.grid.points, true_distances(setup.grid, s), strict=True)}
+                           for s in setup.played)
+        acoustics = getattr(driver, "acoustics", None)  # the mock's: it plays every speaker
+        if not isinstance(acoustics, SpeakerSwitch):
+            raise SessionError(f"the set-up plays {len(setup.played)} speakers in turn: only "
+                               "the mock DAQ can; record one session per speaker position.")
+        select = acoustics.select
     place = driver.receiver_motion()
     positioner: Positioner
     if place is not None:
@@ -70,7 +82,8 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
                            "recording has no way to ask one.")
     return GridProcedure(store, driver, setup.ranging, measurement, setup.grid.visiting_order(),
                          setup.repetitions, truth, positioner, on_event,
-                         runs=default_runs() if runs is None else runs)
+                         runs=default_runs() if runs is None else runs,
+                         truth_by_speaker=by_speaker, select_speaker=select)
 
 
 def terminal_confirm(point: Any) -> Confirm:

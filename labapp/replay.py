@@ -134,10 +134,17 @@ def _chunk_estimates(session: Session, cap: Captures, config: RangingConfig,
 
 def _frame(session: Session, cap: Captures, columns: dict[str, np.ndarray]) -> pd.DataFrame:
     pts = session.points.loc[cap.point_idx]
+    truth = pts["true_distance_m"].to_numpy()
+    heard: dict[str, np.ndarray] = {}
+    played = session.setup.played
+    if len(played) > 1:  # several speakers in turn: each capture's truth is its speaker's
+        at = np.array([s.position_m for s in played])[cap.speaker]
+        truth = np.linalg.norm(pts[["x", "y", "z"]].to_numpy() - at, axis=1)
+        heard = {"speaker": cap.speaker}
     return pd.DataFrame({"capture": cap.ids, "point": cap.point_idx,
-                         "repetition": cap.repetition, "x": pts["x"].to_numpy(),
+                         "repetition": cap.repetition, **heard, "x": pts["x"].to_numpy(),
                          "y": pts["y"].to_numpy(), "z": pts["z"].to_numpy(),
-                         "true_distance_m": pts["true_distance_m"].to_numpy(), **columns})
+                         "true_distance_m": truth, **columns})
 
 
 def statistics(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:

@@ -1,7 +1,8 @@
 """A measurement set-up as the operator writes it (TOML) and as a session stores it (JSON).
 
-Sections: [ranging.*] (labapp.config), [room], [speaker] (labapp.geometry), [grid],
-[session], [device] and [mock] (here); sessions/paper-room.toml documents every field.
+Sections: [ranging.*] (labapp.config), [room], [speaker] and optionally [[extra_speakers]]
+that play after it in turn (labapp.geometry), [grid], [session], [device] and [mock] (here);
+sessions/paper-room.toml documents every field.
 `SetupFile` is the schema of the whole file, read by labapp.schema: an unknown key, a missing
 one, a value of the wrong type or out of range is one sentence naming the field, so a bad file
 never reaches the hardware, and a typo never silently records with the defaults.
@@ -91,6 +92,10 @@ class MockSetup:
 
 @dataclass(frozen=True)
 class SessionSetup:
+    """speaker: the one speaker, or the first of `speakers` when several play in turn
+    (speaker_gap_s apart) at every repetition of every point ([speaker] then the set-up
+    file's [[extra_speakers]])."""
+
     ranging: RangingConfig
     room: Room
     speaker: Speaker
@@ -99,6 +104,18 @@ class SessionSetup:
     notes: str = ""
     device: DeviceSetup = field(default_factory=DeviceSetup)
     mock: MockSetup = field(default_factory=MockSetup)
+    speakers: tuple[Speaker, ...] = ()
+    speaker_gap_s: float = 0.05
+
+    @property
+    def played(self) -> tuple[Speaker, ...]:
+        """Every speaker, in the order they play (one alone without [[extra_speakers]])."""
+        return self.speakers or (self.speaker,)
+
+    @staticmethod
+    def speaker_field(k: int) -> str:
+        """The set-up field of the k-th speaker played."""
+        return "speaker" if k == 0 else f"extra_speakers[{k - 1}]"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.repetitions, int) and 1 <= self.repetitions <= 10_000):
@@ -106,17 +123,30 @@ class SessionSetup:
                               "it must be a whole number from 1 to 10000.",
                               field="session.repetitions", value=self.repetitions,
                               allowed="1 .. 10000")
-        check_inside(self.room, self.grid, self.speaker)
+        _non_negative("session.speaker_gap_s", self.speaker_gap_s)
+        if self.speakers and self.speakers[0] != self.speaker:
+            raise ValueError("speaker must be the first of speakers")
+        if len(self.speakers) > 1 and self.device.kind != "mock":
+            raise ConfigError(f"[[extra_speakers]] adds {len(self.speakers) - 1} speaker(s), "
+                              "which is not allowed with device.kind = 'nidaq': the USB-6212 "
+                              "drives one speaker from AO0; record one session per speaker "
+                              "position.", field="extra_speakers",
+                              value=len(self.speakers) - 1,
+                              allowed="no extra speakers with a real device")
+        for k, speaker in enumerate(self.played):
+            check_inside(self.room, self.grid, speaker, self.speaker_field(k))
         self._check_device_limits()
         r = self.ranging
         cov = coverage(r.chirp.duration_s, r.timing.tau_rx_s, r.wake_delay_s, r.sound_speed_mps)
-        for p, d in zip(self.grid.points, true_distances(self.grid, self.speaker), strict=True):
-            if not cov.contains(float(d)):
-                raise ConfigError(
-                    f"grid point {p.index} at {d:.2f} m from the speaker is not allowed: the "
-                    f"wake-up time covers {cov.min_m:.2f} .. {cov.max_m:.2f} m.",
-                    field="grid.x_m", value=p.index,
-                    allowed=f"{cov.min_m:.2f} .. {cov.max_m:.2f} m from the speaker")
+        for k, speaker in enumerate(self.played):
+            name = "the speaker" if len(self.played) == 1 else self.speaker_field(k)
+            for p, d in zip(self.grid.points, true_distances(self.grid, speaker), strict=True):
+                if not cov.contains(float(d)):
+                    raise ConfigError(
+                        f"grid point {p.index} at {d:.2f} m from {name} is not allowed: the "
+                        f"wake-up time covers {cov.min_m:.2f} .. {cov.max_m:.2f} m.",
+                        field="grid.x_m", value=p.index,
+                        allowed=f"{cov.min_m:.2f} .. {cov.max_m:.2f} m from {name}")
 
     def _check_device_limits(self) -> None:
         """The measurement this set-up asks of the USB-6212 (which the mock emulates), so a
@@ -135,9 +165,13 @@ class SessionSetup:
     def to_dict(self) -> dict[str, Any]:
         grid = {"order": self.grid.order,
                 "points": [[p.index, p.x, p.y, p.z, p.label] for p in self.grid.points]}
+        session: dict[str, Any] = {"repetitions": self.repetitions, "notes": self.notes}
+        extra: dict[str, Any] = {}
+        if len(self.speakers) > 1:
+            session["speaker_gap_s"] = self.speaker_gap_s
+            extra["extra_speakers"] = [asdict(s) for s in self.speakers[1:]]
         return {"ranging": self.ranging.to_dict(), "room": asdict(self.room),
-                "speaker": asdict(self.speaker), "grid": grid,
-                "session": {"repetitions": self.repetitions, "notes": self.notes},
+                "speaker": asdict(self.speaker), **extra, "grid": grid, "session": session,
                 "device": asdict(self.device), "mock": asdict(self.mock)}
 
 
@@ -211,10 +245,12 @@ class RoomSection:
 
 @dataclass(frozen=True)
 class SessionSection:
-    """[session]: windows per point and the operator's notes."""
+    """[session]: windows per point (per speaker), the operator's notes, and the time between
+    one speaker's chirp and the next's when several play in turn."""
 
     repetitions: int = 1
     notes: str = ""
+    speaker_gap_s: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -224,6 +260,7 @@ class SetupFile:
     room: RoomSection
     speaker: Speaker
     grid: GridSection
+    extra_speakers: tuple[Speaker, ...] = ()  # played after [speaker], in turn
     ranging: RangingConfig = field(default_factory=RangingConfig)
     session: SessionSection = field(default_factory=SessionSection)
     device: DeviceSetup = field(default_factory=DeviceSetup)
@@ -233,9 +270,11 @@ class SetupFile:
 def setup_from_dict(data: dict[str, Any], base: Path | None = None) -> SessionSetup:
     """A set-up from parsed TOML (or a session's stored JSON); `base` resolves grid.csv."""
     parts = build(SetupFile, "", data)
+    speakers = (parts.speaker, *parts.extra_speakers) if parts.extra_speakers else ()
     return SessionSetup(ranging=parts.ranging, room=parts.room.room(), speaker=parts.speaker,
                         grid=parts.grid.grid(base), repetitions=parts.session.repetitions,
-                        notes=parts.session.notes, device=parts.device, mock=parts.mock)
+                        notes=parts.session.notes, device=parts.device, mock=parts.mock,
+                        speakers=speakers, speaker_gap_s=parts.session.speaker_gap_s)
 
 
 def load_setup(path: Path) -> SessionSetup:

@@ -32,7 +32,7 @@ from labapp.errors import UserError
 from labapp.session.lock import RecorderLock, is_held
 
 APPLICATION_ID = 0x4C414231  # "LAB1"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SQLITE_MAGIC = b"SQLite format 3\x00"
 CAPTURE_CHUNK = 2048  # windows read at a time: 3 MB of 196-sample windows
 
@@ -75,7 +75,12 @@ CREATE TABLE events (id INTEGER PRIMARY KEY, at REAL NOT NULL, kind TEXT NOT NUL
 CREATE TABLE rt60_log (id INTEGER PRIMARY KEY, at REAL NOT NULL, data TEXT NOT NULL);
 CREATE TABLE power_log (id INTEGER PRIMARY KEY, at REAL NOT NULL, data TEXT NOT NULL);
 """
-MIGRATIONS: dict[int, str] = {}  # version n -> SQL bringing it to n + 1
+MIGRATIONS: dict[int, str] = {  # version n -> SQL bringing it to n + 1
+    # 2: the speaker (index into the set-up's speakers, in play order) each capture heard
+    1: "ALTER TABLE captures ADD COLUMN speaker INTEGER NOT NULL DEFAULT 0;",
+}
+READABLE_FROM = 1  # older schemas that readers read as they are (their missing columns
+# have the migration's default), so a read-only session of schema 1 opens unchanged
 
 
 class PointRow(NamedTuple):
@@ -101,6 +106,7 @@ class _CaptureRow(NamedTuple):
     n_samples: int
     samples: bytes
     crc32: int
+    speaker: int
 
 
 class SessionError(UserError):
@@ -120,8 +126,9 @@ class SessionStore:
     their own read-only store."""
 
     def __init__(self, path: Path, conn: sqlite3.Connection, writable: bool,
-                 lock: RecorderLock | None = None) -> None:
+                 lock: RecorderLock | None = None, version: int = SCHEMA_VERSION) -> None:
         self.path, self.conn, self.writable, self.lock = path, conn, writable, lock
+        self.version = version
 
     # --- opening -----------------------------------------------------------------------
 
@@ -222,8 +229,8 @@ class SessionStore:
             conn.close()
             raise SessionError(f"{path} was written by a newer labapp (schema {version}, this "
                                f"one reads up to {SCHEMA_VERSION}): update labapp.")
-        store = cls(path, conn, writable)
-        if version < SCHEMA_VERSION:
+        store = cls(path, conn, writable, version=version)
+        if version < SCHEMA_VERSION and (writable or version < READABLE_FROM):
             store._migrate(version)
         if writable:
             store._enter_wal()
@@ -246,8 +253,9 @@ class SessionStore:
                                f"(labapp record --resume) to migrate it to {SCHEMA_VERSION}.")
         with self._transaction():
             for v in range(version, SCHEMA_VERSION):
-                self.conn.executescript(MIGRATIONS[v])
+                self.conn.execute(MIGRATIONS[v])
             self.conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        self.version = SCHEMA_VERSION
 
     def close(self) -> None:
         """Close; a writer that no recorder is still using leaves WAL on the way out, which
@@ -340,8 +348,10 @@ class SessionStore:
         return [PointRow(*row) for row in self.conn.execute(
             "SELECT idx, x, y, z, true_distance_m, label FROM points ORDER BY idx")]
 
-    def add_capture(self, point_idx: int, repetition: int, record: CaptureRecord) -> int:
-        """Store one window as acquired, in its own transaction; returns its id."""
+    def add_capture(self, point_idx: int, repetition: int, record: CaptureRecord,
+                    speaker: int = 0) -> int:
+        """Store one window as acquired, in its own transaction; returns its id. speaker:
+        which of the set-up's speakers (in play order) it heard."""
         samples = np.ascontiguousarray(record.samples_v, dtype="<f8")
         loop = (None if record.loopback_v is None
                 else np.ascontiguousarray(record.loopback_v, dtype="<f8").tobytes())
@@ -349,11 +359,11 @@ class SessionStore:
             cur = self.conn.execute(
                 "INSERT INTO captures(point_idx, repetition, acquired_at, ai_rate_hz, "
                 "ao_rate_hz, trigger, trigger_instant_s, device, n_samples, samples, crc32, "
-                "loopback, status) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "loopback, status, speaker) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (point_idx, repetition, record.finished_at, record.ai_rate_hz,
                  record.ao_rate_hz, record.trigger, record.trigger_instant_s, record.device,
                  samples.size, samples.tobytes(), zlib.crc32(samples.tobytes()), loop,
-                 json.dumps(record.status)))
+                 json.dumps(record.status), speaker))
         return int(cur.lastrowid or 0)
 
     def _check_window(self, capture_id: int, n: int, blob: bytes, crc: int) -> None:
@@ -384,6 +394,14 @@ class SessionStore:
         """(point, repetition) pairs with a current window."""
         return set(self.conn.execute("SELECT point_idx, repetition FROM captures "
                                      "WHERE superseded = 0"))
+
+    def done_by_speaker(self) -> set[tuple[int, int, int]]:
+        """(point, repetition, speaker) triples with a current window."""
+        return set(self.conn.execute(f"SELECT point_idx, repetition, {self._speaker_column()} "
+                                     "FROM captures WHERE superseded = 0"))
+
+    def _speaker_column(self) -> str:
+        return "speaker" if self.version >= 2 else "0"
 
     def count(self, include_superseded: bool = False) -> int:
         where = "" if include_superseded else " WHERE superseded = 0"
@@ -429,8 +447,9 @@ class SessionStore:
 
     def _rows(self, where: str, args: tuple[Any, ...]) -> list[_CaptureRow]:
         try:
+            columns = [*_CaptureRow._fields[:-1], self._speaker_column()]
             return [_CaptureRow(*row) for row in self.conn.execute(
-                f"SELECT {', '.join(_CaptureRow._fields)} FROM captures {where}", args)]
+                f"SELECT {', '.join(columns)} FROM captures {where}", args)]
         except sqlite3.DatabaseError as exc:
             raise SessionError(f"{self.path} is damaged and its captures cannot be read "
                                f"({exc}).") from None
@@ -447,7 +466,7 @@ class SessionStore:
         return Captures(column("id", int), column("point_idx", int), column("repetition", int),
                         column("acquired_at"), column("ai_rate_hz"), column("ao_rate_hz"),
                         np.array([r.trigger for r in rows]), column("trigger_instant_s"),
-                        windows)
+                        windows, column("speaker", int))
 
 
 @dataclass(frozen=True)
@@ -461,6 +480,7 @@ class Captures:
     trigger: np.ndarray
     trigger_instant_s: np.ndarray
     windows: np.ndarray
+    speaker: np.ndarray  # which of the set-up's speakers each window heard (0: the first)
 
 
 def _connect(path: Path, writable: bool) -> sqlite3.Connection:
@@ -487,6 +507,8 @@ def _build(path: Path, meta: dict[str, Any], points: Iterable[PointRow],
         for statement in SCHEMA_V1.split(";"):
             if statement.strip():
                 conn.execute(statement)
+        for v in range(1, SCHEMA_VERSION):
+            conn.execute(MIGRATIONS[v])
         for key, value in meta.items():
             store._set_meta(key, value)
         conn.executemany("INSERT INTO points(idx, x, y, z, true_distance_m, label) "
