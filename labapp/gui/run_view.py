@@ -108,6 +108,7 @@ class Worker(QObject):
 
     def run(self) -> None:
         state = RunStatus.FAILED
+        live.warm_up()  # the estimates' process starts (here: spawning it takes 0.1-0.4 s)
         try:
             try:  # the session file (written and synced) and the driver: off the GUI thread
                 self.store = store = self.open_store()
@@ -318,7 +319,6 @@ class RunView(QWidget):
         self.procedure = None  # until the worker has built it (ready)
         self._ranges = ()
         self._first_count = stored
-        live.warm_up()  # the estimates' process starts while the driver is built
         self._draw_grid(None)
         self.progress.setMaximum(len(setup.grid.points) * setup.repetitions)
         self.progress.setValue(self._first_count)
