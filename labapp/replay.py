@@ -306,10 +306,12 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
                     adc_bits: int | None = None, sound_speed_mps: float | None = None,
                     refine: bool = False, workers: int | None = 1,
                     cancel: CancelToken | None = None,
-                    correction: PhaseCorrection | None = None) -> pd.DataFrame:
+                    correction: PhaseCorrection | None = None,
+                    on_advance: Callable[[int, int], None] | None = None) -> pd.DataFrame:
     """One row per point of `frame`: its windows fused (labapp.ranging.fusion: coherent on
     the first window's clock, else the median of frame's per-capture estimates), `fusion`
     saying which, and with a correction the calibrated runs as well (as estimates does).
+    Progress of the fused windows' jobs: a bar on stderr, or on_advance(done, total).
 
     The windows are streamed again, a point at a time (a session's points are recorded one
     after another; a point whose windows are not consecutive is read again at the end)."""
@@ -358,7 +360,7 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
                 owners.append((mine[start:start + JOB_WINDOWS], suffix))
                 jobs.append((processing, Batch(np.array([fused[p][0].window
                                                          for p in owners[-1][0]]))))
-    results = run_jobs(jobs, f"fusion {session.name}", workers, cancel=cancel)
+    results = run_jobs(jobs, f"fusion {session.name}", workers, on_advance, cancel)
     on_fused: dict[int, dict[str, float]] = {p: {} for p in coherent}
     for (mine, suffix), result in zip(owners, results, strict=True):
         for label, values in result.items():

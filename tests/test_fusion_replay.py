@@ -86,3 +86,12 @@ def test_the_replay_command_reports_points(tmp_path: Path, capsys: pytest.Captur
     for label in ("adaptive", "maximum"):
         assert (tmp_path / f"demo_heatmap_fused_{label}.png").stat().st_size > 0
         assert (tmp_path / f"demo_heatmap_{label}.png").stat().st_size > 0
+
+
+def test_progress_goes_to_on_advance(demo) -> None:
+    session, frame, points = demo
+    calls: list[tuple[int, int]] = []
+    again = point_estimates(session, frame, RUNS, workers=1,
+                            on_advance=lambda done, total: calls.append((done, total)))
+    assert again.equals(points)
+    assert calls and calls[-1][0] == calls[-1][1] == len(calls)
