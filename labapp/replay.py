@@ -308,10 +308,11 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
                     cancel: CancelToken | None = None,
                     correction: PhaseCorrection | None = None,
                     on_advance: Callable[[int, int], None] | None = None) -> pd.DataFrame:
-    """One row per point of `frame`: its windows fused (labapp.ranging.fusion: coherent on
-    the first window's clock, else the median of frame's per-capture estimates), `fusion`
-    saying which, and with a correction the calibrated runs as well (as estimates does).
-    Progress of the fused windows' jobs: a bar on stderr, or on_advance(done, total).
+    """One row per point of `frame` (per point and speaker, with several speakers): its
+    windows fused (labapp.ranging.fusion: coherent on the first window's clock, else the
+    median of frame's per-capture estimates), `fusion` saying which, and with a correction
+    the calibrated runs as well (as estimates does). Progress of the fused windows' jobs: a
+    bar on stderr, or on_advance(done, total).
 
     The windows are streamed again, a point at a time (a session's points are recorded one
     after another; a point whose windows are not consecutive is read again at the end)."""
@@ -321,81 +322,88 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
     cancel = cancel or CancelToken()
     if workers is None:
         workers = default_workers() if session.count >= POOL_MIN_WINDOWS else 1
+    by = ["point", "speaker"] if "speaker" in frame.columns else ["point"]
+    per_capture = frame.groupby(by)
     wanted = set(frame["point"].tolist())
-    fused: dict[int, tuple[Fused, float, float]] = {}
+    fused: dict[tuple[int, int], tuple[Fused, float, float]] = {}
     seen: set[int] = set()
     split: set[int] = set()
 
-    def fuse(point: int, windows: np.ndarray, clocks: np.ndarray) -> None:
-        rate, instant = float(clocks[0, 0]), float(clocks[0, 1])
-        comp = _processing(config, rate, instant, (), refine).compressor()
-        one_clock = bool(np.all(clocks == clocks[0]))  # else not one signal to average
-        fused[point] = (align(comp, windows).fused() if one_clock else
-                        Fused(windows[0], 0.0, False, len(windows)), rate, instant)
+    def fuse(point: int, windows: np.ndarray, clocks: np.ndarray, speakers: np.ndarray
+             ) -> None:
+        for speaker in dict.fromkeys(speakers.tolist()):
+            mine = speakers == speaker
+            w, c = windows[mine], clocks[mine]
+            rate, instant = float(c[0, 0]), float(c[0, 1])
+            comp = _processing(config, rate, instant, (), refine).compressor()
+            one_clock = bool(np.all(c == c[0]))  # else not one signal to average
+            fused[point, speaker] = (align(comp, w).fused() if one_clock else
+                                     Fused(w[0], 0.0, False, len(w)), rate, instant)
 
-    for point, windows, clocks in _point_windows(session, config, adc_bits):
+    for point, windows, clocks, speakers in _point_windows(session, config, adc_bits):
         cancel.check()
         if point in seen:
             split.add(point)
         elif point in wanted:
             seen.add(point)
-            fuse(point, windows, clocks)
+            fuse(point, windows, clocks, speakers)
     if split:
-        parts: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {p: [] for p in split}
-        for point, windows, clocks in _point_windows(session, config, adc_bits):
+        parts: dict[int, list[tuple[np.ndarray, ...]]] = {p: [] for p in split}
+        for point, *piece in _point_windows(session, config, adc_bits):
             if point in parts:
-                parts[point].append((windows, clocks))
+                parts[point].append(tuple(piece))
         for point, pieces in parts.items():
-            fuse(point, np.concatenate([w for w, _ in pieces]),
-                 np.concatenate([c for _, c in pieces]))
+            fuse(point, *(np.concatenate(column) for column in zip(*pieces, strict=True)))
     suffixes = ("",) if correction is None else ("", CALIBRATED)
-    coherent = [p for p, (f, _, _) in fused.items() if f.coherent]
+    coherent = [key for key, (f, _, _) in fused.items() if f.coherent]
     jobs, owners = [], []
-    for clock in dict.fromkeys(fused[p][1:] for p in coherent):
-        mine = [p for p in coherent if fused[p][1:] == clock]
+    for clock in dict.fromkeys(fused[key][1:] for key in coherent):
+        mine = [key for key in coherent if fused[key][1:] == clock]
         for suffix in suffixes:
             processing = _processing(config, *clock, runs, refine,
                                      correction if suffix else None)
             for start in range(0, len(mine), JOB_WINDOWS):
                 owners.append((mine[start:start + JOB_WINDOWS], suffix))
-                jobs.append((processing, Batch(np.array([fused[p][0].window
-                                                         for p in owners[-1][0]]))))
+                jobs.append((processing, Batch(np.array([fused[key][0].window
+                                                         for key in owners[-1][0]]))))
     results = run_jobs(jobs, f"fusion {session.name}", workers, on_advance, cancel)
-    on_fused: dict[int, dict[str, float]] = {p: {} for p in coherent}
+    on_fused: dict[tuple[int, int], dict[str, float]] = {key: {} for key in coherent}
     for (mine, suffix), result in zip(owners, results, strict=True):
         for label, values in result.items():
-            for p, value in zip(mine, values, strict=True):
-                on_fused[p][label + suffix] = float(value)
-    per_capture = frame.groupby("point")
+            for key, value in zip(mine, values, strict=True):
+                on_fused[key][label + suffix] = float(value)
     rows = []
-    for point in sorted(fused):
-        f, rate, instant = fused[point]
-        comp, mine = _processing(config, rate, instant, (), refine).compressor(), \
-            per_capture.get_group(point)
-        row: dict[str, object] = {"windows": f.windows,
-                                  "fusion": "coherent" if f.coherent else "median"}
+    for key in sorted(fused):
+        f, rate, instant = fused[key]
+        comp = _processing(config, rate, instant, (), refine).compressor()
+        mine = per_capture.get_group(key if len(by) == 2 else (key[0],))
+        row: dict[str, object] = {"point": key[0], **({"speaker": key[1]} if len(by) == 2
+                                                       else {})}
+        row.update({k: mine[k].iloc[0] for k in ("x", "y", "z", "true_distance_m")})
+        row.update(windows=f.windows, fusion="coherent" if f.coherent else "median")
         for label in (run.label + x for x in suffixes for run in runs):
-            row[label] = f.distance_m(on_fused.get(point, {}).get(label, np.nan),
+            row[label] = f.distance_m(on_fused.get(key, {}).get(label, np.nan),
                                       mine[label].to_numpy(), comp)
         rows.append(row)
-    pts = session.points.loc[sorted(fused)]
-    table = pd.DataFrame(rows, index=pts.index)
-    return pd.concat([pts[["x", "y", "z", "true_distance_m"]], table], axis=1).reset_index()
+    return pd.DataFrame(rows)
 
 
 def _point_windows(session: Session, config: RangingConfig, adc_bits: int | None
-                   ) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+                   ) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
     """Each run of consecutive captures of one point, streamed: (point, its windows, their
-    (rate, trigger instant)), the windows through the emulated ADC if asked."""
-    def rows() -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    (rate, trigger instant), the speaker each heard), the windows through the emulated ADC
+    if asked."""
+    def rows() -> Iterator[tuple[int, np.ndarray, np.ndarray, int]]:
         for cap in session.iter_captures(CAPTURE_CHUNK):
             windows = cap.windows
             if adc_bits is not None:
                 acq = config.acquisition
                 windows = quantize(windows, adc_bits, acq.adc_min_v, acq.adc_max_v).volts
             clocks = np.stack([cap.ai_rate_hz, cap.trigger_instant_s], axis=1)
-            yield from zip(cap.point_idx.tolist(), windows, clocks, strict=True)
+            yield from zip(cap.point_idx.tolist(), windows, clocks, cap.speaker.tolist(),
+                           strict=True)
 
     for point, group in groupby(rows(), key=itemgetter(0)):
         items = list(group)
-        yield point, np.array([r[1] for r in items]), np.array([r[2] for r in items])
+        yield (point, np.array([r[1] for r in items]), np.array([r[2] for r in items]),
+               np.array([r[3] for r in items]))

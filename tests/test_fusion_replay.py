@@ -95,3 +95,20 @@ def test_progress_goes_to_on_advance(demo) -> None:
                             on_advance=lambda done, total: calls.append((done, total)))
     assert again.equals(points)
     assert calls and calls[-1][0] == calls[-1][1] == len(calls)
+
+
+def test_several_speakers_fuse_per_point_and_speaker(small_setup, tmp_path: Path) -> None:
+    """Speakers played in turn at every repetition: each (point, speaker) fuses its own
+    repetitions, against that speaker's distance."""
+    config = small_setup(repetitions=3, extra="[[extra_speakers]]\nposition_m = [0.5, 0.5, 1.5]\n")
+    out = tmp_path / "two.labapp"
+    assert main(["record", "--mock", "--config", str(config), "--out", str(out)]) == 0
+    session = Session.load(out)
+    runs = replay_runs(["adaptive"])
+    frame = estimates(session, runs, workers=1)
+    points = point_estimates(session, frame, runs, workers=1)
+    assert len(points) == 2 * len(session.points) and (points["windows"] == 3).all()
+    assert (points["fusion"] == "coherent").all()
+    truth = frame.groupby(["point", "speaker"])["true_distance_m"].first().to_numpy()
+    np.testing.assert_array_equal(points["true_distance_m"].to_numpy(), truth)
+    assert np.median(np.abs(points["adaptive"] - points["true_distance_m"])) < 0.02
