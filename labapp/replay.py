@@ -236,11 +236,11 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
         session.setup.speaker.position_m,
         {label: out / f"{session.name}_heatmap_{safe_name(label)}" for label in labels},
         formats, advance)
-    if points is not None:
+    if points is not None:  # several speakers: the mean over them, as per_point's
+        fused = point_errors(points, labels)
         written += figures.save_heatmaps(
-            {label: absolute_errors(points[label], points["true_distance_m"])
-             for label in labels},
-            points[["x", "y"]].to_numpy(), f"{session.title}: |error| of the fused windows",
+            {label: fused[label].to_numpy() for label in labels},
+            fused[["x", "y"]].to_numpy(), f"{session.title}: |error| of the fused windows",
             session.setup.speaker.position_m,
             {label: out / f"{session.name}_heatmap_fused_{safe_name(label)}" for label in labels},
             formats, advance)
