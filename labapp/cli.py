@@ -16,7 +16,7 @@ from dataclasses import asdict
 from typing import Any
 
 from drivers.base import DaqError
-from labapp import __version__, calibrate_cli, commands, doctor, logs_cli
+from labapp import __version__, calibrate_cli, commands, doctor, locate_cli, logs_cli
 from labapp.argtypes import positive_int
 from labapp.errors import UserError
 from labapp.simulate import cli as simulate_cli
@@ -166,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     simulate_cli.add_parser(sub)
     commands.add_parsers(sub)
+    locate_cli.add_parser(sub)
     calibrate_cli.add_parser(sub)
     logs_cli.add_parsers(sub)
     doctor.add_parser(sub)

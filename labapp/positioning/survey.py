@@ -10,6 +10,7 @@ then costs nothing, and no point's noise bends its own scale.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -17,9 +18,12 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
+from labapp.positioning.gdop import robust_sigma
 from labapp.positioning.solver import locate, minimum_ranges
+from labapp.ranging.stats import STAT_COLUMNS, summarize
 
 Advance = Callable[[int, int], None]
+MIN_F_SCALE_M = 0.001  # the robust loss's scale never below 1 mm
 
 
 @dataclass(frozen=True)
@@ -133,3 +137,55 @@ def horizontal_errors(estimated: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """|(x, y) - (x, y)_true| per point, NaN where a point was not located."""
     d = np.asarray(estimated, dtype=float)[:, :2] - np.asarray(truth, dtype=float)[:, :2]
     return np.hypot(d[:, 0], d[:, 1])
+
+
+def f_scale_of(range_errors_m: np.ndarray) -> float:
+    """The robust loss's scale: the range errors' sigma (from their MAD), at least 1 mm."""
+    sigma = robust_sigma(range_errors_m)
+    return max(sigma, MIN_F_SCALE_M) if np.isfinite(sigma) else MIN_F_SCALE_M
+
+
+@dataclass(frozen=True)
+class Located:
+    """One estimator's fixes: per point (median of its windows) and per window."""
+
+    label: str
+    point: Survey
+    windows: list[Survey]
+    range_sigma_m: float
+
+
+def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
+               z: np.ndarray | None, solve_scale: bool, label: str,
+               advance: Advance | None = None) -> Located:
+    """ranges (points, anchors, windows), NaN where not measured: fixes per point (the
+    median of its windows' ranges to each anchor) and per window (the anchors' r-th windows
+    together), the robust loss scaled by the estimator's range sigma against the true
+    distances truth_m (points, anchors), taken at the solved scale."""
+    with warnings.catch_warnings():  # an anchor whose windows all failed: NaN, left out
+        warnings.simplefilter("ignore", RuntimeWarning)
+        fused = np.nanmedian(ranges, axis=2)
+    scale = 1.0
+    if solve_scale:
+        scale = initial_scale(anchors, fused, z, f_scale_of(fused - truth_m))
+    f_scale = f_scale_of(fused * scale - truth_m)
+    point = solve_points(anchors, fused, z, f_scale, solve_scale, scale, advance)
+    windows = [solve_points(anchors, ranges[:, :, r], z, f_scale, scale=point.scale)
+               for r in range(ranges.shape[2])]
+    return Located(label, point, windows,
+                   robust_sigma(ranges * point.scale - truth_m[:, :, None]))
+
+
+def summary(loc: Located, truth_xyz: np.ndarray, hdop: np.ndarray) -> dict[str, float | int]:
+    """P50, P95, P100 (hazen, as the range statistics) of the horizontal error per point, n
+    and n_failed, the same over single windows, the range sigma and the prediction: the
+    median over the points of HDOP x range sigma (an RMS), outliers dropped, and the scale."""
+    row = summarize(horizontal_errors(loc.point.xyz, truth_xyz))
+    win = summarize(np.concatenate([horizontal_errors(w.xyz, truth_xyz) for w in loc.windows]))
+    finite = np.isfinite(hdop)
+    return {**{k: row[k] for k in STAT_COLUMNS}, "window_p50": win["p50"],
+            "window_p95": win["p95"], "range_sigma": loc.range_sigma_m,
+            "predicted_rms": float(np.median(hdop[finite]) * loc.range_sigma_m)
+            if finite.any() else float("inf"),
+            "outliers_dropped": sum(len(d) for d in loc.point.dropped),
+            "scale": loc.point.scale}

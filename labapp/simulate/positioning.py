@@ -20,10 +20,9 @@ import pandas as pd
 
 from labapp.config import ConfigError
 from labapp.jobs import Batch, CancelToken, run_jobs
-from labapp.positioning.gdop import dop, robust_sigma
-from labapp.positioning.survey import Survey, horizontal_errors, initial_scale, solve_points
+from labapp.positioning.gdop import dop
+from labapp.positioning.survey import Located, horizontal_errors, locate_all, summary
 from labapp.ranging.estimators import EstimatorRun, default_runs
-from labapp.ranging.stats import STAT_COLUMNS, summarize
 from labapp.report import figures
 from labapp.report.positioning import error_heatmaps, gdop_map
 from labapp.simulate.engine import full_scale_v, seeds
@@ -35,7 +34,6 @@ from labapp.simulate.studies import ROWS_PER_BATCH, StudyOptions, StudyResult, d
 WALL_SPEAKERS: tuple[tuple[float, float, float], ...] = (
     (3.0, 0.4, 1.0), (4.5, 0.4, 1.5), (5.6, 1.0, 1.0), (2.5, 3.6, 1.2))
 ESTIMATORS = ("adaptive", "multipath", "dechirp-phase", "peak-prominence", "maximum")
-MIN_F_SCALE_M = 0.001  # the robust loss's scale never below 1 mm
 
 
 @dataclass(frozen=True)
@@ -57,16 +55,6 @@ class PositioningOptions:
         if not (1 <= self.repeats <= 1000):
             raise ConfigError(f"--repeats = {self.repeats} is not allowed: give 1 .. 1000.",
                               field="repeats", value=self.repeats, allowed="1 .. 1000")
-
-
-@dataclass(frozen=True)
-class Located:
-    """One estimator's fixes: per point (median of the windows) and per window."""
-
-    label: str
-    point: Survey
-    windows: list[Survey]
-    range_sigma_m: float
 
 
 def _ranges(options: StudyOptions, pos: PositioningOptions, runs: tuple[EstimatorRun, ...],
@@ -97,45 +85,11 @@ def _ranges(options: StudyOptions, pos: PositioningOptions, runs: tuple[Estimato
     return out
 
 
-def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
-               z: np.ndarray | None, solve_scale: bool, label: str) -> Located:
-    """ranges (points, anchors, windows): fixes per point (median over windows) and per
-    window, the robust loss scaled by the estimator's range sigma (at the solved scale)."""
-    with np.errstate(all="ignore"):  # a point whose windows all failed: NaN, counted
-        fused = np.nanmedian(ranges, axis=2)
-    scale = 1.0
-    if solve_scale:
-        scale = initial_scale(anchors, fused, z, f_scale_of(fused - truth_m))
-    f_scale = f_scale_of(fused * scale - truth_m)
-    point = solve_points(anchors, fused, z, f_scale, solve_scale, scale)
-    windows = [solve_points(anchors, ranges[:, :, r], z, f_scale, scale=point.scale)
-               for r in range(ranges.shape[2])]
-    return Located(label, point, windows, robust_sigma(ranges * point.scale
-                                                       - truth_m[:, :, None]))
-
-
-def f_scale_of(range_errors_m: np.ndarray) -> float:
-    """The robust loss's scale: the range errors' sigma (from their MAD), at least 1 mm."""
-    sigma = robust_sigma(range_errors_m)
-    return max(sigma, MIN_F_SCALE_M) if math.isfinite(sigma) else MIN_F_SCALE_M
-
-
 def statistics(located: list[Located], truth_xyz: np.ndarray, hdop: np.ndarray
                ) -> pd.DataFrame:
-    """P50, P95, P100 of the horizontal error per estimator (per point, and per window),
-    with the prediction: the median over the points of HDOP x range sigma (RMS)."""
-    rows = {}
-    for loc in located:
-        row = summarize(horizontal_errors(loc.point.xyz, truth_xyz))
-        win = summarize(np.concatenate([horizontal_errors(w.xyz, truth_xyz)
-                                        for w in loc.windows]))
-        rows[loc.label] = {**{k: row[k] for k in STAT_COLUMNS},
-                           "window_p50": win["p50"], "window_p95": win["p95"],
-                           "range_sigma": loc.range_sigma_m,
-                           "predicted_rms": float(np.median(hdop) * loc.range_sigma_m),
-                           "outliers_dropped": sum(len(d) for d in loc.point.dropped),
-                           "scale": loc.point.scale}
-    table = pd.DataFrame.from_dict(rows, orient="index")
+    """summary() of every estimator, one row each."""
+    table = pd.DataFrame.from_dict({loc.label: summary(loc, truth_xyz, hdop)
+                                    for loc in located}, orient="index")
     table.index.name = "estimator"
     return table
 
@@ -198,7 +152,7 @@ def positioning_study(options: StudyOptions, pos: PositioningOptions,
     result.figures["positioning_heatmaps"] = deferred(
         partial(error_heatmaps, errors, receivers[:, :2], anchors, room_xy), title)
     result.figures["positioning_cdf"] = deferred(
-        figures.cdf_figure, errors, f"{title}: CDF of the horizontal position error")
+        figures.cdf_figure, errors, f"{title}\nCDF of the horizontal position error")
     result.figures["positioning_gdop"] = deferred(
         partial(gdop_map, anchors, room_xy, float(np.nanmedian(receivers[:, 2])),
                 receivers[:, :2]), f"HDOP at z = {np.nanmedian(receivers[:, 2]):g} m")
