@@ -125,3 +125,37 @@ def test_several_speakers_are_refused_with_a_real_device(small_setup):
     with pytest.raises(ConfigError, match="the USB-6212 drives one speaker") as err:
         load_setup(path)
     assert err.value.field == "extra_speakers"
+
+
+def test_a_multi_speaker_session_round_trips_through_its_bundle(small_setup, tmp_path):
+    out = tmp_path / "multi.labapp"
+    assert main(["record", "--mock", "--config", str(multi(small_setup)), "--out",
+                 str(out)]) == 0
+    bundle, back = tmp_path / "multi.npz", tmp_path / "back.labapp"
+    assert main(["export", str(out), "--format", "npz", "--out", str(bundle)]) == 0
+    assert main(["import", str(bundle), "--out", str(back)]) == 0
+    a, b = Session.load(out), Session.load(back)
+    assert [s.position_m for s in b.setup.played] == [s.position_m for s in a.setup.played]
+    np.testing.assert_array_equal(b.captures.speaker, a.captures.speaker)
+    np.testing.assert_array_equal(b.captures.repetition, a.captures.repetition)
+    np.testing.assert_array_equal(b.captures.windows, a.captures.windows)
+
+
+def test_a_bundle_of_several_speakers_needs_their_index(small_setup, tmp_path, capsys):
+    out = tmp_path / "multi.labapp"
+    assert main(["record", "--mock", "--config", str(multi(small_setup)), "--out",
+                 str(out)]) == 0
+    bundle = tmp_path / "multi.npz"
+    assert main(["export", str(out), "--format", "npz", "--out", str(bundle)]) == 0
+    with np.load(bundle) as npz:
+        data = {k: npz[k] for k in npz.files}
+    for edit, words in ((lambda d: d.pop("speaker_index"), "it needs speaker_index"),
+                        (lambda d: d.update(speaker_index=d["speaker_index"] + 4),
+                         "it must hold 0 .. 3")):
+        broken = dict(data)
+        edit(broken)
+        path = tmp_path / f"broken{len(words)}.npz"
+        np.savez(path, **broken)
+        capsys.readouterr()
+        assert main(["import", str(path), "--out", str(tmp_path / f"x{len(words)}.labapp")]) == 2
+        assert words in capsys.readouterr().err

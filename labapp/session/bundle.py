@@ -93,9 +93,18 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
         raise SessionError("bundle key 'samples' holds NaN or infinite values: every sample "
                            "must be a finite voltage.")
     n = samples.shape[0]
-    shapes = {"mic_xyz": (n, 3), "speaker_xyz": (3,)}
+    speakers = _numbers(bundle, "speaker_xyz")
+    several = speakers.ndim == 2 and speakers.shape[0] > 1
+    shapes = {"mic_xyz": (n, 3), "speaker_xyz": speakers.shape if several else (3,)}
+    if several and speakers.shape[1] != 3:
+        shapes["speaker_xyz"] = (speakers.shape[0], 3)
     if "point_index" in bundle:
         shapes["point_index"] = (n,)
+    if several or "speaker_index" in bundle:
+        if "speaker_index" not in bundle:
+            raise SessionError(f"bundle key 'speaker_xyz' has {speakers.shape[0]} speakers: "
+                               "it needs speaker_index, the speaker each capture heard.")
+        shapes["speaker_index"] = (n,)
     if "room_xyz" in bundle:
         shapes["room_xyz"] = (3,)
     if "front_end_band_hz" in bundle:
@@ -113,12 +122,18 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
     if not _scalar(bundle, "fs_hz") > 0:  # the window's duration divides by it
         raise SessionError(f"bundle key 'fs_hz' = {_scalar(bundle, 'fs_hz')!r} is not allowed: "
                            "the sample rate must be positive.")
-    for key in ("point_index", "adc_bits"):
-        if key in bundle:  # both are read as int
+    for key in ("point_index", "adc_bits", "speaker_index"):
+        if key in bundle:  # all are read as int
             whole = _numbers(bundle, key)
             if not np.all((whole == np.round(whole)) & (whole >= 0) & (whole < 2**31)):
                 raise SessionError(f"bundle key {key!r} = {bundle[key]!r} is not allowed: it "
                                    "must hold whole numbers from 0.")
+    if "speaker_index" in bundle:
+        count = len(speakers) if several else 1
+        if not np.all(_numbers(bundle, "speaker_index") < count):
+            raise SessionError(f"bundle key 'speaker_index' = {bundle['speaker_index']!r} is "
+                               f"not allowed: it must hold 0 .. {count - 1}, one of the "
+                               f"{count} speaker_xyz rows.")
 
 
 def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -127,9 +142,11 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
     fs = _scalar(bundle, "fs_hz")
     samples = np.asarray(bundle["samples"])
     mic = np.asarray(bundle["mic_xyz"], dtype=float)
-    speaker = np.asarray(bundle["speaker_xyz"], dtype=float)
+    speakers = np.asarray(bundle["speaker_xyz"], dtype=float).reshape(-1, 3)
+    speaker = speakers.max(axis=0)
     index = (np.asarray(bundle["point_index"], dtype=int) if "point_index" in bundle
              else _index_by_position(mic))
+    heard = _speaker_index(bundle)
     points: dict[int, list[Any]] = {}
     for i, xyz in zip(index, mic, strict=True):
         points.setdefault(int(i), [int(i), *map(float, xyz), f"p{int(i)}"])
@@ -157,12 +174,22 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
                        "wake_delay_s": _scalar(bundle, "wake_delay_s")},
             "acquisition": acquisition, "environment": environment},
         "room": {"size_m": room_size, "absorption": 0.3},
-        "speaker": {"position_m": speaker.tolist(), "directivity": "omni"},
+        "speaker": {"position_m": speakers[0].tolist(), "directivity": "omni"},
+        **({"extra_speakers": [{"position_m": p.tolist(), "directivity": "omni"}
+                               for p in speakers[1:]]} if len(speakers) > 1 else {}),
         "grid": {"order": "row-wise", "points": list(points.values())},
-        "session": {"repetitions": int(np.bincount(index - index.min()).max()),
+        "session": {"repetitions": int(np.unique(np.stack([index, heard]), axis=1,
+                                                 return_counts=True)[1].max()),
                     "notes": notes},
         "device": {"kind": "mock", "name": "import"},
     }
+
+
+def _speaker_index(bundle: dict[str, np.ndarray]) -> np.ndarray:
+    """The speaker each capture heard (0 for a bundle of one speaker)."""
+    if "speaker_index" in bundle:
+        return np.asarray(bundle["speaker_index"], dtype=int)
+    return np.zeros(len(bundle["samples"]), dtype=int)
 
 
 def _index_by_position(mic: np.ndarray) -> np.ndarray:
@@ -217,12 +244,14 @@ def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str) -> Sess
         """Every window, then 'completed': the session appears only once it is whole."""
         store.set_meta("origin", origin)
         store.set_meta("recorded_with", Provenance("import", simulated).as_meta())
-        seen: dict[int, int] = {}
+        seen: dict[tuple[int, int], int] = {}
+        heard = _speaker_index(bundle)
         for k, window in enumerate(np.asarray(bundle["samples"], dtype=float)):
-            rep = seen.get(int(index[k]), 0)
-            seen[int(index[k])] = rep + 1
-            store.add_capture(int(index[k]), rep, CaptureRecord(
-                window, fs, 0.0, "import", wake, 0.0, 0.0, "import"))
+            key = (int(index[k]), int(heard[k]))
+            rep = seen.get(key, 0)
+            seen[key] = rep + 1
+            store.add_capture(key[0], rep, CaptureRecord(
+                window, fs, 0.0, "import", wake, 0.0, 0.0, "import"), key[1])
         store.set_status(RunStatus.COMPLETED, origin)
 
     return create_session(setup, out, fill)
@@ -244,6 +273,8 @@ def export_npz(session: Session, out: Path) -> Path:
         env["front_end_band_hz"] = np.asarray(r.acquisition.front_end_band_hz)
     if session.provenance.simulated is not None:
         env["simulated"] = session.provenance.simulated
+    if len(session.setup.played) > 1:
+        env["speaker_index"] = cap.speaker
     if r.environment.sound_speed_mps is not None:
         env["sound_speed_mps"] = r.environment.sound_speed_mps
     else:
@@ -251,7 +282,9 @@ def export_npz(session: Session, out: Path) -> Path:
     with open(out, "xb") as fh:  # a file object: numpy adds no ".npz" to another suffix
         np.savez(fh, samples=cap.windows, fs_hz=rates[0],
                  mic_xyz=pts[["x", "y", "z"]].to_numpy(),
-                 speaker_xyz=np.asarray(session.setup.speaker.position_m),
+                 speaker_xyz=np.asarray([s.position_m for s in session.setup.played]
+                                        if len(session.setup.played) > 1
+                                        else session.setup.speaker.position_m),
                  chirp_f_start_hz=r.chirp.f_start_hz, chirp_f_stop_hz=r.chirp.f_stop_hz,
                  chirp_duration_s=r.chirp.duration_s, wake_delay_s=instants[0],
                  point_index=cap.point_idx, room_xyz=np.asarray(session.setup.room.size_m),
