@@ -35,6 +35,7 @@ from labapp.simulate.studies import StudyOptions
 from labapp.waveforms import quantize
 
 SNR_DB = 20.0
+HIGH_SNR_DB = 40.0  # where the crest choice is not noise-limited: what the mismatch alone does
 ALPHA = 0.3
 CALIBRATION_POINTS = 5
 CALIBRATION_REPEATS = 3
@@ -77,6 +78,7 @@ class ReceiverResult:
     p95: dict[tuple[str, bool], float]
     crest: dict[tuple[str, bool], float]  # fraction within CREST_M: on the right carrier crest
     n: int
+    high_p50: dict[bool, float]  # the first run's P50 at HIGH_SNR_DB (same calibration)
 
 
 def noisy(clean: np.ndarray, snr_db: float, seed: int, full_scale: float, repeats: int
@@ -105,17 +107,20 @@ def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
     correction = fit_correction(samples, half_band, max_degree)
     with_cal: Processing = replace(base, front_end=calibrated(base.front_end, correction))
     keep = np.setdiff1d(np.arange(truth.size), chosen)
-    jobs = [(p, Batch(clean[keep], SNR_DB, 1, eval_seed)) for p in (base, with_cal)]
+    jobs = [(p, Batch(clean[keep], snr, 1, eval_seed)) for snr in (SNR_DB, HIGH_SNR_DB)
+            for p in (base, with_cal)]
     parts = run_jobs(jobs, f"calibration {rx.name}", options.workers)
+    high_p50 = {flag: float(np.nanmedian(absolute_errors(part[runs[0].label], truth[keep])))
+                for flag, part in zip((False, True), parts[2:], strict=True)}
     p50, p95, crest = {}, {}, {}
-    for flag, part in zip((False, True), parts, strict=True):
+    for flag, part in zip((False, True), parts[:2], strict=True):
         for run in runs:
             e = absolute_errors(part[run.label], truth[keep])
             p50[run.label, flag] = float(np.nanpercentile(e, 50))
             p95[run.label, flag] = float(np.nanpercentile(e, 95))
             crest[run.label, flag] = float(np.mean(e < CREST_M))
     return ReceiverResult(rx.name, rx.name in TUNING_RECEIVERS, correction, p50, p95, crest,
-                          int(keep.size))
+                          int(keep.size), high_p50)
 
 
 def calibration_study(options: StudyOptions, names: Sequence[str] | None = None
@@ -227,14 +232,16 @@ def render(results: Sequence[ReceiverResult],
         "",
         f"| receiver | role | `{adaptive}` uncalibrated P50 / P95 | `{adaptive}` calibrated "
         f"| `{pp}` uncalibrated | `{pp}` calibrated | `{adaptive}` on the right crest, "
-        "uncalibrated / calibrated | points |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"uncalibrated / calibrated | `{adaptive}` P50 at {HIGH_SNR_DB:g} dB, uncalibrated / "
+        "calibrated | points |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         role = ("control" if r.receiver in CONTROL_RECEIVERS else
                 "tuning" if r.tuned_on else "held out")
         lines.append(f"| `{r.receiver}` | {role} | {_cell(r, adaptive)} | {_cell(r, pp)} "
                      f"| {r.crest[adaptive, False]:.0%} / {r.crest[adaptive, True]:.0%} "
+                     f"| {r.high_p50[False] * 1e3:.1f} mm / {r.high_p50[True] * 1e3:.1f} mm "
                      f"| {r.n} |")
     lines += [
         "",
@@ -279,6 +286,10 @@ def render(results: Sequence[ReceiverResult],
         low, high = min(values), max(values)
         return f"{low:.0%}" if low == high else f"{low:.0%} to {high:.0%}"
 
+    def _p50_span(rs: Sequence[ReceiverResult], flag: bool) -> str:
+        values = [r.high_p50[flag] * 1e3 for r in rs]
+        return f"{min(values):.1f} to {max(values):.1f} mm" if values else "-"
+
     lines += [
         "",
         "## Reading it",
@@ -286,8 +297,11 @@ def render(results: Sequence[ReceiverResult],
         "Uncalibrated, a receiver other than the model puts the carrier-phase estimators "
         "whole carrier periods off (about 8.7 mm each) at most points, at any SNR: the crest "
         f"choice is biased by the mismatch (the right-crest column: {_span(foreign, False)} "
-        "of the windows). Calibrated, every receiver but the resonant ones comes near the "
-        "control, a receiver the model describes exactly "
+        f"of the windows; at {HIGH_SNR_DB:g} dB, where noise no longer chooses the crest, "
+        f"the medians are {_p50_span(foreign, False)} uncalibrated, "
+        f"{_p50_span(foreign, True)} calibrated, against the control's "
+        f"{_p50_span(control, False)}). Calibrated, every receiver but the resonant ones "
+        "comes near the control, a receiver the model describes exactly "
         f"({_span(plain, True)} against {_span(control, False)} and "
         f"{_span(control, True)}). What remains is the crest choice of one 1 ms window in "
         "this room: with the exact model about half of the windows land one or more crests "
@@ -312,8 +326,12 @@ def render(results: Sequence[ReceiverResult],
         "resultant length 0.04 to 0.06; one window's envelope delay is not precise enough "
         "to read its phase); the pencil's first-path phase read from a joint least-squares "
         "fit of every component it found, instead of a lone projection, changed no crest "
-        "(butter2, two draws: 46 % and 48 % on the right crest either way). The "
-        "calibration, which estimates the constant phase and the group-delay offsets (and "
+        "(butter2, two draws: 46 % and 48 % on the right crest either way). A gain tilt "
+        "beside the phase (ln|C(f)| from each window's amplitude slope, for the resonant "
+        "receivers) left `adaptive` as it was and made peak prominence's calibrated P95 "
+        "0.506 m instead of 0.165 m on butter4 (its extrapolation beyond the frequencies "
+        "measured reshapes the matched reference): not kept. The calibration, which "
+        "estimates the constant phase and the group-delay offsets (and "
         "their variation over the band) from known distances, is what is kept.",
     ]
     return "\n".join(lines) + "\n"
