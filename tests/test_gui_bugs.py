@@ -1,6 +1,6 @@
 """Regression tests for the GUI bugs of issue 15, each written to fail before its fix."""
 
-import time
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -294,15 +294,17 @@ def test_an_existing_session_file_is_explained_in_the_gui_s_words(qtbot, window,
 def test_the_window_does_not_wait_for_the_device_list(qtbot, monkeypatch):
     import drivers.nidaq
 
-    def slow():
-        time.sleep(2.0)
+    release = threading.Event()
+
+    def slow():  # answers only once the window exists (or after 20 s, had it waited)
+        release.wait(20.0)
         return [("Dev1", "USB-6212")]
 
     monkeypatch.setattr(drivers.nidaq, "list_devices", slow)
-    began = time.monotonic()
     w = MainWindow(mock=True)
     qtbot.addWidget(w)
-    assert time.monotonic() - began < 1.5
+    assert "looking for NI devices" in w.devices.text()  # built before the list answered
+    release.set()
     qtbot.waitUntil(lambda: "Dev1 (USB-6212)" in w.devices.text(), timeout=10_000)
 
 

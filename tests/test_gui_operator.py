@@ -56,6 +56,19 @@ def test_the_setup_tree_is_made_from_the_schema_with_documented_tooltips(window)
     assert "ranging.environment.pressure_kpa" in view.params
 
 
+def test_an_empty_row_reads_as_its_default_when_not_edited(window):
+    view = window.setup_view
+    path = "ranging.environment.sound_speed_mps"
+    view.set_value(path, "")
+    label = next(iter(view.params[path].items)).displayLabel
+    assert label.text() == view.placeholder(path) == "not set" and view.setup is not None
+    view.set_value(path, "340.0")
+    assert label.text() == "340.0" and "italic" not in label.styleSheet()
+    view.set_value("ranging.chirp.duration_s", "")
+    assert next(iter(view.params["ranging.chirp.duration_s"].items)).displayLabel.text() == \
+        "default 0.03"
+
+
 def test_documented_comments_follow_keys_continuations_and_blocks():
     text = ('[grid]\n# The measured positions. Alternatives: a = 1, b = 2.\n'
             'x_m = [1.0]   # metres\n# z_m = 1.0   # left out: the default\n'
@@ -148,34 +161,28 @@ def test_the_heatmap_fills_its_panel_with_a_full_height_colour_bar_and_the_speak
     assert x0 < sx < x1 and y0 < sy < y1  # the star is inside the view, never clipped
 
 
-def test_the_stall_meter_catches_a_stall_and_what_caused_it(qtbot, demo):
-    """A figure built and drawn on the GUI thread (what the rendering process avoids): the
-    meter's longest gap covers it and its stack names the figure's code."""
-    from labapp.gui.stalls import StallMeter
+def _blocks_the_gui_thread(took: list[float]) -> None:
+    began = time.perf_counter()
+    time.sleep(0.3)
+    took.append(1e3 * (time.perf_counter() - began))
 
-    session, frame, labels = demo
-    per_point = point_errors(frame, labels)
-    took = []
 
-    def block() -> None:
-        began = time.perf_counter()
-        fig = plots.heatmap_figure(per_point["adaptive"].to_numpy(),
-                                   per_point[["x", "y"]].to_numpy(), "demo", "adaptive",
-                                   session.setup.speaker.position_m)
-        FigureCanvasAgg(fig).draw()
-        time.sleep(0.1)  # at least this long, however fast the machine
-        took.append(1e3 * (time.perf_counter() - began))
+def test_the_stall_meter_catches_a_stall_and_what_caused_it(qtbot):
+    """Work on the GUI thread: the meter's longest gap covers it and the stack it caught
+    names the function."""
+    from labapp.gui.stalls import ROOTS, StallMeter
 
-    meter = StallMeter()
+    took: list[float] = []
+    meter = StallMeter(roots=(*ROOTS, "test_gui_operator"))
     meter.start()
     qtbot.wait(100)
-    QTimer.singleShot(0, block)
+    QTimer.singleShot(0, lambda: _blocks_the_gui_thread(took))
     qtbot.waitUntil(lambda: bool(took))
     qtbot.wait(100)
     meter.stop()
-    assert meter.ticks > 10 and meter.longest_ms >= took[0] - 15, meter.summary()
+    assert meter.ticks > 10 and meter.longest_ms >= took[0] - meter.interval_ms
     caught = [line for stall in meter.stalls for line in stall.stack]
-    assert any(line.startswith("[GUI]") and ("heatmap_figure" in line or "matplotlib" in line)
+    assert any(line.startswith("[GUI]") and "_blocks_the_gui_thread" in line
                for line in caught), meter.summary()
 
 

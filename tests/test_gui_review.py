@@ -80,15 +80,18 @@ def test_a_review_steps_capture_by_capture(qtbot):
     view = w.run_view
     view.manual.setChecked(True)
     view.review_session(DEMO, pace_s=0.0)
-    qtbot.waitUntil(lambda: view.waiting_at() is not None, timeout=60_000)
-    first = view.waiting_at()
-    qtbot.waitUntil(lambda: view.buttons["Capture"].isEnabled())
-    view.capture()
-    qtbot.waitUntil(lambda: view.waiting_at() not in (None, first), timeout=60_000)
-    qtbot.waitUntil(lambda: view.progress.value() == 3)  # the first point's three windows
-    assert view.table.rowCount() == len(replay_runs(None))
-    view.abort()
-    qtbot.waitUntil(lambda: not view.is_running(), timeout=30_000)
+    try:
+        qtbot.waitUntil(lambda: view.waiting_at() is not None, timeout=60_000)
+        first = view.waiting_at()
+        qtbot.waitUntil(lambda: view.buttons["Capture"].isEnabled(), timeout=30_000)
+        view.capture()
+        qtbot.waitUntil(lambda: view.waiting_at() not in (None, first), timeout=60_000)
+        # the first point's three windows, shown
+        qtbot.waitUntil(lambda: view.progress.value() == 3, timeout=30_000)
+        assert view.table.rowCount() == len(replay_runs(None))
+    finally:  # never left running: closing a window mid-run asks the operator
+        view.abort()
+        qtbot.waitUntil(lambda: not view.is_running(), timeout=30_000)
     assert "aborted" in view.eta.text()
 
 

@@ -404,11 +404,13 @@ class AnalysisView(QWidget):
         for n, (k, prof) in enumerate(zip(rows, profiles, strict=True)):
             colour = theme.COLOURS[n % len(theme.COLOURS)]
             name = f"window {n + 1}"
+            # each later window a little thinner: windows that coincide all stay visible
+            width = 1.2 + 1.2 * (len(rows) - 1 - n)
             t = np.arange(cap.windows[k].size) / float(cap.ai_rate_hz[k])
             self._drill_items.append(self.drill_windows.plot(
-                t, cap.windows[k], pen=theme.pen(colour, 1.2), name=name))
+                t, cap.windows[k], pen=theme.pen(colour, width), name=name))
             self._drill_items.append(self.drill_corr.plot(
-                prof.distance_m, prof.envelope / top, pen=theme.pen(colour, 1.6), name=name))
+                prof.distance_m, prof.envelope / top, pen=theme.pen(colour, width), name=name))
         self._drill_truth.setValue(truth)
         x, y, xy = float(where["x"]), float(where["y"]), self._points[["x", "y"]].to_numpy()
         self.heatmap.change(plots.mark_cell, x, y, xy)

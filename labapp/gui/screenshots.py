@@ -59,6 +59,7 @@ def main(out: Path) -> list[Path]:
         window.grab().save(str(path))
         shots.append(path)
 
+    wait(lambda: not window._devices_timer.isActive())  # the NI device list is in
     shoot("setup")
     with tempfile.TemporaryDirectory() as tmp:
         window.out.setText(str(Path(tmp) / f"{SESSION_NAME}.labapp"))

@@ -24,7 +24,8 @@ from typing import Any, Union, get_args, get_origin
 import numpy as np
 import pyqtgraph as pg
 import tomli_w
-from pyqtgraph.parametertree import Parameter, ParameterTree
+from pyqtgraph.parametertree import Parameter, ParameterTree, registerParameterType
+from pyqtgraph.parametertree.parameterTypes import SimpleParameter, StrParameterItem
 from PySide6.QtCore import QSettings, Signal
 from PySide6.QtGui import QBrush, QColor
 from PySide6.QtWidgets import (
@@ -32,6 +33,7 @@ from PySide6.QtWidgets import (
     QHBoxLayout,
     QHeaderView,
     QLabel,
+    QLineEdit,
     QPushButton,
     QSplitter,
     QVBoxLayout,
@@ -228,6 +230,31 @@ def _show(value: Any) -> str:
     return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
 
 
+class TypedItem(StrParameterItem):
+    """A row of typed text that, left empty, reads as what that means (its default, or
+    "not set"), greyed, whether it is being edited or not."""
+
+    def makeWidget(self) -> QLineEdit:
+        widget = super().makeWidget()
+        widget.setPlaceholderText(self.param.opts.get("placeholder", ""))
+        return widget
+
+    def updateDisplayLabel(self, value: Any = None) -> None:
+        value = self.param.value() if value is None else value
+        empty = not str(value).strip()
+        self.displayLabel.setText(self.param.opts.get("placeholder", "") if empty
+                                  else str(value))
+        self.displayLabel.setStyleSheet(f"color: {theme.MUTED}; font-style: italic" if empty
+                                        else "")
+
+
+class TypedParameter(SimpleParameter):
+    itemClass = TypedItem
+
+
+registerParameterType("typed", TypedParameter, override=True)
+
+
 class SetupView(QWidget):
     """Emits changed(setup or None) whenever the form becomes valid or invalid."""
 
@@ -262,14 +289,6 @@ class SetupView(QWidget):
         header.setSectionResizeMode(0, QHeaderView.ResizeMode.ResizeToContents)
         header.setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
         self.tree.setMinimumWidth(560)
-        for path, param in self.params.items():  # what an empty row means
-            if self.fields[path].kind == "str":
-                for item in list(param.items):
-                    widget = getattr(item, "widget", None)
-                    if widget is not None:
-                        default_value = self.fields[path].default
-                        widget.setPlaceholderText("not set" if default_value is None else
-                                                  f"default {_show(default_value)}")
         self.tree.setAlternatingRowColors(False)
 
         self.timing_plot = pg.PlotWidget()
@@ -338,11 +357,19 @@ class SetupView(QWidget):
         elif f.kind == "bool":
             spec["value"] = bool(f.default)
         else:
-            spec["value"] = ""
+            spec.update(type="typed", value="", placeholder=self.placeholder_of(f))
         param = Parameter.create(**spec)
         self.params[f.path] = param
         self._texts[f.path] = spec["value"]
         return param  # type: ignore[return-value]
+
+    def placeholder(self, path: str) -> str:
+        return self.placeholder_of(self.fields[path])
+
+    @staticmethod
+    def placeholder_of(f: Field) -> str:
+        """What an empty typed row means: its default, or that it is left out."""
+        return "not set" if f.default is None else f"default {_show(f.default)}"
 
     def _tip(self, f: Field) -> str:
         shown = "none (left out)" if f.default is None else _show(f.default) or '""'

@@ -2,7 +2,7 @@
 
 A QTimer ticks every 10 ms on the GUI thread; the largest gap between two ticks is the
 longest time the window could not repaint or react. A watchdog thread looks at the GUI
-thread's stack whenever no tick has come for `snap_ms`, so a stall names the code it was in.
+thread's stack every `snap_ms` while no tick comes, so a stall names the code it was in.
 
 python -m labapp.gui.stalls [--session sessions/demo.labapp] [--skip-run]
 
@@ -44,6 +44,10 @@ def _short(line: str) -> str:
     return f"{path}:{head[1].strip().removeprefix('line ')} {head[2].strip().split()[1]}"
 
 
+ROOTS = ("/labapp/", "/drivers/", "/matplotlib/", "/pyqtgraph/")
+MAX_STACKS = 8  # distinct stacks kept per stall
+
+
 @dataclass
 class Stall:
     ms: float
@@ -56,9 +60,10 @@ class StallMeter(QObject):
     largest gap between two ticks of a 10 ms timer, `stalls` every gap over `report_ms`."""
 
     def __init__(self, interval_ms: int = 10, report_ms: float = 50.0,
-                 snap_ms: float = 40.0) -> None:
+                 snap_ms: float = 40.0, roots: tuple[str, ...] = ROOTS) -> None:
         super().__init__()
         self.interval_ms, self.report_ms, self.snap_ms = interval_ms, report_ms, snap_ms
+        self.roots = roots  # the code a stack shows: frames whose file path holds one
         self._timer = QTimer(self)
         self._timer.setInterval(interval_ms)
         self._timer.timeout.connect(self._tick)
@@ -106,30 +111,29 @@ class StallMeter(QObject):
         self._last = now
 
     def _watch(self) -> None:
-        """Catch every thread's stack once in each stall longer than snap_ms: the GUI
-        thread's says what it was doing, the others' what held the interpreter meanwhile."""
-        caught_for = -1.0
-        names = {}
+        """Every snap_ms of a stall, catch every thread's stack (each distinct one once): the
+        GUI thread's say what it was doing, the others' what held the interpreter meanwhile."""
+        caught_at = 0.0
         while self._watching:
             time.sleep(0.005)
-            last = self._last
-            if 1e3 * (time.perf_counter() - last) > self.snap_ms + self.interval_ms and \
-                    caught_for != last:
+            now, last = time.perf_counter(), self._last
+            stalled_ms = 1e3 * (now - last) - self.interval_ms
+            if stalled_ms > self.snap_ms and 1e3 * (now - max(caught_at, last)) > self.snap_ms:
+                caught_at = now
                 names = {t.ident: t.name for t in threading.enumerate()}
-                snapshot = []
+                snapshot = list(self._snapshot)
                 for ident, frame in sys._current_frames().items():
                     if ident == threading.get_ident():
                         continue
                     lines = [line.strip().replace("\n", " ") for line in
-                             traceback.format_stack(frame) if "/labapp/" in line
-                             or "/drivers/" in line or "matplotlib" in line
-                             or "pyqtgraph" in line]
+                             traceback.format_stack(frame)
+                             if any(root in line for root in self.roots)]
                     who = "GUI" if ident == self._gui_thread else names.get(ident, ident)
-                    if lines:
-                        snapshot.append(f"[{who}] " + " <- ".join(
-                            _short(line) for line in reversed(lines[-4:])))
-                self._snapshot = snapshot
-                caught_for = last
+                    text = f"[{who}] " + " <- ".join(_short(line) for line in
+                                                    reversed(lines[-4:]))
+                    if lines and text not in snapshot:
+                        snapshot.append(text)
+                self._snapshot = snapshot[:MAX_STACKS]
 
     def summary(self) -> str:
         worst = self.worst
