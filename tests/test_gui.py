@@ -70,11 +70,13 @@ def test_invalid_setup_blocks_start_and_marks_the_field(qtbot, window):
     message = view.error.text()
     assert "chirp.f_start_hz = 120000.0 is not allowed" in message and "Nyquist" in message
     assert view.marked() == ["ranging.chirp.f_start_hz"]
+    assert "the last valid set-up" in view.timing_plot.getPlotItem().titleLabel.text
     item = next(iter(view.params["ranging.chirp.f_start_hz"].items))
     assert item.background(0).color().name() == "#ffd6d6" and item.toolTip(1) == message
     view.set_value("ranging.chirp.f_start_hz", "45000.0")
     assert window.start_button.isEnabled() and view.error.text() == ""
     assert window.run_view.start_button.isEnabled() and view.marked() == []
+    assert "the last valid" not in view.timing_plot.getPlotItem().titleLabel.text
 
 
 def test_a_wrong_type_marks_its_field_from_the_error_attributes(qtbot, window):

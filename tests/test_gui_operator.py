@@ -90,6 +90,15 @@ def test_one_light_theme_and_units_on_every_axis(window):
             assert axis.labelUnits or "normalised" in axis.labelText
 
 
+def test_the_run_tab_shows_the_grid_start_would_record(window):
+    xs, _ = window.run_view._grid.getData()
+    assert len(xs) == len(window.setup_view.setup.grid.points)
+    assert len(xs) == 6
+    window.setup_view.set_value("grid.x_m", "[1.0, 1.5]")
+    assert window.setup_view.setup is not None
+    assert sorted(set(window.run_view._grid.getData()[0])) == [1.0, 1.5]
+
+
 def test_start_on_the_run_tab_and_a_mock_banner(qtbot, window, tmp_path):
     assert not window.mock_banner.isHidden() and "SIMULATED" in window.mock_banner.text()
     window.setup_view.set_value("device.kind", "nidaq")

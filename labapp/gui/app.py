@@ -160,6 +160,7 @@ class MainWindow(QMainWindow):
         kind = self.setup_view.value("device.kind")
         self.mock_banner.setVisible(kind == "mock")
         if setup is not None:
+            self.run_view.preview(setup)  # type: ignore[arg-type]
             self.rt60_view.room_size_m = setup.room.size_m  # type: ignore[attr-defined]
             self.rt60_view.update_summary()
 

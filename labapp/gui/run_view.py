@@ -579,3 +579,10 @@ class RunView(QWidget):
     def set_can_start(self, can: bool) -> None:
         self.can_start = can
         self._refresh_controls()
+
+    def preview(self, setup: SessionSetup) -> None:
+        """Before a run, the grid map shows the set-up that Start would record."""
+        if not self._active:
+            self.setup = setup
+            self._here.setData([], [])
+            self._draw_grid(None)

@@ -63,6 +63,8 @@ UNITS = {"hz": "Hz", "s": "s", "m": "m", "v": "V", "c": "°C", "pct": "%", "kpa"
 # words of field names as an operator says them (a vocabulary, not per-field text)
 WORDS = {"ai": "AI", "ao": "AO", "adc": "ADC", "rx": "RX", "pfi": "PFI", "tau": "τ",
          "csv": "CSV", "min": "minimum", "max": "maximum"}
+TIMING_TITLE = "Timing: chirp frequency, wake-up (red), window (green)"
+MAP_TITLE = "Top view: room, speaker (star), grid"
 SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)"}
 
 
@@ -292,10 +294,10 @@ class SetupView(QWidget):
         self.tree.setAlternatingRowColors(False)
 
         self.timing_plot = pg.PlotWidget()
-        theme.style_plot(self.timing_plot, "Timing: chirp frequency, wake-up (red), window "
-                         "(green)", ("time after T0", "s"), ("frequency", "Hz"))
+        theme.style_plot(self.timing_plot, TIMING_TITLE, ("time after T0", "s"),
+                         ("frequency", "Hz"))
         self.map_plot = pg.PlotWidget()
-        theme.style_plot(self.map_plot, "Top view: room, speaker (star), grid",
+        theme.style_plot(self.map_plot, MAP_TITLE,
                          ("x", "m"), ("y", "m"))
         self.map_plot.setAspectLocked(True)
         # persistent items updated with setData: PlotItem.clear() crashes under PySide6 6.12
@@ -473,11 +475,13 @@ class SetupView(QWidget):
             self.error.setText(message)
             self._mark(self._fields_of(exc), message)
             self.summary.setText("")
+            self._plots_current(False)
             self.changed.emit(None)
             return None
         self.setup = setup
         self.error.setText("")
         self._describe(setup)
+        self._plots_current(True)
         _settings().setValue(SETTINGS_KEY, self.toml_text())
         self.changed.emit(setup)
         return setup
@@ -508,6 +512,16 @@ class SetupView(QWidget):
         if path.startswith("grid."):
             return ["grid.x_m", "grid.y_m", "grid.z_m"]
         return [p for p in self.fields if p.startswith(path + ".")] if path else []
+
+    def _plots_current(self, current: bool) -> None:
+        """While a field is wrong the plots still show the last valid set-up: they say so
+        (typing 120000 passes through a valid 12000 Hz that they would otherwise show)."""
+        for plot, title in ((self.timing_plot, TIMING_TITLE), (self.map_plot, MAP_TITLE)):
+            if current:
+                plot.setTitle(title, color=theme.TEXT, size=f"{theme.TITLE_PT}pt")
+            else:
+                plot.setTitle(f"{title}: the last valid set-up, not the one above",
+                              color=theme.ERROR, size=f"{theme.TITLE_PT}pt")
 
     def _describe(self, setup: SessionSetup) -> None:
         r = setup.ranging
