@@ -60,8 +60,12 @@ class ReplayJob(QObject):
 
     def run(self) -> None:
         try:
-            session = Session.load(self.path)
-            frame = estimates(session, self.runs, on_advance=self._advance, cancel=self.cancel)
+            # the windows stream from the file (bounded memory for a session of any size),
+            # shared between processes from 2,000 windows (they then leave the GUI's
+            # interpreter free); the drill-down reads them when first asked
+            session = Session.load(self.path, windows=False)
+            frame = estimates(session, self.runs, workers=None, on_advance=self._advance,
+                              cancel=self.cancel)
         except Cancelled:
             self.stopped.emit(f"{self.path.name}: replay stopped; press Refresh or open it "
                               "again.")
