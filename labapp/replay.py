@@ -84,7 +84,7 @@ def estimates(session: Session, runs: Sequence[EstimatorRun], adc_bits: int | No
         cancel.check()
 
         def advance(jobs_done: int, jobs: int, base: int = done, n: int = len(cap.ids)) -> None:
-            now = base + min(n, jobs_done * JOB_WINDOWS) if jobs_done < jobs else base + n
+            now = base + n * jobs_done // max(jobs, 1)  # calibrated: every window twice
             if bar is not None:
                 bar.advance(now - bar.done)
             elif on_advance is not None:
