@@ -41,3 +41,21 @@ def test_bad_speakers_are_one_sentence(capsys):
     assert main(["simulate", "positioning", "--speakers", "7", "1", "1", "1", "1", "1", "2",
                  "2", "1"]) == 2
     assert "speaker 1 at (7.0, 1.0, 1.0) m is not allowed" in capsys.readouterr().err
+
+
+def test_the_report_writes_its_page_and_figures(tmp_path, monkeypatch):
+    from labapp.geometry import Grid
+    from labapp.simulate import positioning_report
+    from labapp.simulate.studies import StudyOptions
+
+    monkeypatch.setattr(positioning_report, "REPORT_GRID",
+                        Grid.rectangle((3.2, 2.2), 0.8, 3, 2, 1.0))
+    path, result = positioning_report.write_report(tmp_path, StudyOptions(workers=1))
+    text = path.read_text()
+    assert "labapp simulate positioning --report" in text and "## Targets" in text
+    for name in ("heatmaps", "cdf", "gdop"):
+        assert f"figures/positioning/{name}.png" in text
+        assert (tmp_path / "figures" / "positioning" / f"{name}.png").exists()
+    assert text.count("| 2 ms") == 4 and "| 1 ms window (the paper's) |" in text
+    assert result.data["estimators"]["adaptive"]["n"] + \
+        result.data["estimators"]["adaptive"]["n_failed"] == 6

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.colors import BoundaryNorm
 from matplotlib.figure import Figure
 
 from labapp.positioning.gdop import dop
@@ -55,8 +56,9 @@ def gdop_map(speakers_xyz: np.ndarray, room_xy: Sequence[float], z_m: float,
     fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
     shown = np.clip(hdop.reshape(gx.shape), GDOP_LEVELS[0], GDOP_LEVELS[-1])
+    norm = BoundaryNorm(GDOP_LEVELS, ncolors=256, extend="both")  # a colour per band
     filled = ax.contourf(gx, gy, shown, levels=list(GDOP_LEVELS), cmap="viridis_r",
-                         extend="both")
+                         norm=norm, extend="both")
     lines = ax.contour(gx, gy, shown, levels=list(GDOP_LEVELS[1:-1]), colors="white",
                        linewidths=0.6)
     ax.clabel(lines, fontsize=7, fmt="%g")

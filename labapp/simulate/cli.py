@@ -73,8 +73,11 @@ def _positioning(options: StudyOptions, args: argparse.Namespace) -> StudyResult
         path, result = write_report(Path(args.out or "docs"), options)
         print(f"wrote {path}", file=sys.stderr)
         args.out = None  # the report wrote its figures and tables
-        return result
-    return positioning_study(options, positioning_options(args))
+    else:
+        result = positioning_study(options, positioning_options(args))
+    if not args.out:  # the per-point table is for the CSV: printed, it would fill the screen
+        result.tables.pop("positioning_points")
+    return result
 
 
 STUDIES: dict[str, Callable[[StudyOptions, argparse.Namespace], StudyResult]] = {

@@ -12,6 +12,8 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import pandas as pd
+
 from labapp.geometry import Grid
 from labapp.simulate.positioning import PositioningOptions, positioning_study
 from labapp.simulate.report import md_table
@@ -32,6 +34,13 @@ MAIN = 1  # the case whose figures the document shows
 
 def _mm(v: float | None) -> str:
     return "failed" if v is None or not math.isfinite(v) else f"{v * 1e3:.1f}"
+
+
+def _rows(table: pd.DataFrame) -> list[list[object]]:
+    """The statistics as table cells, counts as whole numbers."""
+    counts = ("n", "n_failed", "outliers_dropped")
+    return [[label, *(int(row[c]) if c in counts else float(row[c]) for c in table.columns)]
+            for label, row in table.iterrows()]
 
 
 def write_report(out: Path, options: StudyOptions) -> tuple[Path, StudyResult]:
@@ -59,11 +68,15 @@ def write_report(out: Path, options: StudyOptions) -> tuple[Path, StudyResult]:
     base, solved = (results[MAIN].data["estimators"][rec]["p50"],
                     [results[k].data["estimators"][rec]["p50"] for k in (3, 4)])
     main_st = main.data["estimators"][rec]
+    within = float((main.tables["positioning_points"][f"{rec}_error_m"] <= TARGET_P50_M).mean())
     verdict = [
         f"- P50 <= 5 mm: {_mm(main_st['p50'])} mm with the 2 ms window "
         f"({'met' if main_st['p50'] <= TARGET_P50_M else 'not met'}); with the paper's 1 ms "
         f"window {_mm(results[0].data['estimators'][rec]['p50'])} mm "
-        f"({'met' if results[0].data['estimators'][rec]['p50'] <= TARGET_P50_M else 'not met'}).",
+        f"({'met' if results[0].data['estimators'][rec]['p50'] <= TARGET_P50_M else 'not met'}). "
+        f"{100 * within:.0f} % of the points are within 5 mm: the median sits close to the "
+        "edge where a range takes the neighbouring carrier crest (about 9 mm), so another "
+        "seed or speaker layout can put it above.",
         f"- P95 <= 0.10 m: {_mm(main_st['p95'])} mm "
         f"({'met' if main_st['p95'] <= TARGET_P95_M else 'not met'}).",
         "- +-2 C with --solve-sound-speed within 1 mm of the right temperature's P50: "
@@ -113,7 +126,7 @@ The true sound speed is {main.data['true_sound_speed_mps']:.2f} m/s (20 C, 50 % 
 
 ## Every estimator (2 ms window, right temperature), metres
 
-{md_table(['estimator', *table.columns], [[k, *v] for k, v in table.iterrows()])}
+{md_table(['estimator', *table.columns], _rows(table))}
 
 `window_p50`/`window_p95`: fixes from single windows (the speakers' r-th windows together)
 instead of the median of three.
@@ -133,7 +146,40 @@ to mount the speakers (`labapp simulate positioning --speakers X Y Z ...` draws 
 
 ![HDOP]({names['gdop']})
 
+## From recorded sessions: `labapp locate`
+
+Record the grid once per speaker position (or once with `[[extra_speakers]]` in the set-up:
+the mock plays them in turn and each capture records the speaker it heard), then
+
+```bash
+labapp locate s1.labapp s2.labapp s3.labapp s4.labapp \\
+    [--estimators IDS] [--solve-sound-speed] [--out DIR] [--json]
+```
+
+Points are matched across sessions by position within 1 mm; a point missing from a session is
+located from the others when enough ranges remain. Written into DIR: `locate_points.csv`
+(per estimator, point and fix: `window` is `median` for the fix from the median of the
+windows, else the window number; the fix, its horizontal error, the ranges used and the
+sessions whose range was dropped as an outlier), `locate_statistics.csv`, `locate_heatmaps.png`,
+`locate_cdf.png` and `locate_gdop.png`. `--json` prints
+`{{"estimators": {{id: {{"p50", "p95", "p100", "n", "n_failed", ...}}}}, "sound_speed_mps": ...}}`.
+It works on imported bundles alike (`labapp import`, docs/formats.md). Each point's range is
+the median of its windows: the coherent fusion of replay (labapp/ranging/fusion.py) groups
+the windows by point only, which would mix the speakers of a multi-speaker session.
+
+## Choosing where to mount the speakers
+
+`labapp simulate positioning --speakers X Y Z X Y Z ... [--grid X0 Y0 Z PITCH COLS ROWS]
+[--room LX LY LZ] [--alpha A] [--snr DB] [--window-ms MS] [--out DIR] [--json]` runs the same
+chain in the simulator for any speakers and grid (default: these four speakers, the paper's
+600-point grid, the 1 ms window) and writes the same figures, the HDOP map among them.
+
 ## Notes
+
+- The prediction `predicted_rms` (HDOP x the range sigma from the median absolute deviation)
+  describes the fixes whose ranges took the right crest: it is close to the P50, not to the
+  mean or the P95, which come from ranges a carrier period or an echo off (the outliers the
+  solver drops when the other ranges over-determine the fix, and cannot drop otherwise).
 
 - With the paper's 1 ms window the recommended estimator's range error at 20 dB is about a
   carrier period (docs/estimators.md), and so is the position error; the 2 ms window is what
