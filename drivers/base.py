@@ -124,8 +124,7 @@ def validate(config: MeasurementConfig, spec: DeviceSpec) -> None:
     if ao[0, -1] != 0.0 or ao[1, -1] != 0.0:
         raise UnsupportedSettingError("ao_volts last sample", (ao[0, -1], ao[1, -1]),
                                       "both channels must end at 0 V")
-    _rate("ao_rate_hz", config.ao_rate_hz, spec.ao_max_rate_hz)
-    _rate("ai_rate_hz", config.ai_rate_hz, spec.ai_max_rate_hz)
+    validate_rates(config.ao_rate_hz, config.ai_rate_hz, spec)
     if not 8 <= config.ai_samples <= 1_000_000:
         raise UnsupportedSettingError("ai_samples", config.ai_samples, "8 .. 1,000,000")
     if config.ai_range_v not in spec.ai_ranges_v:
@@ -155,6 +154,13 @@ def validate(config: MeasurementConfig, spec: DeviceSpec) -> None:
                                       f"it must fall inside the AO buffer (0 .. {duration:g} s)")
     if not (math.isfinite(config.timeout_s) and config.timeout_s > 0):
         raise UnsupportedSettingError("timeout_s", config.timeout_s, "a positive time in s")
+
+
+def validate_rates(ao_rate_hz: float, ai_rate_hz: float, spec: DeviceSpec) -> None:
+    """The sample rates alone, so a caller can refuse a rate before it builds a buffer of
+    that many samples per second (an absurd AO rate would not fit in memory)."""
+    _rate("ao_rate_hz", ao_rate_hz, spec.ao_max_rate_hz)
+    _rate("ai_rate_hz", ai_rate_hz, spec.ai_max_rate_hz)
 
 
 def _rate(name: str, rate: float, maximum: float) -> None:

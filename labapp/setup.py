@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from drivers.base import USB_6212, UnsupportedSettingError, validate
+from drivers.base import USB_6212, UnsupportedSettingError, validate, validate_rates
 from drivers.mock import FAULT_KINDS
 from labapp.acquisition import measurement_config
 from labapp.config import ConfigError, RangingConfig
@@ -152,11 +152,11 @@ class SessionSetup:
         """The measurement this set-up asks of the USB-6212 (which the mock emulates), so a
         rate, a voltage or a channel the device cannot do is refused before any session
         exists, naming the set-up's field, not the driver's."""
-        d = self.device
-        measurement = measurement_config(self.ranging, d.name, d.trigger, d.ai_range_v,
-                                         d.rx_name, d.loopback_channel, d.timeout_s, d.pfi)
+        d, acquisition = self.device, self.ranging.acquisition
         try:
-            validate(measurement, USB_6212)
+            validate_rates(acquisition.ao_rate_hz, acquisition.ai_rate_hz, USB_6212)
+            validate(measurement_config(self.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
+                                        d.loopback_channel, d.timeout_s, d.pfi), USB_6212)
         except UnsupportedSettingError as exc:
             field = DEVICE_SETTINGS.get(exc.setting, f"device.{exc.setting}")
             raise ConfigError(f"{field}: {exc}", field=field, value=exc.value,

@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from labapp.cli import main
@@ -164,6 +164,7 @@ def test_any_value_anywhere_gives_a_set_up_or_one_sentence(section, key, value):
 
 @settings(max_examples=200, deadline=None)
 @given(field=st.sampled_from(SECTION_FIELDS), value=_VALUES)
+@example(field=("ranging.acquisition", "ao_rate_hz"), value=4.4e11)  # once a 98 GiB buffer
 def test_any_value_of_a_known_field_gives_a_set_up_or_one_sentence(field, value):
     section, name = field
     data = copy.deepcopy(BASE)
