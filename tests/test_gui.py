@@ -137,6 +137,22 @@ def test_export_writes_the_replay_figures(qtbot, window, tmp_path):
     assert {"e_cdf.png", "e_cdf.svg", "e_statistics.csv"} <= names
 
 
+def test_export_runs_on_a_worker_with_progress_and_stops(qtbot, window, tmp_path):
+    run_to_end(qtbot, window, tmp_path / "x.labapp")
+    view = window.analysis
+    view.export_in_background(tmp_path / "all")
+    assert view.is_busy() and view.stop_button.isVisibleTo(view)
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    everything = sorted((tmp_path / "all").iterdir())
+    assert view.status.text() == f"wrote {len(everything)} files to {tmp_path / 'all'}"
+    assert view.progress.maximum() > 1
+    view.export_in_background(tmp_path / "part")
+    view.stop()
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    assert "stopped; the files written so far are kept" in view.status.text()
+    assert 0 < len(list((tmp_path / "part").iterdir())) < len(everything)
+
+
 def test_drill_down_shows_the_point_windows(qtbot, window, tmp_path):
     run_to_end(qtbot, window, tmp_path / "d.labapp")
     window.analysis.drill_down(0)
