@@ -137,6 +137,22 @@ def test_export_writes_the_replay_figures(qtbot, window, tmp_path):
     assert {"e_cdf.png", "e_cdf.svg", "e_statistics.csv"} <= names
 
 
+def test_the_mock_banner_follows_the_session_being_recorded(qtbot, small_setup, tmp_path):
+    out = tmp_path / "b.labapp"
+    w = start_a_long_run(qtbot, small_setup, out, 2)
+    w.run_view.abort()
+    qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=30_000)
+    w.setup_view.set_value("device.kind", "nidaq")
+    assert w.mock_banner.isHidden()  # a Start now would record with the NI device
+    w.resume(out)  # a mock session: it goes on with the mock
+    try:
+        assert w.run_view.is_running() and not w.mock_banner.isHidden()
+    finally:
+        w.run_view.abort()
+        qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=30_000)
+    qtbot.waitUntil(lambda: w.mock_banner.isHidden(), timeout=5_000)
+
+
 def test_export_runs_on_a_worker_with_progress_and_stops(qtbot, window, tmp_path):
     run_to_end(qtbot, window, tmp_path / "x.labapp")
     view = window.analysis

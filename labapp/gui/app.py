@@ -157,8 +157,7 @@ class MainWindow(QMainWindow):
         can = setup is not None and not self.run_view.is_running()
         self.start_button.setEnabled(can)
         self.run_view.set_can_start(setup is not None)
-        kind = self.setup_view.value("device.kind")
-        self.mock_banner.setVisible(kind == "mock")
+        self._show_mock_banner()
         if setup is not None:
             self.run_view.preview(setup)  # type: ignore[arg-type]
             self.rt60_view.room_size_m = setup.room.size_m  # type: ignore[attr-defined]
@@ -175,7 +174,16 @@ class MainWindow(QMainWindow):
             return
         self._running()
 
+    def _show_mock_banner(self) -> None:
+        """While the mock records, or would record at Start: a resumed session records
+        with its own device, whatever the Set-up tab says."""
+        running = self.run_view.is_running() and self.run_view.setup is not None
+        kind = (self.run_view.setup.device.kind if running  # type: ignore[union-attr]
+                else self.setup_view.value("device.kind"))
+        self.mock_banner.setVisible(kind == "mock")
+
     def _running(self) -> None:
+        self._show_mock_banner()
         self.notice.setText("")
         self.start_button.setEnabled(False)
         self.tabs.setCurrentWidget(self.run_view)
@@ -213,6 +221,7 @@ class MainWindow(QMainWindow):
 
     def _run_finished(self, state: str, path: str) -> None:
         self.start_button.setEnabled(self.setup_view.setup is not None)
+        self._show_mock_banner()
         if not path:  # a review: no new session to analyse
             return
         self.rt60_view.session = self.power_view.session = Path(path)
