@@ -40,7 +40,7 @@ def peaks(row: np.ndarray, distance: int, prominences: bool = False
 
 def peak_envelopes(rows: np.ndarray, knots: Sequence[np.ndarray]) -> np.ndarray:
     """CubicSpline(knots[i], rows[i, knots[i]])(np.arange(L)) for every row i (rows (n, L);
-    each knots[i] strictly increasing integer positions, at least two)."""
+    each knots[i] strictly increasing integer positions in 0 .. L - 1, at least two)."""
     from scipy.interpolate import CubicSpline
 
     n, length = rows.shape
@@ -106,13 +106,17 @@ def _not_a_knot(rows: np.ndarray, knots: Sequence[np.ndarray], length: int) -> n
     t = (s[:-1] + s[1:] - 2 * slope) / dx
     c0, c1, c2, c3 = t / dx, (slope - s[:-1]) / dx - t, s[:-1], y[:-1]
 
-    # PPoly.__call__: the interval holding each point (the row's first or last one outside
-    # its knots, and the last one at the last knot), then its polynomial at s = x - x_left
-    # evaluated as scipy's evaluate_poly1 does: ((c3 + c2 s) + c1 s^2) + c0 s^3.
+    # PPoly.__call__: the interval holding each point (the row's first one before its second
+    # knot, its last one from its second-last knot on), then its polynomial at s = x - x_left
+    # evaluated as scipy's evaluate_poly1 does: ((c3 + c2 s) + c1 s^2) + c0 s^3. The knots
+    # are whole lags, so interval j holds the points x[j] .. x[j + 1] - 1: np.repeat gives
+    # the indices searchsorted would, at a fraction of its cost.
     at = np.arange(length, dtype=np.float64)
     out = np.empty((len(knots), length))
     for r, (a, b) in enumerate(zip(start, last, strict=True)):
-        j = np.clip(np.searchsorted(x[a:b + 1], at, side="right") - 1, 0, b - a - 1) + a
+        bounds = x[a:b + 1].astype(np.intp)
+        bounds[0], bounds[-1] = 0, length
+        j = np.repeat(np.arange(a, b), np.diff(bounds))
         z = at - x[j]
         z2 = z * z
         out[r] = ((c3[j] + c2[j] * z) + c1[j] * z2) + c0[j] * (z2 * z)
