@@ -156,11 +156,19 @@ def validate(config: MeasurementConfig, spec: DeviceSpec) -> None:
         raise UnsupportedSettingError("timeout_s", config.timeout_s, "a positive time in s")
 
 
-def validate_rates(ao_rate_hz: float, ai_rate_hz: float, spec: DeviceSpec) -> None:
-    """The sample rates alone, so a caller can refuse a rate before it builds a buffer of
-    that many samples per second (an absurd AO rate would not fit in memory)."""
+AO_MAX_SAMPLES = 2**24  # one capture's AO buffer per channel: 67 s at 250 kS/s
+
+
+def validate_rates(ao_rate_hz: float, ai_rate_hz: float, spec: DeviceSpec,
+                   ao_duration_s: float = 0.0) -> None:
+    """The sample rates and the AO buffer's length alone, so a caller can refuse them before
+    it builds that buffer (an absurd rate or duration would not fit in memory)."""
     _rate("ao_rate_hz", ao_rate_hz, spec.ao_max_rate_hz)
     _rate("ai_rate_hz", ai_rate_hz, spec.ai_max_rate_hz)
+    if not ao_duration_s * ao_rate_hz <= AO_MAX_SAMPLES:
+        raise UnsupportedSettingError("ao_duration_s", ao_duration_s,
+                                      f"at most {AO_MAX_SAMPLES / ao_rate_hz:g} s of AO per "
+                                      f"capture at {ao_rate_hz:g} S/s")
 
 
 def _rate(name: str, rate: float, maximum: float) -> None:

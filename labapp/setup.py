@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 from drivers.base import USB_6212, UnsupportedSettingError, validate, validate_rates
 from drivers.mock import FAULT_KINDS
-from labapp.acquisition import measurement_config
+from labapp.acquisition import WAKE_PULSE_WIDTH_S, measurement_config
 from labapp.config import ConfigError, RangingConfig
 from labapp.geometry import Grid, Order, Point, Room, Speaker, check_inside, true_distances
 from labapp.schema import build
@@ -152,13 +152,17 @@ class SessionSetup:
         """The measurement this set-up asks of the USB-6212 (which the mock emulates), so a
         rate, a voltage or a channel the device cannot do is refused before any session
         exists, naming the set-up's field, not the driver's."""
-        d, acquisition = self.device, self.ranging.acquisition
+        d, r = self.device, self.ranging
+        ao_end_s = max(r.chirp.duration_s, r.wake_delay_s + WAKE_PULSE_WIDTH_S)
         try:
-            validate_rates(acquisition.ao_rate_hz, acquisition.ai_rate_hz, USB_6212)
+            validate_rates(r.acquisition.ao_rate_hz, r.acquisition.ai_rate_hz, USB_6212, ao_end_s)
             validate(measurement_config(self.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
                                         d.loopback_channel, d.timeout_s, d.pfi), USB_6212)
         except UnsupportedSettingError as exc:
             field = DEVICE_SETTINGS.get(exc.setting, f"device.{exc.setting}")
+            if exc.setting == "ao_duration_s":  # the chirp or the wake-up pulse: which ends last
+                field = ("ranging.chirp.duration_s" if r.chirp.duration_s >= r.wake_delay_s
+                         else "ranging.timing.wake_delay_s")
             raise ConfigError(f"{field}: {exc}", field=field, value=exc.value,
                               allowed=exc.limit) from None
 

@@ -165,6 +165,8 @@ def test_any_value_anywhere_gives_a_set_up_or_one_sentence(section, key, value):
 @settings(max_examples=200, deadline=None)
 @given(field=st.sampled_from(SECTION_FIELDS), value=_VALUES)
 @example(field=("ranging.acquisition", "ao_rate_hz"), value=4.4e11)  # once a 98 GiB buffer
+@example(field=("ranging.chirp", "duration_s"), value=2.3e8)  # once a 424 TiB buffer
+@example(field=("ranging.timing", "wake_delay_s"), value=2.3e8)
 def test_any_value_of_a_known_field_gives_a_set_up_or_one_sentence(field, value):
     section, name = field
     data = copy.deepcopy(BASE)
