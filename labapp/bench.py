@@ -1,17 +1,20 @@
 """Benchmark of the signal chain: compression plus the paper's estimators for one 196-sample
 window, and each estimator beyond the paper on its own.
 
-Figures, not assertions: the median time per capture over single captures, and the
-throughput for a batch, both on one core (scipy.fft with one worker, no threads).
+Figures, not assertions: the median time per capture over single captures (each the
+shortest of three calls), and the throughput for a batch, both on one core (scipy.fft with
+one worker, no threads), with the floor they are divided by measured before and after them.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +22,7 @@ import numpy as np
 
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor, default_runs, estimate_distances
-from labapp.ranging.estimators import paper_runs
+from labapp.ranging.estimators import EstimatorRun, paper_runs
 
 
 def synthetic_windows(comp: PulseCompressor, n: int, seed: int = 0) -> np.ndarray:
@@ -39,13 +42,13 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
     runs = paper_runs()
     windows = synthetic_windows(comp, max(repeats, batch))
     estimate_distances(comp, windows[0], runs, refine)  # warm caches (weights, FFT plans)
-    per_capture = []
-    for w in windows[:repeats]:
-        t0 = time.perf_counter()
-        estimate_distances(comp, w, runs, refine)
-        per_capture.append(time.perf_counter() - t0)
-    batch_s = _best_s(lambda: estimate_distances(comp, windows[:batch], runs, refine))
     floor_ms = correlation_floor_ms(comp, windows[:batch])
+    per_capture = _per_window_s(lambda w: estimate_distances(comp, w, runs, refine),
+                                windows[:repeats])
+    batch_s = _best_s(lambda: estimate_distances(comp, windows[:batch], runs, refine))
+    beyond = _beyond_paper(comp, windows[:min(repeats, 100)])
+    # the floor again after the estimators: the lower of the two (load only adds time)
+    floor_ms = min(floor_ms, correlation_floor_ms(comp, windows[:batch]))
     return {
         "estimator_runs": len(runs),
         "window_samples": comp.n_rx,
@@ -59,7 +62,7 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "floor": "the bare batched FFT correlation of the same windows",
         "floor_ms_per_capture": floor_ms,
         "batch_ratio": 1e3 * batch_s / batch / floor_ms,
-        "beyond_paper_ms_median": _beyond_paper(comp, windows[:min(repeats, 100)]),
+        "beyond_paper_ms_median": beyond,
         "targets_ms": PER_WINDOW_TARGETS_MS,
     }
 
@@ -83,20 +86,34 @@ def correlation_floor_ms(comp: PulseCompressor, windows: np.ndarray) -> float:
     return 1e3 * _best_s(lambda: comp.correlate(windows)) / len(windows)
 
 
+def _per_window_s(work: Callable[[np.ndarray], object], windows: np.ndarray,
+                  repeats: int = 3) -> list[float]:
+    """The time of work(w) for each window alone, the shortest of `repeats` calls on it (as
+    _best_s: load only adds time; each call is a fresh one, so no fit is reused)."""
+    times = []
+    for w in windows:
+        best = math.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            work(w)
+            best = min(best, time.perf_counter() - t0)
+        times.append(best)
+    return times
+
+
 def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float]:
     """Median time per window of each estimator beyond the paper (each refines itself), each
     alone: fits are shared only within one estimate_distances call, so none is reused here."""
     out = {}
     for run in default_runs():
-        if run.estimator.paper:
-            continue
-        times = []
-        for w in windows:
-            t0 = time.perf_counter()
-            estimate_distances(comp, w, (run,))
-            times.append(time.perf_counter() - t0)
-        out[run.label] = 1e3 * statistics.median(times)
+        if not run.estimator.paper:
+            times = _per_window_s(partial(_alone, comp, run), windows)
+            out[run.label] = 1e3 * statistics.median(times)
     return out
+
+
+def _alone(comp: PulseCompressor, run: EstimatorRun, window: np.ndarray) -> object:
+    return estimate_distances(comp, window, (run,))
 
 
 def _wall_s(argv: Sequence[str], repeats: int) -> float:
