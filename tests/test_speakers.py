@@ -159,3 +159,20 @@ def test_a_bundle_of_several_speakers_needs_their_index(small_setup, tmp_path, c
         capsys.readouterr()
         assert main(["import", str(path), "--out", str(tmp_path / f"x{len(words)}.labapp")]) == 2
         assert words in capsys.readouterr().err
+
+
+def test_csv_and_hdf5_exports_say_which_speaker_and_its_distance(small_setup, tmp_path):
+    import h5py
+    import pandas as pd
+
+    out = tmp_path / "multi.labapp"
+    assert main(["record", "--mock", "--config", str(multi(small_setup)), "--out",
+                 str(out)]) == 0
+    assert main(["export", str(out), "--format", "csv", "--out", str(tmp_path / "m.csv")]) == 0
+    table = pd.read_csv(tmp_path / "m.csv")
+    at = np.array([[3.05, 2.20, 1.00], *EXTRA])[table["speaker"]]
+    np.testing.assert_allclose(table["true_distance_m"],
+                               np.linalg.norm(table[["x", "y", "z"]].to_numpy() - at, axis=1))
+    assert main(["export", str(out), "--format", "hdf5", "--out", str(tmp_path / "m.h5")]) == 0
+    with h5py.File(tmp_path / "m.h5") as f:
+        np.testing.assert_array_equal(f["captures/speaker"][:], table["speaker"])

@@ -297,15 +297,20 @@ def export_csv(session: Session, out: Path) -> Path:
     out = _new_file(out)
     cap = session.captures
     pts = session.points.loc[cap.point_idx]
+    xyz = pts[["x", "y", "z"]].to_numpy()
+    played = np.array([sp.position_m for sp in session.setup.played])
+    truth = np.linalg.norm(xyz - played[cap.speaker], axis=1)  # each capture's own speaker
+    several = len(played) > 1  # then a speaker column (one-speaker tables as before)
     with open(out, "x", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["capture", "point", "repetition", "x", "y", "z", "true_distance_m",
-                    "ai_rate_hz", "trigger_instant_s",
+        w.writerow(["capture", "point", "repetition", *(["speaker"] if several else []),
+                    "x", "y", "z", "true_distance_m", "ai_rate_hz", "trigger_instant_s",
                     *(f"s{k}" for k in range(cap.windows.shape[1]))])
         for k in range(len(cap.ids)):
-            p = pts.iloc[k]
-            w.writerow([cap.ids[k], cap.point_idx[k], cap.repetition[k], p.x, p.y, p.z,
-                        p.true_distance_m, cap.ai_rate_hz[k], cap.trigger_instant_s[k],
+            w.writerow([cap.ids[k], cap.point_idx[k], cap.repetition[k],
+                        *([cap.speaker[k]] if several else []), *xyz[k],
+                        truth[k] if several else pts["true_distance_m"].iloc[k],
+                        cap.ai_rate_hz[k], cap.trigger_instant_s[k],
                         *(repr(float(v)) for v in cap.windows[k])])
     return Path(out)
 
@@ -321,7 +326,7 @@ def export_hdf5(session: Session, out: Path) -> Path:
         f.attrs["setup"] = json.dumps(session.setup.to_dict())
         f.attrs["status"] = str(session.status.status)  # a StrEnum: h5py wants a str
         for name in ("ids", "point_idx", "repetition", "acquired_at", "ai_rate_hz",
-                     "ao_rate_hz", "trigger_instant_s"):
+                     "ao_rate_hz", "trigger_instant_s", "speaker"):
             f.create_dataset(f"captures/{name}", data=getattr(cap, name))
         f.create_dataset("captures/windows_v", data=cap.windows)
         pts = session.points.reset_index()
