@@ -121,3 +121,15 @@ def small_setup(tmp_path):
                                            realtime=str(realtime).lower(), extra=extra))
         return path
     return write
+
+
+@pytest.fixture(autouse=True)
+def no_run_left_behind(request, monkeypatch):
+    """A GUI test that fails mid-run must not hang: closing its window would ask "stop the
+    running session?" in a modal box nobody answers. Tests of that box patch it themselves."""
+    if not request.node.path.name.startswith("test_gui"):
+        return
+    from PySide6.QtWidgets import QMessageBox
+
+    monkeypatch.setattr(QMessageBox, "question",
+                        lambda *args, **kwargs: QMessageBox.StandardButton.Yes)

@@ -17,16 +17,6 @@ from labapp.session.store import SessionStore
 from labapp.setup import load_setup
 
 
-@pytest.fixture(autouse=True)
-def no_run_left_behind(monkeypatch):
-    """A failed test must not leave a worker waiting for an operator: closing the window
-    would then ask "stop the running session?" in a modal box nobody answers."""
-    from PySide6.QtWidgets import QMessageBox
-
-    monkeypatch.setattr(QMessageBox, "question",
-                        lambda *args, **kwargs: QMessageBox.StandardButton.Yes)
-
-
 @pytest.fixture
 def window(qtbot, small_setup):
     w = MainWindow(mock=True)
