@@ -168,6 +168,8 @@ def test_the_heatmap_fills_its_panel_with_a_full_height_colour_bar_and_the_speak
     sx, sy = session.setup.speaker.position_m[:2]
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     assert x0 < sx < x1 and y0 < sy < y1  # the star is inside the view, never clipped
+    # a floor plan: a metre is as long across as up (it was stretched to fill the panel)
+    assert plot.width / (x1 - x0) == pytest.approx(plot.height / (y1 - y0), rel=0.01)
 
 
 def _blocks_the_gui_thread(took: list[float]) -> None:

@@ -44,13 +44,15 @@ def heatmap_figure(values: np.ndarray, points_xy: np.ndarray, title: str, label:
         sx, sy = float(speaker_xy[0]), float(speaker_xy[1])
         ax.plot(sx, sy, marker="*", color=theme.CURRENT, markersize=14,
                 markeredgecolor=theme.TEXT, linestyle="none", label="speaker", clip_on=False)
-        # the view: every cell and the speaker, with a margin; the cells stretch to fill the
-        # panel (the axes say the metres), never a small map in a large white panel
+        # the view: every cell and the speaker, with a margin; a metre is as long on both
+        # axes (a floor plan, not a stretched one) and the view widens along whichever axis
+        # the panel has room for, so the map fills the panel whatever its shape
         x0, x1 = min(ex[0], sx), max(ex[-1], sx)
         y0, y1 = min(ey[0], sy), max(ey[-1], sy)
         mx, my = 0.05 * (x1 - x0), 0.05 * (y1 - y0)
         ax.set_xlim(x0 - mx, x1 + mx)
         ax.set_ylim(y0 - my, y1 + my)
+        ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_title(f"{label} (\u2605 speaker): click a cell for its windows",
