@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -31,17 +32,24 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     session = Session.load(args.session, windows=False)
     cal = calibration.make_calibration(session, args.points)
     path = calibration.save(cal, args.out)
+    # the band a measurement session hears; a calibration session's own (all points used)
+    # says nothing of the sessions it will be applied to
+    needed = calibration.heard_band_hz(session) if args.points else None
+    for warning in cal.warnings(needed):
+        print(f"warning: {warning}", file=sys.stderr)
     if args.json:
         print(path.read_text(encoding="utf-8"))
         return 0
     src = cal.source
     print(f"{path}: calibration from {src.session}, points {', '.join(map(str, src.points))} "
           f"({src.captures} captures), labapp {cal.labapp_version}")
-    print("  frequency (Hz)  extra phase (rad)  extra group delay (us)  windows")
+    print("  frequency (Hz)  extra phase (rad)  +- (rad)  extra group delay (us)  windows")
     for s in cal.samples:
         delay_us = float(cal.correction.group_delay_s(np.asarray(s.frequency_hz))) * 1e6
-        print(f"  {s.frequency_hz:14.0f}  {s.phase_rad:17.3f}  {delay_us:22.2f}  {s.windows:7d}")
+        print(f"  {s.frequency_hz:14.0f}  {s.phase_rad:17.3f}  {s.phase_sigma_rad:8.3f}  "
+              f"{delay_us:22.2f}  {s.windows:7d}")
     print(f"  phase measured over {cal.correction.low_hz:.0f} .. {cal.correction.high_hz:.0f} "
-          "Hz; beyond, a constant group delay")
+          f"Hz; beyond, a constant group delay; fitted phase +- {cal.phase_sigma_rad:.3f} rad "
+          "(noise and trigger jitter; the echoes' bias, about 0.1 rad, comes on top)")
     return 0
 

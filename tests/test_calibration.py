@@ -236,3 +236,15 @@ def test_calibration_session_applies_to_a_measurement_session(butter8_session, t
     est = result["estimators"]
     assert est["adaptive +cal"]["n"] == 63
     assert est["adaptive +cal"]["p50"] < 0.5 * est["adaptive"]["p50"]
+
+
+def test_cli_warns_of_the_band_no_point_heard(butter8_session, tmp_path, capsys):
+    """One calibration point hears 667 Hz of the band: the operator is told, in one
+    sentence, which band of the session's windows is extrapolated."""
+    capsys.readouterr()
+    assert main(["calibrate", str(butter8_session), "--points", "30",
+                 "--out", str(tmp_path / "one.json")]) == 0
+    one = [line for line in capsys.readouterr().err.splitlines() if "does not cover" in line]
+    assert len(one) == 1 and one[0].startswith("warning: calibration band = ")
+    assert one[0].endswith("add a calibration point at a distance that hears it.")
+    assert " and " in one[0]  # a single point leaves both sides of the band unmeasured

@@ -8,19 +8,27 @@ modelled reference at the true delay, the window is Re[g e^{j psi(f(t))} u(t)] p
 and noise, so the linear least-squares fit window ~ Re[(a + b s) u] over the centred sample
 index s gives psi = arg a at the window's centre frequency and its slope from Im(b / a).
 Points at several distances hear several parts of the chirp; their phases are unwrapped along
-frequency with those slopes and one polynomial (values and slopes, weighted least squares)
-joins them; outside the frequencies measured it continues as a straight line (a constant
-group delay), since a polynomial diverges there.
+frequency with the median slope and one polynomial (at most quadratic, through the phases
+only, weighted least squares) joins them; outside the frequencies measured it continues as a
+straight line (a constant group delay), since a polynomial diverges there.
 
 The result multiplies the modelled front end (CalibratedBandPass), so the reference, the fits'
 segments and the pencil's group delay all see it without any estimator knowing.
+
+Repetitions: the windows recorded at one point are first fused coherently (ranging.fusion:
+aligned to sub-sample, averaged), so the fit sees their noise divided by their number and
+their trigger jitter averaged; each phase carries its standard error (the least-squares
+covariance with the out-of-band noise, plus the spread of the aligned triggers), which
+weights the fit and gives the calibration's own phase uncertainty (phase_sigma). What the
+repetitions cannot remove is the echoes' bias of each point's phase (about 0.1 rad in the
+paper's room, the same at 20 and 40 dB): ECHO_FLOOR_RAD, a floor on every sample's error.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,10 +36,15 @@ from labapp.acoustics.transducers import BandPass
 from labapp.errors import UserError
 from labapp.ranging.compression import PulseCompressor
 
-MAX_DEGREE = 3  # psi(f) is at most cubic: filter phase over a few kHz, without ringing
+MAX_DEGREE = 2  # psi(f) at most quadratic over the points' phases: a cubic through five
+# echo-biased phases swings the group delay by tens of us (docs/calibration.md)
 MERGE_HZ = 200.0  # points whose windows are centred this close measure the same frequencies
 SCALE_HZ = 1000.0  # the polynomial's variable is (f - centre) / SCALE_HZ
 ROBUST_RAD = 0.3  # residuals beyond this (rad, or a slope's over the half band) count less
+ECHO_FLOOR_RAD = 0.1  # a point's phase bias by its echoes (measured: 0.07..0.10 rad at 20 dB
+# and at 40 dB alike, docs/calibration.md): repetitions do not average it
+CREST_TOLERANCE_RAD = 0.2  # calibration phase error the crest choice tolerates (measured,
+# docs/calibration.md: up to 0.4 rad moved 1 % of adaptive's windows at 20 to 30 dB)
 
 
 @dataclass(frozen=True)
@@ -43,45 +56,94 @@ class PhaseSample:
     phase_rad: float
     slope_rad_per_hz: float
     windows: int
+    phase_sigma_rad: float = 0.0  # standard error from noise and trigger jitter (0: unknown)
+    slope_sigma_rad_per_hz: float = 0.0
 
 
 def measure_window(comp: PulseCompressor, window: np.ndarray, true_lag: float
                    ) -> tuple[float, complex, complex]:
     """(centre frequency, a, b) of the least-squares fit window ~ Re[(a + b s) u(true_lag)]."""
+    f_mid, a, b, _, _ = _measure(comp, np.asarray(window, dtype=float), true_lag)
+    return f_mid, a, b
+
+
+def _measure(comp: PulseCompressor, window: np.ndarray, true_lag: float
+             ) -> tuple[float, complex, complex, float, float]:
+    """measure_window's fit and the standard errors of arg a and of the slope Im(b / a) per
+    sample, from its covariance with the window's out-of-band noise variance."""
+    from labapp.ranging.snr import noise_variance
+
     u = comp.segment(np.array([true_lag]))[0]
     s = np.arange(comp.n_rx) - 0.5 * (comp.n_rx - 1)
     design = np.stack([u.real, -u.imag, s * u.real, -s * u.imag], axis=1)
-    coef = np.linalg.lstsq(design, np.asarray(window, dtype=float), rcond=None)[0]
+    coef = np.linalg.lstsq(design, window, rcond=None)[0]
     t_mid = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - true_lag) / comp.fs_hz
     f_mid = float(comp.chirp.instantaneous_frequency_hz(np.asarray(t_mid)))
-    return f_mid, complex(coef[0], coef[1]), complex(coef[2], coef[3])
+    a, b = complex(coef[0], coef[1]), complex(coef[2], coef[3])
+    if a == 0:
+        return f_mid, a, b, math.inf, math.inf
+    cov = float(noise_variance(comp, window[None, :])[0]) * np.linalg.pinv(design.T @ design)
+    d_phase = np.array([-(coef[1]) / abs(a) ** 2, coef[0] / abs(a) ** 2, 0.0, 0.0])
+    d_slope = np.array([(-b / a ** 2).imag, (-1j * b / a ** 2).imag, (1 / a).imag,
+                        (1j / a).imag])
+    return (f_mid, a, b, float(np.sqrt(d_phase @ cov @ d_phase)),
+            float(np.sqrt(d_slope @ cov @ d_slope)))
+
+
+def point_window(comp: PulseCompressor, windows: np.ndarray, true_lag: float
+                 ) -> tuple[np.ndarray, float, float]:
+    """The windows (R, n_rx) of one known-distance point fused coherently (ranging.fusion),
+    the true lag on the fused window's clock (window 0's, referred by the windows' mean
+    clock, as Fused.distance_m does) and that lag's standard error from the spread of the
+    aligned triggers (0 for one window: its jitter is not observable)."""
+    from labapp.ranging.fusion import align
+
+    w = np.atleast_2d(np.asarray(windows, dtype=float))
+    if w.shape[0] == 1:
+        return w[0], true_lag, 0.0
+    alignment = align(comp, w)
+    fused = alignment.fused()
+    spread = float(np.std(alignment.shifts, ddof=1)) / math.sqrt(w.shape[0])
+    return fused.window, true_lag - fused.offset_lags, spread
 
 
 def phase_samples(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, float]]
                   ) -> list[PhaseSample]:
-    """One PhaseSample per frequency measured: the windows (compressor, window, true lag)
-    whose centre frequencies lie within MERGE_HZ of each other are averaged (their unit
-    complex gains and their slopes), in order of frequency."""
+    """One PhaseSample per frequency measured, from (compressor, windows, true lag) per
+    point: windows (R, n_rx) are fused first (point_window), a 1-D window is one. Points
+    whose windows are centred within MERGE_HZ of each other are averaged (their unit complex
+    gains weighted by 1 / sigma^2, their median slope), in order of frequency."""
     rows = []
-    for comp, window, lag in comp_windows:
-        f, a, b = measure_window(comp, window, lag)
+    for comp, windows, lag in comp_windows:
+        count = int(np.atleast_2d(windows).shape[0])
+        window, fused_lag, lag_sigma = point_window(comp, windows, lag)
+        f, a, b, phase_sigma, slope_sigma = _measure(comp, window, fused_lag)
         if abs(a) == 0.0:
             continue
         hz_per_sample = comp.chirp.rate_hz_per_s / comp.fs_hz
-        rows.append((f, a / abs(a), (b / a).imag / hz_per_sample))
+        jitter = 2 * math.pi * f * lag_sigma / comp.fs_hz
+        rows.append((f, a / abs(a), (b / a).imag / hz_per_sample, count,
+                     math.hypot(phase_sigma, jitter), slope_sigma / abs(hz_per_sample)))
     if not rows:
         raise UserError("calibration windows = 0 usable is not allowed: every window was "
                         "silent; record at least one capture that hears the chirp.")
     rows.sort(key=lambda r: r[0])
-    groups: list[list[tuple[float, complex, float]]] = [[rows[0]]]
+    groups: list[list[tuple[float, complex, float, int, float, float]]] = [[rows[0]]]
     for row in rows[1:]:
         if row[0] - groups[-1][0][0] <= MERGE_HZ:
             groups[-1].append(row)
         else:
             groups.append([row])
-    return [PhaseSample(float(np.mean([r[0] for r in g])),
-                        float(np.angle(np.sum([r[1] for r in g]))),
-                        float(np.median([r[2] for r in g])), len(g)) for g in groups]
+    out = []
+    for g in groups:
+        weight = np.array([1.0 / max(r[4], 1e-9) ** 2 for r in g])
+        out.append(PhaseSample(
+            float(np.mean([r[0] for r in g])),
+            float(np.angle(np.sum(weight * np.array([r[1] for r in g])))),
+            float(np.median([r[2] for r in g])), int(sum(r[3] for r in g)),
+            float(1.0 / math.sqrt(weight.sum())),
+            float(np.median([r[5] for r in g]) / math.sqrt(len(g)))))
+    return out
 
 
 @dataclass(frozen=True)
@@ -110,30 +172,43 @@ class PhaseCorrection:
         return np.asarray(-slope / (2 * math.pi))
 
 
-def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
-                   max_degree: int = MAX_DEGREE) -> PhaseCorrection:
-    """The polynomial through the samples' phases (unwrapped along frequency with their
-    median slope) and slopes, fitted robustly: degree min(max_degree, 2 K - 1) for K
-    samples, each sample weighted by its windows; a slope row counts as a phase row over
-    half_band_hz (the window's half sweep, where the slope acts)."""
-    from scipy.optimize import least_squares  # 0.3 s to import: only when calibrating
+def _rows(samples: Sequence[PhaseSample], centre: float, degree: int, half_band_hz: float
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The weighted least-squares rows (design, target, each row's noise): a phase row per
+    sample, weighted by 1 / sqrt(sigma^2 + ECHO_FLOOR_RAD^2); with a single sample also its
+    slope row, which counts as a phase row over half_band_hz (the window's half sweep).
+    With several, the slopes only unwrap: one window's slope is its echoes' as much as the
+    chain's (+-0.5 rad/kHz, 80 us of group delay, in the paper's room)."""
     f = np.array([s.frequency_hz for s in samples])
-    slope = np.array([s.slope_rad_per_hz for s in samples])
-    phase = np.array([s.phase_rad for s in samples])
-    typical = float(np.median(slope))  # one window's slope can be an echo's: not trusted alone
-    for k in range(1, phase.size):  # unwrap: the typical slope predicts each step
-        predicted = phase[k - 1] + typical * (f[k] - f[k - 1])
-        phase[k] += 2 * math.pi * round((predicted - phase[k]) / (2 * math.pi))
-    centre = float(np.average(f, weights=[s.windows for s in samples]))
     x = (f - centre) / SCALE_HZ
-    degree = min(max_degree, 2 * f.size - 1)
     powers = np.arange(degree + 1)
     values = x[:, None] ** powers
     slopes = np.where(powers > 0, powers * x[:, None] ** np.maximum(powers - 1, 0), 0.0)
     lever = half_band_hz / SCALE_HZ
-    weight = np.sqrt([s.windows for s in samples])
+    sigma = np.array([s.phase_sigma_rad for s in samples])
+    weight = 1.0 / np.sqrt(sigma ** 2 + ECHO_FLOOR_RAD ** 2)
+    slope = np.array([s.slope_rad_per_hz for s in samples])
+    slope_sigma = np.array([s.slope_sigma_rad_per_hz for s in samples])
+    phases = np.array([s.phase_rad for s in samples])
+    if len(samples) > 1:
+        return values * weight[:, None], phases * weight, sigma * weight
     design = np.concatenate([values * weight[:, None], slopes * (lever * weight)[:, None]])
-    target = np.concatenate([phase * weight, slope * SCALE_HZ * lever * weight])
+    target = np.concatenate([phases * weight, slope * SCALE_HZ * lever * weight])
+    noise = np.concatenate([sigma * weight, slope_sigma * half_band_hz * weight])
+    return design, target, noise
+
+
+def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
+                   max_degree: int = MAX_DEGREE) -> PhaseCorrection:
+    """The polynomial through the samples' phases (unwrapped along frequency with their
+    median slope), fitted robustly: degree min(max_degree, K - 1) for K samples (one sample:
+    its phase and slope, degree 1), each weighted by its standard error (_rows)."""
+    from scipy.optimize import least_squares  # 0.3 s to import: only when calibrating
+    samples = unwrapped(samples)
+    f = np.array([s.frequency_hz for s in samples])
+    centre = float(np.mean(f))
+    degree = min(max_degree, max(f.size - 1, 1))
+    design, target, _ = _rows(samples, centre, degree, half_band_hz)
     start = np.linalg.lstsq(design, target, rcond=None)[0]
     # robust (soft L1 beyond ROBUST_RAD): an echo that bends one window's phase or slope
     # moves the curve little
@@ -141,6 +216,59 @@ def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
                                  f_scale=ROBUST_RAD).x
     return PhaseCorrection(tuple(float(c) for c in coefficients), centre,
                            float(f.min() - half_band_hz), float(f.max() + half_band_hz))
+
+
+def unwrapped(samples: Sequence[PhaseSample]) -> list[PhaseSample]:
+    """The samples' phases unwrapped along frequency: the median slope (one window's slope
+    can be an echo's, not trusted alone) predicts each step."""
+    out = [samples[0]]
+    typical = float(np.median([s.slope_rad_per_hz for s in samples]))
+    for s in samples[1:]:
+        predicted = out[-1].phase_rad + typical * (s.frequency_hz - out[-1].frequency_hz)
+        turns = round((predicted - s.phase_rad) / (2 * math.pi))
+        out.append(replace(s, phase_rad=s.phase_rad + 2 * math.pi * turns))
+    return out
+
+
+def phase_sigma(samples: Sequence[PhaseSample], correction: PhaseCorrection,
+                half_band_hz: float) -> float:
+    """The fitted phase's largest standard error over the band measured, from the samples'
+    noise and jitter (the linear least squares' covariance; the echoes' bias excluded):
+    what more windows per point reduce, as 1 / sqrt(windows)."""
+    degree = len(correction.coefficients) - 1
+    design, _, noise = _rows(samples, correction.centre_hz, degree, half_band_hz)
+    pinv = np.linalg.pinv(design)
+    cov = (pinv * noise ** 2) @ pinv.T
+    x = (np.linspace(correction.low_hz, correction.high_hz, 64) - correction.centre_hz) / SCALE_HZ
+    basis = x[:, None] ** np.arange(degree + 1)
+    return float(np.sqrt(np.max(np.einsum("ij,jk,ik->i", basis, cov, basis))))
+
+
+def accuracy_warning(sigma_rad: float, windows_per_point: int) -> str | None:
+    """One sentence when the calibration's phase uncertainty exceeds what the crest choice
+    tolerates, naming the windows per point that would bring it within (sigma falls as
+    1 / sqrt(windows))."""
+    if sigma_rad <= CREST_TOLERANCE_RAD:
+        return None
+    needed = math.ceil(windows_per_point * (sigma_rad / CREST_TOLERANCE_RAD) ** 2)
+    return (f"calibration phase uncertainty = {sigma_rad:.2f} rad is not allowed: the crest "
+            f"choice tolerates {CREST_TOLERANCE_RAD:g} rad, so record at least {needed} "
+            f"windows per point (now {windows_per_point}).")
+
+
+def coverage_warning(correction: PhaseCorrection, needed_hz: tuple[float, float]
+                     ) -> str | None:
+    """One sentence when windows to be processed hear frequencies no calibration point's
+    slice reached (the phase is extrapolated there, not measured), naming that band."""
+    low, high = needed_hz
+    missing = [(lo, hi) for lo, hi in ((low, min(high, correction.low_hz)),
+                                       (max(low, correction.high_hz), high)) if hi - lo > 1.0]
+    if not missing:
+        return None
+    bands = " and ".join(f"{lo:.0f}..{hi:.0f} Hz" for lo, hi in missing)
+    return (f"calibration band = {correction.low_hz:.0f}..{correction.high_hz:.0f} Hz does not "
+            f"cover {bands}, which these windows hear: the phase there is extrapolated, not "
+            "measured; add a calibration point at a distance that hears it.")
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,11 @@ from labapp.errors import ConfigError
 from labapp.ranging.calibration import (
     PhaseCorrection,
     PhaseSample,
+    accuracy_warning,
+    coverage_warning,
     fit_correction,
     phase_samples,
+    phase_sigma,
 )
 from labapp.ranging.compression import CompressorLayout, PulseCompressor
 from labapp.session.session import Session
@@ -75,6 +78,16 @@ class Calibration:
     hardware: dict[str, Any]
     labapp_version: str
     created_at: float
+    phase_sigma_rad: float = 0.0  # the fitted phase's standard error (noise, jitter)
+
+    def warnings(self, needed_hz: tuple[float, float] | None = None) -> list[str]:
+        """One sentence each: the phase too uncertain for the crest choice (and the windows
+        per point that would do), the band of needed_hz that no calibration point heard."""
+        per_point = max(1, self.source.captures // max(1, len(self.source.points)))
+        out = [accuracy_warning(self.phase_sigma_rad, per_point)]
+        if needed_hz is not None:
+            out.append(coverage_warning(self.correction, needed_hz))
+        return [w for w in out if w]
 
     def check_applies(self, setup: SessionSetup) -> None:
         """Refuse a session of other hardware, naming the first field that differs."""
@@ -108,7 +121,8 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
     chosen = sorted(set(points)) if points else sorted(known)
     config = session.setup.ranging
     truth = session.points["true_distance_m"]
-    used: list[tuple[PulseCompressor, np.ndarray, float]] = []
+    # per (point, clock): the windows a point recorded on one clock are fused before the fit
+    by_point: dict[tuple[int, float, float], list[np.ndarray]] = {}
     comps: dict[tuple[float, float], PulseCompressor] = {}
     for cap in session.iter_captures():
         for k in np.flatnonzero(np.isin(cap.point_idx, chosen)):
@@ -116,29 +130,50 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
             if clock not in comps:
                 comps[clock] = PulseCompressor.from_layout(CompressorLayout.from_config(
                     config, clock[0], wake_delay_s=clock[1]))
-            comp = comps[clock]
-            lag = float(truth.loc[int(cap.point_idx[k])]) * comp.fs_hz / comp.sound_speed_mps
-            used.append((comp, np.asarray(cap.windows[k], dtype=float), lag))
-    if not used:
+            by_point.setdefault((int(cap.point_idx[k]), *clock), []).append(
+                np.asarray(cap.windows[k], dtype=float))
+    if not by_point:
         raise ConfigError(f"--points {chosen} is not allowed: session {session.name} holds "
                           "no capture at them; give points that were recorded.",
                           field="--points", value=chosen, allowed="recorded grid points")
+    used: list[tuple[PulseCompressor, np.ndarray, float]] = []
+    for (point, rate, instant), windows in by_point.items():
+        comp = comps[(rate, instant)]
+        lag = float(truth.loc[point]) * comp.fs_hz / comp.sound_speed_mps
+        used.append((comp, np.array(windows), lag))
     samples = phase_samples(used)
     comp = used[0][0]
     half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    correction = fit_correction(samples, half_band)
     with SessionStore.open(session.path) as store:
         created = float(store.meta("created_at") or 0.0)
     fields = hardware(session.setup)
-    return Calibration(fit_correction(samples, half_band), tuple(samples),
-                       Source(session.name, created, tuple(chosen), len(used)), fields,
-                       labapp.__version__, time.time())
+    captures = sum(len(w) for w in by_point.values())
+    return Calibration(correction, tuple(samples),
+                       Source(session.name, created, tuple(chosen), captures), fields,
+                       labapp.__version__, time.time(),
+                       phase_sigma(samples, correction, half_band))
+
+
+def heard_band_hz(session: Session) -> tuple[float, float]:
+    """The frequencies the session's windows hear (centre +- half the window's sweep) at
+    its grid points' true distances, on its first capture's clock."""
+    config = session.setup.ranging
+    cap = next(iter(session.iter_captures()))
+    comp = PulseCompressor.from_layout(CompressorLayout.from_config(
+        config, float(cap.ai_rate_hz[0]), wake_delay_s=float(cap.trigger_instant_s[0])))
+    lags = session.points["true_distance_m"].to_numpy() * comp.fs_hz / comp.sound_speed_mps
+    t_mid = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - lags) / comp.fs_hz
+    f = comp.chirp.instantaneous_frequency_hz(t_mid)
+    half = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    return float(np.min(f) - half), float(np.max(f) + half)
 
 
 def save(cal: Calibration, path: Path) -> Path:
     doc = {"format": FORMAT, "version": VERSION, "labapp_version": cal.labapp_version,
            "created_at": cal.created_at, "hardware": cal.hardware,
            "hardware_hash": hardware_hash(cal.hardware), "source": asdict(cal.source),
-           "correction": asdict(cal.correction),
+           "correction": asdict(cal.correction), "phase_sigma_rad": cal.phase_sigma_rad,
            "samples": [asdict(s) for s in cal.samples]}
     path = Path(path)
     partial = path.with_name(f".{path.name}.partial")
@@ -172,14 +207,16 @@ def load(path: Path) -> Calibration:
                                      float(c["centre_hz"]), float(c["low_hz"]),
                                      float(c["high_hz"]))
         samples = tuple(PhaseSample(float(s["frequency_hz"]), float(s["phase_rad"]),
-                                    float(s["slope_rad_per_hz"]), int(s["windows"]))
+                                    float(s["slope_rad_per_hz"]), int(s["windows"]),
+                                    float(s.get("phase_sigma_rad", 0.0)),
+                                    float(s.get("slope_sigma_rad_per_hz", 0.0)))
                         for s in doc["samples"])
         s = doc["source"]
         source = Source(str(s["session"]), float(s["created_at"]),
                         tuple(int(p) for p in s["points"]), int(s["captures"]))
         fields = dict(doc["hardware"])
         cal = Calibration(correction, samples, source, fields, str(doc["labapp_version"]),
-                          float(doc["created_at"]))
+                          float(doc["created_at"]), float(doc.get("phase_sigma_rad", 0.0)))
     except (KeyError, TypeError, ValueError) as exc:
         raise _bad(path, str(exc).strip("'\""), None,
                    "the file lacks it or holds a wrong type; write it again with "

@@ -54,7 +54,9 @@ def _fusion(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
     from labapp.simulate.fusion_study import fusion_study
 
     return fusion_study(options, windows=args.fused_windows, receiver=args.foreign_receiver,
-                        calibration_points=args.calibration_points)
+                        calibration_points=args.calibration_points,
+                        calibration_repetitions=args.calibration_repetitions,
+                        window_s=args.window_ms * 1e-3)
 
 
 def _tradeoff(options: StudyOptions, args: argparse.Namespace) -> StudyResult:
@@ -141,7 +143,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     pos.add_argument("--repeats", type=positive_int, default=3,
                      help="windows per point and speaker (default 3)")
     pos.add_argument("--window-ms", type=float, default=1.0,
-                     help="receive window in ms (default: the paper's 1)")
+                     help="receive window in ms (default: the paper's 1; also fusion)")
     pos.add_argument("--temperature-error", type=float, default=0.0, metavar="C",
                      help="the receivers assume a temperature this far off (default 0)")
     pos.add_argument("--solve-sound-speed", action="store_true",
@@ -157,6 +159,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(acoustics/receivers.py: butter8, ellip-3, resonant-40k, ...)")
     p.add_argument("--calibration-points", type=positive_int, default=0, metavar="N",
                    help="fusion: calibrate on N points (then left out; default: none)")
+    p.add_argument("--calibration-repetitions", type=positive_int, default=0, metavar="R",
+                   help="fusion, calibration: windows recorded per calibration point "
+                        "(default: fusion the point's --fused-windows, calibration 30)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the jobs on this Dask scheduler (tcp://host:8786), or local:N for "
                         "a LocalCluster of N worker processes (docs/cluster.md)")
@@ -197,9 +202,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
         return 0
     if args.study == "calibration":
+        from labapp.simulate.calibration_study import CALIBRATION_REPEATS
         from labapp.simulate.calibration_study import write_report as write_calibration
 
-        path = write_calibration(Path(args.out or "docs"), options_from(args))
+        path = write_calibration(Path(args.out or "docs"), options_from(args),
+                                 args.calibration_repetitions or CALIBRATION_REPEATS)
         print(path.read_text(encoding="utf-8").split("## Results", 1)[1].split("\n\n", 2)[1])
         print(f"wrote {path}")
         return 0

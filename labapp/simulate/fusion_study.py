@@ -53,12 +53,15 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
                        jitter_samples: float, seed: int, label: str,
                        cancel: CancelToken | None = None,
                        receiver: ForeignReceiver | None = None,
-                       calibration_points: int = 0) -> RepeatedEstimates:
+                       calibration_points: int = 0, calibration_repetitions: int = 0
+                       ) -> RepeatedEstimates:
     """`windows` windows at each receiver at snr_db (12-bit in physical mode), their
     estimates and their fusions (see the module's docstring). `receiver`: heard through a
     receiver labapp does not model (acoustics.receivers); calibration_points > 0: the
     processing calibrated on the noisy windows of that many points at known distances
-    (calibration_study.calibration_points), which are then left out of the results."""
+    (calibration_study.calibration_points), which are then left out of the results;
+    calibration_repetitions > 0: those points recorded that many more times (their own
+    jitter and noise) for the calibration alone, as a lab records a calibration."""
     cancel = cancel or CancelToken()
     n, k = receivers.shape[0], windows
     starts = range(0, n, POINTS_PER_BATCH)
@@ -71,14 +74,24 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
     noisy = np.concatenate([add_noise(clean[s:s + POINTS_PER_BATCH], snr_db, rng)
                             for rng, s in zip(rngs, starts, strict=True)])
     bits = options.resolved_adc_bits
-    if bits is not None:
-        full_scale = full_scale_v(clean.reshape(-1, clean.shape[-1]), [snr_db])
-        noisy = quantize(noisy, bits, -full_scale, full_scale).volts
+    full_scale = full_scale_v(clean.reshape(-1, clean.shape[-1]), [snr_db])
+
+    def adc(x: np.ndarray) -> np.ndarray:
+        return x if bits is None else quantize(x, bits, -full_scale, full_scale).volts
+
+    noisy = adc(noisy)
     processing = scene.processing(tuple(runs), options.refine)
     truth = scene.distances_m(receivers)
     if calibration_points:
         chosen = calibration_study.calibration_points(truth, calibration_points)
-        processing = _calibrated(processing, noisy[chosen], truth[chosen])
+        recorded = noisy[chosen]
+        if calibration_repetitions:
+            rng = np.random.default_rng(seeds(seed + 1, 1)[0])
+            cal_jitter = np.floor(rng.uniform(-0.5, 0.5, (chosen.size, calibration_repetitions))
+                                  * JITTER_STEPS) * (jitter_samples / JITTER_STEPS)
+            recorded = adc(add_noise(_jittered(scene, receivers[chosen], cal_jitter, receiver),
+                                     snr_db, rng))
+        processing = _calibrated(processing, recorded, truth[chosen])
         keep = np.setdiff1d(np.arange(n), chosen)
         noisy, jitter, truth, n = noisy[keep], jitter[keep], truth[keep], keep.size
     per_window = _estimate(processing, noisy.reshape(n * k, -1), f"{label}: windows",
@@ -128,12 +141,12 @@ def _jittered(scene: Scene, receivers: np.ndarray, jitter: np.ndarray,
 def _calibrated(processing: Processing, windows: np.ndarray, truth_m: np.ndarray
                 ) -> Processing:
     """The processing with its front end calibrated (ranging.calibration, as `labapp
-    calibrate` does) on every window (n, K, n_rx) of points at these true distances."""
+    calibrate` does) on the windows (n, K, n_rx) of points at these true distances, each
+    point's K windows fused first."""
     comp = processing.compressor()
     lags = truth_m * comp.fs_hz / comp.sound_speed_mps
-    samples = phase_samples([(comp, w, float(lag)) for point, lag in zip(windows, lags,
-                                                                         strict=True)
-                             for w in point])
+    samples = phase_samples([(comp, point, float(lag)) for point, lag in zip(windows, lags,
+                                                                             strict=True)])
     half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
     return replace(processing, front_end=calibrated(processing.front_end,
                                                     fit_correction(samples, half_band)))
@@ -164,24 +177,28 @@ def fusion_runs() -> tuple[EstimatorRun, ...]:
 def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
                  jitter_samples: float = FUSION_JITTER_SAMPLES,
                  cancel: CancelToken | None = None, receiver: str | None = None,
-                 calibration_points: int = 0) -> StudyResult:
+                 calibration_points: int = 0, calibration_repetitions: int = 0,
+                 window_s: float | None = None) -> StudyResult:
     """Each grid point heard `windows` times (alpha 0.3, 20 dB unless told): every window
     alone, the median of the point's estimates and the fused estimate, per estimator.
     receiver: one of acoustics.receivers' (which labapp does not model) instead of
-    labapp's own; calibration_points: calibrated on that many points, then left out."""
+    labapp's own; calibration_points: calibrated on that many points, then left out, from
+    calibration_repetitions windows each (0: their `windows`); window_s: the receive window
+    (default the paper's 1 ms)."""
     if receiver is not None and receiver not in RECEIVERS:
         raise ConfigError(f"foreign receiver = {receiver!r} is not allowed: known receivers "
                           f"are {', '.join(RECEIVERS)}.", "foreign_receiver", receiver,
                           tuple(RECEIVERS))
     alpha = (options.alphas or (SWEEP_ALPHA,))[0]
     snr = (options.snr_db or (FUSION_SNR_DB,))[0]
-    scene = options.scene(alpha)
+    scene = options.scene(alpha, **({"window_s": window_s} if window_s else {}))
     receivers = options.grid.xyz()
     scene.channel().room.check_inside("grid point", receivers)
     runs = fusion_runs()
     got = repeated_estimates(scene, receivers, runs, options, windows, snr, jitter_samples,
                              options.seed, f"fusion {windows} windows", cancel,
-                             RECEIVERS[receiver] if receiver else None, calibration_points)
+                             RECEIVERS[receiver] if receiver else None, calibration_points,
+                             calibration_repetitions)
     kinds = {"1 window": lambda e, f: e.ravel(),
              f"median of {windows}": lambda e, f: np.nanmedian(e, axis=1),
              f"fused {windows}": lambda e, f: f[:, -1]}
@@ -201,6 +218,9 @@ def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
             "adc_bits": options.resolved_adc_bits, "windows": windows,
             "jitter_samples": jitter_samples, "points": int(got.truth_m.size),
             "receiver": receiver or "modelled", "calibration_points": calibration_points,
+            "calibration_repetitions": calibration_repetitions or (
+                windows if calibration_points else 0),
+            "window_ms": scene.window_s * 1e3,
             "coherent_fraction": coherent, "shift_rms_error_samples": shift_rms,
             "target": {"p50": FUSED_TARGET_M[0], "p95": FUSED_TARGET_M[1],
                        "met": bool(fused["p50"] <= FUSED_TARGET_M[0]
@@ -210,7 +230,8 @@ def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
                            for label, row in table.iterrows()}}
     heard = f", receiver {receiver}" if receiver else ""
     if calibration_points:
-        heard += f" calibrated on {calibration_points} points"
+        heard += (f" calibrated on {calibration_points} points x "
+                  f"{calibration_repetitions or windows} windows")
     title = (f"{options.mode} mode, alpha = {alpha:g}, {snr:g} dB, {windows} windows per point\n"
              f"(triggers within {jitter_samples:g} sample){heard}")
     return StudyResult("fusion", options.mode, data, {"fusion": table},
