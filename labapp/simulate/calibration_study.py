@@ -3,14 +3,17 @@
 The paper's room (alpha 0.3, physical mode, 20 dB, 12-bit) heard through each receiver of
 acoustics.receivers, whose response labapp does not know: the estimators run with the
 modelled front end (uncalibrated), then with a calibration made from CALIBRATION_POINTS grid
-points at known distances (CALIBRATION_REPEATS noisy windows each), which are then left out
-of the statistics of both. Same noise draws for both (paired).
+points at known distances (CALIBRATION_REPEATS noisy windows each, fused per point), which
+are then left out of the statistics of both. Same noise draws for both (paired). Beside it,
+the calibration from FEW_REPEATS windows per point (the demo's repetitions), and each
+calibration's error against the receiver's true response, which the study knows.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -26,6 +29,7 @@ from labapp.ranging.calibration import (
     calibrated,
     fit_correction,
     phase_samples,
+    phase_sigma,
 )
 from labapp.ranging.estimators import EstimatorRun, get, run_label
 from labapp.ranging.stats import absolute_errors
@@ -38,7 +42,8 @@ SNR_DB = 20.0
 HIGH_SNR_DB = 40.0  # where the crest choice is not noise-limited: what the mismatch alone does
 ALPHA = 0.3
 CALIBRATION_POINTS = 5
-CALIBRATION_REPEATS = 3
+CALIBRATION_REPEATS = 30  # windows per calibration point (a lab records many)
+FEW_REPEATS = 3  # the demo's repetitions: the calibration made from a session's windows
 CREST_M = 0.004  # under half a carrier period (4.3 mm at 40 kHz, more below)
 GRID_STEP = 2  # every other microphone of the 600 (moderate on a shared CPU)
 # chosen on these (docs/calibration.md); the others are the held-out evaluation
@@ -79,6 +84,13 @@ class ReceiverResult:
     crest: dict[tuple[str, bool], float]  # fraction within CREST_M: on the right carrier crest
     n: int
     high_p50: dict[bool, float]  # the first run's P50 at HIGH_SNR_DB (same calibration)
+    repetitions: int = CALIBRATION_REPEATS
+    # per windows per point (FEW_REPEATS, repetitions): against the true response over the
+    # frequencies the evaluated windows hear, and the fit's own standard error
+    phase_error_rad: dict[int, float] = field(default_factory=dict)  # RMS
+    delay_error_us: dict[int, float] = field(default_factory=dict)  # RMS group delay
+    sigma_rad: dict[int, float] = field(default_factory=dict)
+    few: tuple[float, float] = (math.nan, math.nan)  # first run's P50, P95, FEW_REPEATS
 
 
 def noisy(clean: np.ndarray, snr_db: float, seed: int, full_scale: float, repeats: int
@@ -88,30 +100,59 @@ def noisy(clean: np.ndarray, snr_db: float, seed: int, full_scale: float, repeat
     return quantize(windows, 12, -full_scale, full_scale).volts
 
 
+def true_errors(rx: ForeignReceiver, base: Processing, correction: PhaseCorrection,
+                f_hz: np.ndarray) -> tuple[float, float]:
+    """RMS phase (rad, up to whole turns) and group-delay (us) error of a correction against
+    the receiver's true extra response arg(H_rx / H_model) + 2 pi f latency at f_hz."""
+    f = np.sort(f_hz)
+    model = base.front_end.response(f) if base.front_end else np.ones(f.size)
+    psi = np.unwrap(np.angle(rx.response(f) / model)) + 2 * np.pi * f * rx.latency_s
+    d = correction.phase_rad(f) - psi
+    d -= 2 * np.pi * np.round(np.median(d) / (2 * np.pi))
+    delay = correction.group_delay_s(f) + np.gradient(psi, f) / (2 * np.pi)
+    return float(np.sqrt(np.mean(d ** 2))), float(np.sqrt(np.mean(delay ** 2)) * 1e6)
+
+
 def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
                     runs: Sequence[EstimatorRun], seed: int, options: StudyOptions,
-                    rule: PointRule = "spread", max_degree: int = MAX_DEGREE
+                    rule: PointRule = "spread", max_degree: int = MAX_DEGREE,
+                    repetitions: int = CALIBRATION_REPEATS, compare: bool = True
                     ) -> ReceiverResult:
+    """Uncalibrated against calibrated on `repetitions` windows per point (and, compare,
+    on FEW_REPEATS: the first run at SNR_DB only), at SNR_DB and HIGH_SNR_DB."""
     clean = rx.windows(scene.channel(), receivers, scene.sample_times_s())
     truth = scene.distances_m(receivers)
     fsv = full_scale_v(clean, [SNR_DB])
     base = scene.processing(tuple(runs), False, 12, fsv)
     comp = base.compressor()
     chosen = calibration_points(truth, rule=rule)
-    cal_seed, eval_seed = seeds(seed, 2)
-    cal_windows = noisy(clean[chosen], SNR_DB, cal_seed, fsv, CALIBRATION_REPEATS)
-    lags = np.repeat(truth[chosen], CALIBRATION_REPEATS) * comp.fs_hz / comp.sound_speed_mps
-    samples = phase_samples([(comp, w, float(lag)) for w, lag in zip(cal_windows, lags,
-                                                                      strict=True)])
-    half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
-    correction = fit_correction(samples, half_band, max_degree)
-    with_cal: Processing = replace(base, front_end=calibrated(base.front_end, correction))
     keep = np.setdiff1d(np.arange(truth.size), chosen)
+    cal_seed, eval_seed = seeds(seed, 2)
+    half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    lags = truth * comp.fs_hz / comp.sound_speed_mps
+    t_mid = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - lags[keep]) / comp.fs_hz
+    heard = comp.chirp.instantaneous_frequency_hz(t_mid)
+    corrections, phase_error, delay_error, sigma = {}, {}, {}, {}
+    for count in sorted({repetitions, FEW_REPEATS} if compare else {repetitions}):
+        windows = noisy(clean[chosen], SNR_DB, cal_seed, fsv, count).reshape(
+            chosen.size, count, -1)
+        samples = phase_samples([(comp, w, float(lag)) for w, lag in zip(windows, lags[chosen],
+                                                                          strict=True)])
+        corrections[count] = fit_correction(samples, half_band, max_degree)
+        phase_error[count], delay_error[count] = true_errors(rx, base, corrections[count],
+                                                             heard)
+        sigma[count] = phase_sigma(samples, corrections[count], half_band)
+    correction = corrections[repetitions]
+    with_cal: Processing = replace(base, front_end=calibrated(base.front_end, correction))
     jobs = [(p, Batch(clean[keep], snr, 1, eval_seed)) for snr in (SNR_DB, HIGH_SNR_DB)
             for p in (base, with_cal)]
+    if compare and repetitions != FEW_REPEATS:
+        few = replace(base, runs=base.runs[:1],
+                      front_end=calibrated(base.front_end, corrections[FEW_REPEATS]))
+        jobs.append((few, Batch(clean[keep], SNR_DB, 1, eval_seed)))
     parts = run_jobs(jobs, f"calibration {rx.name}", options.workers)
     high_p50 = {flag: float(np.nanmedian(absolute_errors(part[runs[0].label], truth[keep])))
-                for flag, part in zip((False, True), parts[2:], strict=True)}
+                for flag, part in zip((False, True), parts[2:4], strict=True)}
     p50, p95, crest = {}, {}, {}
     for flag, part in zip((False, True), parts[:2], strict=True):
         for run in runs:
@@ -119,25 +160,34 @@ def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
             p50[run.label, flag] = float(np.nanpercentile(e, 50))
             p95[run.label, flag] = float(np.nanpercentile(e, 95))
             crest[run.label, flag] = float(np.mean(e < CREST_M))
+    few_p = (math.nan, math.nan)
+    if len(parts) > 4:
+        e = absolute_errors(parts[4][runs[0].label], truth[keep])
+        few_p = (float(np.nanpercentile(e, 50)), float(np.nanpercentile(e, 95)))
+    elif compare:
+        few_p = (p50[runs[0].label, True], p95[runs[0].label, True])
     return ReceiverResult(rx.name, rx.name in TUNING_RECEIVERS, correction, p50, p95, crest,
-                          int(keep.size), high_p50)
+                          int(keep.size), high_p50, repetitions, phase_error, delay_error,
+                          sigma, few_p)
 
 
-def calibration_study(options: StudyOptions, names: Sequence[str] | None = None
-                      ) -> list[ReceiverResult]:
+def calibration_study(options: StudyOptions, names: Sequence[str] | None = None,
+                      repetitions: int = CALIBRATION_REPEATS) -> list[ReceiverResult]:
     names = list(names or (*CONTROL_RECEIVERS, *TUNING_RECEIVERS, *EVALUATION_RECEIVERS))
     scene = Scene("physical", ALPHA)
     receivers = paper_grid().xyz()[::GRID_STEP]
     runs = study_runs()
-    return [receiver_result(scene, receivers, RECEIVERS[name], runs, s, options)
+    return [receiver_result(scene, receivers, RECEIVERS[name], runs, s, options,
+                            repetitions=repetitions)
             for name, s in zip(names, seeds(options.seed, len(names)), strict=True)]
 
 
-TUNING_CHOICES: tuple[tuple[PointRule, int], ...] = (("spread", 3), ("spread", 1),
-                                                     ("nearest", 3))
+TUNING_CHOICES: tuple[tuple[PointRule, int], ...] = (("spread", 2), ("spread", 3),
+                                                     ("spread", 1), ("nearest", 2))
 
 
-def tuning_study(options: StudyOptions) -> list[tuple[PointRule, int, ReceiverResult]]:
+def tuning_study(options: StudyOptions, repetitions: int = CALIBRATION_REPEATS
+                 ) -> list[tuple[PointRule, int, ReceiverResult]]:
     """The calibration's choices (which points, the polynomial's degree) on the tuning
     receivers only; the first is the one kept."""
     scene = Scene("physical", ALPHA)
@@ -148,7 +198,8 @@ def tuning_study(options: StudyOptions) -> list[tuple[PointRule, int, ReceiverRe
         for name, s in zip(TUNING_RECEIVERS, seeds(options.seed + 1, len(TUNING_RECEIVERS)),
                            strict=True):
             out.append((rule, degree, receiver_result(scene, receivers, RECEIVERS[name], runs,
-                                                      s, options, rule, degree)))
+                                                      s, options, rule, degree,
+                                                      repetitions, compare=False)))
     return out
 
 
@@ -206,15 +257,20 @@ def render(results: Sequence[ReceiverResult],
         "600 microphones). *Uncalibrated*: the estimators assume the model. *Calibrated*: "
         f"a calibration (`labapp/ranging/calibration.py`) made from {CALIBRATION_POINTS} "
         "grid points spread over the grid's distances (so that they hear five parts of the "
-        f"chirp's band), {CALIBRATION_REPEATS} noisy windows each, is applied; those points "
-        "are left out of both columns' statistics. The noise draws are the same for both.",
+        f"chirp's band), {results[0].repetitions} noisy windows each (fused per point before "
+        "the fit), is applied; those points are left out of both columns' statistics. The "
+        f"noise draws are the same for both. *{FEW_REPEATS} per point*: the same calibration "
+        f"from {FEW_REPEATS} windows per point (the demo's repetitions).",
         "",
-        "The calibration measures, per known-distance window, the chain's extra phase and its "
-        "slope over the window's 667 Hz (a linear least-squares fit of the window to "
-        "Re[(a + b s) u] with u the modelled reference at the true delay), unwraps them along "
-        "frequency and joins them with one polynomial (at most cubic; straight beyond the "
-        "frequencies measured). It becomes the compressor's front end, so every estimator's "
-        "reference uses it.",
+        "The calibration fuses each point's windows coherently (`labapp.ranging.fusion`), "
+        "measures the chain's extra phase and its slope over the fused window's 667 Hz (a "
+        "linear least-squares fit of the window to Re[(a + b s) u] with u the modelled "
+        "reference at the true delay, the phase's standard error from its covariance and the "
+        "out-of-band noise, plus the aligned triggers' spread), unwraps the phases along "
+        f"frequency with the median slope and joins them with one polynomial (at most degree "
+        f"{MAX_DEGREE}, phases only, each weighted by 1 / sqrt(sigma^2 + 0.1 rad^2) for its "
+        "echoes' bias; straight beyond the frequencies measured). It becomes the "
+        "compressor's front end, so every estimator's reference uses it.",
         "",
         "## Receivers",
         "",
@@ -233,8 +289,8 @@ def render(results: Sequence[ReceiverResult],
         f"| receiver | role | `{adaptive}` uncalibrated P50 / P95 | `{adaptive}` calibrated "
         f"| `{pp}` uncalibrated | `{pp}` calibrated | `{adaptive}` on the right crest, "
         f"uncalibrated / calibrated | `{adaptive}` P50 at {HIGH_SNR_DB:g} dB, uncalibrated / "
-        "calibrated | points |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"calibrated | `{adaptive}` calibrated, {FEW_REPEATS} per point | points |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         role = ("control" if r.receiver in CONTROL_RECEIVERS else
@@ -242,7 +298,28 @@ def render(results: Sequence[ReceiverResult],
         lines.append(f"| `{r.receiver}` | {role} | {_cell(r, adaptive)} | {_cell(r, pp)} "
                      f"| {r.crest[adaptive, False]:.0%} / {r.crest[adaptive, True]:.0%} "
                      f"| {r.high_p50[False] * 1e3:.1f} mm / {r.high_p50[True] * 1e3:.1f} mm "
-                     f"| {r.n} |")
+                     f"| {r.few[0] * 1e3:.1f} mm / {r.few[1]:.3f} m | {r.n} |")
+    counts = sorted(results[0].phase_error_rad)
+    lines += [
+        "",
+        "## The calibration against the true response",
+        "",
+        "Over the frequencies the evaluated windows hear: the RMS error of the calibrated "
+        "phase (rad, up to whole turns) and of its group delay (us) against the receiver's "
+        "true extra response (scipy's analog response over labapp's model, plus the "
+        "latency), and the fit's own standard error (noise only; the echoes' bias of each "
+        "point's phase, about 0.1 rad, is what repetitions do not remove). `adaptive` "
+        "tolerates about 0.4 rad of phase and 5 us of group delay at 20 to 25 dB "
+        "(`labapp/ranging/calibration.py`, CREST_TOLERANCE_RAD).",
+        "",
+        "| receiver | " + " | ".join(f"{c} per point: phase / group delay / sigma"
+                                     for c in counts) + " |",
+        "| --- | " + " | ".join("---" for _ in counts) + " |",
+    ]
+    for r in results:
+        lines.append(f"| `{r.receiver}` | " + " | ".join(
+            f"{r.phase_error_rad[c]:.3f} rad / {r.delay_error_us[c]:.1f} us / "
+            f"{r.sigma_rad[c]:.3f} rad" for c in counts) + " |")
     lines += [
         "",
         "## Choices, made on the tuning receivers",
@@ -250,7 +327,10 @@ def render(results: Sequence[ReceiverResult],
         f"Calibrated `{adaptive}`, P50 / P95, with other noise draws than the results above. "
         "*spread*: the points at the grid's distance quantiles; *nearest*: the five nearest "
         "the speaker (echoes arrive late there, but they all hear the same 700 Hz of the "
-        "band, so the phase elsewhere is extrapolated).",
+        "band, so the phase elsewhere is extrapolated). Before this table the fit also used "
+        "each window's slope and a cubic: with those, calibrating labapp's own receiver "
+        "(butter2) left its group delay 19 to 56 us off (the slopes are the echoes' as much "
+        "as the chain's) and moved 10 % of the fused windows a crest off.",
         "",
         "| points | degree | " + " | ".join(f"`{n}`" for n in TUNING_RECEIVERS) + " |",
         "| --- | --- | " + " | ".join("---" for _ in TUNING_RECEIVERS) + " |",
@@ -313,6 +393,18 @@ def render(results: Sequence[ReceiverResult],
         "single-window P50 target is not met by calibration alone; fusing the windows of a "
         "point is what can move it (issue 14, item 3).",
         "",
+        "The calibration's remaining error is not noise: over the frequencies the windows "
+        "hear it is about the same from "
+        + " and from ".join(f"{c} windows per point" for c in counts) + " (the table against "
+        "the true response: phase "
+        + ", ".join(f"{min(r.phase_error_rad[c] for r in results):.2f} to "
+                    f"{max(r.phase_error_rad[c] for r in results):.2f} rad" for c in counts)
+        + "), since each point's echoes bias its phase alike in every repetition. What "
+        "repetitions remove is the noise and, on hardware, the trigger jitter (one sample is "
+        "0.5 rad at 30 kHz): `labapp simulate fusion --calibration-repetitions R` simulates "
+        "that, and `labapp calibrate` warns, naming the windows per point needed, when the "
+        "fit's standard error exceeds what the crest choice tolerates.",
+        "",
         "The resonant transducers make the late echoes, which arrive at higher instantaneous "
         "frequencies, nearer the resonance, louder than the direct path (about -18 dB at "
         "25 kHz for Q 8 at 40 kHz): every estimator's P95 is then above 0.10 m, calibrated "
@@ -337,10 +429,11 @@ def render(results: Sequence[ReceiverResult],
     return "\n".join(lines) + "\n"
 
 
-def write_report(out: Path, options: StudyOptions) -> Path:
+def write_report(out: Path, options: StudyOptions,
+                 repetitions: int = CALIBRATION_REPEATS) -> Path:
     """docs/calibration.md: the study over every receiver, rendered."""
-    results = calibration_study(options)
-    tuning = tuning_study(options)
+    results = calibration_study(options, repetitions=repetitions)
+    tuning = tuning_study(options, repetitions)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.md"
     path.write_text(render(results, tuning, "labapp simulate calibration"), encoding="utf-8")
