@@ -76,6 +76,7 @@ class MainWindow(QMainWindow):
         from labapp.gui import theme
         from labapp.gui.analysis_view import AnalysisView
         from labapp.gui.logs_view import PowerView, RT60View
+        from labapp.gui.positioning_view import PositioningView
         from labapp.gui.run_view import RunView
         from labapp.gui.setup_view import SetupView
 
@@ -117,6 +118,8 @@ class MainWindow(QMainWindow):
         self.tabs.addTab(setup_page, "Set-up")
         self.tabs.addTab(self.run_view, "Run")
         self.tabs.addTab(self.analysis, "Analysis")
+        self.positioning = PositioningView()  # several sessions located together
+        self.tabs.addTab(self.positioning, "Positioning")
         self.rt60_view, self.power_view = RT60View(), PowerView()
         self.tabs.addTab(self.rt60_view, "RT60")
         self.tabs.addTab(self.power_view, "Power")
@@ -243,6 +246,8 @@ class MainWindow(QMainWindow):
             self.run_view.wait()
         self.analysis.stop_replay()
         self.analysis.wait()
+        self.positioning.stop()
+        self.positioning.wait()
         event.accept()
 
 

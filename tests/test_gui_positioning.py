@@ -1,0 +1,154 @@
+"""The Positioning tab: a set of mock sessions located on a worker thread as `labapp locate`
+locates them, Stop, a set whose grids do not match, and the tab's place in the window."""
+
+import pytest
+
+pytest.importorskip("PySide6")
+
+from PySide6.QtCore import Qt
+
+from labapp.cli import main
+from labapp.gui import positioning_view
+from labapp.gui.app import MainWindow
+from labapp.gui.positioning_view import PositioningView
+from labapp.locate import locate_sessions, to_json
+from labapp.replay import replay_runs
+from labapp.report.positioning import error_heatmaps, gdop_map
+from labapp.session.session import Session
+
+SETUP = """
+[ranging.timing]
+tau_rx_s = 0.002
+[room]
+size_m = [6.0, 4.27, 3.41]
+absorption = 0.3
+[speaker]
+position_m = {speaker}
+[grid]
+x_m = {xs}
+y_m = [2.1, 1.5]
+z_m = 1.0
+[session]
+repetitions = 2
+[mock]
+noise_v = 0.002
+{extra}
+"""
+SPEAKERS = [[3.05, 2.2, 1.0], [0.5, 0.5, 1.5], [5.5, 0.6, 1.2], [0.6, 3.7, 2.0]]
+
+
+def record(folder, name, speaker, xs, extra=""):
+    config = folder / f"{name}.toml"
+    config.write_text(SETUP.format(speaker=speaker, xs=xs, extra=extra))
+    out = folder / f"{name}.labapp"
+    assert main(["record", "--mock", "--config", str(config), "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def multi(tmp_path_factory):
+    """One session of 6 points x 2 windows whose four speakers played in turn."""
+    extra = "".join(f"[[extra_speakers]]\nposition_m = {s}\n" for s in SPEAKERS[1:])
+    return record(tmp_path_factory.mktemp("multi"), "multi", SPEAKERS[0], [2.6, 2.0, 1.4],
+                  extra)
+
+
+@pytest.fixture
+def view(qtbot):
+    v = PositioningView()
+    qtbot.addWidget(v)
+    v.resize(1400, 800)
+    return v
+
+
+def located(qtbot, view):
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+
+
+def cell(view, statistic, column=0):
+    rows = [view.table.verticalHeaderItem(r).text() for r in range(view.table.rowCount())]
+    return view.table.item(rows.index(statistic), column).text()
+
+
+def headless(paths, solve=False):
+    """What `labapp locate --json` prints for the recommended estimator."""
+    sessions = [Session.load(p, windows=False) for p in paths]
+    return to_json(locate_sessions(sessions, replay_runs(None)[:1], solve))
+
+
+def test_the_view_locates_a_set_as_labapp_locate(qtbot, view, multi):
+    view.open_set([multi])
+    assert view.is_busy() and view.stop_button.isVisibleTo(view)
+    located(qtbot, view)
+    assert view.error.isHidden(), view.error.text()
+    want = headless([multi])
+    label = replay_runs(None)[0].label  # ticked by default: the recommended estimator
+    got = view.result.statistics.loc[label]
+    assert got["p50"] == pytest.approx(want["estimators"][label]["p50"], rel=1e-9)
+    assert want["estimators"][label]["p50"] < 0.01  # a real fix, not NaN == NaN
+    assert view.table.horizontalHeaderItem(0).text() == label
+    for key, head in (("p50", "P50 (mm)"), ("p95", "P95 (mm)"), ("p100", "P100 (mm)")):
+        assert cell(view, head) == f"{1000 * want['estimators'][label][key]:.2f}"
+    assert cell(view, "n") == "6" and cell(view, "failed") == "0"
+    assert f"{want['sound_speed_mps']:.2f} m/s (assumed" in view.sound_speed.text()
+    assert "4 speakers, 6 points, 2-D fixes" in view.status.text()
+    assert view.heatmap.plot.build is error_heatmaps and view.gdop.plot.build is gdop_map
+    for figure in (view.heatmap, view.gdop, view.cdf):
+        qtbot.waitUntil(figure.is_current, timeout=60_000)
+        assert figure.error == "" and figure.axes
+    assert "HDOP" in view.gdop.axes[0].title
+
+
+def test_the_sound_speed_is_solved_as_labapp_locate_solves_it(qtbot, view, multi):
+    view.solve_box.setChecked(True)
+    view.open_set([multi])
+    located(qtbot, view)
+    want = headless([multi], solve=True)
+    assert view.result.sound_speed_mps == pytest.approx(want["sound_speed_mps"], rel=1e-9)
+    assert view.sound_speed.text() == (f"Sound speed {want['sound_speed_mps']:.2f} m/s "
+                                       "(solved from the ranges)")
+
+
+def test_stop_ends_the_worker(qtbot, view, multi, monkeypatch):
+    load = positioning_view.load_set
+
+    def load_then_stop(paths):  # the operator presses Stop while the set is loading
+        sessions = load(paths)
+        view.stop()
+        return sessions
+
+    monkeypatch.setattr(positioning_view, "load_set", load_then_stop)
+    view.open_set([multi])
+    located(qtbot, view)
+    qtbot.waitUntil(view._thread.isFinished, timeout=60_000)
+    assert "Locating stopped" in view.status.text() and view.result is None
+    assert view.error.isHidden() and not view.stop_button.isVisibleTo(view)
+    assert view.locate_button.isEnabled()
+
+
+def test_a_set_whose_grids_do_not_match_is_one_sentence(qtbot, view, tmp_path):
+    paths = [record(tmp_path, f"s{k}", s, [x]) for k, (s, x)
+             in enumerate(zip(SPEAKERS, [2.6, 2.0, 1.4], strict=False))]
+    view.open_set(paths)
+    located(qtbot, view)
+    assert not view.error.isHidden() and view.result is None
+    message = view.error.text()
+    assert message == ("The sessions' grids do not match: none of their 6 points (matched "
+                       "within 1 mm) was measured from the 3 speakers a 2-D fix needs; "
+                       "record the same grid.x_m, grid.y_m and grid.z_m in every session.")
+
+
+def test_no_estimator_ticked_is_one_sentence(view, multi):
+    for k in range(view.estimators.count()):
+        view.estimators.item(k).setCheckState(Qt.CheckState.Unchecked)
+    view.open_set([multi])
+    assert not view.is_busy() and not view.error.isHidden()
+    assert view.error.text() == "No estimator is ticked: tick at least one to locate the set."
+
+
+def test_the_window_has_a_positioning_tab_beside_analysis(qtbot):
+    window = MainWindow(mock=True)
+    qtbot.addWidget(window)
+    k = window.tabs.indexOf(window.analysis)
+    assert window.tabs.widget(k + 1) is window.positioning
+    assert window.tabs.tabText(k + 1) == "Positioning"
