@@ -5,7 +5,8 @@ operator sees is what the paper gets; its figures (labapp.gui.plots) use the rep
 scale and curve colours, drawn for a resizable panel: the heatmap fills it and a click on a
 cell opens that point's windows, the CDF shows the estimators ticked beside it on a log or
 linear axis that hides no estimate. Replay and export run on worker threads with a progress
-bar and Stop; Export writes exactly the replay's files.
+bar and Stop; Export writes exactly the replay's files. Per-point fusion and the calibration
+(labapp.gui.points_view) are shown beside the per-capture numbers, as `labapp replay` does.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import pandas as pd
 import pyqtgraph as pg
 from PySide6.QtCore import QObject, Qt, QThread, Signal, SignalInstance
 from PySide6.QtWidgets import (
+    QCheckBox,
     QComboBox,
     QFileDialog,
     QHBoxLayout,
@@ -34,15 +36,17 @@ from PySide6.QtWidgets import (
 )
 
 from labapp.errors import UserError
-from labapp.gui import plots, theme
+from labapp.gui import plots, points_view, theme
 from labapp.gui.figure_view import FigureView
+from labapp.gui.points_view import CalibrationControls, Replayed, StatisticsPanel
 from labapp.gui.render import Plot
 from labapp.gui.threads import start_worker, wait_for
 from labapp.jobs import Cancelled, CancelToken
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun, paper_highlights
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
-from labapp.replay import estimates, point_errors, replay_runs, statistics, write_outputs
+from labapp.replay import CALIBRATED, point_errors, replay_runs, statistics, write_outputs
+from labapp.session.calibration import Calibration
 from labapp.session.session import Session
 
 
@@ -50,22 +54,19 @@ class ReplayJob(QObject):
     """Loads and replays one session on a worker thread, so the window stays live."""
 
     progressed = Signal(int, int)  # jobs done, jobs
-    replayed = Signal(object, object)  # Session, per-capture frame
+    replayed = Signal(object)  # points_view.Replayed
     failed = Signal(str)
     stopped = Signal(str)  # by the operator: not an error
 
-    def __init__(self, path: Path, runs: tuple[EstimatorRun, ...]) -> None:
+    def __init__(self, path: Path, runs: tuple[EstimatorRun, ...],
+                 cal: Calibration | None = None) -> None:
         super().__init__()
-        self.path, self.runs, self.cancel = path, runs, CancelToken()
+        self.path, self.runs, self.cal, self.cancel = path, runs, cal, CancelToken()
 
     def run(self) -> None:
         try:
-            # the windows stream from the file (bounded memory for a session of any size),
-            # shared between processes from 2,000 windows (they then leave the GUI's
-            # interpreter free); the drill-down reads them when first asked
-            session = Session.load(self.path, windows=False)
-            frame = estimates(session, self.runs, workers=None, on_advance=self._advance,
-                              cancel=self.cancel)
+            result = points_view.replay_session(self.path, self.runs, self.cal,
+                                                self._advance, self.cancel)
         except Cancelled:
             self.stopped.emit(f"{self.path.name}: replay stopped; press Refresh or open it "
                               "again.")
@@ -74,7 +75,7 @@ class ReplayJob(QObject):
         except Exception as exc:  # an unexpected bug: say it, keep the window alive
             self.failed.emit(f"{self.path} could not be replayed: {type(exc).__name__}: {exc}")
         else:
-            self.replayed.emit(session, frame)
+            self.replayed.emit(result)
 
     def _advance(self, done: int, total: int) -> None:
         self.progressed.emit(done, total)
@@ -91,6 +92,7 @@ class AnalysisView(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.sessions: dict[str, tuple[Session, pd.DataFrame, pd.DataFrame]] = {}
+        self.replays: dict[str, Replayed] = {}  # the same sessions: fused points, labels
         self.current: str | None = None
         self.runs = replay_runs(None)
         self.labels = [r.label for r in self.runs]
@@ -103,6 +105,13 @@ class AnalysisView(QWidget):
         self.estimator_box.setCurrentText(self.labels[0])  # the recommended estimator
         self.estimator_box.currentTextChanged.connect(self._draw)
         self.estimator_box.setToolTip("The estimator the heatmap shows (its CDF is drawn too)")
+        self.heatmap_of = QComboBox()
+        self.heatmap_of.addItems(["per capture", "fused per point"])
+        self.heatmap_of.setToolTip("per capture: the mean |error| of a point's windows; fused "
+                                   "per point: the |error| of its one fused estimate")
+        self.heatmap_of.currentTextChanged.connect(self._draw)
+        self.calibration = CalibrationControls()
+        self.calibration.chosen.connect(self.set_calibration)
         open_button, export_button = QPushButton("Open session..."), QPushButton("Export...")
         open_button.clicked.connect(self._open_dialog)
         export_button.clicked.connect(self._export_dialog)
@@ -125,12 +134,13 @@ class AnalysisView(QWidget):
         self._job: ReplayJob | ExportJob | None = None
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
-                  open_button, refresh, export_button):
+                  self.heatmap_of, open_button, refresh, export_button, self.calibration):
             top.addWidget(w)
         top.addStretch(1)
         status_row = QHBoxLayout()
         status_row.addWidget(self.title)
         status_row.addWidget(self.provenance)
+        status_row.addWidget(self.calibration.excluded)
         status_row.addWidget(self.status, 1)
         status_row.addWidget(self.progress)
         status_row.addWidget(self.stop_button)
@@ -148,16 +158,16 @@ class AnalysisView(QWidget):
         self.scale_box.currentTextChanged.connect(self._draw_cdf)
         self.cdf_runs = QListWidget()
         self.cdf_runs.setToolTip("The estimators the CDF shows")
-        for label in self.labels:
-            item = QListWidgetItem(label)
-            item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
-            item.setCheckState(Qt.CheckState.Checked if label in self.default_cdf()
-                               else Qt.CheckState.Unchecked)
-            self.cdf_runs.addItem(item)
+        self._list_runs(self.labels)
         self.cdf_runs.itemChanged.connect(self._draw_cdf)
+        self.cdf_fused = QCheckBox("fused per point")
+        self.cdf_fused.setToolTip("Add the CDF of each shown estimator's fused estimates (one "
+                                  "per point), dash-dotted in its colour")
+        self.cdf_fused.toggled.connect(self._draw_cdf)
         choose = QVBoxLayout()
         choose.addWidget(QLabel("Error axis"))
         choose.addWidget(self.scale_box)
+        choose.addWidget(self.cdf_fused)
         choose.addWidget(QLabel("Estimators shown"))
         choose.addWidget(self.cdf_runs, 1)
         for text, chosen in (("Paper's best + new", self.default_cdf),
@@ -198,7 +208,8 @@ class AnalysisView(QWidget):
         tabs = QTabWidget()
         self.inner_tabs = tabs
         tabs.addTab(cdf_page, "CDF")
-        tabs.addTab(self.table, "Statistics")
+        self.statistics_panel = StatisticsPanel(self.table)
+        tabs.addTab(self.statistics_panel, "Statistics")
         tabs.addTab(drill, "Point drill-down")
         tabs.addTab(self.compare, "Compare sessions")
         split = QSplitter()
@@ -219,7 +230,7 @@ class AnalysisView(QWidget):
             self.status.setText(f"a replay is running: wait for it or press Stop, then open "
                                 f"{path} again.")
             return
-        job = ReplayJob(Path(path), self.runs)
+        job = ReplayJob(Path(path), self.runs, self.calibration.calibration)
         job.replayed.connect(self._replayed, Qt.ConnectionType.QueuedConnection)
         self._begin(job, job.replayed, f"replaying {Path(path).name} with {len(self.runs)} "
                     "estimator runs...")
@@ -272,10 +283,12 @@ class AnalysisView(QWidget):
         self.error.setText(message)
         self.error.show()
 
-    def _replayed(self, session: Session, frame: pd.DataFrame) -> None:
+    def _replayed(self, result: Replayed) -> None:
         self._show_busy(False)
-        stats = statistics(frame, self.labels)
+        session, frame = result.session, result.frame
+        stats = statistics(frame, result.labels)
         self.sessions[session.name] = (session, frame, stats)
+        self.replays[session.name] = result
         if self.session_box.findText(session.name) < 0:
             self.session_box.addItem(session.name)
         self.session_box.setCurrentText(session.name)
@@ -286,6 +299,21 @@ class AnalysisView(QWidget):
         if self.current is not None:
             self.open_session(self.sessions[self.current][0].path)
 
+    def set_calibration(self, path: Path | None) -> None:
+        """Replay with this calibration file from now on (None: without), and the current
+        session again; a bad file is its one-sentence error and changes nothing."""
+        if self.is_busy():
+            self.status.setText("a replay or export is running: wait for it or press Stop, "
+                                "then choose the calibration again.")
+            return
+        try:
+            self.calibration.load(path)
+        except UserError as exc:
+            self._failed(str(exc))
+            return
+        self.error.hide()
+        self.refresh()
+
     def stats(self, name: str | None = None) -> pd.DataFrame:
         return self.sessions[name or self.current][2]  # type: ignore[index]
 
@@ -293,6 +321,12 @@ class AnalysisView(QWidget):
         if name in self.sessions:
             self.current = name
             session, frame, stats = self.sessions[name]
+            result = self.replays[name]
+            self._use_labels(result.labels)
+            self.calibration.excluded.setText(points_view.excluded_text(result.excluded))
+            self.statistics_panel.fusion.setText(points_view.fusion_text(result.points))
+            self._fill_table(self.statistics_panel.points_table,
+                             points_view.point_table(result.points, result.labels))
             self.title.setText(session.title)
             self.title.setToolTip(str(session.path))
             self.status.setText(f"{session.status.status}, {len(frame)} captures")
@@ -311,10 +345,15 @@ class AnalysisView(QWidget):
             self.cdf.clear()
             return
         label = self.estimator_box.currentText()
-        per_point = point_errors(frame, self.labels)
+        if self.heatmap_of.currentText() == "fused per point":  # as replay's fused heatmaps
+            per_point = point_errors(self.replays[self.current].points, self.labels)
+            title = f"{session.title}: |error| of the fused windows"
+        else:
+            per_point = point_errors(frame, self.labels)
+            title = f"{session.title}: mean |error| per point"
         self._points = per_point
         values, xy = per_point[label].to_numpy(), per_point[["x", "y"]].to_numpy()
-        title, setup = f"{session.title}: mean |error| per point", session.setup
+        setup = session.setup
         self.heatmap.show_plot(Plot(plots.heatmap_figure, (  # drawn in the render process
             values, xy, title, label, setup.speaker.position_m, setup.room.size_m)))
         self._draw_cdf()
@@ -323,7 +362,36 @@ class AnalysisView(QWidget):
         """The CDF's curves unless the operator picks others: the recommended estimator, the
         paper's best methods and every estimator beyond the paper."""
         beyond = [r.label for r in self.runs if not r.estimator.paper]
-        return [k for k in self.labels if k in (self.labels[0], *paper_highlights(), *beyond)]
+        chosen = (self.labels[0], self.labels[0] + CALIBRATED, *paper_highlights(), *beyond)
+        return [k for k in self.labels if k in chosen]
+
+    def _list_runs(self, labels: list[str]) -> None:
+        """The estimator choices (with a calibration, the calibrated runs too): a run shown
+        before keeps its tick, a new one is ticked if it is one of default_cdf()."""
+        ticked = set(self.cdf_shown()) if self.cdf_runs.count() else set()
+        known = {self.cdf_runs.item(k).text() for k in range(self.cdf_runs.count())}
+        self.labels = list(labels)
+        defaults = set(self.default_cdf())
+        self.cdf_runs.blockSignals(True)
+        self.cdf_runs.clear()
+        for label in labels:
+            item = QListWidgetItem(label)
+            item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
+            on = label in ticked if label in known else label in defaults
+            item.setCheckState(Qt.CheckState.Checked if on else Qt.CheckState.Unchecked)
+            self.cdf_runs.addItem(item)
+        self.cdf_runs.blockSignals(False)
+
+    def _use_labels(self, labels: list[str]) -> None:
+        if labels == self.labels:
+            return
+        shown = self.estimator_box.currentText()
+        self._list_runs(labels)
+        self.estimator_box.blockSignals(True)
+        self.estimator_box.clear()
+        self.estimator_box.addItems(labels)
+        self.estimator_box.setCurrentText(shown if shown in labels else labels[0])
+        self.estimator_box.blockSignals(False)
 
     def cdf_shown(self) -> list[str]:
         """The ticked estimators, and the heatmap's."""
@@ -348,6 +416,8 @@ class AnalysisView(QWidget):
             return
         errors = {k: absolute_errors(frame[k], frame["true_distance_m"])
                   for k in self.cdf_shown()}
+        if self.cdf_fused.isChecked():
+            errors |= points_view.fused_errors(self.replays[self.current].points, list(errors))
         scale: plots.Scale = "linear" if self.scale_box.currentText() == "linear" else "log"
         title, order = f"{session.title}: CDF of |error|", list(self.labels)
         self.cdf.show_plot(Plot(plots.cdf_figure, (errors, title, scale, order)))
@@ -388,9 +458,11 @@ class AnalysisView(QWidget):
         rows = np.flatnonzero(cap.point_idx == point)
         truth = float(session.points.loc[point, "true_distance_m"])
         where = session.points.loc[point]
+        fused = points_view.drill_text(self.replays[self.current],  # type: ignore[index]
+                                       point, self.estimator_box.currentText())
         self.drill_label.setText(
             f"Point {point} at ({where['x']:.2f}, {where['y']:.2f}, {where['z']:.2f}) m: "
-            f"{len(rows)} window(s), true distance {truth:.3f} m")
+            f"{len(rows)} window(s), true distance {truth:.3f} m\n{fused}")
         for plot in (self.drill_windows, self.drill_corr):  # our own items only:
             legend = plot.getPlotItem().legend            # PlotItem.clear() crashes
             if legend is not None:
@@ -430,7 +502,9 @@ class AnalysisView(QWidget):
     def export(self, folder: Path) -> list[Path]:
         """The headless replay's tables and figures for the current session."""
         session, frame, stats = self.sessions[self.current]  # type: ignore[index]
-        return write_outputs(session, frame, stats, self.labels, folder)
+        result = self.replays[session.name]
+        return write_outputs(session, frame, stats, result.labels, folder,
+                             points=result.points)
 
     def _export_dialog(self) -> None:
         if self.current is None:
@@ -445,7 +519,8 @@ class AnalysisView(QWidget):
         if self.current is None or self.is_busy():
             return
         session, frame, stats = self.sessions[self.current]
-        job = ExportJob(session, frame, stats, self.labels, folder)
+        result = self.replays[session.name]
+        job = ExportJob(session, frame, stats, result.labels, folder, result.points)
         job.written.connect(self._exported, Qt.ConnectionType.QueuedConnection)
         self._begin(job, job.written, f"exporting {session.name} to {folder}...")
 
@@ -465,15 +540,15 @@ class ExportJob(QObject):
     stopped = Signal(str)
 
     def __init__(self, session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
-                 labels: list[str], folder: Path) -> None:
+                 labels: list[str], folder: Path, points: pd.DataFrame) -> None:
         super().__init__()
-        self.session, self.frame, self.stats = session, frame, stats
+        self.session, self.frame, self.stats, self.points = session, frame, stats, points
         self.labels, self.folder, self.cancel = labels, folder, CancelToken()
 
     def run(self) -> None:
         try:
             paths = write_outputs(self.session, self.frame, self.stats, self.labels,
-                                  self.folder, on_advance=self._advance)
+                                  self.folder, on_advance=self._advance, points=self.points)
         except Cancelled:
             self.stopped.emit(f"export to {self.folder} stopped; the files written so far "
                               "are kept.")

@@ -25,6 +25,7 @@ from labapp.report.figures import ERROR_NORM, _on_grid
 from labapp.report.figures import _cell_edges as cell_edges
 
 Scale = Literal["log", "linear"]
+FUSED = " (fused)"  # after a run's label: the CDF of its fused estimates, one per point
 
 
 def heatmap_figure(values: np.ndarray, points_xy: np.ndarray, title: str, label: str,
@@ -113,7 +114,8 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str, scale: Scale = "log
                order: Sequence[str] = ()) -> Figure:
     """The empirical CDF of |error| per estimator; failed estimates keep a curve below 1 and
     are counted in its legend entry. errors: one array of |error| (NaN failed) per label;
-    order: every run's label, which gives each its colour (theme.run_colour)."""
+    order: every run's label, which gives each its colour (theme.run_colour); a label
+    ending in FUSED is drawn in its run's colour, dash-dotted."""
     order = list(order) or list(errors)
     lo, hi = axis_range(errors, scale)
     with theme.figure_style():
@@ -127,9 +129,10 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str, scale: Scale = "log
             x = np.concatenate([[lo], np.maximum(x, lo)])
             f = np.concatenate([[0.0], f])
             name = label + (f" ({failed} failed)" if failed else "")
+            run = label.removesuffix(FUSED)
             ax.step(x, f, where="post", label=name, linewidth=1.4,
-                    color=theme.run_colour(order, label),
-                    linestyle=theme.run_dashes(order, label))
+                    color=theme.run_colour(order, run),
+                    linestyle="-." if run != label else theme.run_dashes(order, run))
         ax.set_xscale(scale)
         ax.set_xlim(lo, hi)
         ax.set_ylim(0, 1.0)

@@ -1,0 +1,200 @@
+"""The Analysis tab's per-point fusion and calibration: what `labapp replay` adds to the
+per-capture numbers, shown beside them.
+
+A replay here is the command's: every estimator per capture (also calibrated, with a
+calibration file), the calibration's own points left out, then one fused estimate per point
+(labapp.replay.point_estimates: the point's windows aligned and averaged, or the median of
+its per-window estimates where they do not match). The widgets show the per-point table, how
+many points fused coherently, which points the calibration was made from, and each point's
+fused estimate in its drill-down.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QPushButton,
+    QSplitter,
+    QTableWidget,
+    QVBoxLayout,
+    QWidget,
+)
+
+from labapp.gui.plots import FUSED
+from labapp.jobs import CancelToken
+from labapp.ranging.estimators import EstimatorRun
+from labapp.ranging.stats import absolute_errors
+from labapp.replay import CALIBRATED, estimates, point_estimates, statistics
+from labapp.session import calibration
+from labapp.session.calibration import Calibration
+from labapp.session.session import Session
+
+POINT_COLUMNS = ["p50", "p95", "n"]
+
+
+@dataclass(frozen=True)
+class Replayed:
+    """One replay of a session: its per-capture rows (the calibration's points left out),
+    the fused rows per point, the labels shown (with the calibrated runs) and the points the
+    calibration was made from."""
+
+    session: Session
+    frame: pd.DataFrame
+    points: pd.DataFrame
+    labels: list[str]
+    excluded: tuple[int, ...]
+
+
+def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration | None,
+                   on_advance: Callable[[int, int], None], cancel: CancelToken) -> Replayed:
+    """What `labapp replay [--calibration CAL]` computes for one session; progress counts
+    the per-capture replay as the first half, the fusion as the second."""
+    # the windows stream from the file (bounded memory for a session of any size), shared
+    # between processes from 2,000 windows (they then leave the GUI's interpreter free); the
+    # drill-down reads them when first asked
+    session = Session.load(path, windows=False)
+    labels = [r.label for r in runs]
+    excluded: tuple[int, ...] = ()
+    if cal is not None:
+        cal.check_applies(session.setup)
+        excluded = cal.excluded_points(session)
+        labels += [label + CALIBRATED for label in labels]
+    correction = cal.correction if cal is not None else None
+    total = 2 * max(session.count, 1)
+    frame = estimates(session, runs, workers=None, cancel=cancel, correction=correction,
+                      on_advance=lambda done, n: on_advance(done * total // 2 // max(n, 1),
+                                                            total))
+    frame = frame[~frame["point"].isin(excluded)].reset_index(drop=True)
+    if frame.empty:  # an aborted run before its first window: no point to fuse
+        points = frame.assign(windows=0, fusion="")
+    else:
+        def fused(done: int, jobs: int) -> None:
+            on_advance(total // 2 + done * (total - total // 2) // max(jobs, 1), total)
+
+        points = point_estimates(session, frame, runs, workers=None, cancel=cancel,
+                                 correction=correction, on_advance=fused)
+    on_advance(total, total)  # all median fallbacks: no fused job reported its end
+    return Replayed(session, frame, points, labels, excluded)
+
+
+def fusion_text(points: pd.DataFrame) -> str:
+    """How the points were fused: coherently, or the median of their windows' estimates."""
+    counts = points["fusion"].value_counts() if not points.empty else pd.Series(dtype=int)
+    coherent, median = int(counts.get("coherent", 0)), int(counts.get("median", 0))
+    return (f"One fused estimate per point: {coherent} fused coherently, {median} fell back "
+            "to the median of their windows' estimates.")
+
+
+def excluded_text(excluded: tuple[int, ...]) -> str:
+    if not excluded:
+        return ""
+    return (f"points {', '.join(map(str, excluded))} made the calibration and are left out "
+            "of the statistics and figures")
+
+
+def point_table(points: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
+    """P50, P95 and n of the fused estimates per run (the replay's point statistics)."""
+    return statistics(points, labels)[POINT_COLUMNS].reset_index()
+
+
+def drill_text(replayed: Replayed, point: int, label: str) -> str:
+    """The point's fused estimate of `label` next to its windows' ones, and how it fused."""
+    if point in replayed.excluded:
+        return f"{label}: point {point} made the calibration and is left out."
+    lines = []
+    windows = replayed.frame[replayed.frame["point"] == point]
+    for _, row in replayed.points[replayed.points["point"] == point].iterrows():
+        mine = windows
+        speaker = ""
+        if "speaker" in replayed.points.columns:
+            mine = windows[windows["speaker"] == row["speaker"]]
+            speaker = f"speaker {int(row['speaker'])}: "
+        per_window = ", ".join(f"{v:.4f}" for v in mine[label].to_numpy())
+        how = "coherent" if row["fusion"] == "coherent" else "median fallback"
+        error_mm = 1e3 * abs(float(row[label]) - float(row["true_distance_m"]))
+        lines.append(f"{speaker}{label} fused ({how}) {float(row[label]):.4f} m, |error| "
+                     f"{error_mm:.2f} mm; per window {per_window} m")
+    return "\n".join(lines)
+
+
+def fused_errors(points: pd.DataFrame, labels: list[str]) -> dict[str, np.ndarray]:
+    """|error| of the fused estimates of each label, keyed as the CDF's fused curves."""
+    return {label + FUSED: absolute_errors(points[label], points["true_distance_m"])
+            for label in labels}
+
+
+class StatisticsPanel(QWidget):
+    """The per-capture statistics beside the per-point ones and how the points fused."""
+
+    def __init__(self, per_capture: QTableWidget) -> None:
+        super().__init__()
+        self.points_table = QTableWidget()
+        self.points_table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.fusion = QLabel()
+        self.fusion.setWordWrap(True)
+        right = QWidget()
+        rl = QVBoxLayout(right)
+        rl.setContentsMargins(0, 0, 0, 0)
+        rl.addWidget(self.fusion)
+        rl.addWidget(self.points_table, 1)
+        left = QWidget()
+        ll = QVBoxLayout(left)
+        ll.setContentsMargins(0, 0, 0, 0)
+        ll.addWidget(QLabel("Per capture (|error| in metres)"))
+        ll.addWidget(per_capture, 1)
+        split = QSplitter(Qt.Orientation.Horizontal)
+        split.addWidget(left)
+        split.addWidget(right)
+        split.setSizes([560, 240])
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(split)
+
+
+class CalibrationControls(QWidget):
+    """Calibration... and Clear: the calibration file replays apply from now on."""
+
+    chosen = Signal(object)  # the file (a Path) or None: cleared
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calibration: Calibration | None = None
+        self.path: Path | None = None
+        pick, self.clear_button = QPushButton("Calibration..."), QPushButton("Clear")
+        pick.setToolTip("A calibration file ('labapp calibrate'): the replay then also runs "
+                        "every estimator calibrated (+cal) and leaves out the points it was "
+                        "made from")
+        pick.clicked.connect(self._dialog)
+        self.clear_button.clicked.connect(lambda: self.chosen.emit(None))
+        self.label = QLabel("no calibration")
+        self.excluded = QLabel()  # which points the calibration was made from
+        self.excluded.setStyleSheet("color: #8a4b00; font-weight: bold")
+        layout = QHBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        for w in (pick, self.clear_button, self.label):
+            layout.addWidget(w)
+        self.clear_button.setEnabled(False)
+
+    def load(self, path: Path | None) -> None:
+        """Use this file (None: none); a bad file raises its one-sentence error and keeps
+        the calibration in use."""
+        cal = calibration.load(path) if path is not None else None
+        self.calibration, self.path = cal, path
+        self.label.setText(f"calibration {path.name}" if path else "no calibration")
+        self.label.setToolTip(str(path or ""))
+        self.clear_button.setEnabled(path is not None)
+
+    def _dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Calibration file", "",
+                                              "Calibrations (*.json);;All files (*)")
+        if path:
+            self.chosen.emit(Path(path))
