@@ -104,7 +104,7 @@ def true_errors(rx: ForeignReceiver, base: Processing, correction: PhaseCorrecti
                 f_hz: np.ndarray) -> tuple[float, float]:
     """RMS phase (rad, up to whole turns) and group-delay (us) error of a correction against
     the receiver's true extra response arg(H_rx / H_model) + 2 pi f latency at f_hz."""
-    f = np.sort(f_hz)
+    f = np.unique(f_hz)  # sorted, without repeats (the gradient divides by the steps)
     model = base.front_end.response(f) if base.front_end else np.ones(f.size)
     psi = np.unwrap(np.angle(rx.response(f) / model)) + 2 * np.pi * f * rx.latency_s
     d = correction.phase_rad(f) - psi
