@@ -5,7 +5,8 @@ python -m labapp.gui.screenshots docs/screenshots
 Set-up (the paper's set-up), Run in the middle of a mock run, Analysis after the operator
 changed the heatmap's estimator, the drill-down after a click on a heatmap cell, RT60 with
 typed measurements and Power with the paper's budget: each reached through the widgets, as
-an operator would.
+an operator would. Positioning: the paper's set-up with three more speakers (one session whose
+four speakers play in turn), recorded on the Run tab and located on the Positioning tab.
 """
 
 from __future__ import annotations
@@ -20,11 +21,14 @@ from pathlib import Path
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
 SESSION_NAME = "paper-room-mock"
+EXTRA_SPEAKERS = ([0.4, 0.4, 1.5], [5.6, 0.4, 1.2], [0.4, 3.87, 1.2])  # and the paper's
 RT60_EXAMPLE = {250.0: "0.92, 0.95", 500.0: "0.81 0.84 0.80", 1000.0: "0.76, 0.80",
                 2000.0: "0.71, 0.69", 4000.0: "0.62, 0.65", 8000.0: "0.51, 0.55"}
 
 
 def main(out: Path) -> list[Path]:
+    import tomllib
+
     from PySide6.QtCore import Qt
     from PySide6.QtTest import QTest
     from PySide6.QtWidgets import QApplication, QTableWidgetItem
@@ -88,6 +92,20 @@ def main(out: Path) -> list[Path]:
                          pos=canvas.to_widget(x, y).toPoint())  # a click on a cell
         wait(canvas.is_current)
         shoot("analysis_drilldown")
+        setup = tomllib.loads(DEFAULT_CONFIG.read_text())
+        setup["extra_speakers"] = [{"position_m": list(p)} for p in EXTRA_SPEAKERS]
+        window.setup_view.load_dict(setup)
+        four = Path(tmp) / "four-speakers.labapp"
+        window.out.setText(str(four))
+        window.start()
+        wait(lambda: not window.run_view.is_running() and not analysis.is_busy(), 600)
+        positioning = window.positioning
+        window.tabs.setCurrentWidget(positioning)
+        positioning.open_set([four])
+        wait(lambda: not positioning.is_busy() and all(
+            f.is_current() for f in (positioning.heatmap, positioning.gdop, positioning.cdf)),
+            600)
+        shoot("positioning")
     rt60 = window.rt60_view
     for row in range(rt60.table.rowCount()):
         band = float(cell_text(rt60.table, row, 0))
