@@ -39,20 +39,16 @@ def heatmap_figure(values: np.ndarray, points_xy: np.ndarray, title: str, label:
         ax = fig.subplots()
         mesh = ax.pcolormesh(ex, ey, grid, norm=LogNorm(*ERROR_NORM), cmap="viridis",
                              edgecolors=theme.BACKGROUND, linewidth=0.3)
-        if room_xy is not None:
-            ax.add_patch(Rectangle((0, 0), room_xy[0], room_xy[1], fill=False,
-                                   edgecolor=theme.ROOM, linewidth=1.5))
+        if room_xy is not None:  # an artist, not a patch: the walls do not widen the view
+            ax.add_artist(Rectangle((0, 0), room_xy[0], room_xy[1], fill=False,
+                                    edgecolor=theme.ROOM, linewidth=1.5))
         sx, sy = float(speaker_xy[0]), float(speaker_xy[1])
         ax.plot(sx, sy, marker="*", color=theme.CURRENT, markersize=14,
                 markeredgecolor=theme.TEXT, linestyle="none", label="speaker", clip_on=False)
         # the view: every cell and the speaker, with a margin; a metre is as long on both
         # axes (a floor plan, not a stretched one) and the view widens along whichever axis
         # the panel has room for, so the map fills the panel whatever its shape
-        x0, x1 = min(ex[0], sx), max(ex[-1], sx)
-        y0, y1 = min(ey[0], sy), max(ey[-1], sy)
-        mx, my = 0.05 * (x1 - x0), 0.05 * (y1 - y0)
-        ax.set_xlim(x0 - mx, x1 + mx)
-        ax.set_ylim(y0 - my, y1 + my)
+        ax.margins(0.05)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
