@@ -1,6 +1,8 @@
 """The Positioning tab: a set of mock sessions located on a worker thread as `labapp locate`
 locates them, Stop, a set whose grids do not match, and the tab's place in the window."""
 
+import tomllib
+
 import pytest
 
 pytest.importorskip("PySide6")
@@ -8,9 +10,11 @@ pytest.importorskip("PySide6")
 from PySide6.QtCore import Qt
 
 from labapp.cli import main
+from labapp.defaults import DEFAULT_CONFIG
 from labapp.gui import positioning_view
 from labapp.gui.app import MainWindow
 from labapp.gui.positioning_view import PositioningView
+from labapp.gui.setup_view import SetupView
 from labapp.locate import locate_sessions, to_json
 from labapp.replay import replay_runs
 from labapp.report.positioning import error_heatmaps, gdop_map
@@ -152,3 +156,24 @@ def test_the_window_has_a_positioning_tab_beside_analysis(qtbot):
     k = window.tabs.indexOf(window.analysis)
     assert window.tabs.widget(k + 1) is window.positioning
     assert window.tabs.tabText(k + 1) == "Positioning"
+
+
+def test_the_setup_top_view_draws_every_speaker_numbered(qtbot):
+    view = SetupView()
+    qtbot.addWidget(view)
+    setup = tomllib.loads(DEFAULT_CONFIG.read_text())
+    setup["extra_speakers"] = [{"position_m": p} for p in SPEAKERS[1:]]
+    view.load_dict(setup)
+    assert view.setup is not None and len(view.setup.played) == 4
+    xs, ys = view._speaker.getData()
+    assert [[x, y] for x, y in zip(xs, ys, strict=True)] == [s[:2] for s in SPEAKERS]
+    shown = view.map_plot.getPlotItem().items
+    assert [label.toPlainText() for label in view.speaker_labels] == ["S1", "S2", "S3", "S4"]
+    assert all(label in shown for label in view.speaker_labels)
+    assert [[label.pos().x(), label.pos().y()] for label in view.speaker_labels] == [
+        s[:2] for s in SPEAKERS]
+    old = view.speaker_labels
+    view.load_file(DEFAULT_CONFIG)  # one speaker again: the other labels go
+    assert len(view._speaker.getData()[0]) == 1
+    assert [label.toPlainText() for label in view.speaker_labels] == ["S1"]
+    assert not any(label in view.map_plot.getPlotItem().items for label in old)

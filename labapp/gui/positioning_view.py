@@ -196,7 +196,7 @@ class PositioningView(QWidget):
         side.addWidget(self.locate_button)
         side_panel = QWidget()
         side_panel.setLayout(side)
-        side_panel.setFixedWidth(250)
+        side_panel.setFixedWidth(262)
         numbers = QWidget()
         nl = QVBoxLayout(numbers)
         nl.setContentsMargins(0, 0, 0, 0)

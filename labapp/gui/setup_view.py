@@ -7,8 +7,8 @@ where the schema lists the choices, a check box for true/false, and a tooltip th
 TOML key, what the schema allows, the default and the comment of the documented default set-up
 (sessions/paper-room.toml). Each edit rebuilds the set-up through labapp.setup (the one
 validator): a bad value marks its row with the one-sentence message and keeps Start disabled.
-The coverage, the sound speed, a timing diagram and a top view of room, speaker and grid
-follow every valid edit.
+The coverage, the sound speed, a timing diagram and a top view of room, speakers (numbered
+in the order they play) and grid follow every valid edit.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ UNITS = {"hz": "Hz", "s": "s", "m": "m", "v": "V", "c": "°C", "pct": "%", "kpa"
 WORDS = {"ai": "AI", "ao": "AO", "adc": "ADC", "rx": "RX", "pfi": "PFI", "tau": "τ",
          "csv": "CSV", "min": "minimum", "max": "maximum"}
 TIMING_TITLE = "Timing: chirp frequency, wake-up (red), window (green)"
-MAP_TITLE = "Top view: room, speaker (star), grid"
+MAP_TITLE = "Top view: room, speakers (stars, numbered in playing order), grid"
 SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)"}
 
 
@@ -311,6 +311,7 @@ class SetupView(QWidget):
                                           symbolBrush=theme.POINTS, symbolPen=None)
         self._speaker = self.map_plot.plot(pen=None, symbol="star", symbolSize=18,
                                            symbolBrush=theme.SPEAKER, symbolPen=theme.TEXT)
+        self.speaker_labels: list[pg.TextItem] = []  # S1, S2, ... beside each star
 
         load, save = QPushButton("Load set-up..."), QPushButton("Save set-up...")
         load.clicked.connect(self._load_dialog)
@@ -551,8 +552,15 @@ class SetupView(QWidget):
         self._room.setData([0, lx, lx, 0, 0], [0, 0, ly, ly, 0])
         xyz = setup.grid.xyz()
         self._points.setData(xyz[:, 0], xyz[:, 1])
-        sx, sy, _ = setup.speaker.position_m
-        self._speaker.setData([sx], [sy])
+        xy = np.array([s.position_m[:2] for s in setup.played])
+        self._speaker.setData(xy[:, 0], xy[:, 1])
+        for label in self.speaker_labels:
+            self.map_plot.removeItem(label)
+        self.speaker_labels = [pg.TextItem(f"S{k + 1}", color=theme.TEXT, anchor=(-0.2, 1.0))
+                               for k in range(len(xy))]
+        for label, (x, y) in zip(self.speaker_labels, xy, strict=True):
+            label.setPos(x, y)
+            self.map_plot.addItem(label)
 
     # --- files -------------------------------------------------------------------------
 
