@@ -142,6 +142,18 @@ def test_a_set_whose_grids_do_not_match_is_one_sentence(qtbot, view, tmp_path):
                        "record the same grid.x_m, grid.y_m and grid.z_m in every session.")
 
 
+def test_points_too_few_speakers_heard_are_named_in_the_status(qtbot, view, tmp_path):
+    grids = ([2.6, 2.0], [2.6, 2.0], [2.6])  # the last session lacks x = 2.0 (two points)
+    paths = [record(tmp_path, f"p{k}", s, xs) for k, (s, xs)
+             in enumerate(zip(SPEAKERS, grids, strict=False))]
+    view.open_set(paths)
+    located(qtbot, view)
+    assert view.error.isHidden(), view.error.text()
+    assert view.status.text() == ("3 speakers, 4 points, 2-D fixes; 2 point(s) heard by too "
+                                  "few speakers, not located")
+    assert cell(view, "n") == "2" and cell(view, "failed") == "2"
+
+
 def test_no_estimator_ticked_is_one_sentence(view, multi):
     for k in range(view.estimators.count()):
         view.estimators.item(k).setCheckState(Qt.CheckState.Unchecked)
