@@ -123,6 +123,14 @@ class Positions:
         return self.obs.sound_speed_mps * self.located[0].point.scale
 
 
+def points_heard_too_rarely(obs: Observations, dims: int, solve_sound_speed: bool) -> int:
+    """How many points fewer speakers heard than a fix needs (they cannot be located)."""
+    heard = np.zeros(obs.truth_m.shape, dtype=bool)
+    for r in obs.ranges.values():
+        heard |= np.isfinite(r).any(axis=2)
+    return int((heard.sum(axis=1) < minimum_ranges(dims, solve_sound_speed)).sum())
+
+
 def locate_sessions(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
                     solve_sound_speed: bool = False, workers: int | None = None,
                     cancel: CancelToken | None = None) -> Positions:
@@ -133,6 +141,12 @@ def locate_sessions(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
         raise LocateError(f"--solve-sound-speed needs ranges to at least "
                           f"{minimum_ranges(dims, True)} speakers for {dims}-D fixes: these "
                           f"sessions have {len(obs.anchors)}.")
+    if points_heard_too_rarely(obs, dims, solve_sound_speed) == len(obs.points):
+        raise LocateError(
+            f"The sessions' grids do not match: none of their {len(obs.points)} points "
+            f"(matched within {MATCH_M * 1000:g} mm) was measured from the "
+            f"{minimum_ranges(dims, solve_sound_speed)} speakers a {dims}-D fix needs; "
+            "record the same grid.x_m, grid.y_m and grid.z_m in every session.")
     cancel = cancel or CancelToken()
     bar = Progress(len(runs) * len(obs.points) * (2 if solve_sound_speed else 1), "locate")
 

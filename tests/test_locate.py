@@ -111,9 +111,11 @@ def test_points_are_matched_within_a_millimetre(tmp_path, capsys):
     a = record(tmp_path, "a", SPEAKERS[0], xs=[2.6])
     b = record(tmp_path, "b", SPEAKERS[1], xs=[2.6005])  # the same points, 0.5 mm apart
     c = record(tmp_path, "c", SPEAKERS[2], xs=[2.603])  # 3 mm: other points
-    data = locate(capsys, a, b, c, "--estimators", "adaptive", "--out", tmp_path / "o")
-    st = data["estimators"]["adaptive"]
-    assert data["points"] == 4 and st["n_failed"] == 4  # none has three ranges
+    capsys.readouterr()  # none of the 4 points has three ranges: said, not 4 silent failures
+    assert main(["locate", str(a), str(b), str(c), "--estimators", "adaptive",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "grids do not match: none of their 4 points (matched within 1 mm)" in (
+        capsys.readouterr().err)
     data = locate(capsys, a, b, record(tmp_path, "d", SPEAKERS[3], xs=[2.6]),
                   "--estimators", "adaptive", "--out", tmp_path / "p")
     assert data["points"] == 2 and data["estimators"]["adaptive"]["n"] == 2

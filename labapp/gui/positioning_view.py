@@ -40,8 +40,7 @@ from labapp.gui.figure_view import FigureView
 from labapp.gui.render import Plot
 from labapp.gui.threads import start_worker, wait_for
 from labapp.jobs import Cancelled, CancelToken
-from labapp.locate import MATCH_M, Positions, locate_sessions
-from labapp.positioning.solver import minimum_ranges
+from labapp.locate import Positions, locate_sessions, points_heard_too_rarely
 from labapp.positioning.survey import horizontal_errors
 from labapp.ranging.estimators import EstimatorRun
 from labapp.replay import replay_runs
@@ -68,29 +67,9 @@ def x_label(fig: Figure, label: str) -> None:
     fig.axes[0].set_xlabel(label)
 
 
-class GridMismatch(UserError):
-    """No point of the set was heard by enough speakers: the sessions' grids differ."""
-
-
 def load_set(paths: Sequence[Path]) -> list[Session]:
     """The set's sessions, their windows left in the files (replay streams them)."""
     return [Session.load(Path(p), windows=False) for p in paths]
-
-
-def check_grids(result: Positions, solve_sound_speed: bool) -> int:
-    """How many points too few speakers heard (not located); none located is an error."""
-    heard = np.zeros(result.obs.ranges[result.located[0].label].shape[:2], dtype=bool)
-    for r in result.obs.ranges.values():
-        heard |= np.isfinite(r).any(axis=2)
-    need = minimum_ranges(result.dims, solve_sound_speed)
-    short = int((heard.sum(axis=1) < need).sum())
-    if short == len(heard):
-        raise GridMismatch(
-            f"The sessions' grids do not match: none of their {len(heard)} points (matched "
-            f"within {MATCH_M * 1000:g} mm) was measured from the {need} speakers a "
-            f"{result.dims}-D fix needs; record the same grid.x_m, grid.y_m and grid.z_m in "
-            "every session.")
-    return short
 
 
 @dataclass(frozen=True)
@@ -125,7 +104,7 @@ class LocateJob(QObject):
             self.progressed.emit(0, 0)  # replay and fixes: locate counts on stderr only
             result = locate_sessions(sessions, self.runs, self.solve, workers=None,
                                      cancel=self.cancel)
-            short = check_grids(result, self.solve)
+            short = points_heard_too_rarely(result.obs, result.dims, self.solve)
         except Cancelled:
             self.stopped.emit("Locating stopped; press Locate to start again.")
         except UserError as exc:
