@@ -63,11 +63,11 @@ def test_the_per_point_table_is_the_headless_fusion(qtbot, view, small_setup, tm
     shown = statistics(view.replays["s"].points, labels)
     np.testing.assert_allclose(shown[["p50", "p95", "n"]].to_numpy(),
                                headless[["p50", "p95", "n"]].to_numpy())
-    rows = table_rows(view.statistics_panel.points_table)
-    assert rows[LABEL] == [f"{headless.loc[LABEL, 'p50']:.4f}",
-                           f"{headless.loc[LABEL, 'p95']:.4f}", "6"]
+    rows = table_rows(view.table)
+    assert rows[LABEL][-3:] == [f"{headless.loc[LABEL, 'p50']:.4f}",
+                                f"{headless.loc[LABEL, 'p95']:.4f}", "6"]
     assert set(rows) == set(labels)
-    assert "6 fused coherently, 0 fell back" in view.statistics_panel.fusion.text()
+    assert "6 points fused coherently, 0 fell back" in view.statistics_panel.fusion.text()
     assert view.progress.value() == view.progress.maximum()
 
 
@@ -101,8 +101,8 @@ def test_the_drill_down_shows_the_fused_estimate_beside_the_windows(qtbot, view,
     text = view.drill_label.text()
     fused = float(result.points.set_index("point").loc[2, LABEL])
     windows = result.frame[result.frame["point"] == 2][LABEL].to_numpy()
-    assert f"{LABEL} fused (coherent) {fused:.4f} m" in text
-    assert f"per window {windows[0]:.4f}, {windows[1]:.4f} m" in text
+    assert f"{LABEL} fused (coherent) {fused:.5f} m" in text
+    assert f"per window {windows[0]:.5f}, {windows[1]:.5f} m" in text
 
 
 def test_a_calibration_adds_calibrated_choices_and_leaves_its_points_out(qtbot, view,
@@ -124,8 +124,8 @@ def test_a_calibration_adds_calibrated_choices_and_leaves_its_points_out(qtbot, 
     assert not set(result.points["point"]) & {0, 1}
     assert not set(result.frame["point"]) & {0, 1}
     assert view.stats("c").loc[LABEL + CALIBRATED, "n"] == 4 * 2
-    rows = table_rows(view.statistics_panel.points_table)
-    assert rows[LABEL + CALIBRATED][2] == "4"
+    rows = table_rows(view.table)
+    assert rows[LABEL + CALIBRATED][-1] == "4"
     view.estimator_box.setCurrentText(LABEL + CALIBRATED)
     np.testing.assert_allclose(view.heatmap.plot.args[0],
                                point_errors(result.frame, result.labels)[LABEL + CALIBRATED])

@@ -325,14 +325,13 @@ class AnalysisView(QWidget):
             self._use_labels(result.labels)
             self.calibration.excluded.setText(points_view.excluded_text(result.excluded))
             self.statistics_panel.fusion.setText(points_view.fusion_text(result.points))
-            self._fill_table(self.statistics_panel.points_table,
-                             points_view.point_table(result.points, result.labels))
             self.title.setText(session.title)
             self.title.setToolTip(str(session.path))
             self.status.setText(f"{session.status.status}, {len(frame)} captures")
             self.provenance.setText(session.provenance.label)
             self.provenance.setStyleSheet(PROVENANCE_STYLE[session.provenance.simulated])
-            self._fill_table(self.table, stats.reset_index())
+            self._fill_table(self.table, points_view.with_fused(stats, result.points,
+                                                                result.labels))
             self._draw()
 
     def _draw(self) -> None:

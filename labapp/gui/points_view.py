@@ -17,13 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Signal
 from PySide6.QtWidgets import (
     QFileDialog,
     QHBoxLayout,
     QLabel,
     QPushButton,
-    QSplitter,
     QTableWidget,
     QVBoxLayout,
     QWidget,
@@ -90,8 +89,9 @@ def fusion_text(points: pd.DataFrame) -> str:
     """How the points were fused: coherently, or the median of their windows' estimates."""
     counts = points["fusion"].value_counts() if not points.empty else pd.Series(dtype=int)
     coherent, median = int(counts.get("coherent", 0)), int(counts.get("median", 0))
-    return (f"One fused estimate per point: {coherent} fused coherently, {median} fell back "
-            "to the median of their windows' estimates.")
+    return (f"|error| in metres per capture and, 'fused', of one estimate per point fused "
+            f"from its windows: {coherent} points fused coherently, {median} fell back to the "
+            "median of their windows' estimates.")
 
 
 def excluded_text(excluded: tuple[int, ...]) -> str:
@@ -101,9 +101,11 @@ def excluded_text(excluded: tuple[int, ...]) -> str:
             "of the statistics and figures")
 
 
-def point_table(points: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
-    """P50, P95 and n of the fused estimates per run (the replay's point statistics)."""
-    return statistics(points, labels)[POINT_COLUMNS].reset_index()
+def with_fused(stats: pd.DataFrame, points: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
+    """The per-capture statistics with P50, P95 and n of the fused estimates beside them
+    (the replay's point statistics), one row per run."""
+    fused = statistics(points, labels)[POINT_COLUMNS].add_prefix("fused ")
+    return stats.join(fused).reset_index()
 
 
 def drill_text(replayed: Replayed, point: int, label: str) -> str:
@@ -118,10 +120,10 @@ def drill_text(replayed: Replayed, point: int, label: str) -> str:
         if "speaker" in replayed.points.columns:
             mine = windows[windows["speaker"] == row["speaker"]]
             speaker = f"speaker {int(row['speaker'])}: "
-        per_window = ", ".join(f"{v:.4f}" for v in mine[label].to_numpy())
+        per_window = ", ".join(f"{v:.5f}" for v in mine[label].to_numpy())
         how = "coherent" if row["fusion"] == "coherent" else "median fallback"
         error_mm = 1e3 * abs(float(row[label]) - float(row["true_distance_m"]))
-        lines.append(f"{speaker}{label} fused ({how}) {float(row[label]):.4f} m, |error| "
+        lines.append(f"{speaker}{label} fused ({how}) {float(row[label]):.5f} m, |error| "
                      f"{error_mm:.2f} mm; per window {per_window} m")
     return "\n".join(lines)
 
@@ -133,31 +135,16 @@ def fused_errors(points: pd.DataFrame, labels: list[str]) -> dict[str, np.ndarra
 
 
 class StatisticsPanel(QWidget):
-    """The per-capture statistics beside the per-point ones and how the points fused."""
+    """The statistics table (per capture, the fused per point beside) and how points fused."""
 
-    def __init__(self, per_capture: QTableWidget) -> None:
+    def __init__(self, table: QTableWidget) -> None:
         super().__init__()
-        self.points_table = QTableWidget()
-        self.points_table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.fusion = QLabel()
         self.fusion.setWordWrap(True)
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
-        rl.addWidget(self.fusion)
-        rl.addWidget(self.points_table, 1)
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
-        ll.addWidget(QLabel("Per capture (|error| in metres)"))
-        ll.addWidget(per_capture, 1)
-        split = QSplitter(Qt.Orientation.Horizontal)
-        split.addWidget(left)
-        split.addWidget(right)
-        split.setSizes([560, 240])
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
-        layout.addWidget(split)
+        layout.addWidget(self.fusion)
+        layout.addWidget(table, 1)
 
 
 class CalibrationControls(QWidget):
