@@ -168,6 +168,9 @@ def _replay(args: argparse.Namespace) -> int:
     origins: dict[str, dict[str, Any]] = {}
     for path in args.sessions:
         session = Session.load(path, windows=False)  # streamed: any size in bounded memory
+        if session.count == 0:
+            raise SessionError(f"{path} holds no capture yet ({session.status.status}): there "
+                               "is nothing to replay; resume it with labapp record --resume.")
         excluded: tuple[int, ...] = ()
         if cal is not None:
             cal.check_applies(session.setup)

@@ -385,7 +385,9 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
             row[label] = f.distance_m(on_fused.get(key, {}).get(label, np.nan),
                                       mine[label].to_numpy(), comp)
         rows.append(row)
-    return pd.DataFrame(rows)
+    columns = [*by, "x", "y", "z", "true_distance_m", "windows", "fusion",
+               *(run.label + x for x in suffixes for run in runs)]
+    return pd.DataFrame(rows, columns=columns)  # the columns even of a session without windows
 
 
 def _point_windows(session: Session, config: RangingConfig, adc_bits: int | None

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 
@@ -32,3 +33,20 @@ def test_bad_count_is_one_sentence_and_exit_2(capsys):
         main(["bench", "--repeats", "0"])
     assert exit_info.value.code == 2
     assert "'0' is not allowed: give a whole number >= 1" in capsys.readouterr().err
+
+
+def test_replay_of_a_session_without_captures_is_one_sentence(tmp_path, capsys):
+    """A session stopped before its first window (the GUI's Abort at once) has nothing to
+    replay: one sentence, exit 2, not a traceback from the empty tables."""
+    from labapp.session.session import create_session
+    from labapp.session.store import RunStatus
+    from labapp.setup import load_setup
+
+    path = tmp_path / "empty.labapp"
+    paper_room = Path(__file__).resolve().parent.parent / "sessions" / "paper-room.toml"
+    with create_session(load_setup(paper_room), path) as store:
+        store.set_status(RunStatus.ABORTED, "stopped by the operator")
+    assert main(["replay", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"labapp: {path} holds no capture yet (aborted): there is nothing to replay; "
+        "resume it with labapp record --resume.")
