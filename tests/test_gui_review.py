@@ -88,7 +88,9 @@ def test_a_review_steps_capture_by_capture(qtbot):
         qtbot.waitUntil(lambda: view.waiting_at() not in (None, first), timeout=60_000)
         # the first point's three windows, shown
         qtbot.waitUntil(lambda: view.progress.value() == 3, timeout=30_000)
-        assert view.table.rowCount() == len(replay_runs(None))
+        # its estimates come from the live-estimates process, after the window is shown
+        runs = len(replay_runs(None))
+        qtbot.waitUntil(lambda: view.table.rowCount() == runs, timeout=30_000)
     finally:  # never left running: closing a window mid-run asks the operator
         view.abort()
         qtbot.waitUntil(lambda: not view.is_running(), timeout=30_000)
