@@ -37,6 +37,8 @@ def main(out: Path) -> list[Path]:
     from labapp.gui.app import MainWindow
     from labapp.gui.logs_view import cell_text
 
+    # the operator's remembered set-up stays as it was: this run saves its own elsewhere
+    os.environ["XDG_CONFIG_HOME"] = tempfile.mkdtemp(prefix="labapp-screenshots-")
     app = QApplication.instance() or QApplication([])
     out.mkdir(parents=True, exist_ok=True)
     window = MainWindow(mock=True)

@@ -222,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--session", type=Path, default=Path("sessions/demo.labapp"))
     parser.add_argument("--skip-run", action="store_true")
     args = parser.parse_args(argv)
+    # the operator's remembered set-up stays as it was: this run saves its own elsewhere
+    os.environ["XDG_CONFIG_HOME"] = tempfile.mkdtemp(prefix="labapp-stalls-")
     _app = QApplication.instance() or QApplication([])
     if not args.skip_run:
         with tempfile.TemporaryDirectory() as tmp:
