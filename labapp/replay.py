@@ -229,20 +229,16 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
         elif on_advance is not None:
             on_advance(done, total)
 
-    per_point = point_errors(frame, labels)
-    written += figures.save_heatmaps(
-        {label: per_point[label].to_numpy() for label in labels},
-        per_point[["x", "y"]].to_numpy(), f"{session.title}: mean |error| per point",
-        session.setup.speaker.position_m,
-        {label: out / f"{session.name}_heatmap_{safe_name(label)}" for label in labels},
-        formats, advance)
-    if points is not None:  # several speakers: the mean over them, as per_point's
-        fused = point_errors(points, labels)
+    maps = [(frame, "mean |error| per point", "heatmap")]
+    if points is not None:  # several speakers: the mean over them, as the per-capture map's
+        maps.append((points, "|error| of the fused windows", "heatmap_fused"))
+    for rows, what, stem in maps:
+        per_point = point_errors(rows, labels)
         written += figures.save_heatmaps(
-            {label: fused[label].to_numpy() for label in labels},
-            fused[["x", "y"]].to_numpy(), f"{session.title}: |error| of the fused windows",
+            {label: per_point[label].to_numpy() for label in labels},
+            per_point[["x", "y"]].to_numpy(), f"{session.title}: {what}",
             session.setup.speaker.position_m,
-            {label: out / f"{session.name}_heatmap_fused_{safe_name(label)}" for label in labels},
+            {label: out / f"{session.name}_{stem}_{safe_name(label)}" for label in labels},
             formats, advance)
     errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
     cdf = figures.cdf_figure(errors, f"{session.title}: CDF of |error|")
