@@ -2,8 +2,12 @@
 before them (tests/data/demo_estimates.csv, written by `labapp replay` at commit c5c9928,
 every estimator, as repr'd floats).
 
-Equality is exact, to the last bit: the in-process path (one worker) and the command's
-per-capture CSV are both compared.
+The paper's estimators are equal to the last bit, in the in-process path (one worker) and in
+the command's per-capture CSV. The estimators beyond the paper are equal to 1 um
+(BEYOND_PAPER_M): their multipath joint fit became a lock-step Levenberg-Marquardt over the
+windows (issue 16) in place of scipy's least_squares per window, which stopped at xtol=1e-6
+short of the optimum the new fit reaches; every demo estimate moved by less than 1 um, far
+under a carrier-crest slip (about 1 cm), which this tolerance still catches.
 """
 
 import csv
@@ -16,6 +20,19 @@ from labapp.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "sessions" / "demo.labapp"
 REFERENCE = Path(__file__).parent / "data" / "demo_estimates.csv"
+BEYOND_PAPER_M = 1e-6
+
+
+def assert_as_recorded(label: str, values: np.ndarray, recorded: list[str]) -> None:
+    """A column equals its recorded one: bit for bit for the paper's estimators, to
+    BEYOND_PAPER_M for the others (NaN where the recorded one is NaN, both ways)."""
+    from labapp.ranging.estimators import get
+
+    expected = np.array([float(v) for v in recorded])
+    if get(label.split("[")[0]).paper:
+        np.testing.assert_array_equal(values, expected, err_msg=label)
+    else:
+        np.testing.assert_allclose(values, expected, rtol=0, atol=BEYOND_PAPER_M, err_msg=label)
 
 
 def reference_text() -> dict[str, list[str]]:
@@ -35,8 +52,7 @@ def test_demo_estimates_are_the_recorded_ones():
     labels = [k for k in reference if k != "capture"]
     assert labels == [c for c in frame.columns if c in reference and c != "capture"]
     for label in labels:
-        expected = np.array([float(v) for v in reference[label]])
-        np.testing.assert_array_equal(frame[label].to_numpy(), expected, err_msg=label)
+        assert_as_recorded(label, frame[label].to_numpy(), reference[label])
 
 
 def test_streamed_in_small_chunks_the_estimates_are_the_same(monkeypatch):
@@ -52,9 +68,10 @@ def test_streamed_in_small_chunks_the_estimates_are_the_same(monkeypatch):
     frame = estimates(session, replay_runs(None), workers=1, on_rows=parts.append)
     assert [len(p) for p in parts] == [50, 50, 50, 39]
     assert frame["capture"].tolist() == [c for p in parts for c in p["capture"]]
-    for label, column in reference_text().items():
-        np.testing.assert_array_equal(frame[label].to_numpy(),
-                                      np.array([float(v) for v in column]), err_msg=label)
+    reference = reference_text()
+    assert [int(c) for c in reference.pop("capture")] == frame["capture"].tolist()
+    for label, column in reference.items():
+        assert_as_recorded(label, frame[label].to_numpy(), column)
 
 
 def test_the_replay_command_writes_the_recorded_estimates(tmp_path, capsys):
@@ -63,8 +80,10 @@ def test_the_replay_command_writes_the_recorded_estimates(tmp_path, capsys):
     with (tmp_path / "demo_captures.csv").open(newline="") as fh:
         rows = list(csv.reader(fh))
     written = {name: [r[k] for r in rows[1:]] for k, name in enumerate(rows[0])}
-    for name, column in reference_text().items():
-        assert written[name] == column, name  # the same text: the same bits
+    reference = reference_text()
+    assert written.pop("capture") == reference.pop("capture")
+    for name, column in reference.items():
+        assert_as_recorded(name, np.array([float(v) for v in written[name]]), column)
     assert not list(tmp_path.glob("*.svg"))  # SVG only where asked (--svg)
 
 

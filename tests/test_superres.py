@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -268,18 +269,55 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
     """Kaufman's variable-projection Jacobian drops a term proportional to the residual, so on
     a noise-free window at the true delays it equals the finite-difference Jacobian. (No front
     end: its tabulated slope is checked above, and differences of the table see its chords.)"""
-    from labapp.ranging.multipath import _Projection
+    from labapp.ranging.multipath import _projection
 
     comp = PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2)
     lags = np.array([900.0, 1100.0])
-    projection = _Projection(comp, _echoes(comp, list(lags), [1.0, 0.6]))
-    assert np.max(np.abs(projection.residual(lags))) < 1e-9
+    window = _echoes(comp, list(lags), [1.0, 0.6])[None, :]
+
+    def residual(at: np.ndarray) -> np.ndarray:
+        return _projection(comp, window, at[None, :])[0][0]
+
+    assert np.max(np.abs(residual(lags))) < 1e-9
     step = 1e-4
-    residual = projection.residual
     numeric = np.stack([(residual(lags + step * e) - residual(lags - step * e)) / (2 * step)
                         for e in np.eye(2)], axis=1)
-    jac = projection.jacobian(lags)
+    jac = _projection(comp, window, lags[None, :])[1][0]
     assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))
+
+
+def test_joint_fit_reaches_the_optimum_scipy_finds_each_window_alone(banded):
+    """The lock-step Levenberg-Marquardt over a batch of windows ends where scipy's
+    least_squares (trust-region reflective, tight tolerances) ends on each window alone,
+    with a delay held on its bound or not; the batch changes no window's fit."""
+    from scipy.optimize import least_squares
+
+    from labapp.ranging.multipath import _BOUND_LAGS, _joint, _projection, fit_echoes
+
+    rng = np.random.default_rng(7)
+    windows = np.stack([_echoes(banded, [900.0 + 40 * i, 1100.0 + 25 * i, 1400.0],
+                                [1.0, 0.7, 0.4]) + 0.05 * rng.standard_normal(banded.n_rx)
+                        for i in range(4)])
+    # starts off the optimum, the third echo 70 lags off: its bound (60 lags) holds it
+    start = np.array([[910.0 + 40 * i, 1090.0 + 25 * i, 1470.0] for i in range(4)])
+    joint = _joint(banded, windows, start)
+    at_bound = 0
+    for window, x0, got in zip(windows, start, joint, strict=True):
+        def residual(lags: np.ndarray, w: np.ndarray = window) -> np.ndarray:
+            return _projection(banded, w[None], lags[None])[0][0]
+
+        def jacobian(lags: np.ndarray, w: np.ndarray = window) -> np.ndarray:
+            return _projection(banded, w[None], lags[None])[1][0]
+
+        expected = least_squares(residual, x0, jac=jacobian, xtol=1e-12, ftol=1e-12,
+                                 bounds=(x0 - _BOUND_LAGS, x0 + _BOUND_LAGS)).x
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-4)
+        at_bound += int(np.any(np.isclose(got, x0 - _BOUND_LAGS)))
+    assert at_bound  # a bound was active, and respected
+    alone = fit_echoes(banded, windows[2:3], 4, 2048)[0]
+    together = fit_echoes(banded, windows, 4, 2048)[2]
+    for a, b in zip(alone, together, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, monkeypatch):
@@ -316,7 +354,7 @@ def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, mo
     measured = {k: v for k, v in data.items() if k != "run_time_s"}
     measured["cost"] = [{k: v for k, v in row.items() if k != "pc_ms_per_window"}
                         for row in data["cost"]]
-    assert measured == reference
+    assert _differences(measured, reference) == []
     assert results.config.microphones == 12 and results.config.margin_snr_db == (20.0, 24.0)
     checks = {c.target: c for c in results.targets.checks}
     p50 = checks["alpha 0.3, 20 dB: P50 <= 0.005 m"]
@@ -324,6 +362,29 @@ def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, mo
     assert p50.met == (results.room("physical", 0.3, 20.0)[results.recommended].p50 <= 0.005)
     assert ("## Where the targets are missed" in text) == (not results.targets.all_met)
     assert len(data["figures"][0]["errors"][results.recommended]) == 3  # one per receiver
+
+
+def _differences(got: object, expected: object, path: str = "") -> list[str]:
+    """Where two JSON records differ: any text, count or structure, or a number by more than
+    1e-6 (1 um in metres; a millionth of a score). The report's numbers are those of its
+    reference to that tolerance, not to the bit: the estimators beyond the paper moved by
+    less than 1e-7 m when the multipath joint fit (scipy's least_squares per window, stopped
+    at xtol=1e-6) became a lock-step Levenberg-Marquardt over the windows that converges
+    tighter (issue 16). A crest slip (1 cm) or a changed fraction (>= 1/12 here) exceeds it;
+    the paper's estimators stay bit-identical (tests/test_replay_identical.py)."""
+    if isinstance(got, dict) and isinstance(expected, dict):
+        if got.keys() != expected.keys():
+            return [f"{path}: keys {sorted(got)} != {sorted(expected)}"]
+        return [d for k in got for d in _differences(got[k], expected[k], f"{path}.{k}")]
+    if isinstance(got, list) and isinstance(expected, list):
+        if len(got) != len(expected):
+            return [f"{path}: {len(got)} items != {len(expected)}"]
+        return [d for i, (a, b) in enumerate(zip(got, expected, strict=True))
+                for d in _differences(a, b, f"{path}[{i}]")]
+    if isinstance(got, float) and isinstance(expected, float):
+        close = math.isclose(got, expected, rel_tol=1e-6, abs_tol=1e-6)
+        return [] if close else [f"{path}: {got!r} != {expected!r}"]
+    return [] if got == expected else [f"{path}: {got!r} != {expected!r}"]
 
 
 def test_snr_margin_names_the_lowest_snr_meeting_both_20db_targets():

@@ -241,10 +241,17 @@ class PulseCompressor:
         return a + 1j * b
 
     def _projections(self, window: np.ndarray, lags: np.ndarray) -> tuple[np.ndarray, ...]:
-        z = self.segment(lags)
+        """Window (n_rx,) at lags (m,), or a batch: windows (n, n_rx), each at its lags (n, m)
+        (quadrature_envelope and complex_amplitude then return (n, m))."""
+        lags = np.asarray(lags, dtype=float)
+        z = self.segment(lags.reshape(-1)).reshape(*lags.shape, self.n_rx)
         cos, sin = z.real, z.imag
-        return (cos @ window, sin @ window, np.einsum("ij,ij->i", cos, cos),
-                np.einsum("ij,ij->i", sin, sin), np.einsum("ij,ij->i", cos, sin))
+        if np.ndim(window) == 1:
+            return (cos @ window, sin @ window, np.einsum("ij,ij->i", cos, cos),
+                    np.einsum("ij,ij->i", sin, sin), np.einsum("ij,ij->i", cos, sin))
+        w = np.asarray(window)[:, :, None]
+        return ((cos @ w)[..., 0], (sin @ w)[..., 0], np.einsum("nij,nij->ni", cos, cos),
+                np.einsum("nij,nij->ni", sin, sin), np.einsum("nij,nij->ni", cos, sin))
 
 
 @lru_cache(maxsize=16)

@@ -83,47 +83,59 @@ def dechirp_reference(comp: PulseCompressor) -> np.ndarray:
     return np.exp(-1j * comp.chirp.phase(t))
 
 
-def lobe_top(comp: PulseCompressor, window: np.ndarray, lag: float, within: float) -> float:
-    """The top of the exact (quadrature) envelope lobe within +- `within` lags of lag.
+def lobe_top(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray, within: float
+             ) -> np.ndarray:
+    """The top of the exact (quadrature) envelope lobe within +- `within` lags of each lag:
+    windows (n, n_rx), lags (n,).
 
     Three parabolas through the exact envelope, each four times narrower; the lobe is about
     250 lags wide (-3 dB), so near its top a parabola is accurate to far below a micrometre.
     """
+    lags = np.array(lags, dtype=float)
     for fraction in _NARROWING:
         step = max(2.0 * within * fraction, 0.1)  # a parabola moves at most half a step
-        left, mid, right = comp.quadrature_envelope(window, lag + step * np.array([-1, 0, 1]))
-        lag += step * parabolic_offset(left, mid, right)
-    return lag
+        at = lags[:, None] + step * np.array([-1.0, 0.0, 1.0])
+        left, mid, right = comp.quadrature_envelope(windows, at).T
+        lags += step * parabolic_offset(left, mid, right)
+    return lags
 
 
-def samples_per_cycle(comp: PulseCompressor, lag: float) -> float:
-    """The carrier period, in samples, of an echo at this lag (mid-window frequency)."""
-    t = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - lag) / comp.fs_hz
-    return comp.fs_hz / float(comp.chirp.instantaneous_frequency_hz(np.asarray(t)))
+def samples_per_cycle(comp: PulseCompressor, lag: np.ndarray | float) -> np.ndarray:
+    """The carrier period, in samples, of an echo at this lag (mid-window frequency);
+    elementwise for an array of lags."""
+    t = comp.wake_delay_s + (0.5 * (comp.n_rx - 1) - np.asarray(lag)) / comp.fs_hz
+    return comp.fs_hz / comp.chirp.instantaneous_frequency_hz(t)
 
 
-def carrier_phase_lag(comp: PulseCompressor, lag: float, amplitude: complex,
-                      phase_offset_rad: float = 0.0) -> float:
-    """Move lag to the carrier crest nearest it, reading the echo's phase.
+def carrier_phase_lag(comp: PulseCompressor, lag: np.ndarray | float,
+                      amplitude: np.ndarray | complex, phase_offset_rad: float = 0.0
+                      ) -> np.ndarray:
+    """Move lag to the carrier crest nearest it, reading the echo's phase (elementwise).
 
     An echo delayed by tau heard at lag = tau + delta has the phase 2 pi f delta / fs; knowing
     the phase the path adds (phase_offset_rad: zero in simulation, a calibration constant on
     hardware) gives delta within +- half a carrier period. A lag already off by more than half
     a period lands on a neighbouring crest (a cycle slip, about 1 cm).
     """
-    theta = math.remainder(float(np.angle(amplitude)) - phase_offset_rad, 2.0 * math.pi)
+    wrapped = _remainder(np.angle(amplitude) - phase_offset_rad, 2.0 * math.pi)
+    theta = np.asarray(wrapped, dtype=float)
     return lag - theta / (2.0 * math.pi) * samples_per_cycle(comp, lag)
 
 
-def finish_lag(comp: PulseCompressor, window: np.ndarray, lag: float, amplitude: complex | None,
-               carrier_phase: bool, phase_offset_rad: float) -> float:
-    """The carrier-phase step on a located echo (its amplitude re-measured if not given), or
-    the lag itself without it: how every estimator beyond the paper ends."""
+_remainder = np.frompyfunc(math.remainder, 2, 1)  # IEEE remainder: the angle into [-pi, pi]
+
+
+def finish_lags(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray,
+                amplitudes: np.ndarray | None, carrier_phase: bool, phase_offset_rad: float
+                ) -> np.ndarray:
+    """The carrier-phase step on each window's located echo, windows (n, n_rx) and lags (n,)
+    (amplitudes re-measured if not given), or the lags themselves without it: how every
+    estimator beyond the paper ends."""
     if not carrier_phase:
-        return lag
-    if amplitude is None:
-        amplitude = complex(comp.complex_amplitude(window, np.array([lag]))[0])
-    return carrier_phase_lag(comp, lag, amplitude, phase_offset_rad)
+        return lags
+    if amplitudes is None:
+        amplitudes = comp.complex_amplitude(windows, lags[:, None])[:, 0]
+    return carrier_phase_lag(comp, lags, amplitudes, phase_offset_rad)
 
 
 @lru_cache(maxsize=16)
@@ -165,15 +177,18 @@ def locate_dechirp_phase(windows: np.ndarray, comp: PulseCompressor,
     out = np.full((len(sets), windows.shape[0]), np.nan)
     for j, p in enumerate(sets):
         dc = cached_dechirper(comp, p.nfft)
-        envelopes = dc.envelope(windows)
         spacing = dc.samples_for_distance(p.min_peak_distance_m)
-        for i, env in enumerate(envelopes):
+        rows, starts = [], []
+        for i, env in enumerate(dc.envelope(windows)):
             found = peaks(env, spacing)[0]
-            if not found.size:
-                continue
-            heights = env[found]
-            first = found[np.argmax(heights >= p.first_peak_fraction * heights.max())]
-            lag = lobe_top(comp, windows[i], float(dc.lags[first]), dc.lag_step)
-            out[j, i] = finish_lag(comp, windows[i], lag, None, p.carrier_phase,
-                                   p.phase_offset_rad)
+            if found.size:
+                heights = env[found]
+                rows.append(i)
+                starts.append(dc.lags[found[np.argmax(heights >= p.first_peak_fraction
+                                                      * heights.max())]])
+        if rows:
+            w = windows[rows]
+            lags = lobe_top(comp, w, np.array(starts), dc.lag_step)
+            out[j, rows] = finish_lags(comp, w, lags, None, p.carrier_phase,
+                                       p.phase_offset_rad)
     return out

@@ -10,7 +10,7 @@ a module, so a call's result and its run time depend on that call alone.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Sequence
 from typing import TypeVar, cast
 
 import numpy as np
@@ -24,12 +24,17 @@ class FitCache:
     def __init__(self) -> None:
         self._fits: dict[tuple[str, bytes, Hashable], object] = {}
 
-    def get(self, kind: str, window: np.ndarray, key: Hashable, compute: Callable[[], T]) -> T:
-        """The `kind` fit of this window with parameters `key`, computed on the first request."""
-        entry = (kind, window.tobytes(), key)
-        if entry not in self._fits:
-            self._fits[entry] = compute()
-        return cast(T, self._fits[entry])
+    def get(self, kind: str, windows: np.ndarray, key: Hashable,
+            compute: Callable[[np.ndarray], Sequence[T]]) -> list[T]:
+        """The `kind` fit of each window (n, n_rx) with parameters `key`: those not yet
+        computed (each distinct window once) by one call compute(their windows), which
+        returns one fit per window, so a locator fits a batch of windows together."""
+        entries = [(kind, w.tobytes(), key) for w in windows]
+        todo = {e: i for i, e in enumerate(entries) if e not in self._fits}
+        if todo:
+            rows = list(todo.values())
+            self._fits.update(zip(todo, compute(windows[rows]), strict=True))
+        return [cast(T, self._fits[e]) for e in entries]
 
     def __len__(self) -> int:
         return len(self._fits)

@@ -20,7 +20,7 @@ from labapp.ranging.dechirp import (
     DEFAULT_NFFT,
     cached_dechirper,
     check_nfft,
-    finish_lag,
+    finish_lags,
     lobe_top,
 )
 from labapp.ranging.fits import FitCache
@@ -31,6 +31,10 @@ _MERGE_LAGS = 5.0  # echoes fitted closer than this (9 mm) are one echo
 _BOUND_LAGS = 60.0  # the joint fit may move a greedy echo 0.1 m (overlapping lobes bias it)
 _MIN_GAIN = 2e-3  # an echo must explain 0.2 % of the window's energy (-27 dB) to be fitted
 MAX_EVALUATIONS = 30  # joint-fit evaluations (each: one K-echo projection and Jacobian)
+XTOL = 1e-9  # the joint fit stops at a step this fraction of the delays (5e-6 lags at 5000)
+FTOL = 1e-10  # or at a decrease of the cost this fraction of it
+_DAMPING, _DAMPING_DOWN, _DAMPING_UP = 1e-3, 0.2, 10.0  # Marquardt's, times diag(J^T J)
+_TINY = 1e-300
 
 
 @dataclass(frozen=True)
@@ -58,82 +62,173 @@ class MultipathParams:
         return (self.paths, self.nfft, self.noise_gain)
 
 
-def _design(comp: PulseCompressor, lags: np.ndarray) -> np.ndarray:
-    """Columns Re u and -Im u per echo: window = design @ [Re c; Im c]."""
-    u = comp.segment(lags)
-    return np.concatenate([u.real, -u.imag]).T
+class _Solved:
+    """Windows (n, n_rx) fitted by least squares with echoes u (n, K, n_rx) at given lags:
+    each window is Re(sum_k c_k u_k), design @ [Re c; Im c] with the columns Re u and -Im u,
+    every window at once, through an orthonormal basis of the echoes' span (_orthonormal)."""
+
+    def __init__(self, windows: np.ndarray, u: np.ndarray) -> None:
+        design = np.concatenate([u.real, -u.imag], axis=1).transpose(0, 2, 1).copy()
+        self.basis, to_coefficients = _orthonormal(design)
+        inner = _dot(self.basis, windows)
+        coef = (to_coefficients @ inner[:, :, None])[..., 0]
+        k = u.shape[1]
+        self.amplitudes = coef[:, :k] + 1j * coef[:, k:]
+        self.residual = windows - (self.basis @ inner[:, :, None])[..., 0]
+
+    def out_of_span(self, columns: np.ndarray) -> np.ndarray:
+        """columns (n, n_rx, m) with the echoes' span projected out."""
+        return columns - self.basis @ (self.basis.transpose(0, 2, 1) @ columns)
 
 
-def _fit(comp: PulseCompressor, window: np.ndarray, lags: np.ndarray
-         ) -> tuple[np.ndarray, np.ndarray]:
-    """Complex echo amplitudes at these lags and the residual (least squares)."""
-    design = _design(comp, lags)
-    coef = np.linalg.lstsq(design, window, rcond=None)[0]
-    k = lags.size
-    return coef[:k] + 1j * coef[k:], window - design @ coef
+_CONDITIONED = 1e-6  # a Cholesky factor's smallest / largest diagonal above this: well posed
 
 
-class _Projection:
+def _orthonormal(design: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An orthonormal basis Q of each design's columns (n, n_rx, m) and the map C from
+    coordinates in it to coefficients (design C = Q). From the Cholesky factor of the Gram
+    matrix, design^T design = L L^T, Q = design L^-T: a tenth of an SVD's cost. A design
+    close to rank-deficient (coinciding echoes) goes through its SVD instead, with lstsq's
+    default cut-off (a dropped direction: a zero column of Q)."""
+    gram = design.transpose(0, 2, 1) @ design
+    try:
+        inverse = np.linalg.inv(np.linalg.cholesky(gram))
+        to_coefficients = inverse.transpose(0, 2, 1).copy()  # (contiguous: BLAS's matmul)
+        diagonal = 1.0 / np.einsum("nii->ni", inverse)
+        bad = np.flatnonzero(diagonal.min(axis=1) <= _CONDITIONED * diagonal.max(axis=1))
+    except np.linalg.LinAlgError:  # one of the batch is singular: all through the SVD
+        to_coefficients, bad = np.empty(gram.shape), np.arange(len(design))
+    basis = design @ to_coefficients
+    if bad.size:
+        u, singular, vh = np.linalg.svd(design[bad], full_matrices=False)
+        keep = singular > singular[:, :1] * np.finfo(float).eps * max(design.shape[1:])
+        scale = np.where(keep, 1.0 / np.where(keep, singular, 1.0), 0.0)
+        basis[bad] = u * keep[:, None, :]
+        to_coefficients[bad] = vh.transpose(0, 2, 1) * scale[:, None, :]
+    return basis, to_coefficients
+
+
+def _dot(matrices: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """matrix^T @ vector for each of a batch: (n, a, b) and (n, a) give (n, b)."""
+    return (matrices.transpose(0, 2, 1) @ vectors[:, :, None])[..., 0]
+
+
+def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solved:
+    """Each window's echo amplitudes at its lags (n, K), and its residual."""
+    n, k = lags.shape
+    return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
+
+
+def _projection(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
     problem, so only the delays are iterated, on the residual P(lags) window where P projects
-    out the echoes' span. Kaufman's Jacobian, -P dPhi/dlag c, costs one more segment instead of
-    one fit per delay (a finite-difference Jacobian)."""
-
-    def __init__(self, comp: PulseCompressor, window: np.ndarray) -> None:
-        self.comp, self.window = comp, window
-        self._key: bytes | None = None
-
-    def residual(self, lags: np.ndarray) -> np.ndarray:
-        return self._at(lags)[0]
-
-    def jacobian(self, lags: np.ndarray) -> np.ndarray:
-        return self._at(lags)[1]
-
-    def _at(self, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = np.asarray(lags, dtype=float).tobytes()
-        if key != self._key:  # least_squares asks for both at the same point
-            u, du = self.comp.segment_with_derivative(lags)
-            design = np.concatenate([u.real, -u.imag]).T
-            basis, singular, vh = np.linalg.svd(design, full_matrices=False)
-            # lstsq's default cut-off for a rank-deficient design (coinciding echoes)
-            keep = singular > singular[0] * np.finfo(float).eps * max(design.shape)
-            basis, singular, vh = basis[:, keep], singular[keep], vh[keep]
-            inner = basis.T @ self.window
-            coef = vh.T @ (inner / singular)
-            k = lags.size
-            moved = ((coef[:k] + 1j * coef[k:])[:, None] * du).real.T  # dPhi/dlag_k c_k
-            self._key = key
-            self._value = (self.window - basis @ inner,
-                           -(moved - basis @ (basis.T @ moved)))
-        return self._value
+    out the echoes' span. Kaufman's Jacobian, -P dPhi/dlag c, costs one more segment instead
+    of one fit per delay (a finite-difference Jacobian). The residuals (n, n_rx) and the
+    Jacobians (n, n_rx, K) of windows (n, n_rx) at their lags (n, K)."""
+    n, k = lags.shape
+    u, du = comp.segment_with_derivative(lags.reshape(-1))
+    solved = _Solved(windows, u.reshape(n, k, comp.n_rx))
+    moved = (solved.amplitudes[:, :, None] * du.reshape(n, k, comp.n_rx)).real  # dPhi/dlag c
+    return solved.residual, -solved.out_of_span(moved.transpose(0, 2, 1))
 
 
-def fit_echoes(comp: PulseCompressor, window: np.ndarray, paths: int, nfft: int,
-               noise_gain: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes."""
-    from scipy.optimize import least_squares  # 0.3 s to import: not at the registry's load
+def _squares(rows: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", rows, rows)
 
+
+def _joint(comp: PulseCompressor, windows: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """All delays moved together, at most _BOUND_LAGS from the greedy ones (start, (n, K)):
+    Levenberg-Marquardt on the variable projection, the windows stepping in lock-step, each
+    stopping on its own (a step under XTOL of the delays, or a decrease under FTOL of the
+    cost) or after MAX_EVALUATIONS."""
+    lo, hi = start - _BOUND_LAGS, start + _BOUND_LAGS
+    lags = start.copy()
+    residual, jacobian = _projection(comp, windows, lags)
+    cost = _squares(residual)
+    damping = np.full(len(lags), _DAMPING)
+    going = np.arange(len(lags))
+    eye = np.eye(lags.shape[1])
+    for _ in range(MAX_EVALUATIONS - 1):
+        if not going.size:
+            break
+        jac, at = jacobian[going], lags[going]
+        normal = jac.transpose(0, 2, 1) @ jac
+        gradient = _dot(jac, residual[going])
+        # a delay on its bound that the descent pushes outwards stays there (active set)
+        free = ~(((at <= lo[going]) & (gradient > 0)) | ((at >= hi[going]) & (gradient < 0)))
+        diagonal = np.einsum("nii->ni", normal)
+        # Marquardt's scaling; a delay the window cannot see (a zero column) is damped too
+        scale = damping[going, None] * np.maximum(
+            diagonal, np.maximum(1e-12 * diagonal.max(axis=1, keepdims=True), _TINY))
+        damped = np.where(free[:, :, None] & free[:, None, :],
+                          normal + scale[:, :, None] * eye, eye)
+        step = np.linalg.solve(damped, np.where(free, -gradient, 0.0)[:, :, None])[..., 0]
+        trial = np.clip(at + step, lo[going], hi[going])
+        r, j = _projection(comp, windows[going], trial)
+        c = _squares(r)
+        better = c < cost[going]
+        done = ((np.linalg.norm(trial - at, axis=1)
+                 < XTOL * (XTOL + np.linalg.norm(trial, axis=1)))
+                | (better & (cost[going] - c < FTOL * cost[going])))
+        took = going[better]
+        lags[took], residual[took], jacobian[took], cost[took] = (
+            trial[better], r[better], j[better], c[better])
+        damping[going] *= np.where(better, _DAMPING_DOWN, _DAMPING_UP)
+        going = going[~done]
+    return lags
+
+
+def _greedy(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
+            noise_gain: float) -> list[np.ndarray]:
+    """Echoes added one at a time, every window at once: at the top of the dechirped
+    residual's envelope (then the exact lobe top), while each echo removes enough energy."""
     dc = cached_dechirper(comp, nfft)
-    lags: list[float] = []
-    residual = window
-    energy = float(window @ window)
     # an echo fitted to pure noise removes about 3 sigma^2 (three parameters): ask for more
-    floor = max(_MIN_GAIN * energy, noise_gain * float(noise_variance(comp, window)[0]))
+    floor = np.maximum(_MIN_GAIN * _squares(windows),
+                       noise_gain * noise_variance(comp, windows))
+    found = [np.empty(0)] * len(windows)
+    rows, lags, residual = np.arange(len(windows)), np.empty((len(windows), 0)), windows
     for _ in range(paths):
-        top = float(dc.lags[np.argmax(dc.envelope(residual))])
-        candidate = [*lags, lobe_top(comp, residual, top, dc.lag_step)]
-        trial = _fit(comp, window, np.array(candidate))[1]
-        if lags and float(residual @ residual - trial @ trial) < floor:
-            break  # the next echo would explain nothing real: stop before fitting noise
-        lags, residual = candidate, trial
-    start = np.array(lags)
-    projection = _Projection(comp, window)
-    joint = least_squares(projection.residual, start, jac=projection.jacobian,
-                          bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
-                          max_nfev=MAX_EVALUATIONS, xtol=1e-6, ftol=1e-6)
-    fitted = np.sort(joint.x)
-    fitted = fitted[np.concatenate(([True], np.diff(fitted) > _MERGE_LAGS))]
-    return fitted, _fit(comp, window, fitted)[0]
+        top = dc.lags[np.argmax(dc.envelope(residual), axis=1)]
+        candidate = np.concatenate(
+            [lags, lobe_top(comp, residual, top, dc.lag_step)[:, None]], axis=1)
+        trial = _fit(comp, windows[rows], candidate).residual
+        # the next echo would explain nothing real: stop before fitting noise
+        take = ~(_squares(residual) - _squares(trial) < floor[rows]) | (lags.shape[1] == 0)
+        for i, stopped in zip(rows[~take], lags[~take], strict=True):
+            found[i] = stopped
+        rows, lags, residual = rows[take], candidate[take], trial[take]
+    for i, kept in zip(rows, lags, strict=True):
+        found[i] = kept
+    return found
+
+
+def _by_size(arrays: Sequence[np.ndarray]) -> dict[int, list[int]]:
+    """The indices of the arrays of each length (windows fitted with as many echoes)."""
+    groups: dict[int, list[int]] = {}
+    for i, a in enumerate(arrays):
+        groups.setdefault(a.size, []).append(i)
+    return groups
+
+
+def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
+               noise_gain: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes in
+    each window (n, n_rx): the greedy echoes, then the joint fit of each window's echoes, the
+    windows fitted together (each as it would be alone)."""
+    greedy = _greedy(comp, windows, paths, nfft, noise_gain)
+    fitted = list(greedy)
+    for rows in _by_size(greedy).values():
+        joint = _joint(comp, windows[rows], np.array([greedy[i] for i in rows]))
+        for i, lags in zip(rows, np.sort(joint, axis=1), strict=True):
+            fitted[i] = lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))]
+    out = [(lags, np.empty(0, complex)) for lags in fitted]
+    for rows in _by_size(fitted).values():
+        amplitudes = _fit(comp, windows[rows], np.array([fitted[i] for i in rows])).amplitudes
+        for i, a in zip(rows, amplitudes, strict=True):
+            out[i] = (fitted[i], a)
+    return out
 
 
 def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
@@ -143,14 +238,18 @@ def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
     (one per call if none is given): sets with the same fit_key share one."""
     fits = FitCache() if fits is None else fits
     out = np.full((len(sets), windows.shape[0]), np.nan)
-    for i, window in enumerate(windows):
-        if not np.any(window):
-            continue
-        for j, p in enumerate(sets):
-            lags, amplitudes = fits.get("echoes", window, p.fit_key, partial(
-                fit_echoes, comp, window, p.paths, p.nfft, p.noise_gain))
+    live = np.flatnonzero(np.any(windows, axis=1))
+    if not live.size:
+        return out
+    for j, p in enumerate(sets):
+        echoes = fits.get("echoes", windows[live], p.fit_key, partial(
+            fit_echoes, comp, paths=p.paths, nfft=p.nfft, noise_gain=p.noise_gain))
+        firsts = []
+        for lags, amplitudes in echoes:
             strong = np.abs(amplitudes) >= p.first_path_fraction * np.abs(amplitudes).max()
             first = int(np.argmax(strong))
-            out[j, i] = finish_lag(comp, window, float(lags[first]), complex(amplitudes[first]),
-                                   p.carrier_phase, p.phase_offset_rad)
+            firsts.append((lags[first], amplitudes[first]))
+        lags, amplitudes = (np.array(column) for column in zip(*firsts, strict=True))
+        out[j, live] = finish_lags(comp, windows[live], lags, amplitudes, p.carrier_phase,
+                                   p.phase_offset_rad)
     return out

@@ -18,7 +18,7 @@ import numpy as np
 from labapp.acoustics.transducers import group_delay_s
 from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
-from labapp.ranging.dechirp import dechirp_reference, finish_lag
+from labapp.ranging.dechirp import dechirp_reference, finish_lags
 from labapp.ranging.fits import FitCache
 from labapp.ranging.params import check_range, check_whole
 
@@ -78,12 +78,15 @@ class Pencil:
         return (np.array([lags[c[0]] for c in clusters]),
                 np.array([amplitude[c[0]] for c in clusters]))
 
-    def first_path(self, window: np.ndarray, p: PencilParams) -> float:
-        """The earliest echo at least first_path_fraction of the strongest (NaN if none)."""
-        lags, amplitude = self.components(window, p.order, p.pencil_fraction)
-        if not lags.size:
-            return math.nan
-        return float(lags[np.argmax(amplitude >= p.first_path_fraction * amplitude.max())])
+    def first_paths(self, windows: np.ndarray, p: PencilParams) -> list[float]:
+        """Each window's earliest echo at least first_path_fraction of the strongest (NaN if
+        none)."""
+        out = []
+        for window in windows:
+            lags, amplitude = self.components(window, p.order, p.pencil_fraction)
+            out.append(float(lags[np.argmax(amplitude >= p.first_path_fraction
+                                             * amplitude.max())]) if lags.size else math.nan)
+        return out
 
     def _pencil(self, window: np.ndarray, order: int, fraction: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -147,13 +150,14 @@ def locate_pencil(windows: np.ndarray, comp: PulseCompressor, sets: Sequence[Pen
     `fits` (one per call if none is given), so `adaptive` reuses them."""
     fits = FitCache() if fits is None else fits
     out = np.full((len(sets), windows.shape[0]), np.nan)
+    live = np.flatnonzero(np.any(windows, axis=1))
     for j, p in enumerate(sets):
+        if not live.size:
+            break
         pencil = cached_pencil(comp, p.taps)
-        for i, window in enumerate(windows):
-            if not np.any(window):
-                continue
-            lag = fits.get("pencil", window, p, partial(pencil.first_path, window, p))
-            if math.isfinite(lag):
-                out[j, i] = finish_lag(comp, window, lag, None, p.carrier_phase,
-                                       p.phase_offset_rad)
+        lags = np.array(fits.get("pencil", windows[live], p, partial(pencil.first_paths, p=p)))
+        heard = np.isfinite(lags)
+        rows = live[heard]
+        out[j, rows] = finish_lags(comp, windows[rows], lags[heard], None, p.carrier_phase,
+                                   p.phase_offset_rad)
     return out

@@ -28,12 +28,14 @@ def climb(values: np.ndarray, index: int) -> int:
     return index
 
 
-def parabolic_offset(y_left: float, y_mid: float, y_right: float) -> float:
-    """Vertex of the parabola through three equally spaced samples, in samples from the middle."""
+def parabolic_offset(y_left: np.ndarray, y_mid: np.ndarray, y_right: np.ndarray
+                     ) -> np.ndarray:
+    """Vertex of the parabola through three equally spaced samples, in samples from the middle
+    (0 where the samples are not convex upwards), elementwise for arrays of triples."""
     denom = y_left - 2.0 * y_mid + y_right
-    if denom >= 0.0:
-        return 0.0
-    return float(np.clip(0.5 * (y_left - y_right) / denom, -0.5, 0.5))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        offset = np.clip(0.5 * (y_left - y_right) / denom, -0.5, 0.5)
+    return np.where(denom >= 0.0, 0.0, offset)
 
 
 def refine_index(comp: PulseCompressor, window: np.ndarray, envelope: np.ndarray,
@@ -45,4 +47,4 @@ def refine_index(comp: PulseCompressor, window: np.ndarray, envelope: np.ndarray
     exact = comp.quadrature_envelope(window, comp.lags[candidates])
     best = int(candidates[np.argmax(exact)])
     left, mid, right = comp.quadrature_envelope(window, comp.lags[best - 1:best + 2])
-    return best + parabolic_offset(left, mid, right)
+    return best + float(parabolic_offset(left, mid, right))
