@@ -96,7 +96,7 @@ def test_pencil_resolves_two_echoes_a_quarter_metre_apart(banded):
     c, fs = banded.sound_speed_mps, banded.fs_hz
     lags = [2.75 * fs / c, 3.0 * fs / c]
     window = _echoes(banded, lags, [1.0, 0.8])
-    found, amplitude = Pencil(banded, 11).components(window, 4, 0.5)
+    found, amplitude = Pencil(banded, 11).components(window[None, :], 4, 0.5)[0]
     strong = np.sort(found[amplitude > 0.3 * amplitude.max()])
     assert strong.size == 2
     assert np.allclose(strong * c / fs, [2.75, 3.0], atol=2e-3)
@@ -254,7 +254,7 @@ def test_pencil_subspace_equals_the_hankel_svd(banded):
     window = _echoes(banded, [900.0, 1010.0, 1500.0], [1.0, 0.7, 0.4])
     window = window + 0.02 * rng.standard_normal(window.size)
     pencil = Pencil(banded, 11)
-    z, poles, _ = pencil._pencil(window, 6, 0.5)
+    z, poles, _ = pencil._pencil(window[None, :], 6, 0.5)[0]
     width = round(z.size * 0.5)
     hankel = np.lib.stride_tricks.sliding_window_view(z, width + 1)
     hankel = np.concatenate([hankel, np.conj(hankel[::-1, ::-1])])
@@ -263,6 +263,28 @@ def test_pencil_subspace_equals_the_hankel_svd(banded):
     rows = vh[:min(6, rank)]
     expected = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
     assert np.allclose(np.sort_complex(poles), np.sort_complex(expected), atol=1e-9)
+
+
+@pytest.mark.parametrize("columns", [94, 95])
+def test_pencil_real_gram_has_the_eigenvectors_of_the_complex_one(columns):
+    """The real symmetric matrix the pencil decomposes is unitarily similar to the complex
+    forward-backward Gram matrix: the same eigenvalues, and its eigenvectors mapped back are
+    the complex matrix's (numpy's complex eigh), for an even or an odd pencil width."""
+    from labapp.ranging.pencil import _from_real, _real_gram
+
+    rng = np.random.default_rng(columns)
+    hankel = rng.standard_normal((2, 93, columns)) + 1j * rng.standard_normal((2, 93, columns))
+    both = np.concatenate([hankel, np.conj(hankel[:, ::-1, ::-1])], axis=1)
+    gram = np.conj(both.transpose(0, 2, 1)) @ both
+    real = _real_gram(hankel)
+    assert real.dtype == np.float64
+    for g, t in zip(gram, real, strict=True):
+        power, vectors = np.linalg.eigh(t)
+        np.testing.assert_allclose(power, np.linalg.eigvalsh(g), rtol=0,
+                                   atol=1e-12 * power[-1])
+        mapped = _from_real(vectors)
+        np.testing.assert_allclose(g @ mapped, mapped * power, rtol=0, atol=1e-12 * power[-1])
+        np.testing.assert_allclose(np.conj(mapped.T) @ mapped, np.eye(columns), atol=1e-12)
 
 
 def test_multipath_jacobian_is_exact_where_the_fit_is():

@@ -67,48 +67,52 @@ class Pencil:
             2j * np.pi * centre * np.arange(taps) / comp.fs_hz)
         self.front_end_lags = _group_delay_lags(comp)
 
-    def components(self, window: np.ndarray, order: int, fraction: float
-                   ) -> tuple[np.ndarray, np.ndarray]:
-        """Delays (lags, front-end group delay removed) and |amplitudes| of the echoes heard,
-        split components merged (see _clusters)."""
-        _, poles, amplitude = self._pencil(window, order, fraction)
-        lags = self._lags(poles)
-        audible = np.flatnonzero(self._audible(lags, poles))
-        clusters = [audible[c] for c in _clusters(lags[audible], amplitude[audible])]
-        return (np.array([lags[c[0]] for c in clusters]),
-                np.array([amplitude[c[0]] for c in clusters]))
+    def components(self, windows: np.ndarray, order: int, fraction: float
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """For each window (n, n_rx): the delays (lags, front-end group delay removed) and
+        |amplitudes| of the echoes heard, split components merged (see _clusters)."""
+        out = []
+        for _, poles, amplitude in self._pencil(windows, order, fraction):
+            lags = self._lags(poles)
+            audible = np.flatnonzero(self._audible(lags, poles))
+            clusters = [audible[c] for c in _clusters(lags[audible], amplitude[audible])]
+            out.append((np.array([lags[c[0]] for c in clusters]),
+                        np.array([amplitude[c[0]] for c in clusters])))
+        return out
 
     def first_paths(self, windows: np.ndarray, p: PencilParams) -> list[float]:
         """Each window's earliest echo at least first_path_fraction of the strongest (NaN if
         none)."""
-        out = []
-        for window in windows:
-            lags, amplitude = self.components(window, p.order, p.pencil_fraction)
-            out.append(float(lags[np.argmax(amplitude >= p.first_path_fraction
-                                             * amplitude.max())]) if lags.size else math.nan)
-        return out
+        return [float(lags[np.argmax(amplitude >= p.first_path_fraction * amplitude.max())])
+                if lags.size else math.nan
+                for lags, amplitude in self.components(windows, p.order, p.pencil_fraction)]
 
-    def _pencil(self, window: np.ndarray, order: int, fraction: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _pencil(self, windows: np.ndarray, order: int, fraction: float
+                ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Each window's band-passed dechirped samples z, its poles and their |amplitudes|."""
         from scipy.linalg import eigh
 
-        z = np.convolve(window * self.conjugate, self.band, mode="valid")
-        n = z.size
+        dechirped = np.lib.stride_tricks.sliding_window_view(
+            windows * self.conjugate, self.band.size, axis=-1)
+        z = dechirped @ self.band[::-1]  # np.convolve(..., mode="valid") of every window
+        n = z.shape[1]
         width = round(n * fraction)
-        hankel = np.lib.stride_tricks.sliding_window_view(z, width + 1)
-        hankel = np.concatenate([hankel, np.conj(hankel[::-1, ::-1])])
-        # the signal subspace: the top right singular vectors of the Hankel matrix, as the
-        # top eigenvectors of its Gram matrix (the same to rounding, a fraction of an SVD)
+        # the signal subspace: the top right singular vectors of the forward-backward Hankel
+        # matrix, as the top eigenvectors of its Gram matrix (the same to rounding, a fraction
+        # of an SVD), found through the real symmetric matrix it is unitarily similar to
+        gram = _real_gram(np.lib.stride_tricks.sliding_window_view(z, width + 1, axis=-1))
         top = min(order, width + 1)
-        power, vectors = eigh(hankel.conj().T @ hankel, subset_by_index=[width + 1 - top, width],
-                              driver="evx")
-        # no more exponentials than the numerical rank: a lone clean echo is one pole
-        keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
-        rows = vectors[:, ::-1][:, :keep].conj().T
-        poles = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
-        vandermonde = poles[None, :] ** np.arange(n)[:, None]
-        amplitude = np.abs(np.linalg.lstsq(vandermonde, z, rcond=None)[0])
-        return z, poles, amplitude
+        out = []
+        for zi, g in zip(z, gram, strict=True):
+            power, real = eigh(g, subset_by_index=[width + 1 - top, width], driver="evx")
+            # no more exponentials than the numerical rank: a lone clean echo is one pole
+            keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
+            rows = _from_real(real[:, ::-1][:, :keep]).conj().T
+            poles = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+            # poles ** k as exp(k log pole): numpy's complex power of large k is ten times dearer
+            vandermonde = np.exp(np.arange(n)[:, None] * np.log(poles)[None, :])
+            out.append((zi, poles, np.abs(np.linalg.lstsq(vandermonde, zi, rcond=None)[0])))
+        return out
 
     def _lags(self, poles: np.ndarray) -> np.ndarray:
         comp = self.comp
@@ -118,6 +122,37 @@ class Pencil:
     def _audible(self, lags: np.ndarray, poles: np.ndarray) -> np.ndarray:
         return ((lags > self.comp.lags[0]) & (lags < self.comp.lags[-1])
                 & (np.abs(np.abs(poles) - 1.0) < 0.1))
+
+
+def _real_gram(hankel: np.ndarray) -> np.ndarray:
+    """The Gram matrices G of the forward-backward Hankel matrices [H; J conj(H) J] of a batch
+    (H: (n, rows, m)), as the real symmetric T = Q^H G Q, Q the unitary matrix of the halves'
+    sums and differences (_from_real): G is centro-Hermitian, J conj(G) J = G, so T is real,
+    T = 2 Re((HQ)^H HQ) = A^T A with A = sqrt(2) [Re HQ; Im HQ], at a quarter of G's cost."""
+    n, rows, m = hankel.shape
+    k = m // 2
+    left, mirrored = hankel[..., :k], hankel[..., ::-1][..., :k]
+    a = np.empty((n, 2 * rows, m))
+    re, im = a[:, :rows], a[:, rows:]
+    # sqrt(2) HQ: columns H_i + H_(m-1-i), [sqrt(2) H_k,] j (H_i - H_(m-1-i))
+    np.add(left.real, mirrored.real, out=re[..., :k])
+    np.add(left.imag, mirrored.imag, out=im[..., :k])
+    np.subtract(mirrored.imag, left.imag, out=re[..., m - k:])
+    np.subtract(left.real, mirrored.real, out=im[..., m - k:])
+    if m % 2:
+        re[..., k], im[..., k] = (math.sqrt(2) * hankel[..., k].real,
+                                  math.sqrt(2) * hankel[..., k].imag)
+    return a.transpose(0, 2, 1) @ a
+
+
+def _from_real(vectors: np.ndarray) -> np.ndarray:
+    """Eigenvectors of G from those of T = Q^H G Q (_real_gram): Q t, for columns t (m, j)."""
+    m = vectors.shape[0]
+    k = m // 2
+    first, last = vectors[:k], vectors[m - k:]
+    middle = [vectors[k:k + 1]] if m % 2 else []
+    return np.concatenate([(first + 1j * last) / math.sqrt(2), *middle,
+                           ((first - 1j * last) / math.sqrt(2))[::-1]])
 
 
 def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
