@@ -12,7 +12,7 @@ sound speed). Heights are the grid's, so fixes are 2-D; 3-D when a height is unk
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,9 +22,11 @@ from scipy.spatial import cKDTree
 
 from labapp.errors import UserError
 from labapp.jobs import CancelToken, Progress
+from labapp.positioning.ambiguity import Crests
 from labapp.positioning.gdop import dop
 from labapp.positioning.solver import minimum_ranges
 from labapp.positioning.survey import Located, horizontal_errors, locate_all, summary
+from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun
 from labapp.replay import estimates
 from labapp.report import figures
@@ -49,6 +51,7 @@ class Observations:
     ranges: dict[str, np.ndarray]
     sound_speed_mps: float  # what the ranges assumed (the first session's)
     simulated: bool
+    crests: Crests  # the carrier period of a range (the first session's chirp and window)
 
     @property
     def truth_m(self) -> np.ndarray:
@@ -103,9 +106,10 @@ def observations(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
         for frame, point, anchor in parts:
             r[point, anchor, frame["repetition"].to_numpy()] = frame[run.label].to_numpy()
         ranges[run.label] = r
-    return Observations(np.array(known), anchor_xyz, names, ranges,
-                        sessions[0].setup.ranging.sound_speed_mps,
-                        any(s.provenance.simulated for s in sessions))
+    config = sessions[0].setup.ranging
+    return Observations(np.array(known), anchor_xyz, names, ranges, config.sound_speed_mps,
+                        any(s.provenance.simulated for s in sessions),
+                        Crests.from_layout(CompressorLayout.from_config(config)))
 
 
 @dataclass(frozen=True)
@@ -133,7 +137,10 @@ def points_heard_too_rarely(obs: Observations, dims: int, solve_sound_speed: boo
 
 def locate_sessions(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
                     solve_sound_speed: bool = False, workers: int | None = None,
-                    cancel: CancelToken | None = None) -> Positions:
+                    cancel: CancelToken | None = None,
+                    on_advance: Callable[[int, int], None] | None = None) -> Positions:
+    """Every estimator's fixes of the sessions' points. on_advance(done, total) follows the
+    fixes, estimator by estimator (the replay before it reports on stderr only)."""
     obs = observations(sessions, runs, workers, cancel)
     z = obs.points[:, 2] if np.isfinite(obs.points[:, 2]).all() else None
     dims = 2 if z is not None else 3
@@ -148,14 +155,20 @@ def locate_sessions(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
             f"{minimum_ranges(dims, solve_sound_speed)} speakers a {dims}-D fix needs; "
             "record the same grid.x_m, grid.y_m and grid.z_m in every session.")
     cancel = cancel or CancelToken()
-    bar = Progress(len(runs) * len(obs.points) * (2 if solve_sound_speed else 1), "locate")
+    total = len(runs) * len(obs.points) * (2 if solve_sound_speed else 1)
+    bar = Progress(total, "locate")
+    done = 0
 
-    def advance(done: int, total: int) -> None:
+    def advance(_done: int, _total: int) -> None:
+        nonlocal done
         cancel.check()
         bar.advance()
+        done += 1
+        if on_advance is not None:
+            on_advance(done, total)
 
     located = [locate_all(obs.ranges[run.label], obs.truth_m, obs.anchors, z,
-                          solve_sound_speed, run.label, advance) for run in runs]
+                          solve_sound_speed, run.label, advance, obs.crests) for run in runs]
     _, hdop = dop(obs.points, obs.anchors, dims=dims)
     table = pd.DataFrame.from_dict({loc.label: summary(loc, obs.points, hdop)
                                     for loc in located}, orient="index")
@@ -176,6 +189,7 @@ def points_table(result: Positions) -> pd.DataFrame:
                              "y_est": survey.xyz[i, 1], "z_est": survey.xyz[i, 2],
                              "horizontal_error_m": err[i],
                              "ranges_used": int(survey.used[i].sum()),
+                             "crests_resolved": bool(survey.resolved[i]),
                              "dropped": " ".join(obs.anchor_names[j]
                                                  for j in survey.dropped[i])})
     return pd.DataFrame(rows)
@@ -188,6 +202,7 @@ def to_json(result: Positions) -> dict[str, object]:
     est = {label: {"p50": num(row["p50"]), "p95": num(row["p95"]), "p100": num(row["p100"]),
                    "n": int(row["n"]), "n_failed": int(row["n_failed"]),
                    "outliers_dropped": int(row["outliers_dropped"]),
+                   "resolved": int(row["resolved"]),
                    "predicted_rms": num(row["predicted_rms"])}
            for label, row in result.statistics.iterrows()}
     return {"estimators": est, "sound_speed_mps": result.sound_speed_mps,

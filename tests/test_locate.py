@@ -94,7 +94,10 @@ def test_imported_bundles_are_located_like_sessions(four, tmp_path, capsys):
         assert main(["import", str(bundle), "--out", str(imported[-1])]) == 0
     a = locate(capsys, *four, "--estimators", "adaptive", "--out", tmp_path / "a")
     b = locate(capsys, *imported, "--estimators", "adaptive", "--out", tmp_path / "b")
-    assert b["estimators"] == a["estimators"]
+    # the same ranges; the crest spacing comes from the imported set-up (equal within 1 um)
+    assert b["estimators"].keys() == a["estimators"].keys()
+    for label, stats in a["estimators"].items():
+        assert b["estimators"][label] == pytest.approx(stats, rel=1e-6, abs=1e-6)
 
 
 def test_too_few_speakers_are_one_sentence(four, tmp_path, capsys):

@@ -1,5 +1,10 @@
 """Every point of a grid located from its ranges to the same speakers, with one sound speed.
 
+A carrier-phase estimator's ranges are first made whole (positioning.ambiguity): each point's
+integer crests are searched from its float fix, and a fix that passes the ratio test is
+located from the whole ranges; one that does not keeps its float fix and is counted as
+ambiguous.
+
 The speed of sound is one for the whole room. When it is solved (solve_scale), each point
 first gives its own range scale (its ranges and the scale fitted together) and their median
 starts the room's; the points are then located at that scale, dropping outlier ranges, and
@@ -18,12 +23,26 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
+from labapp.positioning.ambiguity import Crests, Sigmas, resolve, search_scale, wrap
 from labapp.positioning.gdop import robust_sigma
 from labapp.positioning.solver import locate, minimum_ranges
 from labapp.ranging.stats import STAT_COLUMNS, summarize
 
 Advance = Callable[[int, int], None]
 MIN_F_SCALE_M = 0.001  # the robust loss's scale never below 1 mm
+SCALE_POINTS = 30  # points the room's scale is searched on
+SCALE_SPANS = (0.01, 0.001)  # +- relative spans of the scale search, coarse then fine
+SCALE_STEPS = 10  # steps each side
+PHASE_SIGMA_CRESTS = 0.1  # ranges whose wrapped error is this many crests or less carry phase
+MIN_FINE_SIGMA_M = 1e-4  # the within-crest sigma never below 0.1 mm
+
+
+@dataclass(frozen=True)
+class Phase:
+    """How an estimator's ranges are made whole: the crest spacing and the two sigmas."""
+
+    crests: Crests
+    sigmas: Sigmas
 
 
 @dataclass(frozen=True)
@@ -35,6 +54,8 @@ class Survey:
     scale: float
     dropped: tuple[tuple[int, ...], ...]
     used: np.ndarray  # (m, n) ranges each fix used
+    ranges: np.ndarray  # (m, n) the ranges located, whole where resolved (before the scale)
+    resolved: np.ndarray  # (m,) the crests were resolved (ratio test passed)
 
     @property
     def ok(self) -> np.ndarray:
@@ -56,31 +77,53 @@ def initial_scale(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
     return float(np.median(scales)) if scales else float("nan")
 
 
+def _whole(anchors: np.ndarray, ranges: np.ndarray, h: float | None, f_scale: float,
+           scale: float, phase: Phase | None) -> tuple[np.ndarray, bool]:
+    """A point's ranges with their crests resolved from its float fix, and whether they were
+    (only 2-D fixes: the search is over the horizontal position)."""
+    if phase is None or h is None:
+        return ranges, False
+    start = locate(anchors, ranges, h, f_scale, scale=scale)
+    if not start.ok:
+        return ranges, False
+    crest = phase.crests.spacing_m(ranges)
+    res = resolve(anchors, ranges * scale, crest * scale, h, start.xyz[:2], phase.sigmas)
+    return (ranges + res.crests * crest, True) if res.fixed else (ranges, False)
+
+
 def fixes(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None, f_scale: float,
-          scale: float = 1.0, advance: Advance | None = None) -> Survey:
-    """Each point located from its ranges (m, n) times `scale` (NaN: not measured)."""
+          scale: float = 1.0, advance: Advance | None = None,
+          phase: Phase | None = None) -> Survey:
+    """Each point located from its ranges (m, n) times `scale` (NaN: not measured), made
+    whole first when `phase` is given."""
     ranges = np.atleast_2d(np.asarray(ranges, dtype=float))
     m = len(ranges)
     xyz = np.full((m, 3), np.nan)
     used = np.zeros(ranges.shape, dtype=bool)
+    whole = ranges.copy()
+    resolved = np.zeros(m, dtype=bool)
+    fine = f_scale if phase is None else max(phase.sigmas.fine, MIN_F_SCALE_M)
     dropped = []
     for i, h in enumerate(_heights(z, m)):
-        fix = locate(anchors, ranges[i], h, f_scale, scale=scale)
+        whole[i], resolved[i] = _whole(anchors, ranges[i], h, f_scale, scale, phase)
+        fix = locate(anchors, whole[i], h, fine if resolved[i] else f_scale, scale=scale)
         if fix.ok:
             xyz[i], used[i] = fix.xyz, fix.used
         dropped.append(fix.dropped)
         if advance is not None:
             advance(i + 1, m)
-    return Survey(xyz, scale, tuple(dropped), used)
+    return Survey(xyz, scale, tuple(dropped), used, whole, resolved)
 
 
-def joint_scale(anchors: np.ndarray, ranges: np.ndarray, start: Survey,
-                z: np.ndarray | None, f_scale: float) -> float:
+def joint_scale(anchors: np.ndarray, start: Survey, z: np.ndarray | None,
+                f_scale: float) -> float:
     """The one range scale of a robust fit of every located point's position and that scale
-    together, over the ranges `start` kept (a sparse Jacobian: each residual depends on its
-    point and the scale)."""
+    together, over the ranges `start` kept (whole ones only, when some were resolved; a
+    sparse Jacobian: each residual depends on its point and the scale)."""
     dims = 2 if z is not None else 3
-    rows = [(i, j) for i in np.flatnonzero(start.ok) for j in np.flatnonzero(start.used[i])]
+    points = start.ok & (start.resolved if start.resolved.any() else True)
+    ranges = start.ranges
+    rows = [(i, j) for i in np.flatnonzero(points) for j in np.flatnonzero(start.used[i])]
     if not rows:
         return start.scale
     pts = np.array(sorted({i for i, _ in rows}))
@@ -109,14 +152,15 @@ def joint_scale(anchors: np.ndarray, ranges: np.ndarray, start: Survey,
 
 def solve_points(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
                  f_scale: float, solve_scale: bool = False, scale: float = 1.0,
-                 advance: Advance | None = None) -> Survey:
+                 advance: Advance | None = None, phase: Phase | None = None) -> Survey:
     """ranges (m, n): point i to anchor j (NaN: not measured); z (m,): the known heights
     (2-D fixes), None for 3-D. solve_scale: the room's scale is solved, starting from
     `scale` (NaN or 1.0: from initial_scale); else the ranges are multiplied by `scale`.
-    advance(done, total) follows the points (it may raise to stop the work)."""
+    phase: the ranges are made whole first (a carrier-phase estimator's). advance(done,
+    total) follows the points (it may raise to stop the work)."""
     ranges = np.atleast_2d(np.asarray(ranges, dtype=float))
     if not solve_scale:
-        return fixes(anchors, ranges, z, f_scale, scale, advance)
+        return fixes(anchors, ranges, z, f_scale, scale, advance, phase)
     m = len(ranges)
 
     def stage(k: int) -> Advance | None:
@@ -128,9 +172,10 @@ def solve_points(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
         dims = 2 if z is not None else 3
         raise ValueError(f"the sound speed needs at least {minimum_ranges(dims, True)} "
                          "ranges at one point")
-    start = fixes(anchors, ranges, z, f_scale, scale, stage(0))
-    return fixes(anchors, ranges, z, f_scale, joint_scale(anchors, ranges, start, z, f_scale),
-                 stage(1))
+    start = fixes(anchors, ranges, z, f_scale, scale, stage(0), phase)
+    fine = f_scale if phase is None else max(phase.sigmas.fine, MIN_F_SCALE_M)
+    return fixes(anchors, ranges, z, f_scale, joint_scale(anchors, start, z, fine), stage(1),
+                 phase)
 
 
 def horizontal_errors(estimated: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -153,15 +198,49 @@ class Located:
     point: Survey
     windows: list[Survey]
     range_sigma_m: float
+    phase: Phase | None = None  # how its ranges were made whole (None: they were not)
+
+
+def phase_of(crests: Crests | None, ranges: np.ndarray, errors_m: np.ndarray,
+             coarse_m: float) -> Phase | None:
+    """The phase model of ranges whose errors (against the true distances, at the scale
+    applied) sit within PHASE_SIGMA_CRESTS of a whole crest; None for others (an estimator
+    without a carrier-phase step) or without crests."""
+    if crests is None:
+        return None
+    spacing = crests.spacing_m(ranges)
+    fine = robust_sigma(wrap(errors_m, spacing))
+    if not np.isfinite(fine) or fine > PHASE_SIGMA_CRESTS * np.nanmedian(spacing):
+        return None
+    return Phase(crests, Sigmas(max(fine, MIN_FINE_SIGMA_M), coarse_m))
+
+
+def _searched_scale(anchors: np.ndarray, fused: np.ndarray, z: np.ndarray, scale: float,
+                    f_scale: float, phase: Phase) -> float:
+    """The room's scale searched near `scale` (ambiguity.search_scale) on up to
+    SCALE_POINTS of the points, coarse then fine steps."""
+    start = fixes(anchors, fused, z, f_scale, scale)
+    pts = np.flatnonzero(start.ok)
+    pts = pts[np.unique(np.linspace(0, len(pts) - 1, min(SCALE_POINTS, len(pts))).astype(int))]
+    crest = phase.crests.spacing_m(fused[pts])
+    for span in SCALE_SPANS:
+        scales = scale * (1.0 + np.linspace(-span, span, 2 * SCALE_STEPS + 1))
+        scale = search_scale(anchors, fused[pts], crest, z[pts], start.xyz[pts, :2],
+                             phase.sigmas, scales)
+    return scale
 
 
 def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
                z: np.ndarray | None, solve_scale: bool, label: str,
-               advance: Advance | None = None) -> Located:
+               advance: Advance | None = None, crests: Crests | None = None) -> Located:
     """ranges (points, anchors, windows), NaN where not measured: fixes per point (the
     median of its windows' ranges to each anchor) and per window (the anchors' r-th windows
     together), the robust loss scaled by the estimator's range sigma against the true
-    distances truth_m (points, anchors), taken at the solved scale."""
+    distances truth_m (points, anchors), taken at the solved scale. crests: carrier-phase
+    ranges are made whole (phase_of says which, its sigmas measured at the scale that best
+    matches the true distances: a property of the estimator, not the room's scale, which is
+    solved from the ranges alone: searched where the ranges are made whole best, then fitted
+    jointly)."""
     with warnings.catch_warnings():  # an anchor whose windows all failed: NaN, left out
         warnings.simplefilter("ignore", RuntimeWarning)
         fused = np.nanmedian(ranges, axis=2)
@@ -169,17 +248,24 @@ def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
     if solve_scale:
         scale = initial_scale(anchors, fused, z, f_scale_of(fused - truth_m))
     f_scale = f_scale_of(fused * scale - truth_m)
-    point = solve_points(anchors, fused, z, f_scale, solve_scale, scale, advance)
-    windows = [solve_points(anchors, ranges[:, :, r], z, f_scale, scale=point.scale)
-               for r in range(ranges.shape[2])]
+    diagnostic = float(np.nanmedian(truth_m / fused))
+    phase = phase_of(crests, fused, fused * diagnostic - truth_m, f_scale)
+    if solve_scale and phase is not None and z is not None:
+        scale = _searched_scale(anchors, fused, z, scale, f_scale, phase)
+        f_scale = f_scale_of(fused * scale - truth_m)
+        phase = phase_of(crests, fused, fused * diagnostic - truth_m, f_scale)
+    point = solve_points(anchors, fused, z, f_scale, solve_scale, scale, advance, phase)
+    windows = [solve_points(anchors, ranges[:, :, r], z, f_scale, scale=point.scale,
+                            phase=phase) for r in range(ranges.shape[2])]
     return Located(label, point, windows,
-                   robust_sigma(ranges * point.scale - truth_m[:, :, None]))
+                   robust_sigma(ranges * point.scale - truth_m[:, :, None]), phase)
 
 
 def summary(loc: Located, truth_xyz: np.ndarray, hdop: np.ndarray) -> dict[str, float | int]:
     """P50, P95, P100 (hazen, as the range statistics) of the horizontal error per point, n
     and n_failed, the same over single windows, the range sigma and the prediction: the
-    median over the points of HDOP x range sigma (an RMS), outliers dropped, and the scale."""
+    median over the points of HDOP x range sigma (an RMS), outliers dropped, the points whose
+    crests were resolved, and the scale."""
     row = summarize(horizontal_errors(loc.point.xyz, truth_xyz))
     win = summarize(np.concatenate([horizontal_errors(w.xyz, truth_xyz) for w in loc.windows]))
     finite = np.isfinite(hdop)
@@ -188,4 +274,4 @@ def summary(loc: Located, truth_xyz: np.ndarray, hdop: np.ndarray) -> dict[str, 
             "predicted_rms": float(np.median(hdop[finite]) * loc.range_sigma_m)
             if finite.any() else float("inf"),
             "outliers_dropped": sum(len(d) for d in loc.point.dropped),
-            "scale": loc.point.scale}
+            "resolved": int(loc.point.resolved.sum()), "scale": loc.point.scale}

@@ -20,8 +20,10 @@ import pandas as pd
 
 from labapp.config import ConfigError
 from labapp.jobs import Batch, CancelToken, run_jobs
+from labapp.positioning.ambiguity import Crests
 from labapp.positioning.gdop import dop
 from labapp.positioning.survey import Located, horizontal_errors, locate_all, summary
+from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.report import figures
 from labapp.report.positioning import error_heatmaps, gdop_map
@@ -85,6 +87,14 @@ def _ranges(options: StudyOptions, pos: PositioningOptions, runs: tuple[Estimato
     return out
 
 
+def _crests(options: StudyOptions, pos: PositioningOptions) -> Crests:
+    """The carrier period of a range as the receivers' processing reads it."""
+    p = options.scene(pos.alpha, assumed_temperature_error_c=pos.temperature_error_c,
+                      window_s=pos.window_s).processing(())
+    return Crests.from_layout(CompressorLayout(p.chirp, p.fs_hz, p.wake_delay_s, p.n_rx,
+                                               p.sound_speed_mps))
+
+
 def statistics(located: list[Located], truth_xyz: np.ndarray, hdop: np.ndarray
                ) -> pd.DataFrame:
     """summary() of every estimator, one row each."""
@@ -96,7 +106,7 @@ def statistics(located: list[Located], truth_xyz: np.ndarray, hdop: np.ndarray
 
 def stats_json(table: pd.DataFrame) -> dict[str, dict[str, float | int | None]]:
     def value(k: str, v: float) -> float | int | None:
-        if k in ("n", "n_failed", "outliers_dropped"):
+        if k in ("n", "n_failed", "outliers_dropped", "resolved"):
             return int(v)
         return float(v) if math.isfinite(v) else None
 
@@ -116,13 +126,14 @@ def positioning_study(options: StudyOptions, pos: PositioningOptions,
     anchors = np.array(pos.speakers, dtype=float)
     truth = np.linalg.norm(receivers[:, None, :] - anchors[None, :, :], axis=2)
     ranges = _ranges(options, pos, runs, receivers, cancel)
+    crests = _crests(options, pos)
     z = receivers[:, 2] if np.isfinite(receivers[:, 2]).all() else None
     located = []
     for run in runs:
         if cancel is not None:
             cancel.check()
         located.append(locate_all(ranges[run.label], truth, anchors, z,
-                                  pos.solve_sound_speed, run.label))
+                                  pos.solve_sound_speed, run.label, crests=crests))
     dims = 2 if z is not None else 3
     _, hdop = dop(receivers, anchors, dims=dims)
     table = statistics(located, receivers, hdop)
