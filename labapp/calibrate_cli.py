@@ -50,6 +50,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
               f"{delay_us:22.2f}  {s.windows:7d}")
     print(f"  phase measured over {cal.correction.low_hz:.0f} .. {cal.correction.high_hz:.0f} "
           f"Hz; beyond, a constant group delay; fitted phase +- {cal.phase_sigma_rad:.3f} rad "
-          "(noise and trigger jitter; the echoes' bias, about 0.1 rad, comes on top)")
+          "(noise and trigger jitter; the echoes' bias, about 0.1 rad, comes on top), group "
+          f"delay +- {cal.delay_sigma_s() * 1e6:.1f} us (degree "
+          f"{len(cal.correction.coefficients) - 1}, chosen on the points)")
     return 0
 

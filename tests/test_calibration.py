@@ -11,7 +11,14 @@ from labapp.acoustics.receivers import ForeignReceiver
 from labapp.acoustics.transducers import BandPass
 from labapp.cli import main
 from labapp.errors import ConfigError
-from labapp.ranging.calibration import calibrated, fit_correction, phase_samples
+from labapp.ranging.calibration import (
+    PhaseSample,
+    calibrated,
+    chosen_degree,
+    delay_sigma,
+    fit_correction,
+    phase_samples,
+)
 from labapp.simulate.scene import Scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,6 +84,50 @@ def test_foreign_response_is_recovered(rx):
     f = np.array([s.frequency_hz for s in samples])
     truth = np.angle(rx.response(f) / BandPass().response(f))
     assert np.max(np.abs(_wrapped(correction.phase_rad(f) - truth))) < 0.08
+
+
+@pytest.mark.parametrize("coefficients", [(0.3, -0.6), (0.3, -0.6, 0.15),
+                                          (0.3, -0.6, 0.05, 0.04)])
+def test_degree_chosen_on_the_points_is_the_polynomial_s(coefficients):
+    """Phases of a known polynomial (in kHz from 29 kHz) at 7 frequencies with 0.005 rad of
+    noise, 5 draws: the leave-one-point-out choice finds its degree, and the fit's group
+    delay is the analytic -psi'(f) / 2 pi over the band measured within three of its own
+    standard errors (delay_sigma: about 0.2 us for the line, 1.5 to 2.5 us for the cubic)."""
+    poly = np.polynomial.Polynomial(coefficients)
+    f = np.linspace(26_000.0, 32_000.0, 7)
+    band = np.linspace(f[0], f[-1], 50)
+    truth = -poly.deriv()((band - 29_000.0) / 1e3) / 1e3 / (2 * np.pi)
+    for seed in range(5):
+        noise = 0.005 * np.random.default_rng(seed).standard_normal(f.size)
+        samples = [PhaseSample(fi, float(np.angle(np.exp(1j * (p + n)))),
+                               float(poly.deriv()((fi - 29_000.0) / 1e3) / 1e3), 1, 0.005)
+                   for fi, p, n in zip(f, poly((f - 29_000.0) / 1e3), noise, strict=True)]
+        assert chosen_degree(samples, 333.0) == len(coefficients) - 1
+        correction = fit_correction(samples, 333.0)
+        error = np.max(np.abs(correction.group_delay_s(band) - truth))
+        assert error < 3 * delay_sigma(samples, correction, 333.0)
+
+
+@pytest.mark.parametrize(("rx", "degree", "tolerance_us"),
+                         [(ForeignReceiver("b8", order=8), 3, 5.0),
+                          (ForeignReceiver("late", latency_s=5e-6), 1, 0.1)])
+def test_degree_chosen_follows_an_analog_response(rx, degree, tolerance_us):
+    """Anechoic, noise-free: butter8's phase curves over the band (scipy's analog response:
+    RMS group-delay error of the fixed degrees 1, 2, 3 about 18, 8, 4 us), so the points
+    choose the cubic, within 5 us RMS of the true group delay; a pure latency's is a
+    straight line, chosen as such, within 0.1 us."""
+    comp, samples, correction = _calibrate(_anechoic(), rx)
+    half = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+    f = np.array([s.frequency_hz for s in samples])
+    band = np.linspace(f.min(), f.max(), 200)
+    psi = np.unwrap(np.angle(rx.response(band) / BandPass().response(band)))
+    truth = -np.gradient(psi, band) / (2 * np.pi) - rx.latency_s  # psi + 2 pi f latency
+    assert chosen_degree(samples, half) == degree == len(correction.coefficients) - 1
+    rms = np.sqrt(np.mean((correction.group_delay_s(band) - truth) ** 2))
+    assert rms < tolerance_us * 1e-6
+    if degree == 3:
+        lower = fit_correction(samples, half, 2).group_delay_s(band)
+        assert rms < np.sqrt(np.mean((lower - truth) ** 2))
 
 
 def test_independent_receiver_matches_the_model():
@@ -248,3 +299,19 @@ def test_cli_warns_of_the_band_no_point_heard(butter8_session, tmp_path, capsys)
     assert len(one) == 1 and one[0].startswith("warning: calibration band = ")
     assert one[0].endswith("add a calibration point at a distance that hears it.")
     assert " and " in one[0]  # a single point leaves both sides of the band unmeasured
+
+
+def test_cli_warns_of_an_uncertain_group_delay(butter8_session, tmp_path, capsys):
+    """One calibration point measures its slope over 667 Hz only: its group delay is
+    uncertain by tens of us, which the crest choice does not tolerate; one sentence naming
+    the value and the tolerance. Five points spread over the grid narrow it."""
+    capsys.readouterr()
+    assert main(["calibrate", str(butter8_session), "--points", "30",
+                 "--out", str(tmp_path / "one.json")]) == 0
+    captured = capsys.readouterr()
+    delay = [line for line in captured.err.splitlines() if "group-delay" in line]
+    assert len(delay) == 1 and delay[0].startswith(
+        "warning: calibration group-delay uncertainty = ")
+    value = float(delay[0].split(" = ")[1].split(" us")[0])
+    assert value > 20 and "tolerates 5 us" in delay[0] and delay[0].count(". ") == 0
+    assert f"group delay +- {value:.1f} us" in captured.out

@@ -8,9 +8,13 @@ from labapp.acoustics.noise import add_noise
 from labapp.acoustics.receivers import ForeignReceiver
 from labapp.ranging.calibration import (
     CREST_TOLERANCE_RAD,
+    CREST_TOLERANCE_S,
     PhaseCorrection,
+    PhaseSample,
     accuracy_warning,
     coverage_warning,
+    delay_sigma,
+    delay_warning,
     fit_correction,
     phase_samples,
     phase_sigma,
@@ -87,3 +91,36 @@ def test_coverage_warning_names_the_band_not_measured():
 @pytest.mark.parametrize("sigma", [0.0, CREST_TOLERANCE_RAD])
 def test_no_accuracy_warning_within_the_tolerance(sigma):
     assert accuracy_warning(sigma, 3) is None
+
+
+@pytest.mark.parametrize("scatter_rad", [0.3, 0.03])
+def test_delay_sigma_is_the_fitted_group_delay_s_spread(scatter_rad):
+    """Five points 1.25 kHz apart whose phases scatter by scatter_rad (an echo bias the
+    samples' own sigma, 0.01 rad, does not know): over 300 draws the fitted group delay
+    spreads as the straight line's analytic sigma / sqrt(sum (f - mean)^2) / 2 pi (within
+    25 %, the robust fit costs a little), and delay_sigma, read from each draw's own
+    residuals, says so (RMS within 20 % of the spread); the warning fires for the wide
+    scatter only, naming the value and the tolerance."""
+    f = np.linspace(26_500.0, 31_500.0, 5)
+    rng = np.random.default_rng(0)
+    delays, sigmas = [], []
+    for _ in range(300):
+        phases = 0.4 - 2 * np.pi * f * 20e-6 + scatter_rad * rng.standard_normal(f.size)
+        samples = [PhaseSample(fi, float(np.angle(np.exp(1j * p))), -2 * np.pi * 20e-6, 30,
+                               0.01) for fi, p in zip(f, phases, strict=True)]
+        correction = fit_correction(samples, 333.0, 1)
+        delays.append(float(correction.group_delay_s(np.array(29_000.0))))
+        sigmas.append(delay_sigma(samples, correction, 333.0))
+    analytic = scatter_rad / np.sqrt(np.sum((f - f.mean()) ** 2)) / (2 * np.pi)
+    spread = float(np.std(delays))
+    assert abs(spread / analytic - 1) < 0.25
+    assert abs(np.sqrt(np.mean(np.square(sigmas))) / spread - 1) < 0.2
+    typical = float(np.median(sigmas))
+    warning = delay_warning(typical, 5)
+    if scatter_rad == 0.3:
+        assert typical > CREST_TOLERANCE_S and warning is not None
+        assert warning.startswith(f"calibration group-delay uncertainty = {typical * 1e6:.1f} "
+                                  "us is not allowed: the crest choice tolerates 5 us")
+        assert warning.count(". ") == 0 and warning.endswith(").")
+    else:
+        assert typical < CREST_TOLERANCE_S and warning is None

@@ -8,9 +8,14 @@ modelled reference at the true delay, the window is Re[g e^{j psi(f(t))} u(t)] p
 and noise, so the linear least-squares fit window ~ Re[(a + b s) u] over the centred sample
 index s gives psi = arg a at the window's centre frequency and its slope from Im(b / a).
 Points at several distances hear several parts of the chirp; their phases are unwrapped along
-frequency with the median slope and one polynomial (at most quadratic, through the phases
-only, weighted least squares) joins them; outside the frequencies measured it continues as a
-straight line (a constant group delay), since a polynomial diverges there.
+frequency with the median slope and one polynomial (through the phases only, weighted least
+squares) joins them; outside the frequencies measured it continues as a straight line (a
+constant group delay), since a polynomial diverges there. Its degree (1 to MAX_DEGREE) is
+chosen on the data: the one whose fits without each point predict that point's phase best
+(leave-one-point-out cross-validation). A fixed degree cannot serve every chain: five
+echo-biased phases (about 0.1 rad each) support a straight line for most, and a higher
+degree there bends the group delay by tens of microseconds (docs/calibration.md); a chain
+whose phase curves more than the echoes' bias, with points to show it, gets the curve.
 
 The result multiplies the modelled front end (CalibratedBandPass), so the reference, the fits'
 segments and the pencil's group delay all see it without any estimator knowing.
@@ -36,8 +41,7 @@ from labapp.acoustics.transducers import BandPass
 from labapp.errors import UserError
 from labapp.ranging.compression import PulseCompressor
 
-MAX_DEGREE = 2  # psi(f) at most quadratic over the points' phases: a cubic through five
-# echo-biased phases swings the group delay by tens of us (docs/calibration.md)
+MAX_DEGREE = 3  # the highest degree the leave-one-point-out choice considers (chosen_degree)
 MERGE_HZ = 200.0  # points whose windows are centred this close measure the same frequencies
 SCALE_HZ = 1000.0  # the polynomial's variable is (f - centre) / SCALE_HZ
 ROBUST_RAD = 0.3  # residuals beyond this (rad, or a slope's over the half band) count less
@@ -45,6 +49,8 @@ ECHO_FLOOR_RAD = 0.1  # a point's phase bias by its echoes (measured: 0.07..0.10
 # and at 40 dB alike, docs/calibration.md): repetitions do not average it
 CREST_TOLERANCE_RAD = 0.2  # calibration phase error the crest choice tolerates (measured,
 # docs/calibration.md: up to 0.4 rad moved 1 % of adaptive's windows at 20 to 30 dB)
+CREST_TOLERANCE_S = 5e-6  # calibration group-delay error adaptive tolerates at 20 to 25 dB
+# (measured with the phase tolerance, docs/calibration.md)
 
 
 @dataclass(frozen=True)
@@ -199,15 +205,17 @@ def _rows(samples: Sequence[PhaseSample], centre: float, degree: int, half_band_
 
 
 def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
-                   max_degree: int = MAX_DEGREE) -> PhaseCorrection:
+                   degree: int | None = None) -> PhaseCorrection:
     """The polynomial through the samples' phases (unwrapped along frequency with their
-    median slope), fitted robustly: degree min(max_degree, K - 1) for K samples (one sample:
-    its phase and slope, degree 1), each weighted by its standard error (_rows)."""
+    median slope), fitted robustly and each weighted by its standard error (_rows), of the
+    given degree or (None) of chosen_degree's; one sample: its phase and slope, degree 1."""
     from scipy.optimize import least_squares  # 0.3 s to import: only when calibrating
     samples = unwrapped(samples)
     f = np.array([s.frequency_hz for s in samples])
     centre = float(np.mean(f))
-    degree = min(max_degree, max(f.size - 1, 1))
+    if degree is None:
+        degree = chosen_degree(samples, half_band_hz)
+    degree = min(degree, max(f.size - 1, 1))
     design, target, _ = _rows(samples, centre, degree, half_band_hz)
     start = np.linalg.lstsq(design, target, rcond=None)[0]
     # robust (soft L1 beyond ROBUST_RAD): an echo that bends one window's phase or slope
@@ -216,6 +224,28 @@ def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
                                  f_scale=ROBUST_RAD).x
     return PhaseCorrection(tuple(float(c) for c in coefficients), centre,
                            float(f.min() - half_band_hz), float(f.max() + half_band_hz))
+
+
+def chosen_degree(samples: Sequence[PhaseSample], half_band_hz: float) -> int:
+    """The degree (1 .. MAX_DEGREE, at most K - 2 for K samples so that every fit without a
+    point is determined) whose weighted fits without each sample predict its phase best:
+    the sum of the weighted squared prediction errors, the smallest degree on a tie.
+    Scale-free: a common floor on the weights (ECHO_FLOOR_RAD) does not change it."""
+    samples = unwrapped(samples)
+    highest = min(MAX_DEGREE, len(samples) - 2)
+    if highest <= 1:
+        return 1
+    centre = float(np.mean([s.frequency_hz for s in samples]))
+    scores = []
+    for degree in range(1, highest + 1):
+        design, target, _ = _rows(samples, centre, degree, half_band_hz)
+        score = 0.0
+        for i in range(len(samples)):
+            rest = np.arange(len(samples)) != i
+            c = np.linalg.lstsq(design[rest], target[rest], rcond=None)[0]
+            score += float(design[i] @ c - target[i]) ** 2
+        scores.append(score)
+    return int(np.argmin(scores)) + 1  # the first (smallest degree) on a tie
 
 
 def unwrapped(samples: Sequence[PhaseSample]) -> list[PhaseSample]:
@@ -235,13 +265,43 @@ def phase_sigma(samples: Sequence[PhaseSample], correction: PhaseCorrection,
     """The fitted phase's largest standard error over the band measured, from the samples'
     noise and jitter (the linear least squares' covariance; the echoes' bias excluded):
     what more windows per point reduce, as 1 / sqrt(windows)."""
+    cov, x = _covariance(samples, correction, half_band_hz)
+    basis = x[:, None] ** np.arange(cov.shape[0])
+    return float(np.sqrt(np.max(np.einsum("ij,jk,ik->i", basis, cov, basis))))
+
+
+def delay_sigma(samples: Sequence[PhaseSample], correction: PhaseCorrection,
+                half_band_hz: float) -> float:
+    """The fitted group delay's largest standard error (s) over the band measured, from the
+    samples' whole error: the scatter of their phases about the fit (the reduced chi-square
+    of the weighted fit, so the echoes' bias as measured, not assumed), never below their
+    noise and jitter alone. The echoes' part falls only with points at other distances,
+    not with more windows per point; a higher degree raises it."""
+    unwrapped_samples = unwrapped(samples)
+    degree = len(correction.coefficients) - 1
+    design, target, _ = _rows(unwrapped_samples, correction.centre_hz, degree, half_band_hz)
+    spare = design.shape[0] - design.shape[1]
+    residual = design @ np.array(correction.coefficients) - target
+    scale = float(residual @ residual) / spare if spare > 0 else 1.0
+    noise_cov, x = _covariance(samples, correction, half_band_hz)
+    pinv = np.linalg.pinv(design)
+    powers = np.arange(degree + 1)
+    basis = np.where(powers > 0, powers * x[:, None] ** np.maximum(powers - 1, 0), 0.0)
+    slope = max(float(np.max(np.einsum("ij,jk,ik->i", basis, cov, basis)))
+                for cov in (scale * pinv @ pinv.T, noise_cov))  # (rad per SCALE_HZ)^2
+    return math.sqrt(slope) / SCALE_HZ / (2 * math.pi)
+
+
+def _covariance(samples: Sequence[PhaseSample], correction: PhaseCorrection,
+                half_band_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """The coefficients' covariance of correction's linear least squares from the samples'
+    noise and jitter, and 64 points spanning the band measured on the polynomial's
+    variable."""
     degree = len(correction.coefficients) - 1
     design, _, noise = _rows(samples, correction.centre_hz, degree, half_band_hz)
     pinv = np.linalg.pinv(design)
-    cov = (pinv * noise ** 2) @ pinv.T
     x = (np.linspace(correction.low_hz, correction.high_hz, 64) - correction.centre_hz) / SCALE_HZ
-    basis = x[:, None] ** np.arange(degree + 1)
-    return float(np.sqrt(np.max(np.einsum("ij,jk,ik->i", basis, cov, basis))))
+    return (pinv * noise ** 2) @ pinv.T, x
 
 
 def accuracy_warning(sigma_rad: float, windows_per_point: int) -> str | None:
@@ -254,6 +314,19 @@ def accuracy_warning(sigma_rad: float, windows_per_point: int) -> str | None:
     return (f"calibration phase uncertainty = {sigma_rad:.2f} rad is not allowed: the crest "
             f"choice tolerates {CREST_TOLERANCE_RAD:g} rad, so record at least {needed} "
             f"windows per point (now {windows_per_point}).")
+
+
+def delay_warning(sigma_s: float, points: int) -> str | None:
+    """One sentence when the calibration's group-delay uncertainty (delay_sigma) exceeds
+    what the crest choice tolerates: the crest slips on a group-delay error even where the
+    phase is right. More windows per point do not help (the echoes' bias is the same in
+    each); points at other distances do."""
+    if sigma_s <= CREST_TOLERANCE_S:
+        return None
+    return (f"calibration group-delay uncertainty = {sigma_s * 1e6:.1f} us is not allowed: "
+            f"the crest choice tolerates {CREST_TOLERANCE_S * 1e6:g} us, so calibrate on "
+            f"points at more distances than these {points} (each hears another part of the "
+            "band; more windows per point do not reduce the echoes' part).")
 
 
 def coverage_warning(correction: PhaseCorrection, needed_hz: tuple[float, float]

@@ -26,6 +26,8 @@ from labapp.ranging.calibration import (
     PhaseSample,
     accuracy_warning,
     coverage_warning,
+    delay_sigma,
+    delay_warning,
     fit_correction,
     phase_samples,
     phase_sigma,
@@ -82,12 +84,22 @@ class Calibration:
 
     def warnings(self, needed_hz: tuple[float, float] | None = None) -> list[str]:
         """One sentence each: the phase too uncertain for the crest choice (and the windows
-        per point that would do), the band of needed_hz that no calibration point heard."""
+        per point that would do), the group delay too uncertain for it, the band of
+        needed_hz that no calibration point heard."""
         per_point = max(1, self.source.captures // max(1, len(self.source.points)))
-        out = [accuracy_warning(self.phase_sigma_rad, per_point)]
+        out = [accuracy_warning(self.phase_sigma_rad, per_point),
+               delay_warning(self.delay_sigma_s(), len(self.samples))]
         if needed_hz is not None:
             out.append(coverage_warning(self.correction, needed_hz))
         return [w for w in out if w]
+
+    def delay_sigma_s(self) -> float:
+        """The fitted group delay's standard error (ranging.calibration.delay_sigma); the
+        window's half sweep is what the correction's band extends beyond its samples."""
+        f = [s.frequency_hz for s in self.samples]
+        c = self.correction
+        half_band = 0.5 * ((c.high_hz - c.low_hz) - (max(f) - min(f)))
+        return delay_sigma(self.samples, c, half_band)
 
     def check_applies(self, setup: SessionSetup) -> None:
         """Refuse a session of other hardware, naming the first field that differs."""
