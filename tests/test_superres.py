@@ -342,6 +342,23 @@ def test_joint_fit_reaches_the_optimum_scipy_finds_each_window_alone(banded):
         np.testing.assert_array_equal(a, b)
 
 
+def test_a_window_is_located_the_same_whatever_batch_it_is_in(banded):
+    """The locators fit batches of windows together, yet each window's estimate is the one
+    it gets alone, to the bit (replay's results must not depend on chunks or workers); the
+    batches are large enough for numpy to reuse temporaries (see PulseCompressor._segment)."""
+    rng = np.random.default_rng(11)
+    lags = rng.uniform(300, 3000, size=(40, 1)) + np.array([0.0, 120.0, 700.0])
+    windows = np.stack([_echoes(banded, list(row), [1.0, 0.6, 0.3]) for row in lags])
+    windows += 0.02 * rng.standard_normal(windows.shape)
+    runs = default_runs(NEW)
+    together = estimate_distances(banded, windows, runs)
+    part = estimate_distances(banded, windows[7:30], runs)
+    for label, values in together.items():
+        np.testing.assert_array_equal(part[label], values[7:30], err_msg=label)
+        alone = [estimate_distances(banded, w, runs)[label][0] for w in windows[:3]]
+        np.testing.assert_array_equal(alone, values[:3], err_msg=label)
+
+
 def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, monkeypatch):
     """The one command behind docs/estimators.md, on two rooms and a 12-microphone grid."""
     import labapp.simulate.estimator_report as report

@@ -194,13 +194,19 @@ class PulseCompressor:
         carrier = self.chirp.analytic(t)
         f = self.chirp.instantaneous_frequency_hz(t)
         grid, table, table_slope = self._front_end_table
-        u = carrier if self.front_end is None else carrier * np.interp(f, grid, table)
+        # Every complex product below has named operands: numpy computes a product whose
+        # operand is a large temporary in that temporary's place, by another loop with other
+        # rounding, so a window's segment would depend on how many lags were asked with it.
+        response = None if self.front_end is None else np.interp(f, grid, table)
+        u = carrier if response is None else carrier * response
         if not derivative:
             return u, None
         # d/dlag = -(1/fs) d/dt, and d/dt of exp(j phase) H(f(t)) = j 2 pi f u + rate H' carrier
-        du = 2j * np.pi * f * u
+        rotation = 2j * np.pi * f
+        du = rotation * u
         if self.front_end is not None:
-            du = du + self.chirp.rate_hz_per_s * np.interp(f, grid, table_slope) * carrier
+            slope = self.chirp.rate_hz_per_s * np.interp(f, grid, table_slope)
+            du = du + slope * carrier
         return u, -du / self.fs_hz
 
     @cached_property
