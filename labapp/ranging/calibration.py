@@ -49,8 +49,9 @@ ECHO_FLOOR_RAD = 0.1  # a point's phase bias by its echoes (measured: 0.07..0.10
 # and at 40 dB alike, docs/calibration.md): repetitions do not average it
 CREST_TOLERANCE_RAD = 0.2  # calibration phase error the crest choice tolerates (measured,
 # docs/calibration.md: up to 0.4 rad moved 1 % of adaptive's windows at 20 to 30 dB)
-CREST_TOLERANCE_S = 5e-6  # calibration group-delay error adaptive tolerates at 20 to 25 dB
-# (measured with the phase tolerance, docs/calibration.md)
+CREST_TOLERANCE_S = 5e-6  # calibration group-delay error adaptive tolerates (measured: a pure
+# group-delay error on the exact model moved 1 % of its 20 dB windows off their crest at 5 us
+# and 3 to 5 % at 8 to 12 us with the 1 ms window; at 1.5 ms, 1 % at 8 us)
 
 
 @dataclass(frozen=True)
