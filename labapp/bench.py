@@ -4,6 +4,8 @@ window, and each estimator beyond the paper on its own.
 Figures, not assertions: the median time per capture over single captures (each the
 shortest of three calls), and the throughput for a batch, both on one core (scipy.fft with
 one worker, no threads), with the floor they are divided by measured before and after them.
+Every figure is printed beside the issue's target for it (issue 16), as a ratio to the
+floor measured in the same run (render).
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
     per_capture = _per_window_s(lambda w: estimate_distances(comp, w, runs, refine),
                                 windows[:repeats])
     batch_s = _best_s(lambda: estimate_distances(comp, windows[:batch], runs, refine))
-    beyond = _beyond_paper(comp, windows[:min(repeats, 100)])
+    beyond_windows = windows[:min(repeats, BEYOND_PAPER_WINDOWS)]
+    beyond = _beyond_paper(comp, beyond_windows)
     # the floor again after the estimators: the lower of the two (load only adds time)
     floor_ms = min(floor_ms, correlation_floor_ms(comp, windows[:batch]))
     return {
@@ -62,12 +65,14 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "floor": "the bare batched FFT correlation of the same windows",
         "floor_ms_per_capture": floor_ms,
         "batch_ratio": 1e3 * batch_s / batch / floor_ms,
-        "beyond_paper_ms_median": beyond,
+        "beyond_paper_ms": beyond,
+        "beyond_paper_windows": len(beyond_windows),
         "targets_ms": PER_WINDOW_TARGETS_MS,
     }
 
 
 PER_WINDOW_TARGETS_MS = {"paper": 0.4, "adaptive": 1.0, "multipath": 1.5}  # issue 16, target 3
+BEYOND_PAPER_WINDOWS = 100  # windows each estimator beyond the paper is timed on
 
 
 def _best_s(work: Callable[[], object], repeats: int = 3) -> float:
@@ -101,14 +106,18 @@ def _per_window_s(work: Callable[[np.ndarray], object], windows: np.ndarray,
     return times
 
 
-def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, float]:
-    """Median time per window of each estimator beyond the paper (each refines itself), each
-    alone: fits are shared only within one estimate_distances call, so none is reused here."""
+def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, dict[str, float]]:
+    """Time per window (ms) of each estimator beyond the paper (each refines itself), each
+    alone: the median over single windows, and per window of one call on all of them (its
+    locator fits them in lock-step). Fits are shared only within one estimate_distances call
+    and one estimator, so none is reused here."""
     out = {}
     for run in default_runs():
         if not run.estimator.paper:
             times = _per_window_s(partial(_alone, comp, run), windows)
-            out[run.label] = 1e3 * statistics.median(times)
+            batch_s = _best_s(partial(_alone, comp, run, windows))
+            out[run.label] = {"single_ms_median": 1e3 * statistics.median(times),
+                              "batch_ms": 1e3 * batch_s / len(windows)}
     return out
 
 
@@ -267,19 +276,26 @@ def run_scale(captures: int = 50_000, session: Path | None = None) -> dict[str, 
             "rss_limit_mb": SCALE_RSS_LIMIT_MB}
 
 
-def run_studies(mode: str = "physical", workers: int | None = None) -> dict[str, Any]:
-    """Wall time of the room study (3 rooms x 600 receivers, every estimator) and of the full
-    Monte Carlo table (5 chirps x 6 SNRs x 10,000 draws)."""
-    from labapp.simulate.montecarlo import montecarlo_study
-    from labapp.simulate.studies import StudyOptions, room_study
+# issue 16, target 4: estimators-report <= 120 s; report at least 2x faster than the 192 s
+# 'labapp simulate report' took before the speed-ups (commit cabf7af, this 2-core machine)
+STUDY_TARGETS_S = {"estimators-report": 120.0, "report": 192.0 / 2}
 
-    options = StudyOptions(mode=mode, workers=workers)  # type: ignore[arg-type]
-    t0 = time.perf_counter()
-    room_study(options)
-    t1 = time.perf_counter()
-    montecarlo_study(options)
-    t2 = time.perf_counter()
-    return {"mode": mode, "room_study_s": t1 - t0, "montecarlo_s": t2 - t1}
+
+def run_studies(workers: int = 2) -> dict[str, Any]:
+    """Wall time of `labapp simulate report` and `labapp simulate estimators-report`, each
+    end to end in a fresh process writing into a temporary folder, as a ratio to `python -c
+    "import numpy"` (the floor of run_replay)."""
+    import tempfile
+
+    cli = [sys.executable, "-m", "labapp.cli", "simulate"]
+    with tempfile.TemporaryDirectory() as tmp:
+        floor = _wall_s([sys.executable, "-c", "import numpy"], 5)
+        wall = {name: _wall_s([*cli, name, "--out", f"{tmp}/{name}", "--workers", str(workers)],
+                              1) for name in STUDY_TARGETS_S}
+    return {"floor": "python -c 'import numpy'", "floor_s": floor, "workers": workers,
+            "steps": {name: {"s": s, "ratio": s / floor, "target_s": STUDY_TARGETS_S[name],
+                             "target_ratio": STUDY_TARGETS_S[name] / ISSUE_FLOOR_S}
+                      for name, s in wall.items()}}
 
 
 def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
@@ -319,3 +335,68 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
     return {"captures": n, "record_captures_per_s": n / (t1 - t0),
             "replay_processing_s": t2 - t1, "replay_with_outputs_s": t3 - t1,
             "replay_files": len(files), "replay_paper_methods_s": t4 - t3}
+
+
+def render(result: dict[str, Any]) -> str:
+    """The figures of a bench run as text, each beside the issue's target for it (in seconds
+    or ms, and as the ratio to this run's floor that the target corresponds to)."""
+    floor = result["floor_ms_per_capture"]
+    targets = result["targets_ms"]
+    lines = [
+        f"compression + {result['estimator_runs']} estimator runs, "
+        f"{result['window_samples']}-sample window, one core"
+        f"{', sub-sample refinement' if result['refine'] else ''}:",
+        f"  per capture: median {result['per_capture_ms_median']:.3f} ms, "
+        f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures",
+        f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s, "
+        f"{result['batch_ms_per_capture']:.3f} ms per capture = {result['batch_ratio']:.1f}x "
+        f"the floor (target {targets['paper']} ms = {targets['paper'] / floor:.1f}x)",
+        f"  floor, {result['floor']}: {floor:.3f} ms per window",
+        "  each estimator beyond the paper alone, per window: median of single windows; "
+        f"in one call on {result['beyond_paper_windows']} windows (target per window in a "
+        "batch):",
+    ]
+    for label, row in result["beyond_paper_ms"].items():
+        target = targets.get(label)
+        aim = f" (target {target} ms = {target / floor:.1f}x)" if target else ""
+        lines.append(f"    {label}: single {row['single_ms_median']:.2f} ms = "
+                     f"{row['single_ms_median'] / floor:.1f}x; batch {row['batch_ms']:.2f} ms = "
+                     f"{row['batch_ms'] / floor:.1f}x the floor{aim}")
+    if "startup" in result:
+        s = result["startup"]
+        lines.append(f"start-up, median of {s['repeats']} fresh processes, as a ratio to the "
+                     f"floor {s['floor']} ({s['floor_s']:.2f} s; target <= 5x, i.e. <= 0.5 s "
+                     "at the issue's 0.11 s):")
+        lines += [f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor"
+                  for name, row in s["commands"].items()]
+    for key, what in (("replay", "replay of {session} ({captures} captures, {files} files), "
+                                 "median of {repeats}"),
+                      ("studies", "studies end to end, {workers} workers")):
+        if key in result:
+            s = result[key]
+            lines.append(f"{what.format(**s)}, as a ratio to the floor {s['floor']} "
+                         f"({s['floor_s']:.2f} s; the issue's targets were set at "
+                         f"{ISSUE_FLOOR_S} s):")
+            lines += [f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor (target "
+                      f"{row['target_s']:g} s = {row['target_ratio']:.0f}x)"
+                      for name, row in s["steps"].items()]
+    if "sessions" in result:
+        s = result["sessions"]
+        lines.append(
+            f"  mock recording: {s['record_captures_per_s']:.0f} captures/s; replay of "
+            f"{s['captures']} captures with every estimator: {s['replay_processing_s']:.2f} s "
+            f"processing, {s['replay_with_outputs_s']:.1f} s with its {s['replay_files']} "
+            f"tables and figures written; the paper's estimators alone, one process: "
+            f"{s['replay_paper_methods_s']:.2f} s (end-to-end targets: --scale)")
+    if "scale" in result:
+        s = result["scale"]
+        recorded = (f", recorded with the mock at {s['record_captures_per_s']:.0f} captures/s"
+                    if s["record_captures_per_s"] else "")
+        lines.append(f"scale: a session of {s['captures']:,} captures{recorded}, replayed end "
+                     "to end (streamed from SQLite, tables written as they come):")
+        for name, row in s["replays"].items():
+            what = "the paper's estimators" if name == "paper" else "every estimator"
+            lines.append(f"  {what}: {row['s']:.1f} s = {row['captures_per_s']:.0f} captures/s "
+                         f"(target >= {row['target_captures_per_s']:.0f}), peak RSS "
+                         f"{row['peak_rss_mb']:.0f} MB (limit {s['rss_limit_mb']:.0f})")
+    return "\n".join(lines)

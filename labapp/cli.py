@@ -75,64 +75,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.scale:
         result["scale"] = bench.run_scale(args.scale)
     if args.studies:
-        result["studies"] = [bench.run_studies(mode) for mode in ("paper", "physical")]
+        result["studies"] = bench.run_studies()
     if args.sessions:
         result["sessions"] = bench.run_sessions()
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"compression + {result['estimator_runs']} estimator runs, "
-          f"{result['window_samples']}-sample window, one core"
-          f"{', sub-sample refinement' if result['refine'] else ''}:")
-    print(f"  per capture: median {result['per_capture_ms_median']:.3f} ms, "
-          f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures")
-    floor = result["floor_ms_per_capture"]
-    targets = result["targets_ms"]
-    print(f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s, "
-          f"{result['batch_ms_per_capture']:.3f} ms per capture = {result['batch_ratio']:.1f}x "
-          f"the floor (target {targets['paper']} ms = {targets['paper'] / floor:.1f}x)")
-    print(f"  floor, {result['floor']}: {floor:.3f} ms per window")
-    for label, ms in result["beyond_paper_ms_median"].items():
-        target = targets.get(label)
-        aim = f" (target {target} ms = {target / floor:.1f}x)" if target else ""
-        print(f"  {label} alone: median {ms:.2f} ms per window = {ms / floor:.1f}x the "
-              f"floor{aim}")
-    if "startup" in result:
-        s = result["startup"]
-        print(f"start-up, median of {s['repeats']} fresh processes, as a ratio to the floor "
-              f"{s['floor']} ({s['floor_s']:.2f} s; target <= 5x):")
-        for name, row in s["commands"].items():
-            print(f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor")
-    if "replay" in result:
-        s = result["replay"]
-        print(f"replay of {s['session']} ({s['captures']} captures, {s['files']} files), median "
-              f"of {s['repeats']}, as a ratio to the floor {s['floor']} ({s['floor_s']:.2f} s; "
-              f"the issue's targets were set at {bench.ISSUE_FLOOR_S} s):")
-        for name, row in s["steps"].items():
-            print(f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor (target "
-                  f"{row['target_s']:g} s = {row['target_ratio']:.0f}x)")
-    if "sessions" in result:
-        s = result["sessions"]
-        print(f"  mock recording: {s['record_captures_per_s']:.0f} captures/s; replay of "
-              f"{s['captures']} captures with every estimator: {s['replay_processing_s']:.2f} s "
-              f"processing, {s['replay_with_outputs_s']:.1f} s with its {s['replay_files']} "
-              f"tables and figures written; the paper's estimators alone, one process: "
-              f"{s['replay_paper_methods_s']:.2f} s")
-    if "scale" in result:
-        s = result["scale"]
-        recorded = (f", recorded with the mock at {s['record_captures_per_s']:.0f} captures/s"
-                    if s["record_captures_per_s"] else "")
-        print(f"scale: a session of {s['captures']:,} captures{recorded}, replayed end to end "
-              f"(streamed from SQLite, tables written as they come):")
-        for name, row in s["replays"].items():
-            what = "the paper's estimators" if name == "paper" else "every estimator"
-            print(f"  {what}: {row['s']:.1f} s = {row['captures_per_s']:.0f} captures/s "
-                  f"(target >= {row['target_captures_per_s']:.0f}), peak RSS "
-                  f"{row['peak_rss_mb']:.0f} MB (limit {s['rss_limit_mb']:.0f})")
-    for study in result.get("studies", []):
-        print(f"  {study['mode']} mode: room study (3 rooms x 600 receivers, every estimator) "
-              f"{study['room_study_s']:.1f} s; Monte Carlo (5 x 6 x 10,000) "
-              f"{study['montecarlo_s']:.1f} s")
+    print(bench.render(result))
     return 0
 
 
@@ -159,7 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "time its replay, paper's estimators and every estimator, with the peak "
                         "RSS")
     p.add_argument("--studies", action="store_true",
-                   help="also time the room study and the full Monte Carlo in both modes")
+                   help="also time 'labapp simulate report' and 'estimators-report' end to end "
+                        "(minutes)")
     p.add_argument("--sessions", action="store_true",
                    help="also time mock recording and the replay of a 63 x 10 session")
     p.set_defaults(func=cmd_bench)
