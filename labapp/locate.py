@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from labapp.report.positioning import error_heatmaps, gdop_map
 from labapp.session.session import Session
 
 MATCH_M = 0.001  # points of two sessions closer than this are one point
+Advance = Callable[[int, int], None]
 
 
 class LocateError(UserError):
@@ -73,16 +75,34 @@ def _match(known: list[np.ndarray], xyz: np.ndarray) -> np.ndarray:
     return out
 
 
+def _shifted(on_advance: Advance, base: int, total: int, done: int, _of: int) -> None:
+    """One session's replay progress as steps of the whole set's."""
+    on_advance(base + done, total)
+
+
+def point_count(sessions: Sequence[Session]) -> int:
+    """The points of the sessions once matched by position (within MATCH_M)."""
+    known: list[np.ndarray] = []
+    for session in sessions:
+        _match(known, session.points[["x", "y", "z"]].to_numpy())
+    return len(known)
+
+
 def observations(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
-                 workers: int | None = None, cancel: CancelToken | None = None
-                 ) -> Observations:
-    """Replay every session and gather its ranges by (point, speaker, repetition)."""
+                 workers: int | None = None, cancel: CancelToken | None = None,
+                 on_advance: Advance | None = None) -> Observations:
+    """Replay every session and gather its ranges by (point, speaker, repetition).
+    on_advance(captures done, captures) follows the replays (else a bar on stderr)."""
     known: list[np.ndarray] = []
     anchors: list[tuple[float, float, float]] = []
     names: list[str] = []
     parts: list[tuple[pd.DataFrame, np.ndarray, np.ndarray]] = []
+    total, base = sum(s.count for s in sessions), 0
     for session in sessions:
-        frame = estimates(session, runs, workers=workers, cancel=cancel)
+        frame = estimates(session, runs, workers=workers, cancel=cancel,
+                          on_advance=None if on_advance is None else
+                          partial(_shifted, on_advance, base, total))
+        base += session.count
         played = session.setup.played
         first = len(anchors)
         anchors += [s.position_m for s in played]
@@ -138,10 +158,20 @@ def points_heard_too_rarely(obs: Observations, dims: int, solve_sound_speed: boo
 def locate_sessions(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
                     solve_sound_speed: bool = False, workers: int | None = None,
                     cancel: CancelToken | None = None,
-                    on_advance: Callable[[int, int], None] | None = None) -> Positions:
+                    on_advance: Advance | None = None) -> Positions:
     """Every estimator's fixes of the sessions' points. on_advance(done, total) follows the
-    fixes, estimator by estimator (the replay before it reports on stderr only)."""
-    obs = observations(sessions, runs, workers, cancel)
+    work in steps: one per capture replayed, then one per point located per estimator (two
+    with the sound speed solved); without it, bars on stderr."""
+    fix_steps = len(runs) * point_count(sessions) * (2 if solve_sound_speed else 1)
+    captures = sum(s.count for s in sessions)
+    total = captures + fix_steps
+
+    def replayed(done: int, _captures: int) -> None:
+        assert on_advance is not None
+        on_advance(done, total)
+
+    obs = observations(sessions, runs, workers, cancel,
+                       None if on_advance is None else replayed)
     z = obs.points[:, 2] if np.isfinite(obs.points[:, 2]).all() else None
     dims = 2 if z is not None else 3
     if solve_sound_speed and len(obs.anchors) < minimum_ranges(dims, True):
@@ -155,17 +185,17 @@ def locate_sessions(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
             f"{minimum_ranges(dims, solve_sound_speed)} speakers a {dims}-D fix needs; "
             "record the same grid.x_m, grid.y_m and grid.z_m in every session.")
     cancel = cancel or CancelToken()
-    total = len(runs) * len(obs.points) * (2 if solve_sound_speed else 1)
-    bar = Progress(total, "locate")
-    done = 0
+    bar = Progress(fix_steps, "locate") if on_advance is None else None
+    done = captures
 
     def advance(_done: int, _total: int) -> None:
         nonlocal done
         cancel.check()
-        bar.advance()
         done += 1
-        if on_advance is not None:
-            on_advance(done, total)
+        if bar is not None:
+            bar.advance()
+        elif on_advance is not None:
+            on_advance(min(done, total), total)
 
     located = [locate_all(obs.ranges[run.label], obs.truth_m, obs.anchors, z,
                           solve_sound_speed, run.label, advance, obs.crests) for run in runs]

@@ -103,6 +103,23 @@ def test_the_view_locates_a_set_as_labapp_locate(qtbot, view, multi):
     assert "HDOP" in view.gdop.axes[0].title
 
 
+def test_the_progress_bar_counts_the_replay_and_the_fixes(qtbot, view, multi):
+    seen = []
+    view.progress.valueChanged.connect(
+        lambda v: seen.append((view.progress.format(), v, view.progress.maximum())))
+    view.open_set([multi])
+    located(qtbot, view)
+    steps = [(v, m) for f, v, m in seen if positioning_view.LOCATING in f]
+    # 48 captures (6 points x 4 speakers x 2 windows), then 6 points per estimator ticked
+    total = 48 + 6 * len(view.chosen_runs())
+    assert Session.load(multi, windows=False).count == 48
+    assert {m for _, m in steps} == {total}
+    done = [v for v, _ in steps]
+    assert done == sorted(done) and done[-1] == total
+    # the replay's steps end at 48 (one chunk here), then every point located counts one
+    assert 48 in done and set(range(48, total + 1)) <= set(done)
+
+
 def test_the_sound_speed_is_solved_as_labapp_locate_solves_it(qtbot, view, multi):
     view.solve_box.setChecked(True)
     view.open_set([multi])

@@ -72,6 +72,10 @@ def load_set(paths: Sequence[Path]) -> list[Session]:
     return [Session.load(Path(p), windows=False) for p in paths]
 
 
+LOADING = "sessions loaded"
+LOCATING = "steps (captures replayed, then points located)"
+
+
 @dataclass(frozen=True)
 class LocatedSet:
     """What a LocateJob found, with what the figures need beside it."""
@@ -85,7 +89,7 @@ class LocatedSet:
 class LocateJob(QObject):
     """Loads the set and locates it on a worker thread; Stop ends it between chunks."""
 
-    progressed = Signal(int, int)  # steps done, steps (0, 0: busy, no count known)
+    progressed = Signal(str, int, int)  # stage, steps done, steps
     located = Signal(object)  # LocatedSet
     failed = Signal(str)
     stopped = Signal(str)
@@ -98,12 +102,11 @@ class LocateJob(QObject):
 
     def run(self) -> None:
         try:
-            self.progressed.emit(0, len(self.paths))
+            self.progressed.emit(LOADING, 0, len(self.paths))
             sessions = load_set(self.paths)
             self.cancel.check()
-            self.progressed.emit(0, 0)  # replay and fixes: locate counts on stderr only
             result = locate_sessions(sessions, self.runs, self.solve, workers=None,
-                                     cancel=self.cancel)
+                                     cancel=self.cancel, on_advance=self._advanced)
             short = points_heard_too_rarely(result.obs, result.dims, self.solve)
         except Cancelled:
             self.stopped.emit("Locating stopped; press Locate to start again.")
@@ -114,6 +117,10 @@ class LocateJob(QObject):
         else:
             room = sessions[0].setup.room.size_m
             self.located.emit(LocatedSet(result, (room[0], room[1]), short, self.solve))
+
+    def _advanced(self, done: int, total: int) -> None:
+        """locate_sessions' steps (captures replayed, then points located) to the bar."""
+        self.progressed.emit(LOCATING, done, total)
 
 
 class PositioningView(QWidget):
@@ -258,10 +265,9 @@ class PositioningView(QWidget):
         self.stop_button.setVisible(busy)
         self.locate_button.setEnabled(not busy)
 
-    def _progressed(self, done: int, total: int) -> None:
-        self.progress.setFormat("%v of %m sessions loaded" if total else "replaying, "
-                                "locating...")
-        self.progress.setMaximum(total)  # 0: Qt's busy indicator
+    def _progressed(self, stage: str, done: int, total: int) -> None:
+        self.progress.setFormat(f"%v of %m {stage}")
+        self.progress.setMaximum(total)
         self.progress.setValue(done)
 
     def _stopped(self, message: str) -> None:
