@@ -24,6 +24,7 @@ import numpy as np
 
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor, default_runs, estimate_distances
+from labapp.ranging.estimate import CHUNK
 from labapp.ranging.estimators import EstimatorRun, paper_runs
 
 
@@ -67,6 +68,7 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "batch_ratio": 1e3 * batch_s / batch / floor_ms,
         "beyond_paper_ms": beyond,
         "beyond_paper_windows": len(beyond_windows),
+        "beyond_paper_batch": CHUNK,
         "targets_ms": PER_WINDOW_TARGETS_MS,
     }
 
@@ -91,8 +93,8 @@ def correlation_floor_ms(comp: PulseCompressor, windows: np.ndarray) -> float:
     return 1e3 * _best_s(lambda: comp.correlate(windows)) / len(windows)
 
 
-def _per_window_s(work: Callable[[np.ndarray], object], windows: np.ndarray,
-                  repeats: int = 3) -> list[float]:
+def _per_window_s(work: Callable[[np.ndarray], object],
+                  windows: np.ndarray | Sequence[np.ndarray], repeats: int = 3) -> list[float]:
     """The time of work(w) for each window alone, the shortest of `repeats` calls on it (as
     _best_s: load only adds time; each call is a fresh one, so no fit is reused)."""
     times = []
@@ -108,16 +110,18 @@ def _per_window_s(work: Callable[[np.ndarray], object], windows: np.ndarray,
 
 def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, dict[str, float]]:
     """Time per window (ms) of each estimator beyond the paper (each refines itself), each
-    alone: the median over single windows, and per window of one call on all of them (its
-    locator fits them in lock-step). Fits are shared only within one estimate_distances call
-    and one estimator, so none is reused here."""
+    alone: the median over single windows, and per window in batches of CHUNK windows (what
+    estimate_distances hands a locator at a time; it fits them in lock-step), each batch the
+    shortest of three calls, as a single window is. Fits are shared only within one
+    estimate_distances call and one estimator, so none is reused here."""
+    batches = [windows[i:i + CHUNK] for i in range(0, len(windows), CHUNK)]
     out = {}
     for run in default_runs():
         if not run.estimator.paper:
-            times = _per_window_s(partial(_alone, comp, run), windows)
-            batch_s = _best_s(partial(_alone, comp, run, windows))
-            out[run.label] = {"single_ms_median": 1e3 * statistics.median(times),
-                              "batch_ms": 1e3 * batch_s / len(windows)}
+            single = _per_window_s(partial(_alone, comp, run), windows)
+            batched = _per_window_s(partial(_alone, comp, run), batches)
+            out[run.label] = {"single_ms_median": 1e3 * statistics.median(single),
+                              "batch_ms": 1e3 * sum(batched) / len(windows)}
     return out
 
 
@@ -353,8 +357,8 @@ def render(result: dict[str, Any]) -> str:
         f"the floor (target {targets['paper']} ms = {targets['paper'] / floor:.1f}x)",
         f"  floor, {result['floor']}: {floor:.3f} ms per window",
         "  each estimator beyond the paper alone, per window: median of single windows; "
-        f"in one call on {result['beyond_paper_windows']} windows (target per window in a "
-        "batch):",
+        f"in batches of {result['beyond_paper_batch']} of {result['beyond_paper_windows']} "
+        "windows (targets: per window in a batch):",
     ]
     for label, row in result["beyond_paper_ms"].items():
         target = targets.get(label)
