@@ -215,6 +215,17 @@ def phase_of(crests: Crests | None, ranges: np.ndarray, errors_m: np.ndarray,
     return Phase(crests, Sigmas(max(fine, MIN_FINE_SIGMA_M), coarse_m))
 
 
+def _phase_scale(crests: Crests, fused: np.ndarray, truth_m: np.ndarray, scale: float
+                 ) -> float:
+    """The scale within +-1 % of `scale` at which the ranges sit closest to whole crests of
+    the true distances: where the estimator's phase error is measured when the room's scale
+    is unknown (a wrong scale would smear every wrapped error; the fixes never use it)."""
+    spacing = crests.spacing_m(fused)
+    scales = scale * (1.0 + np.linspace(-0.01, 0.01, 401))
+    spread = [robust_sigma(wrap(fused * s - truth_m, spacing * s)) for s in scales]
+    return float(scales[int(np.nanargmin(spread))])
+
+
 def _searched_scale(anchors: np.ndarray, fused: np.ndarray, z: np.ndarray, scale: float,
                     f_scale: float, phase: Phase) -> float:
     """The room's scale searched near `scale` (ambiguity.search_scale) on up to
@@ -237,8 +248,8 @@ def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
     median of its windows' ranges to each anchor) and per window (the anchors' r-th windows
     together), the robust loss scaled by the estimator's range sigma against the true
     distances truth_m (points, anchors), taken at the solved scale. crests: carrier-phase
-    ranges are made whole (phase_of says which, its sigmas measured at the scale that best
-    matches the true distances: a property of the estimator, not the room's scale, which is
+    ranges are made whole (phase_of says which; when the scale is solved, the phase error is
+    measured at _phase_scale: a property of the estimator, not the room's scale, which is
     solved from the ranges alone: searched where the ranges are made whole best, then fitted
     jointly)."""
     with warnings.catch_warnings():  # an anchor whose windows all failed: NaN, left out
@@ -248,12 +259,13 @@ def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
     if solve_scale:
         scale = initial_scale(anchors, fused, z, f_scale_of(fused - truth_m))
     f_scale = f_scale_of(fused * scale - truth_m)
-    diagnostic = float(np.nanmedian(truth_m / fused))
-    phase = phase_of(crests, fused, fused * diagnostic - truth_m, f_scale)
+    at = 1.0 if crests is None or not solve_scale else _phase_scale(crests, fused, truth_m,
+                                                                    scale)
+    phase = phase_of(crests, fused, fused * at - truth_m, f_scale)
     if solve_scale and phase is not None and z is not None:
         scale = _searched_scale(anchors, fused, z, scale, f_scale, phase)
         f_scale = f_scale_of(fused * scale - truth_m)
-        phase = phase_of(crests, fused, fused * diagnostic - truth_m, f_scale)
+        phase = phase_of(crests, fused, fused * at - truth_m, f_scale)
     point = solve_points(anchors, fused, z, f_scale, solve_scale, scale, advance, phase)
     windows = [solve_points(anchors, ranges[:, :, r], z, f_scale, scale=point.scale,
                             phase=phase) for r in range(ranges.shape[2])]
