@@ -15,7 +15,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -24,7 +24,6 @@ from labapp.acoustics.noise import add_noise
 from labapp.acoustics.receivers import RECEIVERS, ForeignReceiver
 from labapp.jobs import Batch, Processing, run_jobs
 from labapp.ranging.calibration import (
-    MAX_DEGREE,
     PhaseCorrection,
     calibrated,
     fit_correction,
@@ -34,7 +33,7 @@ from labapp.ranging.calibration import (
 from labapp.ranging.estimators import EstimatorRun, get, run_label
 from labapp.ranging.stats import absolute_errors
 from labapp.simulate.engine import full_scale_v, seeds
-from labapp.simulate.scene import SIMULATION_PPF, Scene, paper_grid
+from labapp.simulate.scene import SIMULATION_PPF, TAU_RX_S, Scene, paper_grid
 from labapp.simulate.studies import StudyOptions
 from labapp.waveforms import quantize
 
@@ -51,6 +50,7 @@ TUNING_RECEIVERS = ("butter4", "cheby1-4")
 EVALUATION_RECEIVERS = ("butter8", "ellip-3", "bessel4", "resonant-40k",
                         "resonant-38k-latency3us", "butter4-latency5us")
 CONTROL_RECEIVERS = ("butter2",)  # labapp's own model through the independent path
+RECOMMENDED_WINDOW_S = 1.5e-3  # the trade-off study's recommendation (docs/estimators.md)
 
 
 def study_runs() -> tuple[EstimatorRun, ...]:
@@ -115,7 +115,7 @@ def true_errors(rx: ForeignReceiver, base: Processing, correction: PhaseCorrecti
 
 def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
                     runs: Sequence[EstimatorRun], seed: int, options: StudyOptions,
-                    rule: PointRule = "spread", max_degree: int = MAX_DEGREE,
+                    rule: PointRule = "spread", degree: int | None = None,
                     repetitions: int = CALIBRATION_REPEATS, compare: bool = True
                     ) -> ReceiverResult:
     """Uncalibrated against calibrated on `repetitions` windows per point (and, compare,
@@ -138,7 +138,7 @@ def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
             chosen.size, count, -1)
         samples = phase_samples([(comp, w, float(lag)) for w, lag in zip(windows, lags[chosen],
                                                                           strict=True)])
-        corrections[count] = fit_correction(samples, half_band, max_degree)
+        corrections[count] = fit_correction(samples, half_band, degree)
         phase_error[count], delay_error[count] = true_errors(rx, base, corrections[count],
                                                              heard)
         sigma[count] = phase_sigma(samples, corrections[count], half_band)
@@ -172,9 +172,10 @@ def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
 
 
 def calibration_study(options: StudyOptions, names: Sequence[str] | None = None,
-                      repetitions: int = CALIBRATION_REPEATS) -> list[ReceiverResult]:
+                      repetitions: int = CALIBRATION_REPEATS, window_s: float = TAU_RX_S
+                      ) -> list[ReceiverResult]:
     names = list(names or (*CONTROL_RECEIVERS, *TUNING_RECEIVERS, *EVALUATION_RECEIVERS))
-    scene = Scene("physical", ALPHA)
+    scene = Scene("physical", ALPHA, window_s=window_s)
     receivers = paper_grid().xyz()[::GRID_STEP]
     runs = study_runs()
     return [receiver_result(scene, receivers, RECEIVERS[name], runs, s, options,
@@ -182,12 +183,13 @@ def calibration_study(options: StudyOptions, names: Sequence[str] | None = None,
             for name, s in zip(names, seeds(options.seed, len(names)), strict=True)]
 
 
-TUNING_CHOICES: tuple[tuple[PointRule, int], ...] = (("spread", 2), ("spread", 3),
-                                                     ("spread", 1), ("nearest", 2))
+# None: the degree chosen on the points (ranging.calibration.chosen_degree)
+TUNING_CHOICES: tuple[tuple[PointRule, int | None], ...] = (
+    ("spread", None), ("spread", 2), ("spread", 1), ("nearest", None))
 
 
 def tuning_study(options: StudyOptions, repetitions: int = CALIBRATION_REPEATS
-                 ) -> list[tuple[PointRule, int, ReceiverResult]]:
+                 ) -> list[tuple[PointRule, int | None, ReceiverResult]]:
     """The calibration's choices (which points, the polynomial's degree) on the tuning
     receivers only; the first is the one kept."""
     scene = Scene("physical", ALPHA)
@@ -240,10 +242,125 @@ def _cell(r: ReceiverResult, label: str) -> str:
                       for flag in (False, True))
 
 
-def render(results: Sequence[ReceiverResult],
-           tuning: Sequence[tuple[PointRule, int, ReceiverResult]], command: str) -> str:
+def _role(r: ReceiverResult) -> str:
+    return ("control" if r.receiver in CONTROL_RECEIVERS else
+            "tuning" if r.tuned_on else "held out")
+
+
+def _results_table(results: Sequence[ReceiverResult]) -> list[str]:
     runs = study_runs()
     adaptive, pp = runs[0].label, runs[2].label
+    lines = [
+        f"| receiver | role | `{adaptive}` uncalibrated P50 / P95 | `{adaptive}` calibrated "
+        f"| `{pp}` uncalibrated | `{pp}` calibrated | `{adaptive}` on the right crest, "
+        f"uncalibrated / calibrated | `{adaptive}` P50 at {HIGH_SNR_DB:g} dB, uncalibrated / "
+        f"calibrated | `{adaptive}` calibrated, {FEW_REPEATS} per point | degree | points |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        lines.append(f"| `{r.receiver}` | {_role(r)} | {_cell(r, adaptive)} | {_cell(r, pp)} "
+                     f"| {r.crest[adaptive, False]:.0%} / {r.crest[adaptive, True]:.0%} "
+                     f"| {r.high_p50[False] * 1e3:.1f} mm / {r.high_p50[True] * 1e3:.1f} mm "
+                     f"| {r.few[0] * 1e3:.1f} mm / {r.few[1]:.3f} m "
+                     f"| {len(r.correction.coefficients) - 1} | {r.n} |")
+    return lines
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "**not met**"
+
+
+def _targets_table(results: Sequence[ReceiverResult]) -> list[str]:
+    runs = study_runs()
+    adaptive, pp = runs[0].label, runs[2].label
+    lines = [
+        "Single window, 20 dB: P50 <= 5 mm, P95 <= 0.10 m, P95 no worse than peak "
+        f"prominence. Calibrated `{adaptive}`, per receiver:",
+        "",
+        "| receiver | P50 <= 5 mm | P95 <= 0.10 m | P95 <= peak prominence's |",
+        "| --- | --- | --- | --- |",
+    ]
+    for r in results:
+        p50, p95, ref = r.p50[adaptive, True], r.p95[adaptive, True], r.p95[pp, True]
+        lines.append(f"| `{r.receiver}` | {_verdict(p50 <= 0.005)} ({p50 * 1e3:.1f} mm) "
+                     f"| {_verdict(p95 <= 0.10)} ({p95:.3f} m) "
+                     f"| {_verdict(p95 <= ref)} ({ref:.3f} m) |")
+    return lines
+
+
+def _recommended_section(results: Sequence[ReceiverResult],
+                         fused: Sequence[tuple[str, dict[str, Any]]], command: str
+                         ) -> list[str]:
+    """The recommended window's single-window table and targets, and the fusion study's
+    three windows per point (fusion_study.fusion_study's JSON data, per receiver)."""
+    from labapp.simulate.fusion_study import FUSED_TARGET_M, fusion_runs
+
+    ms = f"{RECOMMENDED_WINDOW_S * 1e3:g}"
+    lines = [
+        "",
+        f"## The recommended {ms} ms window",
+        "",
+        f"The trade-off study's recommendation (docs/estimators.md): the same study with a "
+        f"{ms} ms receive window (the chirp's band heard per window and the echoes' lobe "
+        "change with it; the calibration is made at this window).",
+        "",
+        *_results_table(results),
+        "",
+        f"### Targets, {ms} ms, single window",
+        "",
+        *_targets_table(results),
+    ]
+    if not fused:
+        return lines
+    first = fused[0][1]
+    label, pp = (r.label for r in fusion_runs())
+    k = first["windows"]
+    lines += [
+        "",
+        f"### Targets, {ms} ms, {k} windows fused per point",
+        "",
+        "`labapp simulate fusion` (`labapp/simulate/fusion_study.py`): every point of the "
+        f"paper's grid heard {k} times, triggers up to {first['jitter_samples']:g} sample apart, "
+        f"{first['snr_db']:g} dB, 12-bit, through the receiver; calibrated on "
+        f"{first['calibration_points']} points ({first['calibration_repetitions']} windows "
+        "each, their own jitter and noise), which are left out; each point's windows fused "
+        "coherently (median of the per-window estimates where they do not agree). Targets: "
+        f"P50 <= {FUSED_TARGET_M[0] * 1e3:g} mm, P95 <= {FUSED_TARGET_M[1]:g} m, P95 no worse "
+        "than peak prominence's (fused too). Each row is printed by the command beside it.",
+        "",
+        f"| receiver | role | `{label}` 1 window P50 / P95 | `{label}` fused P50 / P95 "
+        f"| `{pp}` fused P95 | fused coherently | P50 <= {FUSED_TARGET_M[0] * 1e3:g} mm "
+        f"| P95 <= {FUSED_TARGET_M[1]:g} m | P95 <= peak prominence's | points | command |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, data in fused:
+        est = data["estimators"]
+        one, both, ref = est[f"{label}, 1 window"], est[f"{label}, fused {k}"], est[
+            f"{pp}, fused {k}"]
+        role = ("control" if name in CONTROL_RECEIVERS else
+                "tuning" if name in TUNING_RECEIVERS else "held out")
+        lines.append(
+            f"| `{name}` | {role} | {one['p50'] * 1e3:.1f} mm / {one['p95']:.3f} m "
+            f"| {both['p50'] * 1e3:.1f} mm / {both['p95']:.3f} m | {ref['p95']:.3f} m "
+            f"| {data['coherent_fraction']:.0%} | {_verdict(both['p50'] <= FUSED_TARGET_M[0])} "
+            f"| {_verdict(both['p95'] <= FUSED_TARGET_M[1])} "
+            f"| {_verdict(both['p95'] <= ref['p95'])} | {data['points']} "
+            f"| `{fusion_command(name)}` |")
+    return lines
+
+
+def fusion_command(receiver: str) -> str:
+    """The command that prints one row of the fused targets (its JSON)."""
+    return (f"labapp simulate fusion --foreign-receiver {receiver} --window-ms "
+            f"{RECOMMENDED_WINDOW_S * 1e3:g} --calibration-points {CALIBRATION_POINTS} "
+            f"--calibration-repetitions {CALIBRATION_REPEATS} --json")
+
+
+def render(results: Sequence[ReceiverResult],
+           tuning: Sequence[tuple[PointRule, int | None, ReceiverResult]], command: str,
+           recommended: Sequence[ReceiverResult] = (),
+           fused: Sequence[tuple[str, dict[str, Any]]] = ()) -> str:
+    adaptive = study_runs()[0].label
     lines = [
         "# Calibration against receivers labapp does not model",
         "",
@@ -267,10 +384,12 @@ def render(results: Sequence[ReceiverResult],
         "linear least-squares fit of the window to Re[(a + b s) u] with u the modelled "
         "reference at the true delay, the phase's standard error from its covariance and the "
         "out-of-band noise, plus the aligned triggers' spread), unwraps the phases along "
-        f"frequency with the median slope and joins them with one polynomial (at most degree "
-        f"{MAX_DEGREE}, phases only, each weighted by 1 / sqrt(sigma^2 + 0.1 rad^2) for its "
-        "echoes' bias; straight beyond the frequencies measured). It becomes the "
-        "compressor's front end, so every estimator's reference uses it.",
+        "frequency with the median slope and joins them with one polynomial (phases only, "
+        "each weighted by 1 / sqrt(sigma^2 + 0.1 rad^2) for its echoes' bias; straight "
+        "beyond the frequencies measured) whose degree, 1 to 3, is chosen on the points "
+        "themselves: the one whose fits without each point predict that point's phase best "
+        "(leave-one-point-out; the *degree* column). It becomes the compressor's front end, "
+        "so every estimator's reference uses it.",
         "",
         "## Receivers",
         "",
@@ -282,23 +401,7 @@ def render(results: Sequence[ReceiverResult],
                 if r.receiver in CONTROL_RECEIVERS else
                 "tuning (design choices made on it)" if r.tuned_on else "held out")
         lines.append(f"| `{r.receiver}` | {_describe(RECEIVERS[r.receiver])} | {role} |")
-    lines += [
-        "",
-        "## Results",
-        "",
-        f"| receiver | role | `{adaptive}` uncalibrated P50 / P95 | `{adaptive}` calibrated "
-        f"| `{pp}` uncalibrated | `{pp}` calibrated | `{adaptive}` on the right crest, "
-        f"uncalibrated / calibrated | `{adaptive}` P50 at {HIGH_SNR_DB:g} dB, uncalibrated / "
-        f"calibrated | `{adaptive}` calibrated, {FEW_REPEATS} per point | points |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for r in results:
-        role = ("control" if r.receiver in CONTROL_RECEIVERS else
-                "tuning" if r.tuned_on else "held out")
-        lines.append(f"| `{r.receiver}` | {role} | {_cell(r, adaptive)} | {_cell(r, pp)} "
-                     f"| {r.crest[adaptive, False]:.0%} / {r.crest[adaptive, True]:.0%} "
-                     f"| {r.high_p50[False] * 1e3:.1f} mm / {r.high_p50[True] * 1e3:.1f} mm "
-                     f"| {r.few[0] * 1e3:.1f} mm / {r.few[1]:.3f} m | {r.n} |")
+    lines += ["", "## Results, the paper's 1 ms window", "", *_results_table(results)]
     counts = sorted(results[0].phase_error_rad)
     lines += [
         "",
@@ -324,37 +427,31 @@ def render(results: Sequence[ReceiverResult],
         "",
         "## Choices, made on the tuning receivers",
         "",
-        f"Calibrated `{adaptive}`, P50 / P95, with other noise draws than the results above. "
+        f"Calibrated `{adaptive}`, 1 ms, P50 / P95 / on the right crest at {SNR_DB:g} dB and "
+        f"P50 at {HIGH_SNR_DB:g} dB, with other noise draws than the results above. "
         "*spread*: the points at the grid's distance quantiles; *nearest*: the five nearest "
         "the speaker (echoes arrive late there, but they all hear the same 700 Hz of the "
-        "band, so the phase elsewhere is extrapolated). Before this table the fit also used "
-        "each window's slope and a cubic: with those, calibrating labapp's own receiver "
-        "(butter2) left its group delay 19 to 56 us off (the slopes are the echoes' as much "
-        "as the chain's) and moved 10 % of the fused windows a crest off.",
+        "band, so the phase elsewhere is extrapolated); *chosen*: the degree chosen on the "
+        "points (in brackets). Earlier the fit also used each window's slope and a cubic: "
+        "with those, calibrating labapp's own receiver (butter2) left its group delay 19 to "
+        "56 us off (the slopes are the echoes' as much as the chain's) and moved 10 % of "
+        "the fused windows a crest off; then a fixed degree 2 (the second row).",
         "",
         "| points | degree | " + " | ".join(f"`{n}`" for n in TUNING_RECEIVERS) + " |",
         "| --- | --- | " + " | ".join("---" for _ in TUNING_RECEIVERS) + " |",
     ]
     for rule, degree in TUNING_CHOICES:
-        cells = [f"{r.p50[adaptive, True] * 1e3:.1f} mm / {r.p95[adaptive, True]:.3f} m"
-                 for ru, de, r in tuning if (ru, de) == (rule, degree)]
+        chosen = [r for ru, de, r in tuning if (ru, de) == (rule, degree)]
+        cells = [f"{r.p50[adaptive, True] * 1e3:.1f} mm / {r.p95[adaptive, True]:.3f} m / "
+                 f"{r.crest[adaptive, True]:.0%} / {r.high_p50[True] * 1e3:.1f} mm"
+                 for r in chosen]
         kept = " (kept)" if (rule, degree) == TUNING_CHOICES[0] else ""
-        lines.append(f"| {rule}{kept} | {degree} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "## Targets",
-        "",
-        "Single window, 20 dB: P50 <= 5 mm, P95 <= 0.10 m, P95 no worse than peak "
-        "prominence. Calibrated `adaptive`, per receiver:",
-        "",
-        "| receiver | P50 <= 5 mm | P95 <= 0.10 m | P95 <= peak prominence's |",
-        "| --- | --- | --- | --- |",
-    ]
-    for r in results:
-        p50, p95, ref = r.p50[adaptive, True], r.p95[adaptive, True], r.p95[pp, True]
-        lines.append(f"| `{r.receiver}` | {'met' if p50 <= 0.005 else '**not met**'} "
-                     f"({p50 * 1e3:.1f} mm) | {'met' if p95 <= 0.10 else '**not met**'} "
-                     f"| {'met' if p95 <= ref else '**not met**'} |")
+        named = str(degree) if degree is not None else "chosen (" + ", ".join(
+            str(len(r.correction.coefficients) - 1) for r in chosen) + ")"
+        lines.append(f"| {rule}{kept} | {named} | " + " | ".join(cells) + " |")
+    lines += ["", "## Targets, the paper's 1 ms window", "", *_targets_table(results)]
+    if recommended:
+        lines += _recommended_section(recommended, fused, command)
     control = [r for r in results if r.receiver in CONTROL_RECEIVERS]
     foreign = [r for r in results if r.receiver not in CONTROL_RECEIVERS]
     plain = [r for r in foreign if RECEIVERS[r.receiver].resonance_hz is None]
@@ -370,6 +467,8 @@ def render(results: Sequence[ReceiverResult],
         values = [r.high_p50[flag] * 1e3 for r in rs]
         return f"{min(values):.1f} to {max(values):.1f} mm" if values else "-"
 
+    degrees = " or ".join(str(d) for d in sorted({len(r.correction.coefficients) - 1
+                                                   for r in (*results, *recommended)}))
     lines += [
         "",
         "## Reading it",
@@ -383,15 +482,29 @@ def render(results: Sequence[ReceiverResult],
         f"{_p50_span(control, False)}). Calibrated, every receiver but the resonant ones "
         "comes near the control, a receiver the model describes exactly "
         f"({_span(plain, True)} against {_span(control, False)} and "
-        f"{_span(control, True)}). What remains is the crest choice of one 1 ms window in "
-        "this room: with the exact model about half of the windows land one or more crests "
-        "off (multipath within the 0.45 m lobe and noise; docs/estimators.md's Cramer-Rao "
-        "crest table), so "
-        "the 20 dB median sits on the edge between a fraction of a millimetre and one carrier "
-        "period (about 11 mm) and crosses it with the noise draw (see the control's two "
-        "columns). The "
-        "single-window P50 target is not met by calibration alone; fusing the windows of a "
-        "point is what can move it (issue 14, item 3).",
+        f"{_span(control, True)}). What remains at 1 ms is the crest choice of one window "
+        "in this room: with the exact model about half of the windows land one or more "
+        "crests off (multipath within the 0.45 m lobe and noise; docs/estimators.md's "
+        "Cramer-Rao crest table), so the 20 dB median sits on the edge between a fraction of "
+        "a millimetre and one carrier period (about 11 mm) and crosses it with the noise "
+        "draw and the calibration (the control and the others: just over and just under "
+        "half on the right crest). The 1 ms single-window P50 target is not met by "
+        "calibration alone; the recommended 1.5 ms window meets it (below).",
+        "",
+        "The degree of the phase fit is chosen on the calibration points (leave-one-point-"
+        f"out): here degree {degrees} (the *degree* columns), the straight line where "
+        "five phases biased by their echoes (about 0.1 rad each at 1 ms) show no curvature "
+        "beyond that bias; on the tuning receivers it put more windows on the right crest than the "
+        "fixed quadratic used before (the choices table). It cannot follow butter8, whose "
+        "true extra group delay falls from about 140 to 62 us over the band heard (scipy's "
+        "response): its calibrated group delay stays about 18 us off (the table against the "
+        "true response) and its 1 ms median at 40 dB a carrier period off, whichever degree "
+        "(measured once with scripts: degrees 1, 2 and 3 gave 10.4, 10.4 and 11.4 mm; the "
+        "true response as the reference 0.2 mm; anechoic, without echoes, the points do "
+        "choose the cubic, tests/test_calibration.py). At 1.5 ms, which tolerates more "
+        "group-delay error (a pure group-delay error on the exact model: 1 % of the windows "
+        "off their crest at 5 us with 1 ms, at 8 us with 1.5 ms), the same calibration "
+        "brings it to the control.",
         "",
         "The calibration's remaining error is not noise: over the frequencies the windows "
         "hear it is about the same from "
@@ -403,13 +516,28 @@ def render(results: Sequence[ReceiverResult],
         "repetitions remove is the noise and, on hardware, the trigger jitter (one sample is "
         "0.5 rad at 30 kHz): `labapp simulate fusion --calibration-repetitions R` simulates "
         "that, and `labapp calibrate` warns, naming the windows per point needed, when the "
-        "fit's standard error exceeds what the crest choice tolerates.",
+        "fit's phase standard error exceeds what the crest choice tolerates, and when its "
+        "group delay's (from the points' scatter about the fit, the echoes included) exceeds "
+        "5 us, which only points at more distances reduce.",
         "",
         "The resonant transducers make the late echoes, which arrive at higher instantaneous "
         "frequencies, nearer the resonance, louder than the direct path (about -18 dB at "
-        "25 kHz for Q 8 at 40 kHz): every estimator's P95 is then above 0.10 m, calibrated "
-        "or not, since the calibration corrects the phase only, not the magnitude that the "
-        "first-path rules compare across echoes.",
+        "25 kHz for Q 8 at 40 kHz): at 1 ms every estimator's P95 is then above 0.10 m, "
+        "calibrated or not, and at 1.5 ms still for the Q 8 resonance, since the "
+        "calibration corrects the phase only, not the magnitude that the first-path rules "
+        "compare across echoes.",
+        "",
+        "Three windows fused per point at 1.5 ms: the fused estimate is the fused window's "
+        "where it lands on the same carrier crest as the median of the three per-window "
+        "estimates, else that median (`labapp/ranging/fusion.py`'s crest guard). Without "
+        "the guard the fused P95 was above the single window's on butter8 (0.051 m against "
+        "0.047 m) and, after the degree choice, on butter2, cheby1-4 and ellip-3: not the "
+        "median fallback (every point fused coherently) nor the calibration (butter8 with "
+        "its exact response as the reference: fused P95 0.055 m), but points at 2 to 3.5 m "
+        "where the fused window's one crest choice lost to the three windows' majority; "
+        "the rest of the tail is points whose three windows agree on an error of four to "
+        "eight carrier periods (the room's multipath at the far points), which no fusion "
+        "of windows removes (measured once with scripts).",
         "",
         "Robust crest choice (issue 14, item 2), measured once with scripts, not "
         "regenerated here: a session-wide constant phase offset estimated without known "
@@ -432,9 +560,20 @@ def render(results: Sequence[ReceiverResult],
 def write_report(out: Path, options: StudyOptions,
                  repetitions: int = CALIBRATION_REPEATS) -> Path:
     """docs/calibration.md: the study over every receiver, rendered."""
+    from labapp.simulate.fusion_study import fusion_study
+
     results = calibration_study(options, repetitions=repetitions)
     tuning = tuning_study(options, repetitions)
+    recommended = calibration_study(options, repetitions=repetitions,
+                                    window_s=RECOMMENDED_WINDOW_S)
+    # exactly what fusion_command prints: the fusion study's own options and defaults
+    fused = [(name, fusion_study(replace(options, grid=paper_grid()), receiver=name,
+                                 calibration_points=CALIBRATION_POINTS,
+                                 calibration_repetitions=repetitions,
+                                 window_s=RECOMMENDED_WINDOW_S).data)
+             for name in (*CONTROL_RECEIVERS, *TUNING_RECEIVERS, *EVALUATION_RECEIVERS)]
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.md"
-    path.write_text(render(results, tuning, "labapp simulate calibration"), encoding="utf-8")
+    path.write_text(render(results, tuning, "labapp simulate calibration", recommended,
+                           fused), encoding="utf-8")
     return path
