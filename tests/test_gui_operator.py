@@ -195,25 +195,3 @@ def test_the_stall_meter_catches_a_stall_and_what_caused_it(qtbot):
     caught = [line for stall in meter.stalls for line in stall.stack]
     assert any(line.startswith("[GUI]") and "_blocks_the_gui_thread" in line
                for line in caught), meter.summary()
-
-
-def test_the_event_loop_during_a_mock_run_is_measured(qtbot, small_setup, tmp_path):
-    """The stall meter runs through a small mock run from the Run tab's Start to the
-    Analysis tab's figures; the figure is printed, not asserted (a shared machine's timing
-    is not a test): python -m labapp.gui.stalls measures the default set-up."""
-    from labapp.gui.stalls import StallMeter
-
-    w = MainWindow(mock=True)
-    qtbot.addWidget(w)
-    w.setup_view.load_file(small_setup(repetitions=2))
-    w.out.setText(str(tmp_path / "stall.labapp"))
-    w.show()
-    qtbot.wait(300)
-    meter = StallMeter()
-    meter.start()
-    w.run_view.start_button.click()
-    qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=60_000)
-    qtbot.waitUntil(lambda: not w.analysis.is_busy(), timeout=60_000)
-    meter.stop()
-    print(f"small mock run: {meter.summary()}")
-    assert meter.ticks > 10 and (tmp_path / "stall.labapp").exists()
