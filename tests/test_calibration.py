@@ -315,3 +315,40 @@ def test_cli_warns_of_an_uncertain_group_delay(butter8_session, tmp_path, capsys
     value = float(delay[0].split(" = ")[1].split(" us")[0])
     assert value > 20 and "tolerates 5 us" in delay[0] and delay[0].count(". ") == 0
     assert f"group delay +- {value:.1f} us" in captured.out
+
+
+def test_report_verdicts_follow_the_targets():
+    """docs/calibration.md's verdicts: single window P50 <= 5 mm, P95 <= 0.10 m and no worse
+    than peak prominence's; fused P50 <= 2 mm, P95 <= 0.05 m; each fused row names the
+    command that prints it (fabricated results on either side of each bound)."""
+    from labapp.ranging.calibration import PhaseCorrection
+    from labapp.simulate import calibration_study as study
+    from labapp.simulate.fusion_study import fusion_runs
+
+    adaptive, pp = study.study_runs()[0].label, study.study_runs()[2].label
+
+    def result(name: str, p50: float, p95: float, pp95: float) -> study.ReceiverResult:
+        values = {(adaptive, True): (p50, p95), (pp, True): (0.02, pp95)}
+        return study.ReceiverResult(name, False, PhaseCorrection((0.0, 1.0), 29e3, 26e3, 32e3),
+                                    {k: v[0] for k, v in values.items()},
+                                    {k: v[1] for k, v in values.items()}, {}, 100, {})
+
+    rows = study._targets_table([result("a", 0.0049, 0.099, 0.2), result("b", 0.0051, 0.101, 0.1)])
+    assert rows[-2] == "| `a` | met (4.9 mm) | met (0.099 m) | met (0.200 m) |"
+    assert rows[-1] == ("| `b` | **not met** (5.1 mm) | **not met** (0.101 m) "
+                        "| **not met** (0.100 m) |")
+    label, ref = (r.label for r in fusion_runs())
+
+    def fused(p50: float, p95: float, pp95: float) -> dict:
+        cell = {"p50": p50, "p95": p95}
+        return {"windows": 3, "jitter_samples": 1.0, "snr_db": 20.0, "calibration_points": 5,
+                "calibration_repetitions": 30, "coherent_fraction": 1.0, "points": 595,
+                "estimators": {f"{label}, 1 window": cell, f"{label}, fused 3": cell,
+                               f"{ref}, fused 3": {"p50": 0.01, "p95": pp95}}}
+
+    lines = study._recommended_section([], [("butter8", fused(0.0019, 0.049, 0.09)),
+                                            ("ellip-3", fused(0.0021, 0.051, 0.04))], "c")
+    good, bad = lines[-2].split(" | "), lines[-1].split(" | ")
+    assert good[6:9] == ["met"] * 3 and bad[6:9] == ["**not met**"] * 3
+    assert lines[-2].endswith("`labapp simulate fusion --foreign-receiver butter8 --window-ms "
+                              "1.5 --calibration-points 5 --calibration-repetitions 30 --json` |")

@@ -6,7 +6,10 @@ modelled front end (uncalibrated), then with a calibration made from CALIBRATION
 points at known distances (CALIBRATION_REPEATS noisy windows each, fused per point), which
 are then left out of the statistics of both. Same noise draws for both (paired). Beside it,
 the calibration from FEW_REPEATS windows per point (the demo's repetitions), and each
-calibration's error against the receiver's true response, which the study knows.
+calibration's error against the receiver's true response, which the study knows. All of it
+at the paper's 1 ms window and at the recommended RECOMMENDED_WINDOW_S, where the report
+adds issue 14's fused targets from the fusion study (fusion_study.fusion_study, exactly as
+fusion_command prints them).
 """
 
 from __future__ import annotations
