@@ -129,9 +129,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from labapp.replay import (
         CapturesCsv,
-        estimates,
-        point_estimates,
         replay_runs,
+        replay_session,
         statistics,
         write_outputs,
     )
@@ -154,14 +153,11 @@ def _replay(args: argparse.Namespace) -> int:
         raise SessionError(f"sessions {', '.join(twins)} are given twice under one name: their "
                            "tables and figures would overwrite each other; replay them into "
                            "different --out folders.")
-    labels = [r.label for r in runs]
     cal = None
     if args.calibration is not None:
-        from labapp.replay import CALIBRATED
         from labapp.session import calibration
 
         cal = calibration.load(args.calibration)
-        labels += [label + CALIBRATED for label in labels]
     results, tables = [], []
     point_tables: dict[str, Any] = {}
     provenances: dict[str, str] = {}
@@ -171,28 +167,21 @@ def _replay(args: argparse.Namespace) -> int:
         if session.count == 0:
             raise SessionError(f"{path} holds no capture yet ({session.status.status}): there "
                                "is nothing to replay; resume it with labapp record --resume.")
-        excluded: tuple[int, ...] = ()
-        if cal is not None:
-            cal.check_applies(session.setup)
-            excluded = cal.excluded_points(session)
         table = CapturesCsv(session, args.out)
         try:
-            frame = estimates(session, runs, args.adc_bits, args.sound_speed, args.refine,
-                              args.workers, on_rows=table.write,
-                              correction=cal.correction if cal else None)
+            replayed = replay_session(session, runs, cal, args.adc_bits, args.sound_speed,
+                                      args.refine, args.workers, on_rows=table.write)
         except BaseException:
             table.discard()
             raise
-        table.finish(frame)
-        if excluded:  # never evaluated on the points it calibrated on
-            frame = frame[~frame["point"].isin(excluded)]
+        table.finish(replayed.frame)
+        frame, points, labels = replayed.frame, replayed.points, replayed.labels
+        excluded = replayed.excluded
+        if excluded:
             print(f"{session.name}: points {', '.join(map(str, excluded))} made the "
                   "calibration and are left out of the statistics and figures",
                   file=sys.stderr)
         stats = statistics(frame, labels)
-        points = point_estimates(session, frame, runs, args.adc_bits, args.sound_speed,
-                                 args.refine, args.workers,
-                                 correction=cal.correction if cal else None)
         point_stats = statistics(points, labels)
         point_tables[session.name] = point_stats
         write_outputs(session, frame, stats, labels, args.out,

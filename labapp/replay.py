@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from itertools import groupby
 from operator import itemgetter
 from pathlib import Path
@@ -25,6 +25,7 @@ from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
+from labapp.session.calibration import Calibration
 from labapp.session.session import Session
 from labapp.session.store import CAPTURE_CHUNK, Captures
 from labapp.setup import SessionSetup
@@ -405,3 +406,55 @@ def _point_windows(session: Session, config: RangingConfig, adc_bits: int | None
         items = list(group)
         yield (point, np.array([r[1] for r in items]), np.array([r[2] for r in items]),
                np.array([r[3] for r in items]))
+
+
+@dataclass(frozen=True)
+class Replayed:
+    """One replay of a session: its per-capture rows (a calibration's own points left out),
+    one fused row per point, the labels shown (with the calibrated runs) and the points the
+    calibration was made from."""
+
+    session: Session
+    frame: pd.DataFrame
+    points: pd.DataFrame
+    labels: list[str]
+    excluded: tuple[int, ...]
+
+
+def replay_session(session: Session, runs: Sequence[EstimatorRun],
+                   cal: Calibration | None = None, adc_bits: int | None = None,
+                   sound_speed_mps: float | None = None, refine: bool = False,
+                   workers: int | None = 1, cancel: CancelToken | None = None,
+                   on_rows: Callable[[pd.DataFrame], None] | None = None,
+                   on_advance: Callable[[str, int, int], None] | None = None) -> Replayed:
+    """What `labapp replay [--calibration CAL]` computes for one session, in the one order
+    the command and the GUI share: the calibration checked against the session, every run
+    per capture (also calibrated), the calibration's points left out (never evaluated on
+    what they calibrated), then one fused estimate per point. on_rows receives every
+    capture's rows as they come (calibration points included: the per-capture table holds
+    them all); on_advance(stage, done, total), stage 'captures' then 'points', replaces the
+    bars on stderr."""
+    labels = [r.label for r in runs]
+    excluded: tuple[int, ...] = ()
+    if cal is not None:
+        cal.check_applies(session.setup)
+        excluded = cal.excluded_points(session)
+        labels += [label + CALIBRATED for label in labels]
+    correction = cal.correction if cal is not None else None
+
+    def stage(name: str) -> Callable[[int, int], None] | None:
+        if on_advance is None:
+            return None
+        return lambda done, total: on_advance(name, done, total)
+
+    frame = estimates(session, runs, adc_bits, sound_speed_mps, refine, workers,
+                      on_advance=stage("captures"), cancel=cancel, on_rows=on_rows,
+                      correction=correction)
+    frame = frame[~frame["point"].isin(excluded)].reset_index(drop=True)
+    if frame.empty:  # an aborted run before its first window: no point to fuse
+        points = frame.assign(windows=0, fusion="")
+    else:
+        points = point_estimates(session, frame, runs, adc_bits, sound_speed_mps, refine,
+                                 workers, cancel=cancel, correction=correction,
+                                 on_advance=stage("points"))
+    return Replayed(session, frame, points, labels, excluded)

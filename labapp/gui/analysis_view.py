@@ -38,14 +38,21 @@ from PySide6.QtWidgets import (
 from labapp.errors import UserError
 from labapp.gui import plots, points_view, theme
 from labapp.gui.figure_view import FigureView
-from labapp.gui.points_view import CalibrationControls, Replayed, StatisticsPanel
+from labapp.gui.points_view import CalibrationControls, StatisticsPanel
 from labapp.gui.render import Plot
 from labapp.gui.threads import start_worker, wait_for
 from labapp.jobs import Cancelled, CancelToken
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun, paper_highlights
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
-from labapp.replay import CALIBRATED, point_errors, replay_runs, statistics, write_outputs
+from labapp.replay import (
+    CALIBRATED,
+    Replayed,
+    point_errors,
+    replay_runs,
+    statistics,
+    write_outputs,
+)
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session
 

@@ -12,7 +12,6 @@ fused estimate in its drill-down.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,11 +27,12 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from labapp import replay
 from labapp.gui.plots import FUSED
 from labapp.jobs import CancelToken
 from labapp.ranging.estimators import EstimatorRun
 from labapp.ranging.stats import absolute_errors
-from labapp.replay import CALIBRATED, estimates, point_estimates, statistics
+from labapp.replay import Replayed, statistics
 from labapp.session import calibration
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session
@@ -40,49 +40,24 @@ from labapp.session.session import Session
 POINT_COLUMNS = ["p50", "p95", "n"]
 
 
-@dataclass(frozen=True)
-class Replayed:
-    """One replay of a session: its per-capture rows (the calibration's points left out),
-    the fused rows per point, the labels shown (with the calibrated runs) and the points the
-    calibration was made from."""
-
-    session: Session
-    frame: pd.DataFrame
-    points: pd.DataFrame
-    labels: list[str]
-    excluded: tuple[int, ...]
-
-
 def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration | None,
                    on_advance: Callable[[int, int], None], cancel: CancelToken) -> Replayed:
-    """What `labapp replay [--calibration CAL]` computes for one session; progress counts
-    the per-capture replay as the first half, the fusion as the second."""
+    """What `labapp replay [--calibration CAL]` computes for one session (replay_session);
+    progress counts the per-capture replay as the first half, the fusion as the second."""
     # the windows stream from the file (bounded memory for a session of any size), shared
     # between processes from 2,000 windows (they then leave the GUI's interpreter free); the
     # drill-down reads them when first asked
     session = Session.load(path, windows=False)
-    labels = [r.label for r in runs]
-    excluded: tuple[int, ...] = ()
-    if cal is not None:
-        cal.check_applies(session.setup)
-        excluded = cal.excluded_points(session)
-        labels += [label + CALIBRATED for label in labels]
-    correction = cal.correction if cal is not None else None
     total = 2 * max(session.count, 1)
-    frame = estimates(session, runs, workers=None, cancel=cancel, correction=correction,
-                      on_advance=lambda done, n: on_advance(done * total // 2 // max(n, 1),
-                                                            total))
-    frame = frame[~frame["point"].isin(excluded)].reset_index(drop=True)
-    if frame.empty:  # an aborted run before its first window: no point to fuse
-        points = frame.assign(windows=0, fusion="")
-    else:
-        def fused(done: int, jobs: int) -> None:
-            on_advance(total // 2 + done * (total - total // 2) // max(jobs, 1), total)
 
-        points = point_estimates(session, frame, runs, workers=None, cancel=cancel,
-                                 correction=correction, on_advance=fused)
+    def advance(stage: str, done: int, jobs: int) -> None:
+        half = 0 if stage == "captures" else total // 2
+        on_advance(half + done * (total // 2) // max(jobs, 1), total)
+
+    replayed = replay.replay_session(session, runs, cal, workers=None, cancel=cancel,
+                                     on_advance=advance)
     on_advance(total, total)  # all median fallbacks: no fused job reported its end
-    return Replayed(session, frame, points, labels, excluded)
+    return replayed
 
 
 def fusion_text(points: pd.DataFrame) -> str:
