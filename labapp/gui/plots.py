@@ -21,8 +21,7 @@ from matplotlib.patches import Rectangle
 
 from labapp.gui import theme
 from labapp.ranging.stats import cdf_points
-from labapp.report.figures import ERROR_NORM, _on_grid
-from labapp.report.figures import _cell_edges as cell_edges
+from labapp.report.figures import ERROR_NORM, cell_edges, on_grid
 
 Scale = Literal["log", "linear"]
 FUSED = " (fused)"  # after a run's label: the CDF of its fused estimates, one per point
@@ -32,7 +31,7 @@ def heatmap_figure(values: np.ndarray, points_xy: np.ndarray, title: str, label:
                    speaker_xy: Sequence[float], room_xy: Sequence[float] | None = None
                    ) -> Figure:
     """Mean |error| per grid point on the room's floor plan, in metres on both axes."""
-    grid = _on_grid(points_xy, values)  # the replay's own placement and lower clip
+    grid = on_grid(points_xy, values)  # the replay's own placement and lower clip
     ex, ey = cell_edges(points_xy[:, 0]), cell_edges(points_xy[:, 1])
     with theme.figure_style():
         fig = Figure(layout="constrained")

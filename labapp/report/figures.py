@@ -32,7 +32,9 @@ def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",)) -> list[Pat
     return paths
 
 
-def _cell_edges(centres: np.ndarray) -> np.ndarray:
+def cell_edges(centres: np.ndarray) -> np.ndarray:
+    """The edges of cells centred on the distinct coordinates, for pcolormesh (a lone row or
+    column is 0.1 m wide)."""
     c = np.unique(centres)
     if c.size == 1:
         return np.array([c[0] - 0.05, c[0] + 0.05])
@@ -40,7 +42,7 @@ def _cell_edges(centres: np.ndarray) -> np.ndarray:
     return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
 
 
-def _on_grid(points_xy: np.ndarray, values: np.ndarray) -> np.ndarray:
+def on_grid(points_xy: np.ndarray, values: np.ndarray) -> np.ndarray:
     """Values placed on the regular grid their points' coordinates span (NaN where none)."""
     xs, ys = np.unique(points_xy[:, 0]), np.unique(points_xy[:, 1])
     grid = np.full((ys.size, xs.size), np.nan)
@@ -65,8 +67,8 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     norm = LogNorm(*ERROR_NORM)
     mesh = None
     for ax, label in zip(axes.ravel(), labels, strict=False):
-        grid = _on_grid(points_xy, errors[label])
-        mesh = ax.pcolormesh(_cell_edges(xs), _cell_edges(ys), grid, norm=norm, cmap="viridis")
+        grid = on_grid(points_xy, errors[label])
+        mesh = ax.pcolormesh(cell_edges(xs), cell_edges(ys), grid, norm=norm, cmap="viridis")
         if source_xy is not None:
             # the source usually sits outside the grid: draw it beyond the axes, unclipped
             ax.plot(*source_xy[:2], marker="*", color="red", markersize=10, clip_on=False)
@@ -104,7 +106,7 @@ def save_heatmaps(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, title
     changing = [mesh, *ax.lines, *ax.spines.values(), ax.title]
 
     def show(label: str) -> Path:
-        mesh.set_array(np.ma.masked_invalid(_on_grid(points_xy, errors[label])))
+        mesh.set_array(np.ma.masked_invalid(on_grid(points_xy, errors[label])))
         ax.title.set_text(label)
         stems[label].parent.mkdir(parents=True, exist_ok=True)
         return stems[label]
