@@ -4,10 +4,10 @@ every estimator, as repr'd floats).
 
 The paper's estimators are equal to the last bit, in the in-process path (one worker) and in
 the command's per-capture CSV. The estimators beyond the paper are equal to 1 um
-(BEYOND_PAPER_M): their multipath joint fit became a lock-step Levenberg-Marquardt over the
-windows (issue 16) in place of scipy's least_squares per window, which stopped at xtol=1e-6
-short of the optimum the new fit reaches; every demo estimate moved by less than 1 um, far
-under a carrier-crest slip (about 1 cm), which this tolerance still catches.
+(BEYOND_PAPER_M): since issue 16 they fit batches of windows together (multipath's greedy
+echoes through a Cholesky factor in place of lstsq, batched lobe tops and carrier phases),
+which changes their last bits (every demo estimate within 1e-10 m); a carrier-crest slip
+(about 1 cm) still fails.
 """
 
 import csv

@@ -291,55 +291,18 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
     """Kaufman's variable-projection Jacobian drops a term proportional to the residual, so on
     a noise-free window at the true delays it equals the finite-difference Jacobian. (No front
     end: its tabulated slope is checked above, and differences of the table see its chords.)"""
-    from labapp.ranging.multipath import _projection
+    from labapp.ranging.multipath import _Projection
 
     comp = PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2)
     lags = np.array([900.0, 1100.0])
-    window = _echoes(comp, list(lags), [1.0, 0.6])[None, :]
-
-    def residual(at: np.ndarray) -> np.ndarray:
-        return _projection(comp, window, at[None, :])[0][0]
-
-    assert np.max(np.abs(residual(lags))) < 1e-9
+    projection = _Projection(comp, _echoes(comp, list(lags), [1.0, 0.6]))
+    assert np.max(np.abs(projection.residual(lags))) < 1e-9
     step = 1e-4
+    residual = projection.residual
     numeric = np.stack([(residual(lags + step * e) - residual(lags - step * e)) / (2 * step)
                         for e in np.eye(2)], axis=1)
-    jac = _projection(comp, window, lags[None, :])[1][0]
+    jac = projection.jacobian(lags)
     assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))
-
-
-def test_joint_fit_reaches_the_optimum_scipy_finds_each_window_alone(banded):
-    """The lock-step Levenberg-Marquardt over a batch of windows ends where scipy's
-    least_squares (trust-region reflective, tight tolerances) ends on each window alone,
-    with a delay held on its bound or not; the batch changes no window's fit."""
-    from scipy.optimize import least_squares
-
-    from labapp.ranging.multipath import _BOUND_LAGS, _joint, _projection, fit_echoes
-
-    rng = np.random.default_rng(7)
-    windows = np.stack([_echoes(banded, [900.0 + 40 * i, 1100.0 + 25 * i, 1400.0],
-                                [1.0, 0.7, 0.4]) + 0.05 * rng.standard_normal(banded.n_rx)
-                        for i in range(4)])
-    # starts off the optimum, the third echo 70 lags off: its bound (60 lags) holds it
-    start = np.array([[910.0 + 40 * i, 1090.0 + 25 * i, 1470.0] for i in range(4)])
-    joint = _joint(banded, windows, start)
-    at_bound = 0
-    for window, x0, got in zip(windows, start, joint, strict=True):
-        def residual(lags: np.ndarray, w: np.ndarray = window) -> np.ndarray:
-            return _projection(banded, w[None], lags[None])[0][0]
-
-        def jacobian(lags: np.ndarray, w: np.ndarray = window) -> np.ndarray:
-            return _projection(banded, w[None], lags[None])[1][0]
-
-        expected = least_squares(residual, x0, jac=jacobian, xtol=1e-12, ftol=1e-12,
-                                 bounds=(x0 - _BOUND_LAGS, x0 + _BOUND_LAGS)).x
-        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-4)
-        at_bound += int(np.any(np.isclose(got, x0 - _BOUND_LAGS)))
-    assert at_bound  # a bound was active, and respected
-    alone = fit_echoes(banded, windows[2:3], 4, 2048)[0]
-    together = fit_echoes(banded, windows, 4, 2048)[2]
-    for a, b in zip(alone, together, strict=True):
-        np.testing.assert_array_equal(a, b)
 
 
 def test_a_window_is_located_the_same_whatever_batch_it_is_in(banded):
@@ -406,11 +369,11 @@ def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, mo
 def _differences(got: object, expected: object, path: str = "") -> list[str]:
     """Where two JSON records differ: any text, count or structure, or a number by more than
     1e-6 (1 um in metres; a millionth of a score). The report's numbers are those of its
-    reference to that tolerance, not to the bit: the estimators beyond the paper moved by
-    less than 1e-7 m when the multipath joint fit (scipy's least_squares per window, stopped
-    at xtol=1e-6) became a lock-step Levenberg-Marquardt over the windows that converges
-    tighter (issue 16). A crest slip (1 cm) or a changed fraction (>= 1/12 here) exceeds it;
-    the paper's estimators stay bit-identical (tests/test_replay_identical.py)."""
+    reference to that tolerance, not to the bit: the estimators beyond the paper fit batches
+    of windows together since issue 16 (multipath's greedy echoes through a Cholesky factor
+    in place of lstsq, batched lobe tops), which changes their last bits. A crest slip
+    (1 cm) or a changed fraction (>= 1/12 here) exceeds it; the paper's estimators stay
+    bit-identical (tests/test_replay_identical.py)."""
     if isinstance(got, dict) and isinstance(expected, dict):
         if got.keys() != expected.keys():
             return [f"{path}: keys {sorted(got)} != {sorted(expected)}"]
@@ -421,7 +384,10 @@ def _differences(got: object, expected: object, path: str = "") -> list[str]:
         return [d for i, (a, b) in enumerate(zip(got, expected, strict=True))
                 for d in _differences(a, b, f"{path}[{i}]")]
     if isinstance(got, float) and isinstance(expected, float):
-        close = math.isclose(got, expected, rel_tol=1e-6, abs_tol=1e-6)
+        # the crest table's Cramer-Rao bounds invert a nearly singular Fisher matrix, which
+        # turns the segment's last bits (see PulseCompressor.segment) into 1e-4 of a bound
+        rel = 1e-3 if path.startswith(".crest.rows") else 1e-6
+        close = math.isclose(got, expected, rel_tol=rel, abs_tol=1e-6)
         return [] if close else [f"{path}: {got!r} != {expected!r}"]
     return [] if got == expected else [f"{path}: {got!r} != {expected!r}"]
 

@@ -31,10 +31,6 @@ _MERGE_LAGS = 5.0  # echoes fitted closer than this (9 mm) are one echo
 _BOUND_LAGS = 60.0  # the joint fit may move a greedy echo 0.1 m (overlapping lobes bias it)
 _MIN_GAIN = 2e-3  # an echo must explain 0.2 % of the window's energy (-27 dB) to be fitted
 MAX_EVALUATIONS = 30  # joint-fit evaluations (each: one K-echo projection and Jacobian)
-XTOL = 1e-9  # the joint fit stops at a step this fraction of the delays (5e-6 lags at 5000)
-FTOL = 1e-10  # or at a decrease of the cost this fraction of it
-_DAMPING, _DAMPING_DOWN, _DAMPING_UP = 1e-3, 0.2, 10.0  # Marquardt's, times diag(J^T J)
-_TINY = 1e-300
 
 
 @dataclass(frozen=True)
@@ -69,16 +65,12 @@ class _Solved:
 
     def __init__(self, windows: np.ndarray, u: np.ndarray) -> None:
         design = np.concatenate([u.real, -u.imag], axis=1).transpose(0, 2, 1).copy()
-        self.basis, to_coefficients = _orthonormal(design)
-        inner = _dot(self.basis, windows)
+        basis, to_coefficients = _orthonormal(design)
+        inner = _dot(basis, windows)
         coef = (to_coefficients @ inner[:, :, None])[..., 0]
         k = u.shape[1]
         self.amplitudes = coef[:, :k] + 1j * coef[:, k:]
-        self.residual = windows - (self.basis @ inner[:, :, None])[..., 0]
-
-    def out_of_span(self, columns: np.ndarray) -> np.ndarray:
-        """columns (n, n_rx, m) with the echoes' span projected out."""
-        return columns - self.basis @ (self.basis.transpose(0, 2, 1) @ columns)
+        self.residual = windows - (basis @ inner[:, :, None])[..., 0]
 
 
 _CONDITIONED = 1e-6  # a Cholesky factor's smallest / largest diagonal above this: well posed
@@ -119,64 +111,56 @@ def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solve
     return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
 
 
-def _projection(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+class _Projection:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
     problem, so only the delays are iterated, on the residual P(lags) window where P projects
-    out the echoes' span. Kaufman's Jacobian, -P dPhi/dlag c, costs one more segment instead
-    of one fit per delay (a finite-difference Jacobian). The residuals (n, n_rx) and the
-    Jacobians (n, n_rx, K) of windows (n, n_rx) at their lags (n, K)."""
-    n, k = lags.shape
-    u, du = comp.segment_with_derivative(lags.reshape(-1))
-    solved = _Solved(windows, u.reshape(n, k, comp.n_rx))
-    moved = (solved.amplitudes[:, :, None] * du.reshape(n, k, comp.n_rx)).real  # dPhi/dlag c
-    return solved.residual, -solved.out_of_span(moved.transpose(0, 2, 1))
+    out the echoes' span. Kaufman's Jacobian, -P dPhi/dlag c, costs one more segment instead of
+    one fit per delay (a finite-difference Jacobian)."""
+
+    def __init__(self, comp: PulseCompressor, window: np.ndarray) -> None:
+        self.comp, self.window = comp, window
+        self._key: bytes | None = None
+
+    def residual(self, lags: np.ndarray) -> np.ndarray:
+        return self._at(lags)[0]
+
+    def jacobian(self, lags: np.ndarray) -> np.ndarray:
+        return self._at(lags)[1]
+
+    def _at(self, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = np.asarray(lags, dtype=float).tobytes()
+        if key != self._key:  # least_squares asks for both at the same point
+            u, du = self.comp.segment_with_derivative(lags)
+            design = np.concatenate([u.real, -u.imag]).T
+            basis, singular, vh = np.linalg.svd(design, full_matrices=False)
+            # lstsq's default cut-off for a rank-deficient design (coinciding echoes)
+            keep = singular > singular[0] * np.finfo(float).eps * max(design.shape)
+            basis, singular, vh = basis[:, keep], singular[keep], vh[keep]
+            inner = basis.T @ self.window
+            coef = vh.T @ (inner / singular)
+            k = lags.size
+            moved = ((coef[:k] + 1j * coef[k:])[:, None] * du).real.T  # dPhi/dlag_k c_k
+            self._key = key
+            self._value = (self.window - basis @ inner,
+                           -(moved - basis @ (basis.T @ moved)))
+        return self._value
+
+
+def _joint(comp: PulseCompressor, window: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """All delays of one window moved together, at most _BOUND_LAGS from the greedy ones
+    (scipy's trust-region reflective least squares: a lock-step Levenberg-Marquardt over the
+    windows was 3x faster but ended elsewhere on ill-posed windows, moving estimates by a
+    carrier crest and more)."""
+    from scipy.optimize import least_squares  # 0.3 s to import: not at the registry's load
+
+    projection = _Projection(comp, window)
+    return least_squares(projection.residual, start, jac=projection.jacobian,
+                         bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
+                         max_nfev=MAX_EVALUATIONS, xtol=1e-6, ftol=1e-6).x
 
 
 def _squares(rows: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", rows, rows)
-
-
-def _joint(comp: PulseCompressor, windows: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """All delays moved together, at most _BOUND_LAGS from the greedy ones (start, (n, K)):
-    Levenberg-Marquardt on the variable projection, the windows stepping in lock-step, each
-    stopping on its own (a step under XTOL of the delays, or a decrease under FTOL of the
-    cost) or after MAX_EVALUATIONS."""
-    lo, hi = start - _BOUND_LAGS, start + _BOUND_LAGS
-    lags = start.copy()
-    residual, jacobian = _projection(comp, windows, lags)
-    cost = _squares(residual)
-    damping = np.full(len(lags), _DAMPING)
-    going = np.arange(len(lags))
-    eye = np.eye(lags.shape[1])
-    for _ in range(MAX_EVALUATIONS - 1):
-        if not going.size:
-            break
-        jac, at = jacobian[going], lags[going]
-        normal = jac.transpose(0, 2, 1) @ jac
-        gradient = _dot(jac, residual[going])
-        # a delay on its bound that the descent pushes outwards stays there (active set)
-        free = ~(((at <= lo[going]) & (gradient > 0)) | ((at >= hi[going]) & (gradient < 0)))
-        diagonal = np.einsum("nii->ni", normal)
-        # Marquardt's scaling; a delay the window cannot see (a zero column) is damped too
-        scale = damping[going, None] * np.maximum(
-            diagonal, np.maximum(1e-12 * diagonal.max(axis=1, keepdims=True), _TINY))
-        damped = np.where(free[:, :, None] & free[:, None, :],
-                          normal + scale[:, :, None] * eye, eye)
-        step = np.linalg.solve(damped, np.where(free, -gradient, 0.0)[:, :, None])[..., 0]
-        trial = np.clip(at + step, lo[going], hi[going])
-        r, j = _projection(comp, windows[going], trial)
-        c = _squares(r)
-        better = c < cost[going]
-        done = ((np.linalg.norm(trial - at, axis=1)
-                 < XTOL * (XTOL + np.linalg.norm(trial, axis=1)))
-                | (better & (cost[going] - c < FTOL * cost[going])))
-        took = going[better]
-        lags[took], residual[took], jacobian[took], cost[took] = (
-            trial[better], r[better], j[better], c[better])
-        damping[going] *= np.where(better, _DAMPING_DOWN, _DAMPING_UP)
-        going = going[~done]
-    return lags
 
 
 def _greedy(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
@@ -215,14 +199,13 @@ def _by_size(arrays: Sequence[np.ndarray]) -> dict[int, list[int]]:
 def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
                noise_gain: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes in
-    each window (n, n_rx): the greedy echoes, then the joint fit of each window's echoes, the
-    windows fitted together (each as it would be alone)."""
-    greedy = _greedy(comp, windows, paths, nfft, noise_gain)
-    fitted = list(greedy)
-    for rows in _by_size(greedy).values():
-        joint = _joint(comp, windows[rows], np.array([greedy[i] for i in rows]))
-        for i, lags in zip(rows, np.sort(joint, axis=1), strict=True):
-            fitted[i] = lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))]
+    each window (n, n_rx): the greedy echoes of every window at once (each as it would be
+    alone), then each window's joint fit."""
+    fitted = []
+    for window, start in zip(windows, _greedy(comp, windows, paths, nfft, noise_gain),
+                             strict=True):
+        lags = np.sort(_joint(comp, window, start))
+        fitted.append(lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))])
     out = [(lags, np.empty(0, complex)) for lags in fitted]
     for rows in _by_size(fitted).values():
         amplitudes = _fit(comp, windows[rows], np.array([fitted[i] for i in rows])).amplitudes
