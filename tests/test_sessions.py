@@ -245,6 +245,18 @@ def test_pause_skip_redo_and_abort(small_setup, tmp_path):
         kinds = [k for _, k, _ in store.events()]
         assert "skip" in kinds and "redo" in kinds
         assert store.count(include_superseded=True) > store.count()
+    # one point's windows, read alone (the drill-down), are the current ones of that point:
+    # the redone point's superseded windows are not among them
+    whole = Session.load(tmp_path / "s.labapp").captures
+    streamed = Session.load(tmp_path / "s.labapp", windows=False)
+    for point in np.unique(whole.point_idx):
+        mine = whole.point_idx == point
+        for cap in (streamed.point_captures(int(point)),
+                    Session.load(tmp_path / "s.labapp").point_captures(int(point))):
+            np.testing.assert_array_equal(cap.ids, whole.ids[mine])
+            np.testing.assert_array_equal(cap.windows, whole.windows[mine])
+    assert streamed._captures is None  # nothing but those points was read
+    assert len(streamed.point_captures(999).ids) == 0
 
 
 def test_pause_holds_at_a_safe_point(small_setup, tmp_path):

@@ -460,8 +460,8 @@ class AnalysisView(QWidget):
 
     def drill_down(self, point: int) -> None:
         session = self.sessions[self.current][0]  # type: ignore[index]
-        cap = session.captures
-        rows = np.flatnonzero(cap.point_idx == point)
+        cap = session.point_captures(point)  # this point's windows, not the session's
+        rows = np.arange(len(cap.ids))
         truth = float(session.points.loc[point, "true_distance_m"])
         where = session.points.loc[point]
         fused = points_view.drill_text(self.replays[self.current],  # type: ignore[index]

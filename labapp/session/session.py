@@ -57,6 +57,16 @@ class Session:
         for start in range(0, len(cap.ids), chunk):
             yield Captures(*(getattr(cap, f.name)[start:start + chunk] for f in fields(cap)))
 
+    def point_captures(self, point: int) -> Captures:
+        """One point's current windows: from memory if they were read, else from the file
+        (so looking at one point of a large session does not read all of it)."""
+        if self._captures is not None:
+            cap = self._captures
+            rows = np.flatnonzero(cap.point_idx == point)
+            return Captures(*(getattr(cap, f.name)[rows] for f in fields(cap)))
+        with SessionStore.open(self.path) as store:
+            return store.point_captures(point)
+
     @classmethod
     def load(cls, path: Path, windows: bool = True) -> Session:
         """Everything a session holds; windows=False leaves its windows in the file, for

@@ -432,6 +432,12 @@ class SessionStore:
             yield self._assemble(rows, n)
             after = rows[-1].id
 
+    def point_captures(self, point_idx: int) -> Captures:
+        """The current windows of one grid point, in acquisition order (a drill-down reads
+        these, not the whole session)."""
+        rows = self._rows("WHERE superseded = 0 AND point_idx = ? ORDER BY id", (point_idx,))
+        return self._assemble(rows, rows[0].n_samples if rows else self._window_length())
+
     def _window_length(self) -> int:
         """The one window length of the current captures (0 if there are none)."""
         try:
