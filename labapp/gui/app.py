@@ -87,7 +87,10 @@ class MainWindow(QMainWindow):
         self.setup_view = SetupView()
         self.run_view = RunView()
         self.analysis = AnalysisView()
-        self.out = QLineEdit(str(Path("sessions") / time.strftime("session-%Y%m%d-%H%M%S.labapp")))
+        # the full path: the operator sees where the session will be written, wherever the
+        # GUI was started from
+        self.out = QLineEdit(str(Path("sessions").resolve()
+                                 / time.strftime("session-%Y%m%d-%H%M%S.labapp")))
         self.start_button = QPushButton("Start")
         self.start_button.clicked.connect(self.start)
         resume = QPushButton("Resume session...")
