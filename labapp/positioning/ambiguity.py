@@ -27,8 +27,9 @@ RATIO_MIN = 2.0  # the second-best integer set must cost this many times the bes
 FINE_CAP = 25.0  # a range's wrapped residual costs at most (5 sigma)^2
 CANDIDATES = 6  # local minima of the grid refined by least squares
 GRID_PER_CREST = 8  # grid steps per carrier period
-GAUSS_NEWTON_STEPS = 4
+GAUSS_NEWTON_STEPS = 4  # refinement steps from a grid point (it starts a step away)
 RADIUS_SIGMAS = 6.0  # the grid reaches this many coarse sigmas from the float fix
+SCALE_SEARCH_CRESTS = 3.0  # the scale search's positions reach this many crests
 
 
 @dataclass(frozen=True)
@@ -90,11 +91,13 @@ def _cost(xy: np.ndarray, anchors: np.ndarray, ranges: np.ndarray, crest: np.nda
     return fine.sum(axis=1) + (2.0 * (np.sqrt(1.0 + e * e) - 1.0)).sum(axis=1)
 
 
-def _grid(start_xy: np.ndarray, crest: np.ndarray, sigmas: Sigmas) -> np.ndarray:
+def _grid(start_xy: np.ndarray, crest: np.ndarray, sigmas: Sigmas,
+          half_m: float | None = None) -> np.ndarray:
     """The search positions (G, 2): a square around start_xy, GRID_PER_CREST steps per
-    crest, reaching RADIUS_SIGMAS coarse sigmas (at least two crests)."""
+    crest, reaching half_m (default RADIUS_SIGMAS coarse sigmas, at least two crests)."""
     step = float(crest.min()) / GRID_PER_CREST
-    half = max(RADIUS_SIGMAS * sigmas.coarse, 2.0 * float(crest.max()))
+    half = max(RADIUS_SIGMAS * sigmas.coarse, 2.0 * float(crest.max())) if half_m is None \
+        else half_m
     g = np.arange(-half, half + step / 2, step)
     gx, gy = np.meshgrid(g, g)
     return np.asarray(start_xy, dtype=float)[:2] + np.column_stack([gx.ravel(), gy.ravel()])
@@ -141,10 +144,10 @@ def resolve(anchors: np.ndarray, ranges: np.ndarray, crest_m: np.ndarray, z: flo
 
 
 def best_cost(anchors: np.ndarray, ranges: np.ndarray, crest_m: np.ndarray, z: float,
-              start_xy: np.ndarray, sigmas: Sigmas) -> float:
+              start_xy: np.ndarray, sigmas: Sigmas, half_m: float | None = None) -> float:
     """The lowest cost on the search grid of resolve (its first step alone)."""
     ok = np.isfinite(ranges)
-    return float(_cost(_grid(start_xy, crest_m[ok], sigmas), anchors[ok], ranges[ok],
+    return float(_cost(_grid(start_xy, crest_m[ok], sigmas, half_m), anchors[ok], ranges[ok],
                        crest_m[ok], z, sigmas).min())
 
 
@@ -154,8 +157,11 @@ def search_scale(anchors: np.ndarray, ranges: np.ndarray, crest_m: np.ndarray,
     """The range scale (of those given) at which the points' ranges (m, n) are made whole
     at the lowest total cost: a wrong scale stretches every range by its length, which no
     set of integers undoes, while crest slips of the envelope-level step (mostly late, by
-    echoes) would bias a fit of the ranges themselves."""
-    total = [sum(best_cost(anchors, s * r, s * lam, float(h), xy, sigmas)
+    echoes) would bias a fit of the ranges themselves. The minimum is as narrow as the
+    within-crest sigma over the range, so the scales must be that finely spaced; each
+    point's positions are searched SCALE_SEARCH_CRESTS crests around its start."""
+    half = SCALE_SEARCH_CRESTS * float(np.nanmax(crest_m))
+    total = [sum(best_cost(anchors, s * r, s * lam, float(h), xy, sigmas, s * half)
                  for r, lam, h, xy in zip(ranges, crest_m, z, start_xy, strict=True))
              for s in scales]
     return float(scales[int(np.argmin(total))])

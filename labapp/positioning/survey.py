@@ -31,8 +31,7 @@ from labapp.ranging.stats import STAT_COLUMNS, summarize
 Advance = Callable[[int, int], None]
 MIN_F_SCALE_M = 0.001  # the robust loss's scale never below 1 mm
 SCALE_POINTS = 30  # points the room's scale is searched on
-SCALE_SPANS = (0.01, 0.001)  # +- relative spans of the scale search, coarse then fine
-SCALE_STEPS = 10  # steps each side
+SCALE_SPAN = 0.005  # the scale is searched +-0.5 % (+-3 C) around the first estimate
 PHASE_SIGMA_CRESTS = 0.1  # ranges whose wrapped error is this many crests or less carry phase
 MIN_FINE_SIGMA_M = 1e-4  # the within-crest sigma never below 0.1 mm
 
@@ -228,17 +227,16 @@ def _phase_scale(crests: Crests, fused: np.ndarray, truth_m: np.ndarray, scale: 
 
 def _searched_scale(anchors: np.ndarray, fused: np.ndarray, z: np.ndarray, scale: float,
                     f_scale: float, phase: Phase) -> float:
-    """The room's scale searched near `scale` (ambiguity.search_scale) on up to
-    SCALE_POINTS of the points, coarse then fine steps."""
+    """The room's scale searched within SCALE_SPAN of `scale` (ambiguity.search_scale) on up
+    to SCALE_POINTS of the points, in steps of the within-crest sigma over the longest range
+    (the width of the minimum)."""
     start = fixes(anchors, fused, z, f_scale, scale)
     pts = np.flatnonzero(start.ok)
     pts = pts[np.unique(np.linspace(0, len(pts) - 1, min(SCALE_POINTS, len(pts))).astype(int))]
-    crest = phase.crests.spacing_m(fused[pts])
-    for span in SCALE_SPANS:
-        scales = scale * (1.0 + np.linspace(-span, span, 2 * SCALE_STEPS + 1))
-        scale = search_scale(anchors, fused[pts], crest, z[pts], start.xyz[pts, :2],
-                             phase.sigmas, scales)
-    return scale
+    step = phase.sigmas.fine / float(np.nanmax(fused[pts]))
+    scales = scale * (1.0 + np.arange(-SCALE_SPAN, SCALE_SPAN + step / 2, step))
+    return search_scale(anchors, fused[pts], phase.crests.spacing_m(fused[pts]), z[pts],
+                        start.xyz[pts, :2], phase.sigmas, scales)
 
 
 def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
