@@ -246,10 +246,10 @@ def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
     median of its windows' ranges to each anchor) and per window (the anchors' r-th windows
     together), the robust loss scaled by the estimator's range sigma against the true
     distances truth_m (points, anchors), taken at the solved scale. crests: carrier-phase
-    ranges are made whole (phase_of says which; when the scale is solved, the phase error is
-    measured at _phase_scale: a property of the estimator, not the room's scale, which is
+    ranges are made whole (phase_of says which; when the scale is solved, whether they are is
+    measured at _phase_scale, a property of the estimator, not the room's scale, which is
     solved from the ranges alone: searched where the ranges are made whole best, then fitted
-    jointly)."""
+    jointly; the sigmas are then measured at the searched scale, as at the given one)."""
     with warnings.catch_warnings():  # an anchor whose windows all failed: NaN, left out
         warnings.simplefilter("ignore", RuntimeWarning)
         fused = np.nanmedian(ranges, axis=2)
@@ -263,7 +263,7 @@ def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
     if solve_scale and phase is not None and z is not None:
         scale = _searched_scale(anchors, fused, z, scale, f_scale, phase)
         f_scale = f_scale_of(fused * scale - truth_m)
-        phase = phase_of(crests, fused, fused * at - truth_m, f_scale)
+        phase = phase_of(crests, fused, fused * scale - truth_m, f_scale)
     point = solve_points(anchors, fused, z, f_scale, solve_scale, scale, advance, phase)
     windows = [solve_points(anchors, ranges[:, :, r], z, f_scale, scale=point.scale,
                             phase=phase) for r in range(ranges.shape[2])]
