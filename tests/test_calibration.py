@@ -348,7 +348,9 @@ def test_report_verdicts_follow_the_targets():
 
     lines = study._recommended_section([], [("butter8", fused(0.0019, 0.049, 0.09)),
                                             ("ellip-3", fused(0.0021, 0.051, 0.04))], "c")
-    good, bad = lines[-2].split(" | "), lines[-1].split(" | ")
-    assert good[6:9] == ["met"] * 3 and bad[6:9] == ["**not met**"] * 3
-    assert lines[-2].endswith("`labapp simulate fusion --foreign-receiver butter8 --window-ms "
-                              "1.5 --calibration-points 5 --calibration-repetitions 30 --json` |")
+    good, bad = (next(line for line in lines if line.startswith(f"| `{name}`"))
+                 for name in ("butter8", "ellip-3"))
+    assert good.split(" | ")[6:9] == ["met"] * 3 and bad.split(" | ")[6:9] == ["**not met**"] * 3
+    assert good.endswith("`labapp simulate fusion --foreign-receiver butter8 --window-ms "
+                         "1.5 --calibration-points 5 --calibration-repetitions 30 --json` |")
+    assert lines[-1] == "Fused P95 above 0.05 m: ellip-3 (0.051 m, one window 0.051 m)."

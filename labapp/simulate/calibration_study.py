@@ -327,7 +327,8 @@ def _recommended_section(results: Sequence[ReceiverResult],
         f"{first['snr_db']:g} dB, 12-bit, through the receiver; calibrated on "
         f"{first['calibration_points']} points ({first['calibration_repetitions']} windows "
         "each, their own jitter and noise), which are left out; each point's windows fused "
-        "coherently (median of the per-window estimates where they do not agree). Targets: "
+        "coherently (the median of the per-window estimates where the windows do not agree "
+        "or the fused estimate lands on another carrier crest than that median). Targets: "
         f"P50 <= {FUSED_TARGET_M[0] * 1e3:g} mm, P95 <= {FUSED_TARGET_M[1]:g} m, P95 no worse "
         "than peak prominence's (fused too). Each row is printed by the command beside it.",
         "",
@@ -349,6 +350,11 @@ def _recommended_section(results: Sequence[ReceiverResult],
             f"| {_verdict(both['p95'] <= FUSED_TARGET_M[1])} "
             f"| {_verdict(both['p95'] <= ref['p95'])} | {data['points']} "
             f"| `{fusion_command(name)}` |")
+    missed = [f"{name} ({data['estimators'][f'{label}, fused {k}']['p95']:.3f} m, one window "
+              f"{data['estimators'][f'{label}, 1 window']['p95']:.3f} m)" for name, data in fused
+              if data["estimators"][f"{label}, fused {k}"]["p95"] > FUSED_TARGET_M[1]]
+    if missed:
+        lines += ["", f"Fused P95 above {FUSED_TARGET_M[1]:g} m: " + ", ".join(missed) + "."]
     return lines
 
 
