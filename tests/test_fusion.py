@@ -11,7 +11,7 @@ import pytest
 from labapp.acoustics.noise import add_noise
 from labapp.ranging import PulseCompressor, estimate_distances
 from labapp.ranging.estimators import default_runs
-from labapp.ranging.fusion import CREST_AGREEMENT_M, MAX_SHIFT_SAMPLES, Fused, align
+from labapp.ranging.fusion import MAX_SHIFT_SAMPLES, align
 from labapp.simulate.scene import FS_HZ, Scene, paper_grid
 
 RUNS = default_runs(("adaptive", "maximum"))
@@ -144,20 +144,3 @@ def test_one_window_is_its_own_fusion(scene: Scene) -> None:
         math.nan, np.array([math.nan]), comp))
     with pytest.raises(ValueError, match="k = 3 is not allowed"):
         align(comp, window).fused(3)
-
-
-def test_a_fused_estimate_a_crest_off_gives_way_to_the_windows_vote(scene: Scene) -> None:
-    """The crest guard: a coherent fusion whose estimate (referred to the windows' mean
-    clock) lies a carrier period (8.6 mm at 40 kHz) from the median of the per-window
-    estimates is outvoted by that median; within CREST_AGREEMENT_M it is kept, with its
-    clock's offset; a failed fused estimate (NaN) gives way too."""
-    comp = _comp(scene)
-    lag_m = comp.sound_speed_mps / comp.fs_hz  # one sample of path
-    fused = Fused(np.zeros(comp.n_rx), 0.5, True, 3)
-    per_window = np.array([2.0, 2.0003, 2.0086])
-    assert fused.distance_m(2.0086 - 0.5 * lag_m, per_window, comp) == 2.0003
-    kept = 2.0010 - 0.5 * lag_m
-    assert fused.distance_m(kept, per_window, comp) == pytest.approx(2.0010, abs=1e-12)
-    edge = 2.0003 + CREST_AGREEMENT_M - 1e-6 - 0.5 * lag_m
-    assert fused.distance_m(edge, per_window, comp) == pytest.approx(edge + 0.5 * lag_m)
-    assert fused.distance_m(math.nan, per_window, comp) == 2.0003

@@ -9,14 +9,6 @@ falls by the number of windows, so the crest choice sees about 4.8 dB more SNR w
 The mean window is on the first window's clock; referring its distance to the mean of the
 windows' clocks (offset_lags) averages their trigger jitter as well.
 
-Crest guard: the fused window's estimate is one crest choice, the median of the K per-window
-estimates a vote of K; where they land on different carrier crests (more than
-CREST_AGREEMENT_M apart) the vote is kept. Measured at 1.5 ms, 20 dB, 3 windows, the paper's
-600 points (butter2, butter4, cheby1-4 calibrated on 5 points): the fused estimate alone had
-P95 0.048 / 0.046 / 0.053 m, the median of 3 0.045 / 0.045 / 0.046 m; with the guard
-0.045 / 0.045 / 0.046 m, P50 unchanged (0.35 / 0.40 / 0.40 mm), the same for any guard from
-2 to 6 mm (it replaced 3 to 7 % of the points).
-
 Non-coherent fallback: the median of the per-window estimates, used for a point when any of
 its windows does not match the first within its noise: a mean squared residual after
 alignment above COHERENCE_RATIO times twice the lower of the two windows' noise variances
@@ -41,8 +33,6 @@ from labapp.ranging.snr import noise_variance
 MAX_SHIFT_SAMPLES = 1.5  # search bound: the jitter allowed between windows (1) and a margin
 COHERENCE_RATIO = 3.0  # residual / (2 x the lower noise variance): above it, not coherent
 RESIDUAL_FLOOR = 1e-4  # -40 dB of the window's power: far above the spline's own error
-CREST_AGREEMENT_M = 0.004  # under half a carrier period (4.3 mm at 40 kHz, more below), above
-# the per-window estimates' spread from one sample of trigger jitter (1.75 mm at 196 kHz)
 _EDGE = 2  # samples at each end left out of the fit (reached by every shift up to 2)
 _SPLINE_ORDER = 5  # 2e-4 RMS relative error at 4.4 samples per carrier period (tested)
 
@@ -59,16 +49,12 @@ class Fused:
     def distance_m(self, fused_m: float, window_m: np.ndarray, comp: PulseCompressor
                    ) -> float:
         """The point's estimate: the fused window's distance referred to the windows' mean
-        clock when coherent and on the same crest as the median of the per-window distances
-        (within CREST_AGREEMENT_M; the crest guard), else that median (NaN ignored)."""
+        clock when coherent, else the median of the per-window distances (NaN ignored)."""
+        if self.coherent:
+            return fused_m + self.offset_lags * comp.sound_speed_mps / comp.fs_hz
         finite = np.asarray(window_m, dtype=float)[:self.windows]
         finite = finite[np.isfinite(finite)]
-        median = float(np.median(finite)) if finite.size else math.nan
-        if self.coherent:
-            fused = fused_m + self.offset_lags * comp.sound_speed_mps / comp.fs_hz
-            if not finite.size or abs(fused - median) <= CREST_AGREEMENT_M:
-                return fused
-        return median
+        return float(np.median(finite)) if finite.size else math.nan
 
 
 @dataclass(frozen=True)
