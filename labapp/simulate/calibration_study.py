@@ -327,8 +327,8 @@ def _recommended_section(results: Sequence[ReceiverResult],
         f"{first['snr_db']:g} dB, 12-bit, through the receiver; calibrated on "
         f"{first['calibration_points']} points ({first['calibration_repetitions']} windows "
         "each, their own jitter and noise), which are left out; each point's windows fused "
-        "coherently (the median of the per-window estimates where the windows do not agree "
-        "or the fused estimate lands on another carrier crest than that median). Targets: "
+        "coherently (the median of the per-window estimates where they do not agree). "
+        "Targets: "
         f"P50 <= {FUSED_TARGET_M[0] * 1e3:g} mm, P95 <= {FUSED_TARGET_M[1]:g} m, P95 no worse "
         "than peak prominence's (fused too). Each row is printed by the command beside it.",
         "",
@@ -536,17 +536,18 @@ def render(results: Sequence[ReceiverResult],
         "calibration corrects the phase only, not the magnitude that the first-path rules "
         "compare across echoes.",
         "",
-        "Three windows fused per point at 1.5 ms: the fused estimate is the fused window's "
-        "where it lands on the same carrier crest as the median of the three per-window "
-        "estimates, else that median (`labapp/ranging/fusion.py`'s crest guard). Without "
-        "the guard the fused P95 was above the single window's on butter8 (0.051 m against "
-        "0.047 m) and, after the degree choice, on butter2, cheby1-4 and ellip-3: not the "
-        "median fallback (every point fused coherently) nor the calibration (butter8 with "
-        "its exact response as the reference: fused P95 0.055 m), but points at 2 to 3.5 m "
-        "where the fused window's one crest choice lost to the three windows' majority; "
-        "the rest of the tail is points whose three windows agree on an error of four to "
-        "eight carrier periods (the room's multipath at the far points), which no fusion "
-        "of windows removes (measured once with scripts).",
+        "Three windows fused per point at 1.5 ms: the P95 (near 0.05 m) is points at 2 to "
+        "3.5 m whose three windows agree on an error of four to eight carrier periods (the "
+        "room's multipath at the far points), which no fusion of windows removes; the fused "
+        "P95 sits within a few millimetres of the single window's, either side. Measured "
+        "once with scripts on butter8 (fused P95 0.051 m in the previous report): every "
+        "point fused coherently (no median fallback), and its exact response as the "
+        "reference gave 0.055 m, so neither the fallback nor the calibration is the cause; "
+        "where the fused window's crest and the median of the three windows' differ (about "
+        "6 % of the points) each wins about as often (butter2: 23 and 16 points by more "
+        "than 5 mm). A guard keeping the median there improved these 600-point P95s by "
+        "0.001 to 0.007 m and worsened the trade-off grid's (150 points, 1.5 ms, 3 windows) "
+        "by 0.005 m: not kept.",
         "",
         "Robust crest choice (issue 14, item 2), measured once with scripts, not "
         "regenerated here: a session-wide constant phase offset estimated without known "
