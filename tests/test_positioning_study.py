@@ -56,6 +56,6 @@ def test_the_report_writes_its_page_and_figures(tmp_path, monkeypatch):
     for name in ("heatmaps", "cdf", "gdop"):
         assert f"figures/positioning/{name}.png" in text
         assert (tmp_path / "figures" / "positioning" / f"{name}.png").exists()
-    assert text.count("| 2 ms") == 4 and "| 1 ms window (the paper's) |" in text
+    assert text.count("| seed 7") == 4 and "| seed 3 (held out) |" in text
     assert result.data["estimators"]["adaptive"]["n"] + \
         result.data["estimators"]["adaptive"]["n_failed"] == 6
