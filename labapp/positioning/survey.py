@@ -33,7 +33,7 @@ MIN_F_SCALE_M = 0.001  # the robust loss's scale never below 1 mm
 SCALE_POINTS = 30  # points the room's scale is searched on
 SCALE_SPAN = 0.005  # the scale is searched +-0.5 % (+-3 C) around the first estimate
 PHASE_SIGMA_CRESTS = 0.1  # ranges whose wrapped error is this many crests or less carry phase
-MIN_FINE_SIGMA_M = 1e-4  # the within-crest sigma never below 0.1 mm
+MIN_FINE_SIGMA_M = 3e-4  # the within-crest sigma never below 0.3 mm (see phase_of)
 
 
 @dataclass(frozen=True)
@@ -204,7 +204,10 @@ def phase_of(crests: Crests | None, ranges: np.ndarray, errors_m: np.ndarray,
              coarse_m: float) -> Phase | None:
     """The phase model of ranges whose errors (against the true distances, at the scale
     applied) sit within PHASE_SIGMA_CRESTS of a whole crest; None for others (an estimator
-    without a carrier-phase step) or without crests."""
+    without a carrier-phase step) or without crests. The within-crest sigma is at least
+    MIN_FINE_SIGMA_M: measured on few ranges (a 15-point mock session: 0.12..0.15 mm) it
+    misses the echoes' phase errors, and the ratio test then passed integer sets 85 mm off;
+    the simulation's 600 ranges measure about 0.2 mm."""
     if crests is None:
         return None
     spacing = crests.spacing_m(ranges)
