@@ -3,7 +3,8 @@ window, and each estimator beyond the paper on its own.
 
 Figures, not assertions: the median time per capture over single captures (each the
 shortest of three calls), and the throughput for a batch, both on one core (scipy.fft with
-one worker, no threads), with the floor they are divided by measured before and after them.
+one worker, no threads) and in CPU time (_cpu_s), with the floor they are divided by
+measured before and after them; commands run end to end are timed by the wall clock.
 Every figure is printed beside the issue's target for it (issue 16), as a ratio to the
 floor measured in the same run (render).
 """
@@ -77,13 +78,20 @@ PER_WINDOW_TARGETS_MS = {"paper": 0.4, "adaptive": 1.0, "multipath": 1.5}  # iss
 BEYOND_PAPER_WINDOWS = 100  # windows each estimator beyond the paper is timed on
 
 
+def _cpu_s() -> float:
+    """This process's CPU time: the in-process figures are timed by it, not by the wall
+    clock, since on a shared machine a call also waits for the other processes' turns (the
+    work is single-threaded: scipy.fft with one worker, the locators' BLAS limited to one)."""
+    return time.process_time()
+
+
 def _best_s(work: Callable[[], object], repeats: int = 3) -> float:
     """The shortest of `repeats` runs (other load on the machine only ever adds time)."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = _cpu_s()
         work()
-        times.append(time.perf_counter() - t0)
+        times.append(_cpu_s() - t0)
     return min(times)
 
 
@@ -101,9 +109,9 @@ def _per_window_s(work: Callable[[np.ndarray], object],
     for w in windows:
         best = math.inf
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0 = _cpu_s()
             work(w)
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, _cpu_s() - t0)
         times.append(best)
     return times
 

@@ -10,7 +10,7 @@ def test_each_window_counts_its_shortest_call(monkeypatch):
     now = [0.0]
     durations = iter([5.0, 1.0, 3.0,  # window 0: the middle call is the shortest
                       2.0, 2.0, 7.0])  # window 1
-    monkeypatch.setattr(bench.time, "perf_counter", lambda: now[0])
+    monkeypatch.setattr(bench, "_cpu_s", lambda: now[0])
     calls = []
 
     def work(window: np.ndarray) -> None:
