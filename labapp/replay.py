@@ -218,7 +218,8 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
                     out / f"{session.name}_point_statistics.csv"]
         points.assign(**_origin(session)).to_csv(written[-2], index=False)
         statistics(points, labels).assign(**_origin(session)).to_csv(written[-1])
-    total = (len(labels) * (1 if points is None else 2) + 1) * len(formats)
+    heard = _by_speaker(session.setup)
+    total = (len(labels) * len(heard) * (1 if points is None else 2) + 1) * len(formats)
     bar = Progress(total, f"figures {session.name}") if on_advance is None else None
     done = 0
 
@@ -231,22 +232,34 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
             on_advance(done, total)
 
     maps = [(frame, "mean |error| per point", "heatmap")]
-    if points is not None:  # several speakers: the mean over them, as the per-capture map's
+    if points is not None:
         maps.append((points, "|error| of the fused windows", "heatmap_fused"))
     for rows, what, stem in maps:
-        per_point = point_errors(rows, labels)
-        written += figures.save_heatmaps(
-            {label: per_point[label].to_numpy() for label in labels},
-            per_point[["x", "y"]].to_numpy(), f"{session.title}: {what}",
-            session.setup.speaker.position_m,
-            {label: out / f"{session.name}_{stem}_{safe_name(label)}" for label in labels},
-            formats, advance)
+        for speaker, name, position in heard:
+            mine = rows if speaker is None else rows[rows["speaker"] == speaker]
+            per_point = point_errors(mine, labels)
+            of = f" heard from {name}" if name else ""
+            written += figures.save_heatmaps(
+                {label: per_point[label].to_numpy() for label in labels},
+                per_point[["x", "y"]].to_numpy(), f"{session.title}: {what}{of}", position,
+                {label: out / f"{session.name}_{stem}{name and '_' + name}_{safe_name(label)}"
+                 for label in labels}, formats, advance)
     errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
     cdf = figures.cdf_figure(errors, f"{session.title}: CDF of |error|")
     for fmt in formats:
         written += figures.save(cdf, out / f"{session.name}_cdf", (fmt,))
         advance()
     return written + write_logs(session, out)
+
+
+def _by_speaker(setup: SessionSetup) -> list[tuple[int | None, str, tuple[float, ...]]]:
+    """The heatmaps' speakers: (index, name S1.., position) per speaker played, or one map
+    of every capture with a single speaker. A point's errors to different speakers are
+    errors of different ranges: their mean would hide a speaker that is heard badly."""
+    played = setup.played
+    if len(played) == 1:
+        return [(None, "", tuple(played[0].position_m))]
+    return [(k, f"S{k + 1}", tuple(s.position_m)) for k, s in enumerate(played)]
 
 
 def write_logs(session: Session, out: Path) -> list[Path]:

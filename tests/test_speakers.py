@@ -176,3 +176,22 @@ def test_csv_and_hdf5_exports_say_which_speaker_and_its_distance(small_setup, tm
     assert main(["export", str(out), "--format", "hdf5", "--out", str(tmp_path / "m.h5")]) == 0
     with h5py.File(tmp_path / "m.h5") as f:
         np.testing.assert_array_equal(f["captures/speaker"][:], table["speaker"])
+
+
+def test_replay_draws_one_heatmap_per_speaker_heard(small_setup, tmp_path):
+    """A point's errors to different speakers are errors of different ranges: each speaker
+    gets its own map (per capture and fused), a single-speaker session keeps its one map."""
+    out = tmp_path / "multi.labapp"
+    assert main(["record", "--mock", "--config", str(multi(small_setup)), "--out",
+                 str(out)]) == 0
+    figs = tmp_path / "figs"
+    assert main(["replay", str(out), "--estimators", "adaptive", "--out", str(figs)]) == 0
+    maps = sorted(p.name for p in figs.glob("multi_heatmap*.png"))
+    assert maps == sorted(f"multi_heatmap{kind}_S{k}_adaptive.png"
+                          for kind in ("", "_fused") for k in (1, 2, 3, 4))
+    single = tmp_path / "single.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup()), "--out",
+                 str(single)]) == 0
+    assert main(["replay", str(single), "--estimators", "adaptive", "--out", str(figs)]) == 0
+    assert sorted(p.name for p in figs.glob("single_heatmap*.png")) == [
+        "single_heatmap_adaptive.png", "single_heatmap_fused_adaptive.png"]
