@@ -197,8 +197,10 @@ def locate_sessions(sessions: Sequence[Session], runs: Sequence[EstimatorRun],
         elif on_advance is not None:
             on_advance(min(done, total), total)
 
+    room = np.asarray(sessions[0].setup.room.size_m)  # one grid, so one room
     located = [locate_all(obs.ranges[run.label], obs.truth_m, obs.anchors, z,
-                          solve_sound_speed, run.label, advance, obs.crests) for run in runs]
+                          solve_sound_speed, run.label, advance, obs.crests, room)
+               for run in runs]
     _, hdop = dop(obs.points, obs.anchors, dims=dims)
     table = pd.DataFrame.from_dict({loc.label: summary(loc, obs.points, hdop)
                                     for loc in located}, orient="index")

@@ -131,3 +131,25 @@ def test_the_scale_needs_dimensions_plus_two_ranges():
     pts, ranges = _grid_ranges(4)
     with pytest.raises(ValueError, match="at least 4 ranges"):
         solve_points(SPEAKERS[:3], ranges[:, :3], pts[:, 2], 0.001, solve_scale=True)
+
+
+def test_a_fix_stays_in_the_room_where_its_mirror_fits_as_well():
+    """Speakers almost in line along a wall: the mirror of a point across their line fits
+    the ranges as well as the point does, but lies behind the wall. With the room's size the
+    fix is the point itself, every time; without it, the solver lands on the mirror often
+    (so the case does exercise the ambiguity)."""
+    rng = np.random.default_rng(1)
+    room = np.array([6.0, 4.0, 2.5])
+    mirrored = {"room": 0, "no room": 0}
+    for _ in range(300):
+        anchors = np.array([[1.0, 0.4, 1.0], [3.0, 0.4, 1.0], [5.0, 0.4, 1.0]])
+        anchors[:, 1] += rng.normal(0, 0.02, 3)
+        truth = np.array([rng.uniform(1, 5), rng.uniform(0.9, 3.0), 1.0])
+        ranges = np.linalg.norm(anchors - truth, axis=1) + rng.normal(0, 0.002, 3)
+        for case, size in (("room", room), ("no room", None)):
+            fix = locate(anchors, ranges, z=1.0, f_scale=0.002, room=size)
+            assert fix.ok
+            mirrored[case] += np.linalg.norm(fix.xyz - truth) > 0.2
+            if size is not None:
+                assert np.all((fix.xyz >= 0) & (fix.xyz <= room))
+    assert mirrored["room"] == 0 and mirrored["no room"] > 10

@@ -6,7 +6,9 @@ solved with the position. The fit is scipy's least_squares with a robust loss (s
 f_scale the estimator's typical range error); a range whose residual stays above
 OUTLIER_K x f_scale is dropped when the others, one fewer, still over-determine the fix: the
 leave-one-out fit with the smallest largest residual names it, and it is dropped only if
-that fit then explains every remaining range within the same bound.
+that fit then explains every remaining range within the same bound. With the room's size
+the position is bounded to the room: a fix behind a wall (a mirror of the true one, found
+when a dropped range left the others ambiguous) is no answer.
 """
 
 from __future__ import annotations
@@ -54,8 +56,10 @@ def _initial(anchors: np.ndarray, ranges: np.ndarray, z: float | None) -> np.nda
 
 
 def _solve(anchors: np.ndarray, ranges: np.ndarray, z: float | None, f_scale: float,
-           scale: float | None) -> tuple[np.ndarray, float, np.ndarray]:
-    """Position (and scale when `scale` is None) by robust least squares; residuals in m."""
+           scale: float | None, room: np.ndarray | None = None
+           ) -> tuple[np.ndarray, float, np.ndarray]:
+    """Position (and scale when `scale` is None) by robust least squares, inside the room
+    (0 .. room_m per axis) when it is given; residuals in m."""
     dims = 3 if z is None else 2
 
     def point(p: np.ndarray) -> np.ndarray:
@@ -66,18 +70,33 @@ def _solve(anchors: np.ndarray, ranges: np.ndarray, z: float | None, f_scale: fl
         return s * ranges - np.linalg.norm(anchors - point(v[:dims]), axis=1)
 
     x0 = _initial(anchors, ranges * (scale or 1.0), z)
+    lower, upper = np.full(dims, -np.inf), np.full(dims, np.inf)
+    if room is not None:
+        lower, upper = np.zeros(dims), np.asarray(room, dtype=float)[:dims]
+        x0 = np.clip(x0, lower + 1e-6 * upper, upper * (1 - 1e-6))  # strictly inside
     if scale is None:
         x0 = np.append(x0, 1.0)
-    fit = least_squares(residuals, x0, loss="soft_l1", f_scale=f_scale, method="trf")
+        lower, upper = np.append(lower, -np.inf), np.append(upper, np.inf)
+    fit = least_squares(residuals, x0, loss="soft_l1", f_scale=f_scale, method="trf",
+                        bounds=(lower, upper))
+    if room is not None and fit.active_mask[:dims].any():
+        # pinned to a wall: the start lay on the mirror's side of the speakers; the room's
+        # centre starts the fit on the side the room is on
+        centre = np.append((lower + upper)[:dims] / 2, x0[dims:])
+        other = least_squares(residuals, centre, loss="soft_l1", f_scale=f_scale,
+                              method="trf", bounds=(lower, upper))
+        fit = other if other.cost < fit.cost else fit
     s = float(fit.x[dims]) if scale is None else scale
     return point(fit.x[:dims]), s, residuals(fit.x)
 
 
 def locate(anchors: np.ndarray, ranges: np.ndarray, z: float | None = None,
-           f_scale: float = 0.01, solve_scale: bool = False, scale: float = 1.0) -> Fix:
+           f_scale: float = 0.01, solve_scale: bool = False, scale: float = 1.0,
+           room: np.ndarray | None = None) -> Fix:
     """The position from ranges (m) to anchors (n, 3); z: the known height (a 2-D fix),
     None for 3-D. solve_scale: the range scale is solved too, else `scale` multiplies the
-    ranges. Non-finite ranges (failed estimates) are left out."""
+    ranges. room: the room's size (m), the fix stays inside it. Non-finite ranges (failed
+    estimates) are left out."""
     anchors = np.asarray(anchors, dtype=float).reshape(-1, 3)
     ranges = np.asarray(ranges, dtype=float).ravel()
     used = np.isfinite(ranges)
@@ -86,13 +105,13 @@ def locate(anchors: np.ndarray, ranges: np.ndarray, z: float | None = None,
     fixed = None if solve_scale else scale
     if used.sum() < need:
         return Fix(np.full(3, np.nan), np.nan, used, np.full(ranges.size, np.nan), False)
-    xyz, s, res = _solve(anchors[used], ranges[used], z, f_scale, fixed)
+    xyz, s, res = _solve(anchors[used], ranges[used], z, f_scale, fixed, room)
     while np.abs(res).max() > OUTLIER_K * f_scale and used.sum() - 1 >= need:
         best = None
         for k in np.flatnonzero(used):
             keep = used.copy()
             keep[k] = False
-            trial = _solve(anchors[keep], ranges[keep], z, f_scale, fixed)
+            trial = _solve(anchors[keep], ranges[keep], z, f_scale, fixed, room)
             if best is None or np.abs(trial[2]).max() < np.abs(best[1][2]).max():
                 best = (keep, trial)
         assert best is not None

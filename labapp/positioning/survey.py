@@ -66,23 +66,24 @@ def _heights(z: np.ndarray | None, m: int) -> list[float | None]:
 
 
 def initial_scale(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
-                  f_scale: float) -> float:
+                  f_scale: float, room: np.ndarray | None = None) -> float:
     """The median over the points of each point's own range scale (NaN if no point has
     dimensions + 2 ranges)."""
     ranges = np.atleast_2d(ranges)
-    scales = [fix.scale for fix in (locate(anchors, r, h, f_scale, solve_scale=True)
+    scales = [fix.scale for fix in (locate(anchors, r, h, f_scale, solve_scale=True, room=room)
                                     for r, h in zip(ranges, _heights(z, len(ranges)),
                                                     strict=True)) if fix.ok]
     return float(np.median(scales)) if scales else float("nan")
 
 
 def _whole(anchors: np.ndarray, ranges: np.ndarray, h: float | None, f_scale: float,
-           scale: float, phase: Phase | None) -> tuple[np.ndarray, bool]:
+           scale: float, phase: Phase | None, room: np.ndarray | None
+           ) -> tuple[np.ndarray, bool]:
     """A point's ranges with their crests resolved from its float fix, and whether they were
     (only 2-D fixes: the search is over the horizontal position)."""
     if phase is None or h is None:
         return ranges, False
-    start = locate(anchors, ranges, h, f_scale, scale=scale)
+    start = locate(anchors, ranges, h, f_scale, scale=scale, room=room)
     if not start.ok:
         return ranges, False
     crest = phase.crests.spacing_m(ranges)
@@ -92,9 +93,9 @@ def _whole(anchors: np.ndarray, ranges: np.ndarray, h: float | None, f_scale: fl
 
 def fixes(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None, f_scale: float,
           scale: float = 1.0, advance: Advance | None = None,
-          phase: Phase | None = None) -> Survey:
+          phase: Phase | None = None, room: np.ndarray | None = None) -> Survey:
     """Each point located from its ranges (m, n) times `scale` (NaN: not measured), made
-    whole first when `phase` is given."""
+    whole first when `phase` is given, inside the room when its size is given."""
     ranges = np.atleast_2d(np.asarray(ranges, dtype=float))
     m = len(ranges)
     xyz = np.full((m, 3), np.nan)
@@ -104,8 +105,9 @@ def fixes(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None, f_scale
     fine = f_scale if phase is None else max(phase.sigmas.fine, MIN_F_SCALE_M)
     dropped = []
     for i, h in enumerate(_heights(z, m)):
-        whole[i], resolved[i] = _whole(anchors, ranges[i], h, f_scale, scale, phase)
-        fix = locate(anchors, whole[i], h, fine if resolved[i] else f_scale, scale=scale)
+        whole[i], resolved[i] = _whole(anchors, ranges[i], h, f_scale, scale, phase, room)
+        fix = locate(anchors, whole[i], h, fine if resolved[i] else f_scale, scale=scale,
+                     room=room)
         if fix.ok:
             xyz[i], used[i] = fix.xyz, fix.used
         dropped.append(fix.dropped)
@@ -151,7 +153,8 @@ def joint_scale(anchors: np.ndarray, start: Survey, z: np.ndarray | None,
 
 def solve_points(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
                  f_scale: float, solve_scale: bool = False, scale: float = 1.0,
-                 advance: Advance | None = None, phase: Phase | None = None) -> Survey:
+                 advance: Advance | None = None, phase: Phase | None = None,
+                 room: np.ndarray | None = None) -> Survey:
     """ranges (m, n): point i to anchor j (NaN: not measured); z (m,): the known heights
     (2-D fixes), None for 3-D. solve_scale: the room's scale is solved, starting from
     `scale` (NaN or 1.0: from initial_scale); else the ranges are multiplied by `scale`.
@@ -159,22 +162,22 @@ def solve_points(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
     total) follows the points (it may raise to stop the work)."""
     ranges = np.atleast_2d(np.asarray(ranges, dtype=float))
     if not solve_scale:
-        return fixes(anchors, ranges, z, f_scale, scale, advance, phase)
+        return fixes(anchors, ranges, z, f_scale, scale, advance, phase, room)
     m = len(ranges)
 
     def stage(k: int) -> Advance | None:
         return None if advance is None else (lambda done, _: advance(k * m + done, 2 * m))
 
     if not np.isfinite(scale) or scale == 1.0:
-        scale = initial_scale(anchors, ranges, z, f_scale)
+        scale = initial_scale(anchors, ranges, z, f_scale, room)
     if not np.isfinite(scale):
         dims = 2 if z is not None else 3
         raise ValueError(f"the sound speed needs at least {minimum_ranges(dims, True)} "
                          "ranges at one point")
-    start = fixes(anchors, ranges, z, f_scale, scale, stage(0), phase)
+    start = fixes(anchors, ranges, z, f_scale, scale, stage(0), phase, room)
     fine = f_scale if phase is None else max(phase.sigmas.fine, MIN_F_SCALE_M)
     return fixes(anchors, ranges, z, f_scale, joint_scale(anchors, start, z, fine), stage(1),
-                 phase)
+                 phase, room)
 
 
 def horizontal_errors(estimated: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -229,11 +232,11 @@ def _phase_scale(crests: Crests, fused: np.ndarray, truth_m: np.ndarray, scale: 
 
 
 def _searched_scale(anchors: np.ndarray, fused: np.ndarray, z: np.ndarray, scale: float,
-                    f_scale: float, phase: Phase) -> float:
+                    f_scale: float, phase: Phase, room: np.ndarray | None) -> float:
     """The room's scale searched within SCALE_SPAN of `scale` (ambiguity.search_scale) on up
     to SCALE_POINTS of the points, in steps of the within-crest sigma over the longest range
     (the width of the minimum)."""
-    start = fixes(anchors, fused, z, f_scale, scale)
+    start = fixes(anchors, fused, z, f_scale, scale, room=room)
     pts = np.flatnonzero(start.ok)
     pts = pts[np.unique(np.linspace(0, len(pts) - 1, min(SCALE_POINTS, len(pts))).astype(int))]
     step = phase.sigmas.fine / float(np.nanmax(fused[pts]))
@@ -244,7 +247,8 @@ def _searched_scale(anchors: np.ndarray, fused: np.ndarray, z: np.ndarray, scale
 
 def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
                z: np.ndarray | None, solve_scale: bool, label: str,
-               advance: Advance | None = None, crests: Crests | None = None) -> Located:
+               advance: Advance | None = None, crests: Crests | None = None,
+               room: np.ndarray | None = None) -> Located:
     """ranges (points, anchors, windows), NaN where not measured: fixes per point (the
     median of its windows' ranges to each anchor) and per window (the anchors' r-th windows
     together), the robust loss scaled by the estimator's range sigma against the true
@@ -252,24 +256,25 @@ def locate_all(ranges: np.ndarray, truth_m: np.ndarray, anchors: np.ndarray,
     ranges are made whole (phase_of says which; when the scale is solved, whether they are is
     measured at _phase_scale, a property of the estimator, not the room's scale, which is
     solved from the ranges alone: searched where the ranges are made whole best, then fitted
-    jointly; the sigmas are then measured at the searched scale, as at the given one)."""
+    jointly; the sigmas are then measured at the searched scale, as at the given one). room:
+    the room's size (m): every fix stays inside it."""
     with warnings.catch_warnings():  # an anchor whose windows all failed: NaN, left out
         warnings.simplefilter("ignore", RuntimeWarning)
         fused = np.nanmedian(ranges, axis=2)
     scale = 1.0
     if solve_scale:
-        scale = initial_scale(anchors, fused, z, f_scale_of(fused - truth_m))
+        scale = initial_scale(anchors, fused, z, f_scale_of(fused - truth_m), room)
     f_scale = f_scale_of(fused * scale - truth_m)
     at = 1.0 if crests is None or not solve_scale else _phase_scale(crests, fused, truth_m,
                                                                     scale)
     phase = phase_of(crests, fused, fused * at - truth_m, f_scale)
     if solve_scale and phase is not None and z is not None:
-        scale = _searched_scale(anchors, fused, z, scale, f_scale, phase)
+        scale = _searched_scale(anchors, fused, z, scale, f_scale, phase, room)
         f_scale = f_scale_of(fused * scale - truth_m)
         phase = phase_of(crests, fused, fused * scale - truth_m, f_scale)
-    point = solve_points(anchors, fused, z, f_scale, solve_scale, scale, advance, phase)
+    point = solve_points(anchors, fused, z, f_scale, solve_scale, scale, advance, phase, room)
     windows = [solve_points(anchors, ranges[:, :, r], z, f_scale, scale=point.scale,
-                            phase=phase) for r in range(ranges.shape[2])]
+                            phase=phase, room=room) for r in range(ranges.shape[2])]
     return Located(label, point, windows,
                    robust_sigma(ranges * point.scale - truth_m[:, :, None]), phase)
 

@@ -133,7 +133,8 @@ def positioning_study(options: StudyOptions, pos: PositioningOptions,
         if cancel is not None:
             cancel.check()
         located.append(locate_all(ranges[run.label], truth, anchors, z,
-                                  pos.solve_sound_speed, run.label, crests=crests))
+                                  pos.solve_sound_speed, run.label, crests=crests,
+                                  room=np.asarray(options.room_size_m)))
     dims = 2 if z is not None else 3
     _, hdop = dop(receivers, anchors, dims=dims)
     table = statistics(located, receivers, hdop)
