@@ -218,7 +218,7 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
                     out / f"{session.name}_point_statistics.csv"]
         points.assign(**_origin(session)).to_csv(written[-2], index=False)
         statistics(points, labels).assign(**_origin(session)).to_csv(written[-1])
-    heard = _by_speaker(session.setup)
+    heard = heatmap_speakers(session.setup)
     total = (len(labels) * len(heard) * (1 if points is None else 2) + 1) * len(formats)
     bar = Progress(total, f"figures {session.name}") if on_advance is None else None
     done = 0
@@ -252,7 +252,7 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
     return written + write_logs(session, out)
 
 
-def _by_speaker(setup: SessionSetup) -> list[tuple[int | None, str, tuple[float, ...]]]:
+def heatmap_speakers(setup: SessionSetup) -> list[tuple[int | None, str, tuple[float, ...]]]:
     """The heatmaps' speakers: (index, name S1.., position) per speaker played, or one map
     of every capture with a single speaker. A point's errors to different speakers are
     errors of different ranges: their mean would hide a speaker that is heard badly."""

@@ -48,6 +48,7 @@ from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
 from labapp.replay import (
     CALIBRATED,
     Replayed,
+    heatmap_speakers,
     point_errors,
     replay_runs,
     statistics,
@@ -117,6 +118,11 @@ class AnalysisView(QWidget):
         self.heatmap_of.setToolTip("per capture: the mean |error| of a point's windows; fused "
                                    "per point: the |error| of its one fused estimate")
         self.heatmap_of.currentTextChanged.connect(self._draw)
+        self.speaker_box = QComboBox()  # several speakers: the one whose ranges the map shows
+        self.speaker_box.setToolTip("A point's errors to each speaker are errors of different "
+                                    "ranges: the heatmap shows one speaker's at a time")
+        self.speaker_box.currentIndexChanged.connect(self._draw)
+        self.speaker_box.hide()
         self.calibration = CalibrationControls()
         self.calibration.chosen.connect(self.set_calibration)
         open_button, export_button = QPushButton("Open session..."), QPushButton("Export...")
@@ -141,7 +147,8 @@ class AnalysisView(QWidget):
         self._job: ReplayJob | ExportJob | None = None
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
-                  self.heatmap_of, open_button, refresh, export_button, self.calibration):
+                  self.heatmap_of, self.speaker_box, open_button, refresh, export_button,
+                  self.calibration):
             top.addWidget(w)
         top.addStretch(1)
         status_row = QHBoxLayout()
@@ -334,6 +341,12 @@ class AnalysisView(QWidget):
             self.statistics_panel.fusion.setText(points_view.fusion_text(result.points))
             self.title.setText(session.title)
             self.title.setToolTip(str(session.path))
+            heard = heatmap_speakers(session.setup)
+            self.speaker_box.blockSignals(True)  # one draw below, not one per speaker
+            self.speaker_box.clear()
+            self.speaker_box.addItems([f"heard from {name}" for _, name, _ in heard])
+            self.speaker_box.blockSignals(False)
+            self.speaker_box.setVisible(len(heard) > 1)
             self.status.setText(f"{session.status.status}, {len(frame)} captures")
             self.provenance.setText(session.provenance.label)
             self.provenance.setStyleSheet(PROVENANCE_STYLE[session.provenance.simulated])
@@ -352,16 +365,19 @@ class AnalysisView(QWidget):
             return
         label = self.estimator_box.currentText()
         if self.heatmap_of.currentText() == "fused per point":  # as replay's fused heatmaps
-            per_point = point_errors(self.replays[self.current].points, self.labels)
-            title = f"{session.title}: |error| of the fused windows"
+            rows, title = self.replays[self.current].points, "|error| of the fused windows"
         else:
-            per_point = point_errors(frame, self.labels)
-            title = f"{session.title}: mean |error| per point"
+            rows, title = frame, "mean |error| per point"
+        heard = heatmap_speakers(session.setup)
+        speaker, name, position = heard[max(self.speaker_box.currentIndex(), 0)]
+        if speaker is not None:  # as replay's per-speaker heatmaps
+            rows, title = rows[rows["speaker"] == speaker], f"{title} heard from {name}"
+        per_point = point_errors(rows, self.labels)
         self._points = per_point
         values, xy = per_point[label].to_numpy(), per_point[["x", "y"]].to_numpy()
-        setup = session.setup
         self.heatmap.show_plot(Plot(plots.heatmap_figure, (  # drawn in the render process
-            values, xy, title, label, setup.speaker.position_m, setup.room.size_m)))
+            values, xy, f"{session.title}: {title}", label, position,
+            session.setup.room.size_m)))
         self._draw_cdf()
 
     def default_cdf(self) -> list[str]:
