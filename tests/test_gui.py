@@ -235,7 +235,7 @@ def test_a_stopped_replay_says_so_and_keeps_the_window_usable(qtbot, window, tmp
     view.sessions.clear()
     monkeypatch.setattr(labapp.replay, "JOB_WINDOWS", 2)  # six jobs: room to stop between
     view.open_session(tmp_path / "s.labapp")
-    view.stop_replay()
+    view.stop()
     wait_for_replay(qtbot, window)
     assert "replay stopped" in view.status.text() and "s" not in view.sessions
     view.open_session(tmp_path / "s.labapp")  # and it can be opened again

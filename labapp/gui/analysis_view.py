@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyqtgraph as pg
-from PySide6.QtCore import QObject, Qt, QThread, Signal, SignalInstance
+from PySide6.QtCore import QObject, Qt, Signal
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -40,7 +40,7 @@ from labapp.gui import plots, points_view, theme
 from labapp.gui.figure_view import FigureView
 from labapp.gui.points_view import CalibrationControls, StatisticsPanel
 from labapp.gui.render import Plot
-from labapp.gui.threads import start_worker, wait_for
+from labapp.gui.threads import JobView
 from labapp.jobs import Cancelled, CancelToken
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun, paper_highlights
@@ -96,7 +96,7 @@ PROVENANCE_STYLE = {True: "background: #ffb000; color: black; font-weight: bold;
                     None: "color: #555555; font-weight: bold; padding: 3px"}
 
 
-class AnalysisView(QWidget):
+class AnalysisView(QWidget, JobView):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.sessions: dict[str, tuple[Session, pd.DataFrame, pd.DataFrame]] = {}
@@ -143,8 +143,6 @@ class AnalysisView(QWidget):
         self.progress.setMinimumWidth(200)
         self.stop_button = QPushButton("Stop")
         self.stop_button.clicked.connect(self.stop)
-        self._thread: QThread | None = None  # not "thread": QObject.thread() is Qt's
-        self._job: ReplayJob | ExportJob | None = None
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
                   self.heatmap_of, self.speaker_box, open_button, refresh, export_button,
@@ -249,53 +247,9 @@ class AnalysisView(QWidget):
         self._begin(job, job.replayed, f"replaying {Path(path).name} with {len(self.runs)} "
                     "estimator runs...")
 
-    def _begin(self, job: ReplayJob | ExportJob, result: SignalInstance, status: str) -> None:
-        """Run a job on a worker thread, with the progress bar and Stop, until its result,
-        failure or stop."""
-        job.progressed.connect(self._progressed, Qt.ConnectionType.QueuedConnection)
-        job.failed.connect(self._failed, Qt.ConnectionType.QueuedConnection)
-        job.stopped.connect(self._stopped, Qt.ConnectionType.QueuedConnection)
-        self._job = job
-        self.progress.setValue(0)
-        self._show_busy(True)
-        self.error.hide()
-        self.status.setText(status)
-        self._thread = start_worker(job, job.run, (result, job.failed, job.stopped))
-
-    def is_busy(self) -> bool:
-        """From open_session until its result (or failure) is shown."""
-        return self._job is not None
-
-    def stop(self) -> None:
-        """Stop the replay or export running (the Stop button)."""
-        if self._job is not None:
-            self._job.cancel.cancel()
-
-    stop_replay = stop
-
-    def wait(self, timeout_s: float = 60.0) -> None:
-        """Block until the replay's thread has ended (closing the window)."""
-        wait_for(self._thread, timeout_s)
-
-    def _show_busy(self, busy: bool) -> None:
-        if not busy:
-            self._job = None
-        self.progress.setVisible(busy)
-        self.stop_button.setVisible(busy)
-
     def _progressed(self, done: int, total: int) -> None:
         self.progress.setMaximum(total)
         self.progress.setValue(done)
-
-    def _stopped(self, message: str) -> None:
-        self._show_busy(False)
-        self.status.setText(message)
-
-    def _failed(self, message: str) -> None:
-        self._show_busy(False)
-        self.status.setText("")
-        self.error.setText(message)
-        self.error.show()
 
     def _replayed(self, result: Replayed) -> None:
         self._show_busy(False)

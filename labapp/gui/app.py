@@ -247,7 +247,7 @@ class MainWindow(QMainWindow):
                 return
             self.run_view.abort()
             self.run_view.wait()
-        self.analysis.stop_replay()
+        self.analysis.stop()
         self.analysis.wait()
         self.positioning.stop()
         self.positioning.wait()

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
-from PySide6.QtCore import QObject, Qt, QThread, Signal
+from PySide6.QtCore import QObject, Qt, Signal
 from PySide6.QtWidgets import (
     QCheckBox,
     QFileDialog,
@@ -38,7 +38,7 @@ from labapp.gui import plots, theme
 from labapp.gui.analysis_view import ERROR_STYLE, PROVENANCE_STYLE
 from labapp.gui.figure_view import FigureView
 from labapp.gui.render import Plot
-from labapp.gui.threads import start_worker, wait_for
+from labapp.gui.threads import JobView
 from labapp.jobs import Cancelled, CancelToken
 from labapp.locate import Positions, locate_sessions, points_heard_too_rarely
 from labapp.positioning.survey import horizontal_errors
@@ -123,7 +123,7 @@ class LocateJob(QObject):
         self.progressed.emit(LOCATING, done, total)
 
 
-class PositioningView(QWidget):
+class PositioningView(QWidget, JobView):
     """Open a positioning set, choose the estimators, locate; heatmap, HDOP map, CDF, table."""
 
     def __init__(self, parent: QWidget | None = None) -> None:
@@ -131,8 +131,6 @@ class PositioningView(QWidget):
         self.runs = replay_runs(None)  # the recommended estimator first
         self.paths: list[Path] = []
         self.result: Positions | None = None
-        self._thread: QThread | None = None
-        self._job: LocateJob | None = None
 
         open_button = QPushButton("Open sessions...")
         open_button.setToolTip("Several sessions of one grid, each with the speaker "
@@ -235,50 +233,18 @@ class PositioningView(QWidget):
             self._failed("No estimator is ticked: tick at least one to locate the set.")
             return
         job = LocateJob(self.paths, runs, self.solve_box.isChecked())
-        job.progressed.connect(self._progressed, Qt.ConnectionType.QueuedConnection)
         job.located.connect(self._located, Qt.ConnectionType.QueuedConnection)
-        job.failed.connect(self._failed, Qt.ConnectionType.QueuedConnection)
-        job.stopped.connect(self._stopped, Qt.ConnectionType.QueuedConnection)
-        self._job = job
-        self._show_busy(True)
-        self.error.hide()
-        self.status.setText(f"locating {len(self.paths)} session(s) with {len(runs)} "
-                            "estimator run(s)...")
-        self._thread = start_worker(job, job.run, (job.located, job.failed, job.stopped))
-
-    def is_busy(self) -> bool:
-        return self._job is not None
-
-    def stop(self) -> None:
-        """Stop locating (the Stop button)."""
-        if self._job is not None:
-            self._job.cancel.cancel()
-
-    def wait(self, timeout_s: float = 60.0) -> None:
-        """Block until the worker has ended (closing the window)."""
-        wait_for(self._thread, timeout_s)
+        self._begin(job, job.located, f"locating {len(self.paths)} session(s) with "
+                    f"{len(runs)} estimator run(s)...")
 
     def _show_busy(self, busy: bool) -> None:
-        if not busy:
-            self._job = None
-        self.progress.setVisible(busy)
-        self.stop_button.setVisible(busy)
+        super()._show_busy(busy)
         self.locate_button.setEnabled(not busy)
 
     def _progressed(self, stage: str, done: int, total: int) -> None:
         self.progress.setFormat(f"%v of %m {stage}")
         self.progress.setMaximum(total)
         self.progress.setValue(done)
-
-    def _stopped(self, message: str) -> None:
-        self._show_busy(False)
-        self.status.setText(message)
-
-    def _failed(self, message: str) -> None:
-        self._show_busy(False)
-        self.status.setText("")
-        self.error.setText(message)
-        self.error.show()
 
     # --- the result --------------------------------------------------------------------
 
