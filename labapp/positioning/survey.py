@@ -76,19 +76,9 @@ def initial_scale(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
     return float(np.median(scales)) if scales else float("nan")
 
 
-def _whole(anchors: np.ndarray, ranges: np.ndarray, h: float | None, f_scale: float,
-           scale: float, phase: Phase | None, room: np.ndarray | None
-           ) -> tuple[np.ndarray, bool]:
-    """A point's ranges with their crests resolved from its float fix, and whether they were
-    (only 2-D fixes: the search is over the horizontal position)."""
-    if phase is None or h is None:
-        return ranges, False
-    start = locate(anchors, ranges, h, f_scale, scale=scale, room=room)
-    if not start.ok:
-        return ranges, False
-    crest = phase.crests.spacing_m(ranges)
-    res = resolve(anchors, ranges * scale, crest * scale, h, start.xyz[:2], phase.sigmas)
-    return (ranges + res.crests * crest, True) if res.fixed else (ranges, False)
+def _fine(f_scale: float, phase: Phase | None) -> float:
+    """The robust loss's scale for whole ranges: the within-crest sigma (at least 1 mm)."""
+    return f_scale if phase is None else max(phase.sigmas.fine, MIN_F_SCALE_M)
 
 
 def fixes(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None, f_scale: float,
@@ -102,12 +92,17 @@ def fixes(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None, f_scale
     used = np.zeros(ranges.shape, dtype=bool)
     whole = ranges.copy()
     resolved = np.zeros(m, dtype=bool)
-    fine = f_scale if phase is None else max(phase.sigmas.fine, MIN_F_SCALE_M)
+    fine = _fine(f_scale, phase)
     dropped = []
     for i, h in enumerate(_heights(z, m)):
-        whole[i], resolved[i] = _whole(anchors, ranges[i], h, f_scale, scale, phase, room)
-        fix = locate(anchors, whole[i], h, fine if resolved[i] else f_scale, scale=scale,
-                     room=room)
+        fix = locate(anchors, ranges[i], h, f_scale, scale=scale, room=room)  # the float fix
+        if phase is not None and h is not None and fix.ok:  # 2-D: the search is horizontal
+            crest = phase.crests.spacing_m(ranges[i])
+            res = resolve(anchors, ranges[i] * scale, crest * scale, h, fix.xyz[:2],
+                          phase.sigmas)
+            if res.fixed:  # located again from the whole ranges
+                whole[i], resolved[i] = ranges[i] + res.crests * crest, True
+                fix = locate(anchors, whole[i], h, fine, scale=scale, room=room)
         if fix.ok:
             xyz[i], used[i] = fix.xyz, fix.used
         dropped.append(fix.dropped)
@@ -175,9 +170,9 @@ def solve_points(anchors: np.ndarray, ranges: np.ndarray, z: np.ndarray | None,
         raise ValueError(f"the sound speed needs at least {minimum_ranges(dims, True)} "
                          "ranges at one point")
     start = fixes(anchors, ranges, z, f_scale, scale, stage(0), phase, room)
-    fine = f_scale if phase is None else max(phase.sigmas.fine, MIN_F_SCALE_M)
-    return fixes(anchors, ranges, z, f_scale, joint_scale(anchors, start, z, fine), stage(1),
-                 phase, room)
+    return fixes(anchors, ranges, z, f_scale, joint_scale(anchors, start, z,
+                                                          _fine(f_scale, phase)),
+                 stage(1), phase, room)
 
 
 def horizontal_errors(estimated: np.ndarray, truth: np.ndarray) -> np.ndarray:
