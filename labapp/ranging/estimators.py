@@ -233,11 +233,6 @@ def envelope_knots(row: np.ndarray, span: int) -> np.ndarray:
     return found if found.size >= 2 else np.concatenate(([0], found, [n - 1]))
 
 
-def peak_envelope(row: np.ndarray, span: int) -> np.ndarray:
-    """MATLAB envelope(x, span, 'peak'), upper: a not-a-knot spline through peaks >= span apart."""
-    return peak_envelopes(row[None, :], [envelope_knots(row, span)])[0]
-
-
 def pick_delta_peak(mag: np.ndarray, comp: PulseCompressor,
                     sets: Sequence[DeltaPeakParams]) -> np.ndarray:
     """Peaks of the peak envelope; score = height + rise from the previous peak, or the rise.

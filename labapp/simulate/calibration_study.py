@@ -33,7 +33,7 @@ from labapp.ranging.calibration import (
     phase_samples,
     phase_sigma,
 )
-from labapp.ranging.estimators import EstimatorRun, get, run_label
+from labapp.ranging.estimators import EstimatorRun, get
 from labapp.ranging.stats import absolute_errors
 from labapp.simulate.engine import full_scale_v, seeds
 from labapp.simulate.scene import SIMULATION_PPF, TAU_RX_S, Scene, paper_grid
@@ -221,10 +221,6 @@ def table(results: Sequence[ReceiverResult]) -> pd.DataFrame:
             row[f"{label} {kind} P95"] = r.p95[label, flag]
         rows.append(row)
     return pd.DataFrame(rows)
-
-
-def recommended_label() -> str:
-    return run_label("adaptive")
 
 
 def _describe(rx: ForeignReceiver) -> str:
