@@ -1,4 +1,5 @@
-"""The Analysis tab's per-point fusion and calibration (issue 14), driven through its widgets."""
+"""The Analysis tab's per-point fusion and calibration (issue 14), and its heatmap of a
+session of several speakers (one speaker's errors at a time), driven through its widgets."""
 
 from pathlib import Path
 
@@ -190,3 +191,45 @@ def test_a_fused_curve_keeps_its_runs_colour_dash_dotted():
     assert fused.get_color() != b.get_color() and fused.get_linestyle() == "-."
     alone = plots.cdf_figure({"a": errors["a" + FUSED]}, "t", "log", ["a", "b"])
     assert alone.axes[0].lines[0].get_color() == fused.get_color()
+
+
+EXTRA_SPEAKERS = [(0.5, 0.5, 1.5), (5.5, 0.6, 1.2)]
+
+
+def test_the_heatmap_shows_the_speaker_picked(qtbot, view, small_setup, tmp_path):
+    extra = "".join(f"[[extra_speakers]]\nposition_m = {list(p)}\n" for p in EXTRA_SPEAKERS)
+    out = tmp_path / "three.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup(extra=extra)), "--out",
+                 str(out)]) == 0
+    view.open_session(out)
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    assert not view.speaker_box.isHidden()
+    assert [view.speaker_box.itemText(k) for k in range(view.speaker_box.count())] == [
+        "heard from S1", "heard from S2", "heard from S3"]
+    frame = view.sessions[view.current][1]
+    label = view.estimator_box.currentText()
+    for k in range(3):
+        view.speaker_box.setCurrentIndex(k)
+        mine = point_errors(frame[frame["speaker"] == k], view.labels)
+        np.testing.assert_array_equal(view._points[label].to_numpy(), mine[label].to_numpy())
+    view.heatmap_of.setCurrentText("fused per point")  # the fused points, per speaker too
+    points = view.replays[view.current].points
+    for k in range(3):
+        view.speaker_box.setCurrentIndex(k)
+        mine = point_errors(points[points["speaker"] == k], view.labels)
+        np.testing.assert_array_equal(view._points[label].to_numpy(), mine[label].to_numpy())
+    # the maps differ: each speaker hears the grid at its own distances
+    assert not np.array_equal(point_errors(frame[frame["speaker"] == 1], view.labels)[label],
+                              point_errors(frame[frame["speaker"] == 2], view.labels)[label])
+
+
+def test_a_single_speaker_session_has_no_speaker_choice(qtbot, view, small_setup, tmp_path):
+    out = tmp_path / "one.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup()), "--out", str(out)]) == 0
+    view.open_session(out)
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    assert view.speaker_box.isHidden()
+    frame = view.sessions[view.current][1]
+    label = view.estimator_box.currentText()
+    np.testing.assert_array_equal(view._points[label].to_numpy(),
+                                  point_errors(frame, view.labels)[label].to_numpy())
