@@ -221,6 +221,16 @@ def test_the_heatmap_shows_the_speaker_picked(qtbot, view, small_setup, tmp_path
     # the maps differ: each speaker hears the grid at its own distances
     assert not np.array_equal(point_errors(frame[frame["speaker"] == 1], view.labels)[label],
                               point_errors(frame[frame["speaker"] == 2], view.labels)[label])
+    # the drill-down follows: the picked speaker's windows and its own true distance
+    view.drill_down(4)
+    for k in range(3):
+        view.speaker_box.setCurrentIndex(k)
+        mine = frame[(frame["point"] == 4) & (frame["speaker"] == k)]
+        text = view.drill_label.text()
+        assert f"{len(mine)} window(s) heard from S{k + 1}, true distance " \
+               f"{mine['true_distance_m'].iloc[0]:.3f} m" in text
+        assert f"S{k + 1}: {label} fused" in text and text.count(" fused (") == 1
+        assert view._drill_truth.value() == pytest.approx(mine["true_distance_m"].iloc[0])
 
 
 def test_a_single_speaker_session_has_no_speaker_choice(qtbot, view, small_setup, tmp_path):

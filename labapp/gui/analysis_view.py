@@ -288,6 +288,7 @@ class AnalysisView(QWidget, JobView):
     def _select_session(self, name: str) -> None:
         if name in self.sessions:
             self.current = name
+            self._drilled = None  # another session: its own points
             session, frame, stats = self.sessions[name]
             result = self.replays[name]
             self._use_labels(result.labels)
@@ -322,8 +323,7 @@ class AnalysisView(QWidget, JobView):
             rows, title = self.replays[self.current].points, "|error| of the fused windows"
         else:
             rows, title = frame, "mean |error| per point"
-        heard = heatmap_speakers(session.setup)
-        speaker, name, position = heard[max(self.speaker_box.currentIndex(), 0)]
+        speaker, name, position = self._speaker()
         if speaker is not None:  # as replay's per-speaker heatmaps
             rows, title = rows[rows["speaker"] == speaker], f"{title} heard from {name}"
         per_point = point_errors(rows, self.labels)
@@ -333,6 +333,14 @@ class AnalysisView(QWidget, JobView):
             values, xy, f"{session.title}: {title}", label, position,
             session.setup.room.size_m)))
         self._draw_cdf()
+        drilled = self._drilled
+        if drilled is not None and drilled in per_point.index:  # it follows speaker, estimator
+            self.drill_down(drilled)
+
+    def _speaker(self) -> tuple[int | None, str, tuple[float, ...]]:
+        """The speaker the heatmap and the drill-down show (replay.heatmap_speakers)."""
+        heard = heatmap_speakers(self.sessions[self.current][0].setup)  # type: ignore[index]
+        return heard[max(self.speaker_box.currentIndex(), 0)]
 
     def default_cdf(self) -> list[str]:
         """The CDF's curves unless the operator picks others: the recommended estimator, the
@@ -428,17 +436,26 @@ class AnalysisView(QWidget, JobView):
             self.drill_down(int(pts.index[row]))
             self.inner_tabs.setCurrentIndex(2)  # show what the click asked for
 
+    _drilled: int | None = None  # the point the drill-down shows
+
     def drill_down(self, point: int) -> None:
+        self._drilled = point
         session = self.sessions[self.current][0]  # type: ignore[index]
         cap = session.point_captures(point)  # this point's windows, not the session's
-        rows = np.arange(len(cap.ids))
-        truth = float(session.points.loc[point, "true_distance_m"])
         where = session.points.loc[point]
+        speaker, name, position = self._speaker()
+        if speaker is None:
+            rows, truth, heard = np.arange(len(cap.ids)), float(where["true_distance_m"]), ""
+        else:  # the windows heard from the speaker the heatmap shows, and its distance
+            rows = np.flatnonzero(cap.speaker == speaker)
+            truth = float(np.linalg.norm(where[["x", "y", "z"]].to_numpy(dtype=float)
+                                         - np.asarray(position)))
+            heard = f" heard from {name}"
         fused = points_view.drill_text(self.replays[self.current],  # type: ignore[index]
-                                       point, self.estimator_box.currentText())
+                                       point, self.estimator_box.currentText(), speaker)
         self.drill_label.setText(
             f"Point {point} at ({where['x']:.2f}, {where['y']:.2f}, {where['z']:.2f}) m: "
-            f"{len(rows)} window(s), true distance {truth:.3f} m\n{fused}")
+            f"{len(rows)} window(s){heard}, true distance {truth:.3f} m\n{fused}")
         for plot in (self.drill_windows, self.drill_corr):  # our own items only:
             legend = plot.getPlotItem().legend            # PlotItem.clear() crashes
             if legend is not None:

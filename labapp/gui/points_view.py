@@ -83,22 +83,27 @@ def with_fused(stats: pd.DataFrame, points: pd.DataFrame, labels: list[str]) -> 
     return stats.join(fused).reset_index()
 
 
-def drill_text(replayed: Replayed, point: int, label: str) -> str:
-    """The point's fused estimate of `label` next to its windows' ones, and how it fused."""
+def drill_text(replayed: Replayed, point: int, label: str, speaker: int | None = None
+               ) -> str:
+    """The point's fused estimate of `label` next to its windows' ones, and how it fused;
+    with several speakers, each speaker's (S1, S2, ...), or only `speaker`'s."""
     if point in replayed.excluded:
         return f"{label}: point {point} made the calibration and is left out."
     lines = []
     windows = replayed.frame[replayed.frame["point"] == point]
-    for _, row in replayed.points[replayed.points["point"] == point].iterrows():
+    fused = replayed.points[replayed.points["point"] == point]
+    if speaker is not None:
+        fused = fused[fused["speaker"] == speaker]
+    for _, row in fused.iterrows():
         mine = windows
-        speaker = ""
+        heard = ""
         if "speaker" in replayed.points.columns:
             mine = windows[windows["speaker"] == row["speaker"]]
-            speaker = f"speaker {int(row['speaker'])}: "
+            heard = f"S{int(row['speaker']) + 1}: "
         per_window = ", ".join(f"{v:.5f}" for v in mine[label].to_numpy())
         how = "coherent" if row["fusion"] == "coherent" else "median fallback"
         error_mm = 1e3 * abs(float(row[label]) - float(row["true_distance_m"]))
-        lines.append(f"{speaker}{label} fused ({how}) {float(row[label]):.5f} m, |error| "
+        lines.append(f"{heard}{label} fused ({how}) {float(row[label]):.5f} m, |error| "
                      f"{error_mm:.2f} mm; per window {per_window} m")
     return "\n".join(lines)
 
