@@ -200,8 +200,8 @@ def run_replay(session: Path, repeats: int = 3) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         floor = _wall_s([sys.executable, "-c", "import numpy"], 5)
         wall = {"every estimator, every figure": _wall_s([*cli, "--out", f"{tmp}/a"], repeats),
-                "paper's estimators, --json": _wall_s(
-                    [*cli, "--json", "--estimators", *paper, "--out", f"{tmp}/p"], repeats)}
+                "paper's estimators, --json": _wall_s(  # statistics on stdout, no files
+                    [*cli, "--json", "--estimators", *paper], repeats)}
         loaded = Session.load(session)
         runs = replay_runs(None)
         labels = [r.label for r in runs]

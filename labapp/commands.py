@@ -37,10 +37,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sound-speed", type=sound_speed, metavar="M_S",
                    help="override the speed of sound (250 to 400 m/s)")
     p.add_argument("--refine", action="store_true", help="sub-sample refinement of each pick")
-    p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
-                   help="folder for the CSV tables and PNG figures (default: out/)")
+    p.add_argument("--out", type=Path,
+                   help="folder for the CSV tables and PNG figures (default: out/; with "
+                        "--json, none are written unless --out is given)")
     p.add_argument("--svg", action="store_true", help="also write every figure as SVG")
-    p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
+    p.add_argument("--json", action="store_true",
+                   help="statistics as JSON on stdout (the tables and figures only with --out)")
     p.add_argument("--workers", type=positive_int,
                    help="processes sharing the windows (default: this one alone below 2,000 "
                         "windows, else 2 or the core count)")
@@ -126,6 +128,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return _replay(args)
 
 
+def _output_folder(out: Path) -> None:
+    """Make replay's output folder, before any work: one that cannot be made fails now, not
+    after the replay."""
+    folder = Path(out)
+    while not folder.exists() and folder != folder.parent:  # the part that exists already
+        folder = folder.parent
+    if not folder.is_dir():
+        raise SessionError(f"--out {out} is not allowed: {folder} is an existing file; "
+                           "give a folder (new or existing) for the tables and figures.")
+    try:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SessionError(f"--out {out} cannot be made ({exc.strerror or exc}).") from None
+
+
 def _replay(args: argparse.Namespace) -> int:
     from labapp.replay import (
         CapturesCsv,
@@ -137,16 +154,13 @@ def _replay(args: argparse.Namespace) -> int:
     from labapp.session.session import Session
 
     runs = replay_runs(args.estimators)
-    folder = Path(args.out)
-    while not folder.exists() and folder != folder.parent:  # the part that exists already
-        folder = folder.parent
-    if not folder.is_dir():
-        raise SessionError(f"--out {args.out} is not allowed: {folder} is an existing file; "
-                           "give a folder (new or existing) for the tables and figures.")
-    try:  # before any work: a folder that cannot be made fails now, not after the replay
-        Path(args.out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SessionError(f"--out {args.out} cannot be made ({exc.strerror or exc}).") from None
+    if args.out is None and not args.json:
+        args.out = DEFAULT_REPLAY_OUT
+    if args.out is None and args.predict_alpha is not None:
+        raise SessionError("--predict-alpha writes its tables and figures into --out: give "
+                           "--out DIR with --json.")
+    if args.out is not None:
+        _output_folder(args.out)
     names = [Path(p).stem for p in args.sessions]
     twins = sorted({n for n in names if names.count(n) > 1})
     if twins:
@@ -167,14 +181,17 @@ def _replay(args: argparse.Namespace) -> int:
         if session.count == 0:
             raise SessionError(f"{path} holds no capture yet ({session.status.status}): there "
                                "is nothing to replay; resume it with labapp record --resume.")
-        table = CapturesCsv(session, args.out)
+        table = CapturesCsv(session, args.out) if args.out is not None else None
         try:
             replayed = replay_session(session, runs, cal, args.adc_bits, args.sound_speed,
-                                      args.refine, args.workers, on_rows=table.write)
+                                      args.refine, args.workers,
+                                      on_rows=table.write if table else None)
         except BaseException:
-            table.discard()
+            if table:
+                table.discard()
             raise
-        table.finish(replayed.frame)
+        if table:
+            table.finish(replayed.frame)
         frame, points, labels = replayed.frame, replayed.points, replayed.labels
         excluded = replayed.excluded
         if excluded:
@@ -184,9 +201,10 @@ def _replay(args: argparse.Namespace) -> int:
         stats = statistics(frame, labels)
         point_stats = statistics(points, labels)
         point_tables[session.name] = point_stats
-        write_outputs(session, frame, stats, labels, args.out,
-                      ("png", "svg") if args.svg else ("png",), captures_csv=False,
-                      points=points)
+        if args.out is not None:
+            write_outputs(session, frame, stats, labels, args.out,
+                          ("png", "svg") if args.svg else ("png",), captures_csv=False,
+                          points=points)
         if args.predict_alpha is not None:
             _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,
@@ -202,7 +220,7 @@ def _replay(args: argparse.Namespace) -> int:
         provenances[session.name] = session.provenance.label
         origins[session.name] = {"recorded_with": session.provenance.driver,
                                  "simulated": session.provenance.simulated}
-    if len(tables) > 1:
+    if len(tables) > 1 and args.out is not None:
         import pandas as pd
 
         compare = pd.concat([t.assign(**origins[t["session"].iloc[0]]) for t in tables])

@@ -24,7 +24,6 @@ from labapp.ranging.calibration import PhaseCorrection, calibrated
 from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.stats import absolute_errors
-from labapp.report import figures
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session
 from labapp.session.store import CAPTURE_CHUNK, Captures
@@ -208,6 +207,8 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
     of `formats`; with `points` (point_estimates) also the per-point CSV, its statistics and
     a heatmap of the fused estimates per estimator. Progress: a bar on stderr, or
     on_advance(done, total) after each figure."""
+    from labapp.report import figures  # matplotlib: only where figures are drawn
+
     out.mkdir(parents=True, exist_ok=True)
     written = [out / f"{session.name}_captures.csv", out / f"{session.name}_statistics.csv"]
     if captures_csv:

@@ -50,3 +50,31 @@ def test_replay_of_a_session_without_captures_is_one_sentence(tmp_path, capsys):
     assert capsys.readouterr().err.strip() == (
         f"labapp: {path} holds no capture yet (aborted): there is nothing to replay; "
         "resume it with labapp record --resume.")
+
+
+DEMO = Path(__file__).resolve().parent.parent / "sessions" / "demo.labapp"
+
+
+def test_replay_json_alone_prints_the_statistics_and_writes_no_file(tmp_path, capsys,
+                                                                     monkeypatch):
+    """--json is for scripts: the statistics on stdout, the tables and figures only where
+    --out asks for them (the same numbers either way); without --json, out/ as before."""
+    monkeypatch.chdir(tmp_path)
+    alone = run_json(capsys, "replay", str(DEMO), "--estimators", "maximum", "--json")
+    assert list(tmp_path.iterdir()) == []
+    with_files = run_json(capsys, "replay", str(DEMO), "--estimators", "maximum", "--json",
+                          "--out", "tables")
+    assert with_files == alone
+    assert (tmp_path / "tables" / "demo_captures.csv").is_file()
+    assert (tmp_path / "tables" / "demo_heatmap_maximum.png").is_file()
+    assert main(["replay", str(DEMO), "--estimators", "maximum"]) == 0
+    assert (tmp_path / "out" / "demo_statistics.csv").is_file()
+
+
+def test_a_prediction_without_a_folder_is_one_sentence(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["replay", str(DEMO), "--json", "--predict-alpha", "0.3"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "labapp: --predict-alpha writes its tables and figures into --out: give --out DIR "
+        "with --json.")
+    assert list(tmp_path.iterdir()) == []

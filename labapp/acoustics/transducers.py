@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property
 from typing import Protocol
 
 import numpy as np
 
-# scipy.signal and scipy.special are imported where they are used: a compressor's layout names
-# a BandPass, and `labapp estimators` should not wait 0.7 s for scipy.signal to describe one.
+# scipy.special is imported where it is used, and scipy.signal nowhere: a compressor's layout
+# names a BandPass, and neither `labapp estimators` nor a replay should wait 0.5-0.9 s for
+# scipy.signal to describe one.
 
 REFERENCE_C_MPS = 343.2
 
@@ -94,19 +94,20 @@ class BandPass:
     high_hz: float = 45_000.0
     order: int = 2
 
-    @cached_property
-    def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
-        from scipy.signal import butter
-
-        return butter(self.order, [2 * np.pi * self.low_hz, 2 * np.pi * self.high_hz],
-                      btype="bandpass", analog=True)
-
     def response(self, frequency_hz: np.ndarray) -> np.ndarray:
-        from scipy.signal import freqs
-
-        b, a = self._coefficients
+        """H(s) = H_lp((s^2 + w_lo w_hi) / (s (w_hi - w_lo))), H_lp(S) = 1 / prod(S - p_k)
+        over the low-pass prototype's poles p_k: the filter scipy.signal.butter(order,
+        [w_lo, w_hi], "bandpass", analog=True) designs, evaluated without importing
+        scipy.signal (0.5-0.9 s, every replay's start; tests/test_acoustics.py compares them).
+        """
+        w_lo, w_hi = 2 * np.pi * self.low_hz, 2 * np.pi * self.high_hz
         f = np.asarray(frequency_hz, dtype=float)
-        return freqs(b, a, 2 * np.pi * f.ravel())[1].reshape(f.shape)
+        s = 2j * np.pi * np.where(f == 0, 1.0, f)  # the zeros at DC: H(0) = 0 below
+        lowpass_s = (s * s + w_lo * w_hi) / (s * (w_hi - w_lo))
+        m = np.arange(-self.order + 1, self.order, 2)
+        poles = -np.exp(1j * np.pi * m / (2 * self.order))  # scipy.signal.buttap's
+        h = 1.0 / np.prod(lowpass_s[..., None] - poles, axis=-1)
+        return np.where(f == 0, 0.0, h)
 
     def group_delay_s(self, frequency_hz: float, step_hz: float = 1.0) -> float:
         return float(group_delay_s(self.response, np.array(frequency_hz), step_hz))

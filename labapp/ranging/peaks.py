@@ -15,27 +15,54 @@ CubicSpline treats as special cases, go through CubicSpline itself.
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.util
+import sys
 from collections.abc import Sequence
+from functools import cache
+from types import ModuleType
 
 import numpy as np
+
+_LOOPS = "scipy.signal._peak_finding_utils"
+
+
+@cache
+def _peak_loops() -> ModuleType:
+    """scipy.signal's compiled peak-finding loops (the module find_peaks calls).
+
+    Importing them by name first runs scipy.signal's __init__, which imports every filter
+    design and scipy.stats: 0.5-0.9 s here, longer than a replay of the paper's estimators
+    spends on a session's windows. The extension itself needs only numpy, so it is loaded
+    from its file in scipy.signal's folder (and registered under its own name, so a later
+    `import scipy.signal` uses this very module); the plain import is the fallback."""
+    if _LOOPS in sys.modules:
+        return sys.modules[_LOOPS]
+    package = importlib.util.find_spec("scipy.signal")  # imports scipy only, not scipy.signal
+    folders = package.submodule_search_locations if package else None
+    for folder in folders or ():
+        finder = importlib.machinery.FileFinder(folder, (
+            importlib.machinery.ExtensionFileLoader, importlib.machinery.EXTENSION_SUFFIXES))
+        spec = finder.find_spec(_LOOPS)
+        if spec is not None and spec.loader is not None:
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[_LOOPS] = module
+            spec.loader.exec_module(module)
+            return module
+    return importlib.import_module(_LOOPS)
 
 
 def peaks(row: np.ndarray, distance: int, prominences: bool = False
           ) -> tuple[np.ndarray, np.ndarray | None]:
     """find_peaks(row, distance=distance)[0], and with prominences=True the peaks'
     prominences too (find_peaks(..., prominence=0.0)[1]['prominences']: none is dropped)."""
-    from scipy.signal._peak_finding_utils import (
-        _local_maxima_1d,
-        _peak_prominences,
-        _select_by_peak_distance,
-    )
-
+    loops = _peak_loops()
     x = np.asarray(row, order="C", dtype=np.float64)
-    found = _local_maxima_1d(x)[0]
-    found = found[_select_by_peak_distance(found, x[found], float(distance))]
+    found = loops._local_maxima_1d(x)[0]
+    found = found[loops._select_by_peak_distance(found, x[found], float(distance))]
     if not prominences:
         return found, None
-    return found, _peak_prominences(x, found, -1)[0]
+    return found, loops._peak_prominences(x, found, -1)[0]
 
 
 def peak_envelopes(rows: np.ndarray, knots: Sequence[np.ndarray]) -> np.ndarray:
