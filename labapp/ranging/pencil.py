@@ -21,6 +21,7 @@ from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.dechirp import dechirp_reference, finish_lags
 from labapp.ranging.fits import FitCache
 from labapp.ranging.params import check_range, check_whole
+from labapp.waveforms import lowpass_fir
 
 
 @dataclass(frozen=True)
@@ -55,15 +56,13 @@ class Pencil:
     chirp rate times its delay, so close paths are separated below the 0.45 m lobe width."""
 
     def __init__(self, comp: PulseCompressor, taps: int) -> None:
-        from scipy.signal import firwin  # 0.7 s to import: not at the registry's load
-
         self.comp = comp
         rate = comp.chirp.rate_hz_per_s
         self.conjugate = dechirp_reference(comp)
         # pass the tones of every delay the window can hear, stop the image near -2 f
         nu_lo, nu_hi = sorted(-rate * comp.lags[[0, -1]] / comp.fs_hz)
         centre, half = 0.5 * (nu_lo + nu_hi), 0.5 * (nu_hi - nu_lo) + 2e3
-        self.band = firwin(taps, half, fs=comp.fs_hz) * np.exp(
+        self.band = lowpass_fir(taps, half, comp.fs_hz) * np.exp(
             2j * np.pi * centre * np.arange(taps) / comp.fs_hz)
         self.front_end_lags = _group_delay_lags(comp)
 
