@@ -108,3 +108,22 @@ def test_heatmaps_drawn_on_one_shared_figure_are_the_separate_figures(tmp_path):
         figures.save(alone, tmp_path / f"alone_{k}")
         np.testing.assert_array_equal(imread(tmp_path / f"shared_{k}.png"),
                                       imread(tmp_path / f"alone_{k}.png"), err_msg=label)
+
+
+def test_the_fused_points_are_the_recorded_ones():
+    """One fused estimate per point (tests/data/demo_points.csv, written by point_estimates
+    at commit 62a2d69, before the alignment solved every window's spline at once): the same
+    fusion and estimates, to the same tolerance as the per-capture ones."""
+    from labapp.replay import estimates, point_estimates, replay_runs
+    from labapp.session.session import Session
+
+    with (Path(__file__).parent / "data" / "demo_points.csv").open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    reference = {name: [r[k] for r in rows[1:]] for k, name in enumerate(rows[0])}
+    session, runs = Session.load(DEMO), replay_runs(None)
+    points = point_estimates(session, estimates(session, runs, workers=1), runs, workers=1)
+    assert points["point"].tolist() == [int(p) for p in reference.pop("point")]
+    assert points["fusion"].tolist() == reference.pop("fusion")
+    assert list(reference) == [r.label for r in runs]
+    for label, column in reference.items():
+        assert_as_recorded(label, points[label].to_numpy(), column)

@@ -78,15 +78,18 @@ class Alignment:
 
 def align(comp: PulseCompressor, windows: np.ndarray) -> Alignment:
     """Align windows (K, n_rx) of one point to the first (see the module's docstring)."""
-    from scipy.interpolate import make_interp_spline  # scipy.interpolate: on first use
+    from scipy.interpolate import BSpline, make_interp_spline  # on first use
 
     w = np.atleast_2d(np.asarray(windows, dtype=float))
     n = np.arange(w.shape[1])
     noise = noise_variance(comp, w)
     power = float(np.mean(w[0] ** 2))
     aligned, shifts, agrees = [w[0]], [0.0], [True]
+    # every window's spline in one solve (they share the knots); each is then a view of it
+    splines = make_interp_spline(n, w[1:].T, k=_SPLINE_ORDER) if len(w) > 1 else None
     for k in range(1, w.shape[0]):
-        spline = make_interp_spline(n, w[k], k=_SPLINE_ORDER)
+        assert splines is not None
+        spline = BSpline.construct_fast(splines.t, splines.c[:, k - 1], splines.k)
         shift, residual = _fit_shift(spline, w[0], n)
         agrees.append(bool(abs(shift) < MAX_SHIFT_SAMPLES - 1e-3 and residual <= (
             COHERENCE_RATIO * 2.0 * min(noise[0], noise[k]) + RESIDUAL_FLOOR * power)))
