@@ -16,12 +16,13 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
-from typing import Protocol, TextIO
+from typing import Any, Protocol, TextIO, TypeVar
 
 import numpy as np
 
@@ -222,3 +223,38 @@ def run_jobs(jobs: Sequence[tuple[Processing, Batch]], label: str,
                 fut.cancel()
             shutdown_pools()
     return out  # type: ignore[return-value]
+
+
+T = TypeVar("T")
+
+
+def map_streamed(fn: Callable[..., T], items: Iterable[tuple[Any, ...]], workers: int,
+                 cancel: CancelToken | None = None) -> Iterator[T]:
+    """fn(*item) for every item, in order, on the local pool (in this process with one
+    worker), at most AHEAD items per worker in flight: a stream of any length (a session's
+    points, read one at a time) in bounded memory. Setting `cancel` stops it between items;
+    what has not started is cancelled, on Ctrl-C too. fn must be a module-level function."""
+    cancel = cancel or CancelToken()
+    if workers <= 1:
+        for item in items:
+            cancel.check()
+            yield fn(*item)
+        return
+    pending: deque[Future[T]] = deque()
+    try:
+        for item in items:
+            cancel.check()
+            pending.append(_pool(workers).submit(fn, *item))
+            if len(pending) >= AHEAD * workers:
+                yield pending.popleft().result()
+        while pending:
+            cancel.check()
+            yield pending.popleft().result()
+    finally:
+        if pending:  # stopped early: free the workers
+            for fut in pending:
+                fut.cancel()
+            shutdown_pools()
+
+
+AHEAD = 4  # items in flight per worker: each busy while the next ones wait their turn

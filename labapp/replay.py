@@ -8,7 +8,7 @@ stored windows are never changed.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from itertools import groupby
 from operator import itemgetter
@@ -18,11 +18,20 @@ import numpy as np
 import pandas as pd
 
 from labapp.config import RangingConfig
-from labapp.jobs import Batch, CancelToken, Processing, Progress, default_workers, run_jobs
+from labapp.jobs import (
+    Batch,
+    CancelToken,
+    Processing,
+    Progress,
+    default_workers,
+    map_streamed,
+    run_jobs,
+)
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
 from labapp.ranging.calibration import PhaseCorrection, calibrated
 from labapp.ranging.compression import CompressorLayout
 from labapp.ranging.estimators import EstimatorRun, default_runs
+from labapp.ranging.fusion import Fused, align
 from labapp.ranging.stats import absolute_errors
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session
@@ -327,8 +336,6 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
 
     The windows are streamed again, a point at a time (a session's points are recorded one
     after another; a point whose windows are not consecutive is read again at the end)."""
-    from labapp.ranging.fusion import Fused, align
-
     config = processing_config(session.setup, sound_speed_mps)
     cancel = cancel or CancelToken()
     if workers is None:
@@ -336,35 +343,42 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
     by = ["point", "speaker"] if "speaker" in frame.columns else ["point"]
     per_capture = frame.groupby(by)
     wanted = set(frame["point"].tolist())
-    fused: dict[tuple[int, int], tuple[Fused, float, float]] = {}
     seen: set[int] = set()
     split: set[int] = set()
 
-    def fuse(point: int, windows: np.ndarray, clocks: np.ndarray, speakers: np.ndarray
-             ) -> None:
-        for speaker in dict.fromkeys(speakers.tolist()):
-            mine = speakers == speaker
-            w, c = windows[mine], clocks[mine]
-            rate, instant = float(c[0, 0]), float(c[0, 1])
-            comp = _processing(config, rate, instant, (), refine).compressor()
-            one_clock = bool(np.all(c == c[0]))  # else not one signal to average
-            fused[point, speaker] = (align(comp, w).fused() if one_clock else
-                                     Fused(w[0], 0.0, False, len(w)), rate, instant)
-
-    for point, windows, clocks, speakers in _point_windows(session, config, adc_bits):
-        cancel.check()
-        if point in seen:
-            split.add(point)
-        elif point in wanted:
+    def to_fuse(stream: Iterable[tuple[int, np.ndarray, np.ndarray, np.ndarray]]
+                ) -> Iterator[tuple[tuple[int, int], Processing, np.ndarray, np.ndarray]]:
+        """One fusion per point and speaker of the stream: (key, processing, windows,
+        clocks); a point met a second time is marked split (fused whole at the end)."""
+        for point, windows, clocks, speakers in stream:
+            if point in seen:
+                split.add(point)
+                continue
+            if point not in wanted:
+                continue
             seen.add(point)
-            fuse(point, windows, clocks, speakers)
+            for speaker in dict.fromkeys(speakers.tolist()):
+                mine = speakers == speaker
+                rate, instant = float(clocks[mine][0, 0]), float(clocks[mine][0, 1])
+                yield ((point, speaker), _processing(config, rate, instant, (), refine),
+                       windows[mine], clocks[mine])
+
+    fused: dict[tuple[int, int], tuple[Fused, float, float]] = {}
+    for key, one, rate, instant in map_streamed(
+            _fuse, to_fuse(_point_windows(session, config, adc_bits)), workers, cancel):
+        fused[key] = (one, rate, instant)
     if split:
-        parts: dict[int, list[tuple[np.ndarray, ...]]] = {p: [] for p in split}
-        for point, *piece in _point_windows(session, config, adc_bits):
+        parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {
+            p: [] for p in split}
+        for point, windows, clocks, speakers in _point_windows(session, config, adc_bits):
             if point in parts:
-                parts[point].append(tuple(piece))
-        for point, pieces in parts.items():
-            fuse(point, *(np.concatenate(column) for column in zip(*pieces, strict=True)))
+                parts[point].append((windows, clocks, speakers))
+        seen -= split
+        whole = [(point, np.concatenate([w for w, _, _ in pieces]),
+                  np.concatenate([c for _, c, _ in pieces]),
+                  np.concatenate([s for _, _, s in pieces])) for point, pieces in parts.items()]
+        for key, one, rate, instant in map_streamed(_fuse, to_fuse(whole), workers, cancel):
+            fused[key] = (one, rate, instant)
     suffixes = ("",) if correction is None else ("", CALIBRATED)
     coherent = [key for key, (f, _, _) in fused.items() if f.coherent]
     jobs, owners = [], []
@@ -399,6 +413,18 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
     columns = [*by, "x", "y", "z", "true_distance_m", "windows", "fusion",
                *(run.label + x for x in suffixes for run in runs)]
     return pd.DataFrame(rows, columns=columns)  # the columns even of a session without windows
+
+
+def _fuse(key: tuple[int, int], processing: Processing, windows: np.ndarray,
+          clocks: np.ndarray) -> tuple[tuple[int, int], Fused, float, float]:
+    """One point's windows fused (a worker's job: module-level, so it pickles), with the
+    (rate, trigger instant) of its first window; windows on different clocks are not one
+    signal to average, and fall back to the median."""
+    if np.all(clocks == clocks[0]):
+        result = align(processing.compressor(), windows).fused()
+    else:
+        result = Fused(windows[0], 0.0, False, len(windows))
+    return key, result, float(clocks[0, 0]), float(clocks[0, 1])
 
 
 def _point_windows(session: Session, config: RangingConfig, adc_bits: int | None

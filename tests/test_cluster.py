@@ -15,7 +15,7 @@ pytest.importorskip("distributed")
 from labapp.cli import main
 from labapp.cluster import DaskRunner, _client, chunks, connected
 from labapp.errors import UserError
-from labapp.jobs import Batch, Cancelled, CancelToken, run_jobs, running_on
+from labapp.jobs import Batch, Cancelled, CancelToken, map_streamed, run_jobs, running_on
 from labapp.ranging.estimators import default_runs
 from labapp.replay import _processing
 from labapp.session.session import Session
@@ -118,3 +118,21 @@ def test_the_command_line_gives_the_same_numbers_on_a_cluster(command, tmp_path,
     alone = json.loads(capsys.readouterr().out)
     assert main([*command, "--scheduler", "local:2"]) == 0
     assert json.loads(capsys.readouterr().out) == alone
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_streamed_map_keeps_the_order_and_stops_when_cancelled(workers):
+    items = ((k,) for k in range(40))  # a generator: read as the map goes
+    assert list(map_streamed(_square, items, workers)) == [k * k for k in range(40)]
+    token = CancelToken()
+    got = []
+    with pytest.raises(Cancelled):
+        for value in map_streamed(_square, ((k,) for k in range(40)), workers, token):
+            got.append(value)
+            if len(got) == 3:
+                token.cancel()
+    assert got == [0, 1, 4]

@@ -50,6 +50,9 @@ def test_a_point_recorded_in_two_pieces_fuses_as_one(demo) -> None:
     shuffled = Captures(*(getattr(cap, f.name)[moved] for f in fields(cap)))
     again = point_estimates(replace(session, _captures=shuffled), frame, RUNS, workers=1)
     assert again.equals(points)
+    # the same on two worker processes (each point aligned by one), the split point too
+    assert point_estimates(replace(session, _captures=shuffled), frame, RUNS,
+                           workers=2).equals(points)
 
 
 def test_a_damaged_window_makes_its_point_the_median(demo) -> None:
