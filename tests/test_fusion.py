@@ -4,6 +4,7 @@ windows simulated in closed form at known fractional trigger instants."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -61,6 +62,41 @@ def test_alignment_recovers_injected_sub_sample_shifts(scene: Scene, shifts: tup
         noisy = align(comp, add_noise(clean, 20.0, np.random.default_rng(1)))
         np.testing.assert_allclose(noisy.shifts, injected - injected[0], atol=0.05)
         assert exact.fused().coherent and noisy.fused().coherent
+
+
+def _cost(window: np.ndarray, reference: np.ndarray) -> Callable[[float], float]:
+    """The alignment's cost computed directly: the mean squared difference between the
+    window's own quintic spline shifted by e and the reference, over the inner samples."""
+    from scipy.interpolate import make_interp_spline
+
+    n = np.arange(window.size)
+    spline = make_interp_spline(n, window, k=5)
+    return lambda e: float(np.mean((spline(n[2:-2] - e) - reference[2:-2]) ** 2))
+
+
+def test_the_shifts_are_brents_minima_of_the_same_cost(scene: Scene) -> None:
+    """The polynomial minimisation finds what Brent's bounded method (scipy) finds on the
+    directly computed cost, and its cost is that cost: for shifts inside a sample span,
+    across the whole-sample edges and beyond the search bound (then the bound itself)."""
+    from scipy.interpolate import make_interp_spline
+    from scipy.optimize import minimize_scalar
+
+    from labapp.ranging.fusion import _fit_shifts
+
+    rng = np.random.default_rng(3)
+    injected = np.array([0.0, 0.37, -0.61, 1.0, -1.0, 1.45, 2.4, -3.0, 0.999])
+    for receiver in paper_grid().xyz()[[0, 333]]:
+        windows = add_noise(_windows(scene, receiver, injected), 20.0, rng)
+        shifts, costs = _fit_shifts(make_interp_spline(np.arange(windows.shape[1]),
+                                                       windows[1:].T, k=5), windows[0])
+        for k, window in enumerate(windows[1:]):
+            cost = _cost(window, windows[0])
+            brent = minimize_scalar(cost, bounds=(-MAX_SHIFT_SAMPLES, MAX_SHIFT_SAMPLES),
+                                    method="bounded", options={"xatol": 1e-7})
+            assert shifts[k] == pytest.approx(brent.x, abs=1e-6)
+            assert costs[k] == pytest.approx(cost(shifts[k]), rel=1e-9)
+            assert costs[k] <= brent.fun * (1 + 1e-12)
+        assert list(np.abs(shifts[5:7])) == [MAX_SHIFT_SAMPLES] * 2  # 2.4 and -3 samples
 
 
 def test_fused_distance_is_that_of_the_mean_trigger_instant(scene: Scene) -> None:

@@ -112,8 +112,10 @@ def test_heatmaps_drawn_on_one_shared_figure_are_the_separate_figures(tmp_path):
 
 def test_the_fused_points_are_the_recorded_ones():
     """One fused estimate per point (tests/data/demo_points.csv, written by point_estimates
-    at commit 62a2d69, before the alignment solved every window's spline at once): the same
-    fusion and estimates, to the same tolerance as the per-capture ones."""
+    at commit 62a2d69, when Brent's method found each window's shift to 1e-5 samples): the
+    same fusion, and every estimate within BEYOND_PAPER_M. Not to the bit, even for the
+    paper's estimators: a fused distance is referred to the windows' mean trigger instant,
+    which moves with the shifts' last digits (the largest change: 1.6e-9 m)."""
     from labapp.replay import estimates, point_estimates, replay_runs
     from labapp.session.session import Session
 
@@ -126,4 +128,5 @@ def test_the_fused_points_are_the_recorded_ones():
     assert points["fusion"].tolist() == reference.pop("fusion")
     assert list(reference) == [r.label for r in runs]
     for label, column in reference.items():
-        assert_as_recorded(label, points[label].to_numpy(), column)
+        np.testing.assert_allclose(points[label].to_numpy(), [float(v) for v in column],
+                                   rtol=0, atol=BEYOND_PAPER_M, err_msg=label)

@@ -2,9 +2,10 @@
 
 Coherent: every window is put on the first window's sample clock (its trigger may have
 fired up to a sample earlier or later: the shift is the least-squares fit of the window's
-quintic interpolating spline to the first window, scipy's make_interp_spline and
-minimize_scalar), the aligned windows are averaged sample by sample (only where a window
-reaches without extrapolation), and the estimator runs on that mean window. The noise
+quintic interpolating spline, scipy's make_interp_spline, to the first window, minimised
+exactly as the polynomial it is between whole-sample shifts: _fit_shifts), the aligned
+windows are averaged sample by sample (only where a window reaches without extrapolation),
+and the estimator runs on that mean window. The noise
 falls by the number of windows, so the crest choice sees about 4.8 dB more SNR with three.
 The mean window is on the first window's clock; referring its distance to the mean of the
 windows' clocks (offset_lags) averages their trigger jitter as well.
@@ -22,13 +23,18 @@ and more, or hit the bound.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.snr import noise_variance
+
+if TYPE_CHECKING:
+    from scipy.interpolate import BSpline
 
 MAX_SHIFT_SAMPLES = 1.5  # search bound: the jitter allowed between windows (1) and a margin
 COHERENCE_RATIO = 3.0  # residual / (2 x the lower noise variance): above it, not coherent
@@ -81,39 +87,92 @@ def align(comp: PulseCompressor, windows: np.ndarray) -> Alignment:
     from scipy.interpolate import BSpline, make_interp_spline  # on first use
 
     w = np.atleast_2d(np.asarray(windows, dtype=float))
+    if w.shape[0] == 1:
+        return Alignment(w.copy(), np.zeros(1), np.ones(1, dtype=bool))
     n = np.arange(w.shape[1])
     noise = noise_variance(comp, w)
     power = float(np.mean(w[0] ** 2))
-    aligned, shifts, agrees = [w[0]], [0.0], [True]
     # every window's spline in one solve (they share the knots); each is then a view of it
-    splines = make_interp_spline(n, w[1:].T, k=_SPLINE_ORDER) if len(w) > 1 else None
-    for k in range(1, w.shape[0]):
-        assert splines is not None
-        spline = BSpline.construct_fast(splines.t, splines.c[:, k - 1], splines.k)
-        shift, residual = _fit_shift(spline, w[0], n)
-        agrees.append(bool(abs(shift) < MAX_SHIFT_SAMPLES - 1e-3 and residual <= (
-            COHERENCE_RATIO * 2.0 * min(noise[0], noise[k]) + RESIDUAL_FLOOR * power)))
-        at = n - shift  # window k's fractional index of window 0's sample n
+    splines = make_interp_spline(n, w[1:].T, k=_SPLINE_ORDER)
+    shifts, residuals = _fit_shifts(splines, w[0])
+    agrees = (np.abs(shifts) < MAX_SHIFT_SAMPLES - 1e-3) & (residuals <= (
+        COHERENCE_RATIO * 2.0 * np.minimum(noise[0], noise[1:]) + RESIDUAL_FLOOR * power))
+    aligned = [w[0]]
+    for k, shift in enumerate(shifts):
+        at = n - shift  # window k + 1's fractional index of window 0's sample n
         reached = (at >= 0) & (at <= n[-1])
+        spline = BSpline.construct_fast(splines.t, splines.c[:, k], splines.k)
         aligned.append(np.where(reached, spline(np.clip(at, 0, n[-1])), np.nan))
-        shifts.append(shift)
-    return Alignment(np.array(aligned), np.array(shifts), np.array(agrees))
+    return Alignment(np.array(aligned), np.concatenate(([0.0], shifts)),
+                     np.concatenate(([True], agrees)))
 
 
-def _fit_shift(spline: object, reference: np.ndarray, n: np.ndarray) -> tuple[float, float]:
-    """The shift e minimising the mean of (spline(n - e) - reference)^2 over the inner
-    samples (every |e| <= _EDGE reaches them), with that mean: Brent's bounded method, the
-    cost being one smooth lobe within +-MAX_SHIFT_SAMPLES (a carrier half-period is 2.2 to
-    3.9 samples)."""
-    from scipy.optimize import minimize_scalar
+_GRID_PER_SAMPLE = 16  # starting points per sample of shift: well inside one cost lobe
+_NEWTON_STEPS = 8  # from there to the minimum's last bits (quadratic convergence)
 
-    inner = n[_EDGE:-_EDGE]
-    target = reference[_EDGE:-_EDGE]
 
-    def cost(e: float) -> float:
-        d = spline(inner - e) - target  # type: ignore[operator]
-        return float(np.mean(d * d))
+def _fit_shifts(splines: BSpline, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each window's spline s (a column of `splines`): the shift e, |e| <=
+    MAX_SHIFT_SAMPLES, minimising the mean of (s(j - e) - reference[j])^2 over the inner
+    samples j (every such e reaches them), and that mean.
 
-    best = minimize_scalar(cost, bounds=(-MAX_SHIFT_SAMPLES, MAX_SHIFT_SAMPLES),
-                           method="bounded", options={"xatol": 1e-5})
-    return float(best.x), float(best.fun)
+    While e stays between two whole samples, each s(j - e) stays on one polynomial piece of
+    s (the knots are at whole samples), so the cost is a polynomial in e of degree 2k, built
+    from the pieces' Taylor coefficients for all windows at once; on each such span it is
+    minimised from the best of a grid by safeguarded Newton steps, and the lowest span wins.
+    Brent's bounded method on this cost, one window at a time (before issue 16), found the
+    same minima to its 1e-5-sample tolerance (tests/test_fusion.py) at several times the cost.
+    """
+    k = splines.k
+    breaks = np.unique(splines.t)
+    taylor = np.stack([splines(breaks[:-1], nu=m) / math.factorial(m) for m in range(k + 1)])
+    j = np.arange(_EDGE, reference.size - _EDGE, dtype=float)
+    target = reference[_EDGE:reference.size - _EDGE]
+    degree = np.arange(k + 1)
+    # (a - e)^m = sum over p of binom(m, p) a^(m - p) (-e)^p (binom(m, p) = 0 for p > m)
+    signed_binomial = np.array([[math.comb(m, p) * (-1.0) ** p for p in degree]
+                                for m in degree])
+    bound = MAX_SHIFT_SAMPLES
+    edges = np.unique(np.concatenate(([-bound, bound], np.arange(
+        math.ceil(-bound), math.floor(bound) + 1, dtype=float))))
+    best_shift = np.zeros(taylor.shape[2])
+    best_cost = np.full(taylor.shape[2], np.inf)
+    for lo, hi in itertools.pairwise(edges):
+        piece = np.clip(np.searchsorted(breaks, j - 0.5 * (lo + hi), side="right") - 1,
+                        0, breaks.size - 2)
+        a = j - breaks[piece]  # s(j - e) = sum over m of taylor[m, piece] (a - e)^m
+        expand = signed_binomial * a[:, None, None] ** np.maximum(degree[:, None] - degree, 0)
+        coef = taylor[:, piece, :].transpose(2, 1, 0)  # (windows, j, m)
+        residual = np.einsum("wjm,jmp->wjp", coef, expand, optimize=True)
+        residual[:, :, 0] -= target  # (windows, j, p): s(j - e) - reference[j] in powers of e
+        gram = np.matmul(residual.transpose(0, 2, 1), residual) / j.size
+        cost = np.zeros((taylor.shape[2], 2 * k + 1))
+        for p, r in itertools.product(degree, degree):
+            cost[:, p + r] += gram[:, p, r]
+        shift, value = _polynomial_minimum(cost, lo, hi)
+        better = value < best_cost
+        best_shift[better], best_cost[better] = shift[better], value[better]
+    return best_shift, best_cost
+
+
+def _polynomial_minimum(coefficients: np.ndarray, lo: float, hi: float
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The minimum over [lo, hi] of each polynomial (rows of coefficients, lowest power
+    first) and where it is: the best of a grid, then Newton steps kept only where they lower
+    the value (a bound is a minimum too)."""
+    from numpy.polynomial import polynomial as poly
+
+    c = coefficients.T
+    grid = np.linspace(lo, hi, max(2, math.ceil((hi - lo) * _GRID_PER_SAMPLE) + 1))
+    values = poly.polyval(grid, c)
+    start = np.argmin(values, axis=1)
+    x, f = grid[start], values[np.arange(values.shape[0]), start]
+    slope, curvature = poly.polyder(c), poly.polyder(c, 2)
+    for _ in range(_NEWTON_STEPS):
+        g = poly.polyval(x, slope, tensor=False)
+        h = poly.polyval(x, curvature, tensor=False)
+        trial = np.clip(x - g / np.where(h > 0, h, np.inf), lo, hi)
+        value = poly.polyval(trial, c, tensor=False)
+        keep = value <= f
+        x, f = np.where(keep, trial, x), np.where(keep, value, f)
+    return x, f
