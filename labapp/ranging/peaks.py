@@ -120,14 +120,17 @@ def _not_a_knot(rows: np.ndarray, knots: Sequence[np.ndarray], length: int) -> n
     rhs[e0] = ((dx[e0 - 1] ** 2 * slope[e0 - 2] + (2 * d + dx[e0 - 1]) * dx[e0 - 2]
                 * slope[e0 - 1]) / d)
     # CubicSpline's A[0, 1:] (du) is upper[i] for rows 0..n-2 of the system, written one
-    # column to the right; A[2, :-1] (dl) is lower[i] for rows 1..n-1, one column left.
-    s = np.empty(x.size)
-    for a, b in zip(start, last, strict=True):
-        _, _, _, sol, info = dgtsv(lower[a + 1:b + 1], diag[a:b + 1], upper[a:b],
-                                   rhs[a:b + 1].reshape(-1, 1), True, True, True, True)
-        if info > 0:
-            raise LinAlgError("singular matrix")
-        s[a:b + 1] = sol[:, 0]
+    # column to the right; A[2, :-1] (dl) is lower[i] for rows 1..n-1, one column left. The
+    # rows' systems are solved as one block-diagonal system: with the couplings between
+    # blocks zero, dgtsv's elimination and pivoting within each block are what they are
+    # alone (a zero multiplier changes no bit), so it is the per-row solve in one call.
+    du, dl = upper[:-1].copy(), lower[1:].copy()
+    du[last[:-1]] = 0.0
+    dl[last[:-1]] = 0.0
+    _, _, _, sol, info = dgtsv(dl, diag, du, rhs.reshape(-1, 1), True, True, True, True)
+    if info > 0:
+        raise LinAlgError("singular matrix")
+    s = sol[:, 0]
 
     # CubicHermiteSpline: the coefficients of every interval
     t = (s[:-1] + s[1:] - 2 * slope) / dx
@@ -137,7 +140,8 @@ def _not_a_knot(rows: np.ndarray, knots: Sequence[np.ndarray], length: int) -> n
     # knot, its last one from its second-last knot on), then its polynomial at s = x - x_left
     # evaluated as scipy's evaluate_poly1 does: ((c3 + c2 s) + c1 s^2) + c0 s^3. The knots
     # are whole lags, so interval j holds the points x[j] .. x[j + 1] - 1: np.repeat gives
-    # the indices searchsorted would, at a fraction of its cost.
+    # the indices searchsorted would, at a fraction of its cost (row by row: a row's
+    # temporaries stay in cache, all rows' would not).
     at = np.arange(length, dtype=np.float64)
     out = np.empty((len(knots), length))
     for r, (a, b) in enumerate(zip(start, last, strict=True)):
