@@ -327,12 +327,14 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
                     refine: bool = False, workers: int | None = 1,
                     cancel: CancelToken | None = None,
                     correction: PhaseCorrection | None = None,
-                    on_advance: Callable[[int, int], None] | None = None) -> pd.DataFrame:
+                    on_advance: Callable[[int, int], None] | None = None,
+                    on_align: Callable[[int, int], None] | None = None) -> pd.DataFrame:
     """One row per point of `frame` (per point and speaker, with several speakers): its
     windows fused (labapp.ranging.fusion: coherent on the first window's clock, else the
     median of frame's per-capture estimates), `fusion` saying which, and with a correction
-    the calibrated runs as well (as estimates does). Progress of the fused windows' jobs: a
-    bar on stderr, or on_advance(done, total).
+    the calibrated runs as well (as estimates does). Progress of the alignment, point by
+    point, then of the fused windows' jobs: bars on stderr, or on_align(done, total) and
+    on_advance(done, total).
 
     The windows are streamed again, a point at a time (a session's points are recorded one
     after another; a point whose windows are not consecutive is read again at the end)."""
@@ -364,9 +366,17 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
                        windows[mine], clocks[mine])
 
     fused: dict[tuple[int, int], tuple[Fused, float, float]] = {}
+    bar = Progress(len(wanted), f"align {session.name}") if on_align is None else None
+    aligned: set[int] = set()
     for key, one, rate, instant in map_streamed(
             _fuse, to_fuse(_point_windows(session, config, adc_bits)), workers, cancel):
         fused[key] = (one, rate, instant)
+        if key[0] not in aligned:
+            aligned.add(key[0])
+            if bar is not None:
+                bar.advance()
+            elif on_align is not None:
+                on_align(len(aligned), len(wanted))
     if split:
         parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {
             p: [] for p in split}
@@ -472,8 +482,8 @@ def replay_session(session: Session, runs: Sequence[EstimatorRun],
     per capture (also calibrated), the calibration's points left out (never evaluated on
     what they calibrated), then one fused estimate per point. on_rows receives every
     capture's rows as they come (calibration points included: the per-capture table holds
-    them all); on_advance(stage, done, total), stage 'captures' then 'points', replaces the
-    bars on stderr."""
+    them all); on_advance(stage, done, total), stage 'captures', then 'align' (the points'
+    windows) and 'points' (their fused estimates), replaces the bars on stderr."""
     labels = [r.label for r in runs]
     excluded: tuple[int, ...] = ()
     if cal is not None:
@@ -496,5 +506,5 @@ def replay_session(session: Session, runs: Sequence[EstimatorRun],
     else:
         points = point_estimates(session, frame, runs, adc_bits, sound_speed_mps, refine,
                                  workers, cancel=cancel, correction=correction,
-                                 on_advance=stage("points"))
+                                 on_advance=stage("points"), on_align=stage("align"))
     return Replayed(session, frame, points, labels, excluded)

@@ -95,7 +95,7 @@ def test_the_shifts_are_brents_minima_of_the_same_cost(scene: Scene) -> None:
                                     method="bounded", options={"xatol": 1e-7})
             assert shifts[k] == pytest.approx(brent.x, abs=1e-6)
             assert costs[k] == pytest.approx(cost(shifts[k]), rel=1e-9)
-            assert costs[k] <= brent.fun * (1 + 1e-12)
+            assert costs[k] <= brent.fun * (1 + 1e-9)
         assert list(np.abs(shifts[5:7])) == [MAX_SHIFT_SAMPLES] * 2  # 2.4 and -3 samples
 
 

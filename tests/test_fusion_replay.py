@@ -91,13 +91,17 @@ def test_the_replay_command_reports_points(tmp_path: Path, capsys: pytest.Captur
         assert (tmp_path / f"demo_heatmap_{label}.png").stat().st_size > 0
 
 
-def test_progress_goes_to_on_advance(demo) -> None:
+def test_progress_goes_to_on_advance(demo, capsys) -> None:
     session, frame, points = demo
     calls: list[tuple[int, int]] = []
+    aligned: list[tuple[int, int]] = []
     again = point_estimates(session, frame, RUNS, workers=1,
-                            on_advance=lambda done, total: calls.append((done, total)))
+                            on_advance=lambda done, total: calls.append((done, total)),
+                            on_align=lambda done, total: aligned.append((done, total)))
     assert again.equals(points)
     assert calls and calls[-1][0] == calls[-1][1] == len(calls)
+    assert aligned == [(k, 63) for k in range(1, 64)]  # point by point
+    assert capsys.readouterr().err == ""  # no bar where callbacks take the progress
 
 
 def test_several_speakers_fuse_per_point_and_speaker(small_setup, tmp_path: Path) -> None:

@@ -43,16 +43,19 @@ POINT_COLUMNS = ["p50", "p95", "n"]
 def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration | None,
                    on_advance: Callable[[int, int], None], cancel: CancelToken) -> Replayed:
     """What `labapp replay [--calibration CAL]` computes for one session (replay_session);
-    progress counts the per-capture replay as the first half, the fusion as the second."""
+    progress counts the per-capture replay as the first half, the points' alignment as the
+    next three eighths and their fused estimates as the last."""
     # the windows stream from the file (bounded memory for a session of any size), shared
     # between processes from 2,000 windows (they then leave the GUI's interpreter free); the
     # drill-down reads them when first asked
     session = Session.load(path, windows=False)
-    total = 2 * max(session.count, 1)
+    total = 8 * max(session.count, 1)
+    share = {"captures": (0, 4), "align": (4, 3), "points": (7, 1)}  # eighths of the bar
 
     def advance(stage: str, done: int, jobs: int) -> None:
-        half = 0 if stage == "captures" else total // 2
-        on_advance(half + done * (total // 2) // max(jobs, 1), total)
+        start, width = share[stage]
+        unit = total // 8
+        on_advance(start * unit + done * width * unit // max(jobs, 1), total)
 
     replayed = replay.replay_session(session, runs, cal, workers=None, cancel=cancel,
                                      on_advance=advance)

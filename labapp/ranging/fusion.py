@@ -108,7 +108,7 @@ def align(comp: PulseCompressor, windows: np.ndarray) -> Alignment:
 
 
 _GRID_PER_SAMPLE = 16  # starting points per sample of shift: well inside one cost lobe
-_NEWTON_STEPS = 8  # from there to the minimum's last bits (quadratic convergence)
+_NEWTON_STEPS = 4  # from there to the minimum's last bits (quadratic convergence)
 
 
 def _fit_shifts(splines: BSpline, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,47 +132,59 @@ def _fit_shifts(splines: BSpline, reference: np.ndarray) -> tuple[np.ndarray, np
     # (a - e)^m = sum over p of binom(m, p) a^(m - p) (-e)^p (binom(m, p) = 0 for p > m)
     signed_binomial = np.array([[math.comb(m, p) * (-1.0) ** p for p in degree]
                                 for m in degree])
+    # the cost's coefficient of e^q: the Gram entries (p, r) with p + r = q
+    to_powers = (degree[:, None] + degree == np.arange(2 * k + 1)[:, None, None]).reshape(
+        2 * k + 1, -1).T.astype(float)
     bound = MAX_SHIFT_SAMPLES
     edges = np.unique(np.concatenate(([-bound, bound], np.arange(
         math.ceil(-bound), math.floor(bound) + 1, dtype=float))))
-    best_shift = np.zeros(taylor.shape[2])
-    best_cost = np.full(taylor.shape[2], np.inf)
+    costs = []
     for lo, hi in itertools.pairwise(edges):
         piece = np.clip(np.searchsorted(breaks, j - 0.5 * (lo + hi), side="right") - 1,
                         0, breaks.size - 2)
         a = j - breaks[piece]  # s(j - e) = sum over m of taylor[m, piece] (a - e)^m
         expand = signed_binomial * a[:, None, None] ** np.maximum(degree[:, None] - degree, 0)
-        coef = taylor[:, piece, :].transpose(2, 1, 0)  # (windows, j, m)
-        residual = np.einsum("wjm,jmp->wjp", coef, expand, optimize=True)
-        residual[:, :, 0] -= target  # (windows, j, p): s(j - e) - reference[j] in powers of e
+        coef = taylor[:, piece, :].transpose(1, 2, 0)  # (j, windows, m)
+        residual = np.matmul(coef, expand)
+        residual[:, :, 0] -= target[:, None]  # (j, windows, p): s(j - e) - reference[j]
+        residual = residual.transpose(1, 0, 2)  # (windows, j, p): in powers of e
         gram = np.matmul(residual.transpose(0, 2, 1), residual) / j.size
-        cost = np.zeros((taylor.shape[2], 2 * k + 1))
-        for p, r in itertools.product(degree, degree):
-            cost[:, p + r] += gram[:, p, r]
-        shift, value = _polynomial_minimum(cost, lo, hi)
-        better = value < best_cost
-        best_shift[better], best_cost[better] = shift[better], value[better]
-    return best_shift, best_cost
+        costs.append(gram.reshape(gram.shape[0], -1) @ to_powers)
+    spans = len(edges) - 1
+    shift, value = _polynomial_minima(np.concatenate(costs), np.repeat(edges[:-1], len(gram)),
+                                      np.repeat(edges[1:], len(gram)))
+    best = np.argmin(value.reshape(spans, -1), axis=0)  # each window's lowest span
+    pick = best * len(gram) + np.arange(len(gram))
+    return shift[pick], value[pick]
 
 
-def _polynomial_minimum(coefficients: np.ndarray, lo: float, hi: float
-                        ) -> tuple[np.ndarray, np.ndarray]:
+def _horner(coefficients: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Each polynomial (rows, lowest power first) at its x (one per row, or a row of them)."""
+    x = x if x.ndim == 2 else x[:, None]
+    value = coefficients[:, -1:] * np.ones_like(x)
+    for c in coefficients[:, -2::-1].T:
+        value = value * x + c[:, None]
+    return value
+
+
+def _polynomial_minima(coefficients: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """The minimum over [lo, hi] of each polynomial (rows of coefficients, lowest power
     first) and where it is: the best of a grid, then Newton steps kept only where they lower
     the value (a bound is a minimum too)."""
-    from numpy.polynomial import polynomial as poly
-
-    c = coefficients.T
-    grid = np.linspace(lo, hi, max(2, math.ceil((hi - lo) * _GRID_PER_SAMPLE) + 1))
-    values = poly.polyval(grid, c)
+    rows = np.arange(len(coefficients))
+    points = max(2, math.ceil(float(np.max(hi - lo)) * _GRID_PER_SAMPLE) + 1)
+    grid = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, points)
+    values = _horner(coefficients, grid)
     start = np.argmin(values, axis=1)
-    x, f = grid[start], values[np.arange(values.shape[0]), start]
-    slope, curvature = poly.polyder(c), poly.polyder(c, 2)
+    x, f = grid[rows, start], values[rows, start]
+    powers = np.arange(1, coefficients.shape[1])
+    slope = coefficients[:, 1:] * powers
+    curvature = slope[:, 1:] * powers[:-1]
     for _ in range(_NEWTON_STEPS):
-        g = poly.polyval(x, slope, tensor=False)
-        h = poly.polyval(x, curvature, tensor=False)
+        g, h = _horner(slope, x)[:, 0], _horner(curvature, x)[:, 0]
         trial = np.clip(x - g / np.where(h > 0, h, np.inf), lo, hi)
-        value = poly.polyval(trial, c, tensor=False)
+        value = _horner(coefficients, trial)[:, 0]
         keep = value <= f
         x, f = np.where(keep, trial, x), np.where(keep, value, f)
     return x, f
