@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -94,23 +95,45 @@ class BandPass:
     high_hz: float = 45_000.0
     order: int = 2
 
+    @cached_property
+    def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """The transfer function scipy.signal.butter(order, [w_lo, w_hi], "bandpass",
+        analog=True) designs, by its very operations (buttap, lp2bp_zpk, zpk2tf), so that
+        every number downstream is scipy's to the bit (tests/test_acoustics.py), without
+        importing scipy.signal: 0.5-0.9 s at every replay's start."""
+        n, w_lo, w_hi = self.order, 2 * np.pi * self.low_hz, 2 * np.pi * self.high_hz
+        prototype = -np.exp(1j * np.pi * np.arange(-n + 1, n, 2, dtype=float) / (2 * n))
+        bw, wo = w_hi - w_lo, np.sqrt(w_lo * w_hi)
+        p_lp = prototype * bw / 2
+        poles = np.concatenate((p_lp + np.sqrt(p_lp ** 2 - wo ** 2),
+                                p_lp - np.sqrt(p_lp ** 2 - wo ** 2)))
+        return 1.0 * bw ** n * _poly(np.zeros(n, dtype=complex)), _poly(poles)
+
     def response(self, frequency_hz: np.ndarray) -> np.ndarray:
-        """H(s) = H_lp((s^2 + w_lo w_hi) / (s (w_hi - w_lo))), H_lp(S) = 1 / prod(S - p_k)
-        over the low-pass prototype's poles p_k: the filter scipy.signal.butter(order,
-        [w_lo, w_hi], "bandpass", analog=True) designs, evaluated without importing
-        scipy.signal (0.5-0.9 s, every replay's start; tests/test_acoustics.py compares them).
-        """
-        w_lo, w_hi = 2 * np.pi * self.low_hz, 2 * np.pi * self.high_hz
+        """scipy.signal.freqs of the coefficients: Horner's rule at s = j w."""
         f = np.asarray(frequency_hz, dtype=float)
-        s = 2j * np.pi * np.where(f == 0, 1.0, f)  # the zeros at DC: H(0) = 0 below
-        lowpass_s = (s * s + w_lo * w_hi) / (s * (w_hi - w_lo))
-        m = np.arange(-self.order + 1, self.order, 2)
-        poles = -np.exp(1j * np.pi * m / (2 * self.order))  # scipy.signal.buttap's
-        h = 1.0 / np.prod(lowpass_s[..., None] - poles, axis=-1)
-        return np.where(f == 0, 0.0, h)
+        s = 1j * (2 * np.pi * f.ravel())
+        numerator, denominator = (np.zeros_like(s) for _ in range(2))
+        b, a = self._coefficients
+        for c in b:
+            numerator = numerator * s + c
+        for c in a:
+            denominator = denominator * s + c
+        return (numerator / denominator).reshape(f.shape)
 
     def group_delay_s(self, frequency_hz: float, step_hz: float = 1.0) -> float:
         return float(group_delay_s(self.response, np.array(frequency_hz), step_hz))
+
+
+def _poly(roots: np.ndarray) -> np.ndarray:
+    """The monic polynomial with these roots, as scipy.signal's zpk2tf builds it: one
+    convolution per root, real when the roots come in conjugate pairs."""
+    a = np.ones(1, dtype=roots.dtype)
+    for root in roots:
+        a = np.convolve(a, np.stack((np.ones_like(root), -root)), mode="full")
+    if np.all(np.sort(roots.imag) == np.sort(np.conj(roots).imag)):
+        a = a.real.copy()
+    return a
 
 
 def group_delay_s(response: Callable[[np.ndarray], np.ndarray], frequency_hz: np.ndarray,
