@@ -291,18 +291,52 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
     """Kaufman's variable-projection Jacobian drops a term proportional to the residual, so on
     a noise-free window at the true delays it equals the finite-difference Jacobian. (No front
     end: its tabulated slope is checked above, and differences of the table see its chords.)"""
-    from labapp.ranging.multipath import _Projection
+    from labapp.ranging.multipath import _projected
 
     comp = PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2)
     lags = np.array([900.0, 1100.0])
-    projection = _Projection(comp, _echoes(comp, list(lags), [1.0, 0.6]))
-    assert np.max(np.abs(projection.residual(lags))) < 1e-9
+    window = _echoes(comp, list(lags), [1.0, 0.6])[None, :]
+
+    def residual(at: np.ndarray) -> np.ndarray:
+        return _projected(comp, window, at[None, :])[0][0]
+
+    assert np.max(np.abs(residual(lags))) < 1e-9
     step = 1e-4
-    residual = projection.residual
     numeric = np.stack([(residual(lags + step * e) - residual(lags - step * e)) / (2 * step)
                         for e in np.eye(2)], axis=1)
-    jac = projection.jacobian(lags)
+    jac = _projected(comp, window, lags[None, :])[1][0]
     assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))
+
+
+def test_the_lock_step_joint_fit_ends_where_least_squares_does(banded):
+    """trf.least_squares runs scipy's trust-region reflective algorithm over a batch of
+    windows at once; each window's delays are those scipy's least_squares finds on it alone
+    (with the multipath fit's bounds and tolerances) to 1 um, windows whose delays meet the
+    bounds among them (rounding differs: two echoes that run together are ill-posed)."""
+    from scipy.optimize import least_squares
+
+    from labapp.ranging.multipath import _BOUND_LAGS, MAX_EVALUATIONS, _joint, _projected
+
+    rng = np.random.default_rng(5)
+    truth = rng.uniform(300, 3000, size=(24, 1)) + np.array([0.0, 40.0, 300.0])
+    windows = np.stack([_echoes(banded, list(row), [1.0, 0.7, 0.4]) for row in truth])
+    windows += 0.05 * rng.standard_normal(windows.shape)
+    starts = truth + rng.uniform(-30, 30, truth.shape)
+    together = _joint(banded, windows, starts)
+    at_bound = 0
+    for window, start, lags in zip(windows, starts, together, strict=True):
+        def fun(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
+            return _projected(banded, w[None, :], at[None, :])[0][0]
+
+        def jac(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
+            return _projected(banded, w[None, :], at[None, :])[1][0]
+
+        alone = least_squares(fun, start, jac=jac, max_nfev=MAX_EVALUATIONS,
+                              bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
+                              xtol=1e-6, ftol=1e-6)
+        np.testing.assert_allclose(lags, alone.x, rtol=0, atol=1e-6 * banded.fs_hz / 343.2)
+        at_bound += bool(np.any(alone.active_mask))
+    assert at_bound > 0
 
 
 def test_a_window_is_located_the_same_whatever_batch_it_is_in(banded):

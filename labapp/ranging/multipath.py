@@ -15,6 +15,7 @@ from functools import partial
 
 import numpy as np
 
+from labapp.ranging import trf
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.dechirp import (
     DEFAULT_NFFT,
@@ -70,6 +71,7 @@ class _Solved:
         coef = (to_coefficients @ inner[:, :, None])[..., 0]
         k = u.shape[1]
         self.amplitudes = coef[:, :k] + 1j * coef[:, k:]
+        self.basis = basis
         self.residual = windows - (basis @ inner[:, :, None])[..., 0]
 
 
@@ -111,52 +113,32 @@ def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solve
     return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
 
 
-class _Projection:
+def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
-    problem, so only the delays are iterated, on the residual P(lags) window where P projects
-    out the echoes' span. Kaufman's Jacobian, -P dPhi/dlag c, costs one more segment instead of
-    one fit per delay (a finite-difference Jacobian)."""
-
-    def __init__(self, comp: PulseCompressor, window: np.ndarray) -> None:
-        self.comp, self.window = comp, window
-        self._key: bytes | None = None
-
-    def residual(self, lags: np.ndarray) -> np.ndarray:
-        return self._at(lags)[0]
-
-    def jacobian(self, lags: np.ndarray) -> np.ndarray:
-        return self._at(lags)[1]
-
-    def _at(self, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = np.asarray(lags, dtype=float).tobytes()
-        if key != self._key:  # least_squares asks for both at the same point
-            u, du = self.comp.segment_with_derivative(lags)
-            design = np.concatenate([u.real, -u.imag]).T
-            basis, singular, vh = np.linalg.svd(design, full_matrices=False)
-            # lstsq's default cut-off for a rank-deficient design (coinciding echoes)
-            keep = singular > singular[0] * np.finfo(float).eps * max(design.shape)
-            basis, singular, vh = basis[:, keep], singular[keep], vh[keep]
-            inner = basis.T @ self.window
-            coef = vh.T @ (inner / singular)
-            k = lags.size
-            moved = ((coef[:k] + 1j * coef[k:])[:, None] * du).real.T  # dPhi/dlag_k c_k
-            self._key = key
-            self._value = (self.window - basis @ inner,
-                           -(moved - basis @ (basis.T @ moved)))
-        return self._value
+    problem, so only the delays (n, K) are iterated, on the residual of each window (n, n_rx)
+    with its echoes' span projected out. Kaufman's Jacobian, -P dPhi/dlag c, costs one more
+    segment instead of one fit per delay (a finite-difference Jacobian). Returns the
+    residuals (n, n_rx) and Jacobians (n, n_rx, K)."""
+    n, k = lags.shape
+    u, du = comp.segment_with_derivative(lags.reshape(-1))
+    solved = _Solved(windows, u.reshape(n, k, comp.n_rx))
+    amplitudes = solved.amplitudes[:, :, None]
+    slopes = du.reshape(n, k, comp.n_rx)
+    moved = (amplitudes * slopes).real.transpose(0, 2, 1)  # dPhi/dlag_k c_k
+    basis = solved.basis
+    return solved.residual, basis @ (basis.transpose(0, 2, 1) @ moved) - moved
 
 
-def _joint(comp: PulseCompressor, window: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """All delays of one window moved together, at most _BOUND_LAGS from the greedy ones
-    (scipy's trust-region reflective least squares: a lock-step Levenberg-Marquardt over the
-    windows was 3x faster but ended elsewhere on ill-posed windows, moving estimates by a
-    carrier crest and more)."""
-    from scipy.optimize import least_squares  # 0.3 s to import: not at the registry's load
-
-    projection = _Projection(comp, window)
-    return least_squares(projection.residual, start, jac=projection.jacobian,
-                         bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
-                         max_nfev=MAX_EVALUATIONS, xtol=1e-6, ftol=1e-6).x
+def _joint(comp: PulseCompressor, windows: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """All delays of each window (n, K) moved together, at most _BOUND_LAGS from the greedy
+    ones, every window at once: scipy's trust-region reflective least squares in lock-step
+    (trf.py; each window takes the steps least_squares takes on it alone. A lock-step
+    Levenberg-Marquardt ended elsewhere on ill-posed windows, moving estimates by a carrier
+    crest and more)."""
+    return trf.least_squares(lambda rows, lags: _projected(comp, windows[rows], lags), starts,
+                             starts - _BOUND_LAGS, starts + _BOUND_LAGS, ftol=1e-6,
+                             xtol=1e-6, max_nfev=MAX_EVALUATIONS)
 
 
 def _squares(rows: np.ndarray) -> np.ndarray:
@@ -200,12 +182,13 @@ def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int
                noise_gain: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes in
     each window (n, n_rx): the greedy echoes of every window at once (each as it would be
-    alone), then each window's joint fit."""
-    fitted = []
-    for window, start in zip(windows, _greedy(comp, windows, paths, nfft, noise_gain),
-                             strict=True):
-        lags = np.sort(_joint(comp, window, start))
-        fitted.append(lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))])
+    alone), then the joint fit of the windows with as many echoes together."""
+    starts = _greedy(comp, windows, paths, nfft, noise_gain)
+    fitted = [np.empty(0)] * len(windows)
+    for rows in _by_size(starts).values():
+        moved = _joint(comp, windows[rows], np.array([starts[i] for i in rows]))
+        for i, lags in zip(rows, np.sort(moved, axis=1), strict=True):
+            fitted[i] = lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))]
     out = [(lags, np.empty(0, complex)) for lags in fitted]
     for rows in _by_size(fitted).values():
         amplitudes = _fit(comp, windows[rows], np.array([fitted[i] for i in rows])).amplitudes
