@@ -9,7 +9,7 @@ the multipath fit there).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache, partial
 
@@ -90,8 +90,6 @@ class Pencil:
     def _pencil(self, windows: np.ndarray, order: int, fraction: float
                 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Each window's band-passed dechirped samples z, its poles and their |amplitudes|."""
-        from scipy.linalg import eigh
-
         dechirped = np.lib.stride_tricks.sliding_window_view(
             windows * self.conjugate, self.band.size, axis=-1)
         z = dechirped @ self.band[::-1]  # np.convolve(..., mode="valid") of every window
@@ -101,14 +99,13 @@ class Pencil:
         # matrix, as the top eigenvectors of its Gram matrix (the same to rounding, a fraction
         # of an SVD), found through the real symmetric matrix it is unitarily similar to
         gram = _real_gram(np.lib.stride_tricks.sliding_window_view(z, width + 1, axis=-1))
-        top = min(order, width + 1)
+        top_eigenvectors = _top_eigenvectors(width + 1, min(order, width + 1))
         out = []
         for zi, g in zip(z, gram, strict=True):
-            power, real = eigh(g, subset_by_index=[width + 1 - top, width], driver="evx")
+            power, real = top_eigenvectors(g)
             # no more exponentials than the numerical rank: a lone clean echo is one pole
             keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
-            rows = _from_real(real[:, ::-1][:, :keep]).conj().T
-            poles = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+            poles = _shift_eigenvalues(_from_real(real[:, ::-1][:, :keep]).conj().T)
             # poles ** k as exp(k log pole): numpy's complex power of large k is ten times dearer
             vandermonde = np.exp(np.arange(n)[:, None] * np.log(poles)[None, :])
             out.append((zi, poles, np.abs(np.linalg.lstsq(vandermonde, zi, rcond=None)[0])))
@@ -153,6 +150,47 @@ def _from_real(vectors: np.ndarray) -> np.ndarray:
     middle = [vectors[k:k + 1]] if m % 2 else []
     return np.concatenate([(first + 1j * last) / math.sqrt(2), *middle,
                            ((first - 1j * last) / math.sqrt(2))[::-1]])
+
+
+@lru_cache(maxsize=16)
+def _top_eigenvectors(size: int, top: int) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The `top` largest eigenvalues (ascending) and their eigenvectors of a real symmetric
+    matrix (size, size): what scipy.linalg.eigh(subset_by_index=..., driver="evx") returns,
+    by the LAPACK routine it calls, without its checks and workspace query on every call
+    (a sixth of the pencil's time)."""
+    from scipy.linalg import LinAlgError, lapack  # 0.7 s to import: not at the registry's load
+
+    example = np.empty((size, size))
+    syevx, syevx_lwork = lapack.get_lapack_funcs(("syevx", "syevx_lwork"), (example,))
+    optimal, info = syevx_lwork(size, lower=1)  # the workspace query eigh makes
+    if info != 0:
+        raise LinAlgError(f"syevx workspace query failed (info {info})")
+    lwork = int(optimal)
+
+    def solve(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w, v, found, _, info = syevx(matrix, compute_v=1, range="I", il=size - top + 1,
+                                     iu=size, lower=1, lwork=lwork)
+        if info != 0:
+            raise LinAlgError(f"syevx failed (info {info})")
+        return w[:found], v[:, :found]
+
+    return solve
+
+
+_SHERMAN_MORRISON_MIN = 1e-8  # 1 - |c|^2 below this: X nearly singular, through pinv instead
+
+
+def _shift_eigenvalues(rows: np.ndarray) -> np.ndarray:
+    """The eigenvalues of Y pinv(X), X and Y the rows (keep, m) without their last and
+    first column: the poles of the shift-invariant subspace. The rows are orthonormal, so
+    X X^H = I - c c^H (c the last column) and pinv(X) = X^H (I + c c^H / (1 - c^H c))
+    (Sherman-Morrison): no SVD (pinv's) per window."""
+    x, y, c = rows[:, :-1], rows[:, 1:], rows[:, -1:]
+    rest = 1.0 - float(np.vdot(c, c).real)
+    if rest < _SHERMAN_MORRISON_MIN:
+        return np.linalg.eigvals(y @ np.linalg.pinv(x))
+    shift = y @ x.conj().T
+    return np.linalg.eigvals(shift + (shift @ c) @ (c.conj().T / rest))
 
 
 def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
