@@ -298,45 +298,55 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
     window = _echoes(comp, list(lags), [1.0, 0.6])[None, :]
 
     def residual(at: np.ndarray) -> np.ndarray:
-        return _projected(comp, window, at[None, :])[0][0]
+        return _projected(comp, window, at[None, :], np.array([2]))[0][0]
 
     assert np.max(np.abs(residual(lags))) < 1e-9
     step = 1e-4
     numeric = np.stack([(residual(lags + step * e) - residual(lags - step * e)) / (2 * step)
                         for e in np.eye(2)], axis=1)
-    jac = _projected(comp, window, lags[None, :])[1][0]
+    jac = _projected(comp, window, lags[None, :], np.array([2]))[1][0]
     assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))
 
 
 def test_the_lock_step_joint_fit_ends_where_least_squares_does(banded):
     """trf.least_squares runs scipy's trust-region reflective algorithm over a batch of
-    windows at once; each window's delays are those scipy's least_squares finds on it alone
-    (with the multipath fit's bounds and tolerances) to 1 um, windows whose delays meet the
-    bounds among them (rounding differs: two echoes that run together are ill-posed)."""
+    windows at once, padded to 8 delays; each window's delays are those scipy's
+    least_squares finds on it alone (with the multipath fit's bounds and tolerances) to
+    1 um, windows whose delays meet the bounds among them. Not where two echoes run together
+    (closer than _MERGE_LAGS, then merged): along that valley the cost is flat, and where
+    the fit stops there depends on rounding."""
     from scipy.optimize import least_squares
 
-    from labapp.ranging.multipath import _BOUND_LAGS, MAX_EVALUATIONS, _joint, _projected
+    from labapp.ranging.multipath import (
+        _BOUND_LAGS,
+        _MERGE_LAGS,
+        MAX_EVALUATIONS,
+        _joint,
+        _projected,
+    )
 
     rng = np.random.default_rng(5)
     truth = rng.uniform(300, 3000, size=(24, 1)) + np.array([0.0, 40.0, 300.0])
     windows = np.stack([_echoes(banded, list(row), [1.0, 0.7, 0.4]) for row in truth])
     windows += 0.05 * rng.standard_normal(windows.shape)
     starts = truth + rng.uniform(-30, 30, truth.shape)
-    together = _joint(banded, windows, starts)
-    at_bound = 0
+    together = _joint(banded, windows, list(starts), 8)
+    compared = at_bound = 0
     for window, start, lags in zip(windows, starts, together, strict=True):
         def fun(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
-            return _projected(banded, w[None, :], at[None, :])[0][0]
+            return _projected(banded, w[None, :], at[None, :], np.array([3]))[0][0]
 
         def jac(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
-            return _projected(banded, w[None, :], at[None, :])[1][0]
+            return _projected(banded, w[None, :], at[None, :], np.array([3]))[1][0]
 
         alone = least_squares(fun, start, jac=jac, max_nfev=MAX_EVALUATIONS,
                               bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
                               xtol=1e-6, ftol=1e-6)
-        np.testing.assert_allclose(lags, alone.x, rtol=0, atol=1e-6 * banded.fs_hz / 343.2)
-        at_bound += bool(np.any(alone.active_mask))
-    assert at_bound > 0
+        if np.min(np.diff(np.sort(alone.x))) > _MERGE_LAGS:
+            np.testing.assert_allclose(lags, alone.x, rtol=0, atol=1e-6 * banded.fs_hz / 343.2)
+            compared += 1
+            at_bound += bool(np.any(alone.active_mask))
+    assert compared >= 18 and at_bound > 0
 
 
 def test_a_window_is_located_the_same_whatever_batch_it_is_in(banded):

@@ -62,11 +62,15 @@ class MultipathParams:
 class _Solved:
     """Windows (n, n_rx) fitted by least squares with echoes u (n, K, n_rx) at given lags:
     each window is Re(sum_k c_k u_k), design @ [Re c; Im c] with the columns Re u and -Im u,
-    every window at once, through an orthonormal basis of the echoes' span (_orthonormal)."""
+    every window at once, through an orthonormal basis of the echoes' span (_orthonormal).
+    Where `used` (n, K) is False, u is padding (zero): its amplitude and basis columns are 0,
+    so windows with fewer echoes share the batch."""
 
-    def __init__(self, windows: np.ndarray, u: np.ndarray) -> None:
+    def __init__(self, windows: np.ndarray, u: np.ndarray, used: np.ndarray | None = None
+                 ) -> None:
         design = np.concatenate([u.real, -u.imag], axis=1).transpose(0, 2, 1).copy()
-        basis, to_coefficients = _orthonormal(design)
+        basis, to_coefficients = _orthonormal(
+            design, None if used is None else ~np.concatenate([used, used], axis=1))
         inner = _dot(basis, windows)
         coef = (to_coefficients @ inner[:, :, None])[..., 0]
         k = u.shape[1]
@@ -78,18 +82,25 @@ class _Solved:
 _CONDITIONED = 1e-6  # a Cholesky factor's smallest / largest diagonal above this: well posed
 
 
-def _orthonormal(design: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _orthonormal(design: np.ndarray, padding: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """An orthonormal basis Q of each design's columns (n, n_rx, m) and the map C from
     coordinates in it to coefficients (design C = Q). From the Cholesky factor of the Gram
     matrix, design^T design = L L^T, Q = design L^-T: a tenth of an SVD's cost. A design
     close to rank-deficient (coinciding echoes) goes through its SVD instead, with lstsq's
-    default cut-off (a dropped direction: a zero column of Q)."""
+    default cut-off (a dropped direction: a zero column of Q). Zero columns marked as
+    `padding` (n, m) get a unit diagonal in the Gram matrix: zero columns of Q and C's rows."""
     gram = design.transpose(0, 2, 1) @ design
+    if padding is not None:
+        windows, columns = np.nonzero(padding)
+        gram[windows, columns, columns] = 1.0
     try:
         inverse = np.linalg.inv(np.linalg.cholesky(gram))
         to_coefficients = inverse.transpose(0, 2, 1).copy()  # (contiguous: BLAS's matmul)
         diagonal = 1.0 / np.einsum("nii->ni", inverse)
-        bad = np.flatnonzero(diagonal.min(axis=1) <= _CONDITIONED * diagonal.max(axis=1))
+        lowest, highest = (diagonal, diagonal) if padding is None else (
+            np.where(padding, np.inf, diagonal), np.where(padding, 0.0, diagonal))
+        bad = np.flatnonzero(lowest.min(axis=1) <= _CONDITIONED * highest.max(axis=1))
     except np.linalg.LinAlgError:  # one of the batch is singular: all through the SVD
         to_coefficients, bad = np.empty(gram.shape), np.arange(len(design))
     basis = design @ to_coefficients
@@ -113,32 +124,42 @@ def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solve
     return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
 
 
-def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray,
+               sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
-    problem, so only the delays (n, K) are iterated, on the residual of each window (n, n_rx)
-    with its echoes' span projected out. Kaufman's Jacobian, -P dPhi/dlag c, costs one more
-    segment instead of one fit per delay (a finite-difference Jacobian). Returns the
-    residuals (n, n_rx) and Jacobians (n, n_rx, K)."""
-    n, k = lags.shape
-    u, du = comp.segment_with_derivative(lags.reshape(-1))
-    solved = _Solved(windows, u.reshape(n, k, comp.n_rx))
+    problem, so only the delays are iterated, on the residual of each window (n, n_rx) with
+    its echoes' span projected out. Kaufman's Jacobian, -P dPhi/dlag c, costs one more
+    segment instead of one fit per delay (a finite-difference Jacobian). Window i has the
+    first sizes[i] of its delays (n, width), the rest padding. Returns the residuals
+    (n, n_rx) and Jacobians (n, n_rx, width), zero in the padding's columns."""
+    n, width = lags.shape
+    used = np.arange(width) < sizes[:, None]
+    u, slopes = np.zeros((2, n, width, comp.n_rx), complex)
+    u[used], slopes[used] = comp.segment_with_derivative(lags[used])
+    solved = _Solved(windows, u, used)
     amplitudes = solved.amplitudes[:, :, None]
-    slopes = du.reshape(n, k, comp.n_rx)
     moved = (amplitudes * slopes).real.transpose(0, 2, 1)  # dPhi/dlag_k c_k
     basis = solved.basis
     return solved.residual, basis @ (basis.transpose(0, 2, 1) @ moved) - moved
 
 
-def _joint(comp: PulseCompressor, windows: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """All delays of each window (n, K) moved together, at most _BOUND_LAGS from the greedy
-    ones, every window at once: scipy's trust-region reflective least squares in lock-step
-    (trf.py; each window takes the steps least_squares takes on it alone. A lock-step
+def _joint(comp: PulseCompressor, windows: np.ndarray, starts: Sequence[np.ndarray],
+           paths: int) -> list[np.ndarray]:
+    """All delays of each window moved together, at most _BOUND_LAGS from its greedy ones,
+    every window at once: scipy's trust-region reflective least squares in lock-step
+    (trf.py: each window takes the steps least_squares takes on it alone; a lock-step
     Levenberg-Marquardt ended elsewhere on ill-posed windows, moving estimates by a carrier
-    crest and more)."""
-    return trf.least_squares(lambda rows, lags: _projected(comp, windows[rows], lags), starts,
-                             starts - _BOUND_LAGS, starts + _BOUND_LAGS, ftol=1e-6,
-                             xtol=1e-6, max_nfev=MAX_EVALUATIONS)
+    crest and more). The delays are padded to `paths`, a parameter, so a window's steps do
+    not depend on the others in its batch."""
+    sizes = np.array([s.size for s in starts])
+    padded = np.zeros((len(starts), paths))
+    for row, s in zip(padded, starts, strict=True):
+        row[:s.size] = s
+    moved = trf.least_squares(
+        lambda rows, lags: _projected(comp, windows[rows], lags, sizes[rows]), padded,
+        padded - _BOUND_LAGS, padded + _BOUND_LAGS, sizes, ftol=1e-6, xtol=1e-6,
+        max_nfev=MAX_EVALUATIONS)
+    return [lags[:k] for lags, k in zip(moved, sizes, strict=True)]
 
 
 def _squares(rows: np.ndarray) -> np.ndarray:
@@ -182,13 +203,11 @@ def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int
                noise_gain: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes in
     each window (n, n_rx): the greedy echoes of every window at once (each as it would be
-    alone), then the joint fit of the windows with as many echoes together."""
-    starts = _greedy(comp, windows, paths, nfft, noise_gain)
-    fitted = [np.empty(0)] * len(windows)
-    for rows in _by_size(starts).values():
-        moved = _joint(comp, windows[rows], np.array([starts[i] for i in rows]))
-        for i, lags in zip(rows, np.sort(moved, axis=1), strict=True):
-            fitted[i] = lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))]
+    alone), then their joint fits, every window at once."""
+    moved = _joint(comp, windows, _greedy(comp, windows, paths, nfft, noise_gain), paths)
+    fitted = []
+    for lags in map(np.sort, moved):
+        fitted.append(lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))])
     out = [(lags, np.empty(0, complex)) for lags in fitted]
     for rows in _by_size(fitted).values():
         amplitudes = _fit(comp, windows[rows], np.array([fitted[i] for i in rows])).amplitudes

@@ -45,8 +45,8 @@ class _State:
     (trf_bounds' "hat" space: d, diag_h, g_h, J_h, the SVD of the augmented J_h)."""
 
     def __init__(self, x: np.ndarray, f: np.ndarray, jac: np.ndarray, lb: np.ndarray,
-                 ub: np.ndarray) -> None:
-        self.x, self.f, self.jac, self.lb, self.ub = x, f, jac, lb, ub
+                 ub: np.ndarray, sizes: np.ndarray) -> None:
+        self.x, self.f, self.jac, self.lb, self.ub, self.sizes = x, f, jac, lb, ub, sizes
         self.cost = 0.5 * _dot(f, f)
         self.g = _gradient(jac, f)
         v, _ = _scaling(x, self.g, lb, ub)
@@ -57,22 +57,42 @@ class _State:
         n = x.shape[1]
         self.d, self.diag, self.g_h, self.uf, self.s = (np.empty_like(x) for _ in range(5))
         self.jac_h, self.v = np.empty_like(jac), np.empty((len(x), n, n))
-        self.theta = np.empty(len(x))
+        self.theta, self.full_rank = np.empty(len(x)), np.empty(len(x), dtype=bool)
 
-    def rescale(self, rows: np.ndarray, g_norm: np.ndarray) -> None:
-        """The scaled trust-region problems of these problems, at their current points."""
+    def rescale(self, rows: np.ndarray, v: np.ndarray, dv: np.ndarray, g_norm: np.ndarray
+                ) -> None:
+        """The scaled trust-region problems of these problems at their current points, from
+        their scaling vectors (_scaling)."""
         g = self.g[rows]
-        v, dv = _scaling(self.x[rows], g, self.lb[rows], self.ub[rows])
         d = v ** 0.5
         diag = g * dv
         jac_h = self.jac[rows] * d[:, None, :]
-        m = jac_h.shape[1]
-        u, s, vt = np.linalg.svd(np.concatenate([jac_h, _diagonal(diag ** 0.5)], axis=1),
-                                 full_matrices=False)
         self.d[rows], self.diag[rows], self.g_h[rows], self.jac_h[rows] = d, diag, d * g, jac_h
-        self.s[rows], self.v[rows] = s, vt.transpose(0, 2, 1)
-        self.uf[rows] = _times(u[:, :m].transpose(0, 2, 1), self.f[rows])
         self.theta[rows] = np.maximum(0.995, 1.0 - g_norm)
+        sizes = self.sizes[rows]
+        for k in np.unique(sizes):
+            same = np.flatnonzero(sizes == k)
+            self._decompose(rows[same], jac_h[same, :, :k], diag[same, :k])
+
+    def _decompose(self, rows: np.ndarray, jac_h: np.ndarray, diag: np.ndarray) -> None:
+        """The SVD of the augmented scaled Jacobians [J_h; diag^0.5] (r, m + k, k) of these
+        problems of k parameters, padded to the row's width as if the padding's columns were
+        orthonormal with unit singular values (no step moves them: their uf is 0)."""
+        r, m, k = jac_h.shape
+        augmented = np.zeros((r, m + k, k))
+        augmented[:, :m] = jac_h
+        augmented[:, m + np.arange(k), np.arange(k)] = diag ** 0.5
+        u, s, vt = np.linalg.svd(augmented, full_matrices=False)
+        n = self.x.shape[1]
+        self.full_rank[rows] = s[:, -1] > EPS * m * s[:, 0]
+        self.s[rows] = np.concatenate([s, np.ones((r, n - k))], axis=1)
+        v = np.zeros((r, n, n))
+        v[:, :k, :k] = vt.transpose(0, 2, 1)
+        v[:, np.arange(k, n), np.arange(k, n)] = 1.0
+        self.v[rows] = v
+        uf = np.zeros((r, n))
+        uf[:, :k] = _times(u[:, :m].transpose(0, 2, 1), self.f[rows])
+        self.uf[rows] = uf
 
     def accept(self, rows: np.ndarray, x: np.ndarray, f: np.ndarray, jac: np.ndarray,
                cost: np.ndarray) -> None:
@@ -80,20 +100,17 @@ class _State:
         self.g[rows] = _gradient(jac, f)
 
 
-def _diagonal(values: np.ndarray) -> np.ndarray:
-    """Diagonal matrices (r, n, n) of rows of values (r, n)."""
-    n = values.shape[1]
-    out = np.zeros((len(values), n, n))
-    out[:, np.arange(n), np.arange(n)] = values
-    return out
-
-
 def least_squares(residuals: Residuals, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-                  ftol: float, xtol: float, max_nfev: int) -> np.ndarray:
+                  sizes: np.ndarray, ftol: float, xtol: float, max_nfev: int) -> np.ndarray:
     """The point each problem's least_squares(fun, x0, jac, bounds=(lb, ub), ftol=ftol,
-    xtol=xtol, max_nfev=max_nfev) returns: x0, lb, ub (problems, n)."""
-    x = _feasible(np.array(x0, dtype=float), lb, ub, 1e-10)
-    state = _State(x, *residuals(np.arange(len(x)), x), lb, ub)
+    xtol=xtol, max_nfev=max_nfev) returns, x0, lb, ub (problems, n): problem i has the
+    first sizes[i] parameters of its row. The rest of the row is padding, so that problems
+    of every size share each step: kept at 0 without bounds, and `residuals` must give them
+    zero Jacobian columns. A problem's steps depend on n, not on the other problems."""
+    used = np.arange(x0.shape[1]) < np.asarray(sizes)[:, None]
+    lb, ub = np.where(used, lb, -np.inf), np.where(used, ub, np.inf)
+    x = _feasible(np.where(used, x0, 0.0), lb, ub, 1e-10)
+    state = _State(x, *residuals(np.arange(len(x)), x), lb, ub, np.asarray(sizes))
     live = np.ones(len(x), dtype=bool)
     fresh = np.arange(len(x))  # problems at a new point: a new outer iteration
     while True:
@@ -108,11 +125,11 @@ def least_squares(residuals: Residuals, x0: np.ndarray, lb: np.ndarray, ub: np.n
 def _going(state: _State, rows: np.ndarray, max_nfev: int) -> np.ndarray:
     """Which of these problems, at a new point, go on (the scaled gradient is not below
     GTOL and evaluations are left), with their new scaled trust-region problems."""
-    v, _ = _scaling(state.x[rows], state.g[rows], state.lb[rows], state.ub[rows])
+    v, dv = _scaling(state.x[rows], state.g[rows], state.lb[rows], state.ub[rows])
     g_norm = np.max(np.abs(state.g[rows] * v), axis=1, initial=0.0)
     going = ~(g_norm < GTOL) & (state.evaluations[rows] < max_nfev)
     if going.any():
-        state.rescale(rows[going], g_norm[going])
+        state.rescale(rows[going], v[going], dv[going], g_norm[going])
     return going
 
 
@@ -122,7 +139,7 @@ def _trial(state: _State, rows: np.ndarray, residuals: Residuals, ftol: float, x
     and the problems it moved (a new point: a new outer iteration)."""
     radius = state.radius[rows]
     p_h, state.alpha[rows] = _trust_region(state.uf[rows], state.s[rows], state.v[rows],
-                                           radius, state.alpha[rows], state.jac_h.shape[1])
+                                           state.full_rank[rows], radius, state.alpha[rows])
     step, step_h, predicted = _select_step(state, rows, state.d[rows] * p_h, p_h)
     x = state.x[rows]
     x_new = _feasible(x + step, state.lb[rows], state.ub[rows], 0.0)
@@ -142,14 +159,13 @@ def _trial(state: _State, rows: np.ndarray, residuals: Residuals, ftol: float, x
     return ended, rows[better & ~ended]
 
 
-def _trust_region(uf: np.ndarray, s: np.ndarray, v: np.ndarray, radius: np.ndarray,
-                  alpha: np.ndarray, m: int, rtol: float = 0.01, max_iter: int = 10
+def _trust_region(uf: np.ndarray, s: np.ndarray, v: np.ndarray, full_rank: np.ndarray,
+                  radius: np.ndarray, alpha: np.ndarray, rtol: float = 0.01, max_iter: int = 10
                   ) -> tuple[np.ndarray, np.ndarray]:
     """The scaled step and the new alpha of each problem (common.solve_lsq_trust_region):
     the Gauss-Newton step if it is inside the trust region, else the Levenberg-Marquardt
     step on its boundary, alpha found by More's Newton iteration."""
     suf = s * uf
-    full_rank = s[:, -1] > EPS * m * s[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         newton = -_times(v, uf / s)
     inside = full_rank & (_norm(newton) <= radius)
@@ -318,6 +334,13 @@ def _scaling(x: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray
 
 def _feasible(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, rstep: float) -> np.ndarray:
     """x moved strictly inside the bounds (make_strictly_feasible; rstep 0: by one ulp)."""
+    if np.all((x > lb) & (x < ub)) and rstep == 0:
+        return x  # no bound is active: nothing moves
+    with np.errstate(invalid="ignore"):  # lb + rstep * inf where there is no bound
+        return _inside(x, lb, ub, rstep)
+
+
+def _inside(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, rstep: float) -> np.ndarray:
     lower_dist, upper_dist = x - lb, ub - x
     lower = np.isfinite(lb) & (lower_dist <= np.minimum(
         upper_dist, rstep * np.maximum(1, np.abs(lb))))
