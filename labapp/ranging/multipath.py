@@ -176,16 +176,19 @@ def _greedy(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
                        noise_gain * noise_variance(comp, windows))
     found = [np.empty(0)] * len(windows)
     rows, lags, residual = np.arange(len(windows)), np.empty((len(windows), 0)), windows
+    echoes = np.empty((len(windows), 0, comp.n_rx), complex)  # segments of lags (kept)
     for _ in range(paths):
         top = dc.lags[np.argmax(dc.envelope(residual), axis=1)]
-        candidate = np.concatenate(
-            [lags, lobe_top(comp, residual, top, dc.lag_step)[:, None]], axis=1)
-        trial = _fit(comp, windows[rows], candidate).residual
+        new = lobe_top(comp, residual, top, dc.lag_step)
+        candidate = np.concatenate([lags, new[:, None]], axis=1)
+        # a segment does not depend on the lags asked with it: only the new one's is made
+        grown = np.concatenate([echoes, comp.segment(new)[:, None, :]], axis=1)
+        trial = _Solved(windows[rows], grown).residual
         # the next echo would explain nothing real: stop before fitting noise
         take = ~(_squares(residual) - _squares(trial) < floor[rows]) | (lags.shape[1] == 0)
         for i, stopped in zip(rows[~take], lags[~take], strict=True):
             found[i] = stopped
-        rows, lags, residual = rows[take], candidate[take], trial[take]
+        rows, lags, residual, echoes = rows[take], candidate[take], trial[take], grown[take]
     for i, kept in zip(rows, lags, strict=True):
         found[i] = kept
     return found
