@@ -101,11 +101,8 @@ class Pencil:
         gram = _real_gram(np.lib.stride_tricks.sliding_window_view(z, width + 1, axis=-1))
         top_eigenvectors = _top_eigenvectors(width + 1, min(order, width + 1))
         out = []
-        for zi, g in zip(z, gram, strict=True):
-            power, real = top_eigenvectors(g)
-            # no more exponentials than the numerical rank: a lone clean echo is one pole
-            keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
-            poles = _shift_eigenvalues(_from_real(real[:, ::-1][:, :keep]).conj().T)
+        for zi, poles in zip(z, _shift_eigenvalues([_subspace(*top_eigenvectors(g))
+                                                    for g in gram]), strict=True):
             # poles ** k as exp(k log pole): numpy's complex power of large k is ten times dearer
             vandermonde = np.exp(np.arange(n)[:, None] * np.log(poles)[None, :])
             out.append((zi, poles, np.abs(np.linalg.lstsq(vandermonde, zi, rcond=None)[0])))
@@ -177,20 +174,40 @@ def _top_eigenvectors(size: int, top: int) -> Callable[[np.ndarray], tuple[np.nd
     return solve
 
 
+def _subspace(power: np.ndarray, real: np.ndarray) -> np.ndarray:
+    """The signal subspace's rows (keep, m), strongest first, from the top eigenpairs of the
+    real Gram matrix (ascending): no more exponentials than the numerical rank, so a lone
+    clean echo is one pole."""
+    keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
+    return _from_real(real[:, ::-1][:, :keep]).conj().T
+
+
 _SHERMAN_MORRISON_MIN = 1e-8  # 1 - |c|^2 below this: X nearly singular, through pinv instead
 
 
-def _shift_eigenvalues(rows: np.ndarray) -> np.ndarray:
-    """The eigenvalues of Y pinv(X), X and Y the rows (keep, m) without their last and
-    first column: the poles of the shift-invariant subspace. The rows are orthonormal, so
-    X X^H = I - c c^H (c the last column) and pinv(X) = X^H (I + c c^H / (1 - c^H c))
-    (Sherman-Morrison): no SVD (pinv's) per window."""
-    x, y, c = rows[:, :-1], rows[:, 1:], rows[:, -1:]
-    rest = 1.0 - float(np.vdot(c, c).real)
-    if rest < _SHERMAN_MORRISON_MIN:
-        return np.linalg.eigvals(y @ np.linalg.pinv(x))
-    shift = y @ x.conj().T
-    return np.linalg.eigvals(shift + (shift @ c) @ (c.conj().T / rest))
+def _shift_eigenvalues(subspaces: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Each window's poles: the eigenvalues of Y pinv(X), X and Y its subspace's rows
+    (keep, m) without their last and first column (the shift invariance), the windows with
+    as many rows at once. The rows are orthonormal, so X X^H = I - c c^H (c the last
+    column) and pinv(X) = X^H (I + c c^H / (1 - c^H c)) (Sherman-Morrison): no SVD."""
+    out: list[np.ndarray] = [np.empty(0, complex)] * len(subspaces)
+    groups: dict[int, list[int]] = {}
+    for i, rows in enumerate(subspaces):
+        groups.setdefault(len(rows), []).append(i)
+    for members in groups.values():
+        rows = np.stack([subspaces[i] for i in members])
+        x, y, c = rows[..., :-1], rows[..., 1:], rows[..., -1:]
+        rest = 1.0 - np.sum(np.abs(c[..., 0]) ** 2, axis=1)
+        shift = y @ x.conj().transpose(0, 2, 1)
+        c_h = c.conj().transpose(0, 2, 1) / rest[:, None, None]
+        matrices = shift + (shift @ c) @ c_h
+        near = np.flatnonzero(rest < _SHERMAN_MORRISON_MIN)
+        if near.size:
+            matrices[near] = y[near] @ np.linalg.pinv(x[near])
+        out_poles = np.linalg.eigvals(matrices)
+        for i, poles in zip(members, out_poles, strict=True):
+            out[i] = poles
+    return out
 
 
 def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
