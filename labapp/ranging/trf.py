@@ -55,8 +55,10 @@ class _State:
         self.alpha = np.zeros(len(x))  # the Levenberg-Marquardt parameter
         self.evaluations = np.ones(len(x), dtype=int)
         n = x.shape[1]
-        self.d, self.diag, self.g_h, self.uf, self.s = (np.empty_like(x) for _ in range(5))
-        self.jac_h, self.v = np.empty_like(jac), np.empty((len(x), n, n))
+        self.d, self.diag, self.g_h = (np.empty_like(x) for _ in range(3))
+        # the SVD's padding (_decompose writes each problem's own part only)
+        self.uf, self.s = np.zeros_like(x), np.ones_like(x)
+        self.jac_h, self.v = np.empty_like(jac), np.tile(np.eye(n), (len(x), 1, 1))
         self.theta, self.full_rank = np.empty(len(x)), np.empty(len(x), dtype=bool)
 
     def rescale(self, rows: np.ndarray, v: np.ndarray, dv: np.ndarray, g_norm: np.ndarray
@@ -76,23 +78,18 @@ class _State:
 
     def _decompose(self, rows: np.ndarray, jac_h: np.ndarray, diag: np.ndarray) -> None:
         """The SVD of the augmented scaled Jacobians [J_h; diag^0.5] (r, m + k, k) of these
-        problems of k parameters, padded to the row's width as if the padding's columns were
-        orthonormal with unit singular values (no step moves them: their uf is 0)."""
+        problems of k parameters, in the first k of their row's width: the rest, as set in
+        __init__, is as if the padding's columns were orthonormal with unit singular values
+        (no step moves them: their uf is 0)."""
         r, m, k = jac_h.shape
         augmented = np.zeros((r, m + k, k))
         augmented[:, :m] = jac_h
         augmented[:, m + np.arange(k), np.arange(k)] = diag ** 0.5
         u, s, vt = np.linalg.svd(augmented, full_matrices=False)
-        n = self.x.shape[1]
         self.full_rank[rows] = s[:, -1] > EPS * m * s[:, 0]
-        self.s[rows] = np.concatenate([s, np.ones((r, n - k))], axis=1)
-        v = np.zeros((r, n, n))
-        v[:, :k, :k] = vt.transpose(0, 2, 1)
-        v[:, np.arange(k, n), np.arange(k, n)] = 1.0
-        self.v[rows] = v
-        uf = np.zeros((r, n))
-        uf[:, :k] = _times(u[:, :m].transpose(0, 2, 1), self.f[rows])
-        self.uf[rows] = uf
+        self.s[rows, :k] = s
+        self.v[rows, :k, :k] = vt.transpose(0, 2, 1)
+        self.uf[rows, :k] = _times(u[:, :m].transpose(0, 2, 1), self.f[rows])
 
     def accept(self, rows: np.ndarray, x: np.ndarray, f: np.ndarray, jac: np.ndarray,
                cost: np.ndarray) -> None:
@@ -297,12 +294,12 @@ def _minimise_1d(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore"):
         vertex = -0.5 * b / a
     inner = (a != 0) & (lo < vertex) & (vertex < hi)
-    t = np.stack([lo, hi, np.where(inner, vertex, lo)], axis=1)
-    y = t * (a[:, None] * t + b[:, None]) + c[:, None]
-    y[:, 2] = np.where(inner, y[:, 2], np.inf)
-    best = np.argmin(y, axis=1)
-    rows = np.arange(len(a))
-    return t[rows, best], y[rows, best]
+    t, y = lo, lo * (a * lo + b) + c
+    for other, valid in ((hi, True), (vertex, inner)):
+        value = other * (a * other + b) + c
+        better = valid & (value < y)
+        t, y = np.where(better, other, t), np.where(better, value, y)
+    return t, y
 
 
 def _to_bound(x: np.ndarray, s: np.ndarray, lb: np.ndarray, ub: np.ndarray
