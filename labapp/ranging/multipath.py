@@ -118,12 +118,6 @@ def _dot(matrices: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     return (matrices.transpose(0, 2, 1) @ vectors[:, :, None])[..., 0]
 
 
-def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solved:
-    """Each window's echo amplitudes at its lags (n, K), and its residual."""
-    n, k = lags.shape
-    return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
-
-
 def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray,
                sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
@@ -151,15 +145,21 @@ def _joint(comp: PulseCompressor, windows: np.ndarray, starts: Sequence[np.ndarr
     Levenberg-Marquardt ended elsewhere on ill-posed windows, moving estimates by a carrier
     crest and more). The delays are padded to `paths`, a parameter, so a window's steps do
     not depend on the others in its batch."""
-    sizes = np.array([s.size for s in starts])
-    padded = np.zeros((len(starts), paths))
-    for row, s in zip(padded, starts, strict=True):
-        row[:s.size] = s
+    padded, sizes = _padded(starts, paths)
     moved = trf.least_squares(
         lambda rows, lags: _projected(comp, windows[rows], lags, sizes[rows]), padded,
         padded - _BOUND_LAGS, padded + _BOUND_LAGS, sizes, ftol=1e-6, xtol=1e-6,
         max_nfev=MAX_EVALUATIONS)
     return [lags[:k] for lags, k in zip(moved, sizes, strict=True)]
+
+
+def _padded(lags: Sequence[np.ndarray], width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each window's delays padded with zeros to `width` (n, width), and how many are its."""
+    sizes = np.array([row.size for row in lags])
+    padded = np.zeros((len(lags), width))
+    for out, row in zip(padded, lags, strict=True):
+        out[:row.size] = row
+    return padded, sizes
 
 
 def _squares(rows: np.ndarray) -> np.ndarray:
@@ -194,14 +194,6 @@ def _greedy(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
     return found
 
 
-def _by_size(arrays: Sequence[np.ndarray]) -> dict[int, list[int]]:
-    """The indices of the arrays of each length (windows fitted with as many echoes)."""
-    groups: dict[int, list[int]] = {}
-    for i, a in enumerate(arrays):
-        groups.setdefault(a.size, []).append(i)
-    return groups
-
-
 def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
                noise_gain: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes in
@@ -211,12 +203,12 @@ def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int
     fitted = []
     for lags in map(np.sort, moved):
         fitted.append(lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))])
-    out = [(lags, np.empty(0, complex)) for lags in fitted]
-    for rows in _by_size(fitted).values():
-        amplitudes = _fit(comp, windows[rows], np.array([fitted[i] for i in rows])).amplitudes
-        for i, a in zip(rows, amplitudes, strict=True):
-            out[i] = (fitted[i], a)
-    return out
+    lags, sizes = _padded(fitted, paths)
+    used = np.arange(paths) < sizes[:, None]
+    u = np.zeros((len(windows), paths, comp.n_rx), complex)
+    u[used] = comp.segment(lags[used])
+    amplitudes = _Solved(windows, u, used).amplitudes
+    return [(f, a[:f.size]) for f, a in zip(fitted, amplitudes, strict=True)]
 
 
 def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
