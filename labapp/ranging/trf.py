@@ -166,6 +166,8 @@ def _trust_region(uf: np.ndarray, s: np.ndarray, v: np.ndarray, full_rank: np.nd
     with np.errstate(divide="ignore", invalid="ignore"):
         newton = -_times(v, uf / s)
     inside = full_rank & (_norm(newton) <= radius)
+    if inside.all():
+        return newton, np.zeros(len(s))
     upper = _norm(suf) / radius
     phi, phi_prime = _phi(np.zeros(len(s)), suf, s, radius)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -214,7 +216,8 @@ def _select_step(state: _State, rows: np.ndarray, p: np.ndarray, p_h: np.ndarray
     x, lb, ub = state.x[rows], state.lb[rows], state.ub[rows]
     step, step_h = p.copy(), p_h.copy()
     value = _quadratic(jac_h, g_h, p_h, diag)
-    out = np.flatnonzero(~np.all((x + p >= lb) & (x + p <= ub), axis=1))
+    moved = x + p
+    out = np.flatnonzero(~np.all((moved >= lb) & (moved <= ub), axis=1))
     if out.size:
         o = rows[out]
         step[out], step_h[out], value[out] = _reflective(
