@@ -68,12 +68,14 @@ class _Solved:
 
     def __init__(self, windows: np.ndarray, u: np.ndarray, used: np.ndarray | None = None
                  ) -> None:
-        design = np.concatenate([u.real, -u.imag], axis=1).transpose(0, 2, 1).copy()
+        n, k, m = u.shape
+        design = np.empty((n, m, 2 * k))
+        design[:, :, :k] = u.real.transpose(0, 2, 1)
+        np.negative(u.imag.transpose(0, 2, 1), out=design[:, :, k:])
         basis, to_coefficients = _orthonormal(
             design, None if used is None else ~np.concatenate([used, used], axis=1))
         inner = _dot(basis, windows)
         coef = (to_coefficients @ inner[:, :, None])[..., 0]
-        k = u.shape[1]
         self.amplitudes = coef[:, :k] + 1j * coef[:, k:]
         self.basis = basis
         self.residual = windows - (basis @ inner[:, :, None])[..., 0]
