@@ -4,10 +4,12 @@ algorithm, each problem taking the steps its own least_squares call takes.
 multipath's joint fit was scipy.optimize.least_squares(method="trf", bounds, the exact
 trust-region solver, x_scale=1, linear loss) once per window, and the Python of that call was
 most of its time. This is the same algorithm (scipy 1.17's trf_bounds and its helpers in
-scipy/optimize/_lsq/trf.py and common.py, followed step by step) for a batch of problems of
-one size: every decision is each problem's own, so a problem ends where least_squares ends
-it, to rounding, whatever else is in the batch; every numpy call serves the whole batch,
-and the residuals of all the problems still iterating are evaluated in one call.
+scipy/optimize/_lsq/trf.py and common.py, followed step by step) for a batch of problems,
+of up to n parameters each (padded to n): every decision is each problem's own, so a
+problem ends where least_squares ends it, to rounding, whatever else is in the batch; every
+numpy call serves the whole batch, and the residuals of all the problems still iterating
+are evaluated in one call. Where two parameters run together (the cost flat along their
+difference) rounding alone can move where a fit stops along that valley.
 """
 
 from __future__ import annotations
@@ -133,7 +135,8 @@ def _going(state: _State, rows: np.ndarray, max_nfev: int) -> np.ndarray:
 def _trial(state: _State, rows: np.ndarray, residuals: Residuals, ftol: float, xtol: float
            ) -> tuple[np.ndarray, np.ndarray]:
     """One trial step of each of these problems: whether it ended them (a tolerance met),
-    and the problems it moved (a new point: a new outer iteration)."""
+    and the problems it moved (a new point: a new outer iteration). (trf_bounds' branch for
+    non-finite residuals is left out: a projection's residuals are finite.)"""
     radius = state.radius[rows]
     p_h, state.alpha[rows] = _trust_region(state.uf[rows], state.s[rows], state.v[rows],
                                            state.full_rank[rows], radius, state.alpha[rows])
