@@ -455,3 +455,15 @@ def test_snr_margin_names_the_lowest_snr_meeting_both_20db_targets():
     assert "misses them up to 20 dB" in report._limits_section(crest, "x", energy, margin[:1])
     assert ("| 22 | 0.0000 | 0.5000 | 0.90 | **not met** |"
             in report._margin_section(margin, "x", 100))
+
+
+def test_each_cluster_of_pencil_components_keeps_its_strongest():
+    """Components closer than _PENCIL_MERGE_LAGS are one echo split by the pencil: one is
+    kept per cluster, the strongest, in order of delay (none from no components)."""
+    from labapp.ranging.pencil import _PENCIL_MERGE_LAGS, _strongest
+
+    lags = np.array([500.0, 100.0, 110.0, 505.0, 300.0, 125.0])
+    amplitude = np.array([0.2, 0.5, 0.9, 0.7, 0.1, 0.3])
+    assert _PENCIL_MERGE_LAGS > 15
+    assert _strongest(lags, amplitude).tolist() == [2, 4, 3]
+    assert _strongest(np.empty(0), np.empty(0)).size == 0

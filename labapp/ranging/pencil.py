@@ -70,14 +70,13 @@ class Pencil:
     def components(self, windows: np.ndarray, order: int, fraction: float
                    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """For each window (n, n_rx): the delays (lags, front-end group delay removed) and
-        |amplitudes| of the echoes heard, split components merged (see _clusters)."""
+        |amplitudes| of the echoes heard, split components merged (see _strongest)."""
         out = []
         for _, poles, amplitude in self._pencil(windows, order, fraction):
             lags = self._lags(poles)
             audible = np.flatnonzero(self._audible(lags, poles))
-            clusters = [audible[c] for c in _clusters(lags[audible], amplitude[audible])]
-            out.append((np.array([lags[c[0]] for c in clusters]),
-                        np.array([amplitude[c[0]] for c in clusters])))
+            kept = audible[_strongest(lags[audible], amplitude[audible])]
+            out.append((lags[kept], amplitude[kept]))
         return out
 
     def first_paths(self, windows: np.ndarray, p: PencilParams) -> list[float]:
@@ -210,12 +209,17 @@ def _shift_eigenvalues(subspaces: Sequence[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
-def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
-    """Indices of components closer than _PENCIL_MERGE_LAGS (one echo split by the pencil),
-    in order of delay, each cluster's strongest first."""
+def _strongest(lags: np.ndarray, amplitude: np.ndarray) -> np.ndarray:
+    """The index of the strongest component of each cluster of components closer than
+    _PENCIL_MERGE_LAGS (one echo split by the pencil), in order of delay (the earliest of
+    equally strong ones)."""
+    if not lags.size:
+        return np.empty(0, dtype=int)
     order = np.argsort(lags)
-    gaps = np.flatnonzero(np.diff(lags[order]) > _PENCIL_MERGE_LAGS) + 1
-    return [c[np.argsort(-amplitude[c])] for c in np.split(order, gaps)]
+    cluster = np.concatenate(([0], np.cumsum(np.diff(lags[order]) > _PENCIL_MERGE_LAGS)))
+    ranked = np.lexsort((-amplitude[order], cluster))  # by cluster, strongest first
+    first = np.concatenate(([True], np.diff(cluster[ranked]) > 0))
+    return order[ranked[first]]
 
 
 @lru_cache(maxsize=16)
