@@ -298,13 +298,13 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
     window = _echoes(comp, list(lags), [1.0, 0.6])[None, :]
 
     def residual(at: np.ndarray) -> np.ndarray:
-        return _projected(comp, window, at[None, :], np.array([2]))[0][0]
+        return _projected(comp, window, at[None, :])[0][0]
 
     assert np.max(np.abs(residual(lags))) < 1e-9
     step = 1e-4
     numeric = np.stack([(residual(lags + step * e) - residual(lags - step * e)) / (2 * step)
                         for e in np.eye(2)], axis=1)
-    jac = _projected(comp, window, lags[None, :], np.array([2]))[1][0]
+    jac = _projected(comp, window, lags[None, :])[1][0]
     assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))
 
 
@@ -334,10 +334,10 @@ def test_the_lock_step_joint_fit_ends_where_least_squares_does(banded):
     compared = at_bound = 0
     for window, start, lags in zip(windows, starts, together, strict=True):
         def fun(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
-            return _projected(banded, w[None, :], at[None, :], np.array([3]))[0][0]
+            return _projected(banded, w[None, :], at[None, :])[0][0]
 
         def jac(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
-            return _projected(banded, w[None, :], at[None, :], np.array([3]))[1][0]
+            return _projected(banded, w[None, :], at[None, :])[1][0]
 
         alone = least_squares(fun, start, jac=jac, max_nfev=MAX_EVALUATIONS,
                               bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),

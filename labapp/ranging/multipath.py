@@ -62,18 +62,14 @@ class MultipathParams:
 class _Solved:
     """Windows (n, n_rx) fitted by least squares with echoes u (n, K, n_rx) at given lags:
     each window is Re(sum_k c_k u_k), design @ [Re c; Im c] with the columns Re u and -Im u,
-    every window at once, through an orthonormal basis of the echoes' span (_orthonormal).
-    Where `used` (n, K) is False, u is padding (zero): its amplitude and basis columns are 0,
-    so windows with fewer echoes share the batch."""
+    every window at once, through an orthonormal basis of the echoes' span (_orthonormal)."""
 
-    def __init__(self, windows: np.ndarray, u: np.ndarray, used: np.ndarray | None = None
-                 ) -> None:
+    def __init__(self, windows: np.ndarray, u: np.ndarray) -> None:
         n, k, m = u.shape
         design = np.empty((n, m, 2 * k))
         design[:, :, :k] = u.real.transpose(0, 2, 1)
         np.negative(u.imag.transpose(0, 2, 1), out=design[:, :, k:])
-        basis, to_coefficients = _orthonormal(
-            design, None if used is None else ~np.concatenate([used, used], axis=1))
+        basis, to_coefficients = _orthonormal(design)
         inner = _dot(basis, windows)
         coef = (to_coefficients @ inner[:, :, None])[..., 0]
         self.amplitudes = coef[:, :k] + 1j * coef[:, k:]
@@ -84,25 +80,18 @@ class _Solved:
 _CONDITIONED = 1e-6  # a Cholesky factor's smallest / largest diagonal above this: well posed
 
 
-def _orthonormal(design: np.ndarray, padding: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _orthonormal(design: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """An orthonormal basis Q of each design's columns (n, n_rx, m) and the map C from
     coordinates in it to coefficients (design C = Q). From the Cholesky factor of the Gram
     matrix, design^T design = L L^T, Q = design L^-T: a tenth of an SVD's cost. A design
     close to rank-deficient (coinciding echoes) goes through its SVD instead, with lstsq's
-    default cut-off (a dropped direction: a zero column of Q). Zero columns marked as
-    `padding` (n, m) get a unit diagonal in the Gram matrix: zero columns of Q and C's rows."""
+    default cut-off (a dropped direction: a zero column of Q)."""
     gram = design.transpose(0, 2, 1) @ design
-    if padding is not None:
-        windows, columns = np.nonzero(padding)
-        gram[windows, columns, columns] = 1.0
     try:
         inverse = np.linalg.inv(np.linalg.cholesky(gram))
         to_coefficients = inverse.transpose(0, 2, 1).copy()  # (contiguous: BLAS's matmul)
         diagonal = 1.0 / np.einsum("nii->ni", inverse)
-        lowest, highest = (diagonal, diagonal) if padding is None else (
-            np.where(padding, np.inf, diagonal), np.where(padding, 0.0, diagonal))
-        bad = np.flatnonzero(lowest.min(axis=1) <= _CONDITIONED * highest.max(axis=1))
+        bad = np.flatnonzero(diagonal.min(axis=1) <= _CONDITIONED * diagonal.max(axis=1))
     except np.linalg.LinAlgError:  # one of the batch is singular: all through the SVD
         to_coefficients, bad = np.empty(gram.shape), np.arange(len(design))
     basis = design @ to_coefficients
@@ -120,23 +109,42 @@ def _dot(matrices: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     return (matrices.transpose(0, 2, 1) @ vectors[:, :, None])[..., 0]
 
 
-def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray,
-               sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
-    problem, so only the delays are iterated, on the residual of each window (n, n_rx) with
-    its echoes' span projected out. Kaufman's Jacobian, -P dPhi/dlag c, costs one more
-    segment instead of one fit per delay (a finite-difference Jacobian). Window i has the
-    first sizes[i] of its delays (n, width), the rest padding. Returns the residuals
-    (n, n_rx) and Jacobians (n, n_rx, width), zero in the padding's columns."""
-    n, width = lags.shape
-    used = np.arange(width) < sizes[:, None]
-    u, slopes = np.zeros((2, n, width, comp.n_rx), complex)
-    u[used], slopes[used] = comp.segment_with_derivative(lags[used])
-    solved = _Solved(windows, u, used)
+    problem, so only the delays (n, K) are iterated, on the residual of each window (n, n_rx)
+    with its echoes' span projected out. Kaufman's Jacobian, -P dPhi/dlag c, costs one more
+    segment instead of one fit per delay (a finite-difference Jacobian). Returns the
+    residuals (n, n_rx) and Jacobians (n, n_rx, K)."""
+    n, k = lags.shape
+    u, du = comp.segment_with_derivative(lags.reshape(-1))
+    solved = _Solved(windows, u.reshape(n, k, comp.n_rx))
     amplitudes = solved.amplitudes[:, :, None]
+    slopes = du.reshape(n, k, comp.n_rx)
     moved = (amplitudes * slopes).real.transpose(0, 2, 1)  # dPhi/dlag_k c_k
     basis = solved.basis
     return solved.residual, basis @ (basis.transpose(0, 2, 1) @ moved) - moved
+
+
+def _residuals(comp: PulseCompressor, windows: np.ndarray, sizes: np.ndarray
+               ) -> trf.Residuals:
+    """_projected for trf.least_squares on delays padded to a common width: each window at
+    its own number of delays (the windows with as many together: the padding's columns would
+    double a projection's work), zero Jacobian columns for the padding."""
+    def residuals(rows: np.ndarray, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        f = np.empty((len(rows), comp.n_rx))
+        jac = np.zeros((len(rows), comp.n_rx, lags.shape[1]))
+        for same in _groups(sizes[rows]):
+            k = sizes[rows[same[0]]]
+            f[same], jac[same, :, :k] = _projected(comp, windows[rows[same]], lags[same, :k])
+        return f, jac
+
+    return residuals
+
+
+def _groups(sizes: np.ndarray) -> list[np.ndarray]:
+    """The indices of the windows with each number of echoes."""
+    return [np.flatnonzero(sizes == k) for k in np.unique(sizes)]
 
 
 def _joint(comp: PulseCompressor, windows: np.ndarray, starts: Sequence[np.ndarray],
@@ -148,10 +156,9 @@ def _joint(comp: PulseCompressor, windows: np.ndarray, starts: Sequence[np.ndarr
     crest and more). The delays are padded to `paths`, a parameter, so a window's steps do
     not depend on the others in its batch."""
     padded, sizes = _padded(starts, paths)
-    moved = trf.least_squares(
-        lambda rows, lags: _projected(comp, windows[rows], lags, sizes[rows]), padded,
-        padded - _BOUND_LAGS, padded + _BOUND_LAGS, sizes, ftol=1e-6, xtol=1e-6,
-        max_nfev=MAX_EVALUATIONS)
+    moved = trf.least_squares(_residuals(comp, windows, sizes), padded,
+                              padded - _BOUND_LAGS, padded + _BOUND_LAGS, sizes,
+                              ftol=1e-6, xtol=1e-6, max_nfev=MAX_EVALUATIONS)
     return [lags[:k] for lags, k in zip(moved, sizes, strict=True)]
 
 
@@ -206,11 +213,13 @@ def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int
     for lags in map(np.sort, moved):
         fitted.append(lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))])
     lags, sizes = _padded(fitted, paths)
-    used = np.arange(paths) < sizes[:, None]
-    u = np.zeros((len(windows), paths, comp.n_rx), complex)
-    u[used] = comp.segment(lags[used])
-    amplitudes = _Solved(windows, u, used).amplitudes
-    return [(f, a[:f.size]) for f, a in zip(fitted, amplitudes, strict=True)]
+    amplitudes: list[np.ndarray] = [np.empty(0, complex)] * len(windows)
+    for same in _groups(sizes):
+        k = sizes[same[0]]
+        u = comp.segment(lags[same, :k].reshape(-1)).reshape(len(same), k, comp.n_rx)
+        for i, a in zip(same, _Solved(windows[same], u).amplitudes, strict=True):
+            amplitudes[i] = a
+    return list(zip(fitted, amplitudes, strict=True))
 
 
 def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
