@@ -109,6 +109,12 @@ def _dot(matrices: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     return (matrices.transpose(0, 2, 1) @ vectors[:, :, None])[..., 0]
 
 
+def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solved:
+    """Each window's echo amplitudes at its lags (n, K), and its residual."""
+    n, k = lags.shape
+    return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
+
+
 def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
@@ -212,12 +218,10 @@ def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int
     fitted = []
     for lags in map(np.sort, moved):
         fitted.append(lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))])
-    lags, sizes = _padded(fitted, paths)
     amplitudes: list[np.ndarray] = [np.empty(0, complex)] * len(windows)
-    for same in _groups(sizes):
-        k = sizes[same[0]]
-        u = comp.segment(lags[same, :k].reshape(-1)).reshape(len(same), k, comp.n_rx)
-        for i, a in zip(same, _Solved(windows[same], u).amplitudes, strict=True):
+    for same in _groups(np.array([lags.size for lags in fitted])):
+        solved = _fit(comp, windows[same], np.array([fitted[i] for i in same]))
+        for i, a in zip(same, solved.amplitudes, strict=True):
             amplitudes[i] = a
     return list(zip(fitted, amplitudes, strict=True))
 
