@@ -467,3 +467,23 @@ def test_each_cluster_of_pencil_components_keeps_its_strongest():
     assert _PENCIL_MERGE_LAGS > 15
     assert _strongest(lags, amplitude).tolist() == [2, 4, 3]
     assert _strongest(np.empty(0), np.empty(0)).size == 0
+
+
+def test_the_pencil_poles_equal_those_through_the_pseudo_inverse():
+    """_shift_eigenvalues forms Y pinv(X) by Sherman-Morrison from the subspace's orthonormal
+    rows: the same poles as through numpy's pinv, for subspaces of different sizes in one
+    call, one of them with a last column of unit norm (X singular: through pinv)."""
+    from labapp.ranging.pencil import _shift_eigenvalues
+
+    rng = np.random.default_rng(3)
+    subspaces = []
+    for keep in (1, 3, 3, 5):
+        q, _ = np.linalg.qr(rng.standard_normal((40, keep)) + 1j * rng.standard_normal((40, keep)))
+        subspaces.append(q.conj().T)
+    singular = np.zeros((2, 40), complex)
+    singular[0, -1], singular[1, 3] = 1.0, 1.0
+    subspaces.append(singular)
+    for rows, poles in zip(subspaces, _shift_eigenvalues(subspaces), strict=True):
+        expected = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+        np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(expected),
+                                   atol=1e-12)

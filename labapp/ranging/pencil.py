@@ -153,7 +153,7 @@ def _top_eigenvectors(size: int, top: int) -> Callable[[np.ndarray], tuple[np.nd
     """The `top` largest eigenvalues (ascending) and their eigenvectors of a real symmetric
     matrix (size, size): what scipy.linalg.eigh(subset_by_index=..., driver="evx") returns,
     by the LAPACK routine it calls, without its checks and workspace query on every call
-    (a sixth of the pencil's time)."""
+    (a tenth of the pencil's time)."""
     from scipy.linalg import LinAlgError, lapack  # 0.7 s to import: not at the registry's load
 
     example = np.empty((size, size))
@@ -198,8 +198,8 @@ def _shift_eigenvalues(subspaces: Sequence[np.ndarray]) -> list[np.ndarray]:
         x, y, c = rows[..., :-1], rows[..., 1:], rows[..., -1:]
         rest = 1.0 - np.sum(np.abs(c[..., 0]) ** 2, axis=1)
         shift = y @ x.conj().transpose(0, 2, 1)
-        c_h = c.conj().transpose(0, 2, 1) / rest[:, None, None]
-        matrices = shift + (shift @ c) @ c_h
+        with np.errstate(divide="ignore", invalid="ignore"):  # rest ~ 0: through pinv below
+            matrices = shift + (shift @ c) @ (c.conj().transpose(0, 2, 1) / rest[:, None, None])
         near = np.flatnonzero(rest < _SHERMAN_MORRISON_MIN)
         if near.size:
             matrices[near] = y[near] @ np.linalg.pinv(x[near])
