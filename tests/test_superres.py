@@ -291,18 +291,62 @@ def test_multipath_jacobian_is_exact_where_the_fit_is():
     """Kaufman's variable-projection Jacobian drops a term proportional to the residual, so on
     a noise-free window at the true delays it equals the finite-difference Jacobian. (No front
     end: its tabulated slope is checked above, and differences of the table see its chords.)"""
-    from labapp.ranging.multipath import _Projection
+    from labapp.ranging.multipath import _projected
 
     comp = PulseCompressor(Chirp(), 196e3, 0.029, 196, 343.2)
     lags = np.array([900.0, 1100.0])
-    projection = _Projection(comp, _echoes(comp, list(lags), [1.0, 0.6]))
-    assert np.max(np.abs(projection.residual(lags))) < 1e-9
+    window = _echoes(comp, list(lags), [1.0, 0.6])[None, :]
+
+    def residual(at: np.ndarray) -> np.ndarray:
+        return _projected(comp, window, at[None, :])[0][0]
+
+    assert np.max(np.abs(residual(lags))) < 1e-9
     step = 1e-4
-    residual = projection.residual
     numeric = np.stack([(residual(lags + step * e) - residual(lags - step * e)) / (2 * step)
                         for e in np.eye(2)], axis=1)
-    jac = projection.jacobian(lags)
+    jac = _projected(comp, window, lags[None, :])[1][0]
     assert np.max(np.abs(jac - numeric)) < 1e-5 * np.max(np.abs(jac))
+
+
+def test_the_lock_step_joint_fit_ends_where_least_squares_does(banded):
+    """trf.least_squares runs scipy's trust-region reflective algorithm over a batch of
+    windows at once, padded to 8 delays; each window's delays are those scipy's
+    least_squares finds on it alone (with the multipath fit's bounds and tolerances) to
+    1 um, windows whose delays meet the bounds among them. Not where two echoes run together
+    (closer than _MERGE_LAGS, then merged): along that valley the cost is flat, and where
+    the fit stops there depends on rounding."""
+    from scipy.optimize import least_squares
+
+    from labapp.ranging.multipath import (
+        _BOUND_LAGS,
+        _MERGE_LAGS,
+        MAX_EVALUATIONS,
+        _joint,
+        _projected,
+    )
+
+    rng = np.random.default_rng(5)
+    truth = rng.uniform(300, 3000, size=(24, 1)) + np.array([0.0, 40.0, 300.0])
+    windows = np.stack([_echoes(banded, list(row), [1.0, 0.7, 0.4]) for row in truth])
+    windows += 0.05 * rng.standard_normal(windows.shape)
+    starts = truth + rng.uniform(-30, 30, truth.shape)
+    together = _joint(banded, windows, list(starts), 8)
+    compared = at_bound = 0
+    for window, start, lags in zip(windows, starts, together, strict=True):
+        def fun(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
+            return _projected(banded, w[None, :], at[None, :])[0][0]
+
+        def jac(at: np.ndarray, w: np.ndarray = window) -> np.ndarray:
+            return _projected(banded, w[None, :], at[None, :])[1][0]
+
+        alone = least_squares(fun, start, jac=jac, max_nfev=MAX_EVALUATIONS,
+                              bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
+                              xtol=1e-6, ftol=1e-6)
+        if np.min(np.diff(np.sort(alone.x))) > _MERGE_LAGS:
+            np.testing.assert_allclose(lags, alone.x, rtol=0, atol=1e-6 * banded.fs_hz / 343.2)
+            compared += 1
+            at_bound += bool(np.any(alone.active_mask))
+    assert compared >= 18 and at_bound > 0
 
 
 def test_a_window_is_located_the_same_whatever_batch_it_is_in(banded):
@@ -411,3 +455,35 @@ def test_snr_margin_names_the_lowest_snr_meeting_both_20db_targets():
     assert "misses them up to 20 dB" in report._limits_section(crest, "x", energy, margin[:1])
     assert ("| 22 | 0.0000 | 0.5000 | 0.90 | **not met** |"
             in report._margin_section(margin, "x", 100))
+
+
+def test_each_cluster_of_pencil_components_keeps_its_strongest():
+    """Components closer than _PENCIL_MERGE_LAGS are one echo split by the pencil: one is
+    kept per cluster, the strongest, in order of delay (none from no components)."""
+    from labapp.ranging.pencil import _PENCIL_MERGE_LAGS, _strongest
+
+    lags = np.array([500.0, 100.0, 110.0, 505.0, 300.0, 125.0])
+    amplitude = np.array([0.2, 0.5, 0.9, 0.7, 0.1, 0.3])
+    assert _PENCIL_MERGE_LAGS > 15
+    assert _strongest(lags, amplitude).tolist() == [2, 4, 3]
+    assert _strongest(np.empty(0), np.empty(0)).size == 0
+
+
+def test_the_pencil_poles_equal_those_through_the_pseudo_inverse():
+    """_shift_eigenvalues forms Y pinv(X) by Sherman-Morrison from the subspace's orthonormal
+    rows: the same poles as through numpy's pinv, for subspaces of different sizes in one
+    call, one of them with a last column of unit norm (X singular: through pinv)."""
+    from labapp.ranging.pencil import _shift_eigenvalues
+
+    rng = np.random.default_rng(3)
+    subspaces = []
+    for keep in (1, 3, 3, 5):
+        q, _ = np.linalg.qr(rng.standard_normal((40, keep)) + 1j * rng.standard_normal((40, keep)))
+        subspaces.append(q.conj().T)
+    singular = np.zeros((2, 40), complex)
+    singular[0, -1], singular[1, 3] = 1.0, 1.0
+    subspaces.append(singular)
+    for rows, poles in zip(subspaces, _shift_eigenvalues(subspaces), strict=True):
+        expected = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+        np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(expected),
+                                   atol=1e-12)

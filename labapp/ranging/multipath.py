@@ -15,6 +15,7 @@ from functools import partial
 
 import numpy as np
 
+from labapp.ranging import trf
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.dechirp import (
     DEFAULT_NFFT,
@@ -64,12 +65,15 @@ class _Solved:
     every window at once, through an orthonormal basis of the echoes' span (_orthonormal)."""
 
     def __init__(self, windows: np.ndarray, u: np.ndarray) -> None:
-        design = np.concatenate([u.real, -u.imag], axis=1).transpose(0, 2, 1).copy()
+        n, k, m = u.shape
+        design = np.empty((n, m, 2 * k))
+        design[:, :, :k] = u.real.transpose(0, 2, 1)
+        np.negative(u.imag.transpose(0, 2, 1), out=design[:, :, k:])
         basis, to_coefficients = _orthonormal(design)
         inner = _dot(basis, windows)
         coef = (to_coefficients @ inner[:, :, None])[..., 0]
-        k = u.shape[1]
         self.amplitudes = coef[:, :k] + 1j * coef[:, k:]
+        self.basis = basis
         self.residual = windows - (basis @ inner[:, :, None])[..., 0]
 
 
@@ -111,52 +115,66 @@ def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solve
     return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
 
 
-class _Projection:
+def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Variable projection: at given delays the echo amplitudes are a linear least-squares
-    problem, so only the delays are iterated, on the residual P(lags) window where P projects
-    out the echoes' span. Kaufman's Jacobian, -P dPhi/dlag c, costs one more segment instead of
-    one fit per delay (a finite-difference Jacobian)."""
-
-    def __init__(self, comp: PulseCompressor, window: np.ndarray) -> None:
-        self.comp, self.window = comp, window
-        self._key: bytes | None = None
-
-    def residual(self, lags: np.ndarray) -> np.ndarray:
-        return self._at(lags)[0]
-
-    def jacobian(self, lags: np.ndarray) -> np.ndarray:
-        return self._at(lags)[1]
-
-    def _at(self, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = np.asarray(lags, dtype=float).tobytes()
-        if key != self._key:  # least_squares asks for both at the same point
-            u, du = self.comp.segment_with_derivative(lags)
-            design = np.concatenate([u.real, -u.imag]).T
-            basis, singular, vh = np.linalg.svd(design, full_matrices=False)
-            # lstsq's default cut-off for a rank-deficient design (coinciding echoes)
-            keep = singular > singular[0] * np.finfo(float).eps * max(design.shape)
-            basis, singular, vh = basis[:, keep], singular[keep], vh[keep]
-            inner = basis.T @ self.window
-            coef = vh.T @ (inner / singular)
-            k = lags.size
-            moved = ((coef[:k] + 1j * coef[k:])[:, None] * du).real.T  # dPhi/dlag_k c_k
-            self._key = key
-            self._value = (self.window - basis @ inner,
-                           -(moved - basis @ (basis.T @ moved)))
-        return self._value
+    problem, so only the delays (n, K) are iterated, on the residual of each window (n, n_rx)
+    with its echoes' span projected out. Kaufman's Jacobian, -P dPhi/dlag c, costs one more
+    segment instead of one fit per delay (a finite-difference Jacobian). Returns the
+    residuals (n, n_rx) and Jacobians (n, n_rx, K)."""
+    n, k = lags.shape
+    u, du = comp.segment_with_derivative(lags.reshape(-1))
+    solved = _Solved(windows, u.reshape(n, k, comp.n_rx))
+    amplitudes = solved.amplitudes[:, :, None]
+    slopes = du.reshape(n, k, comp.n_rx)
+    moved = (amplitudes * slopes).real.transpose(0, 2, 1)  # dPhi/dlag_k c_k
+    basis = solved.basis
+    return solved.residual, basis @ (basis.transpose(0, 2, 1) @ moved) - moved
 
 
-def _joint(comp: PulseCompressor, window: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """All delays of one window moved together, at most _BOUND_LAGS from the greedy ones
-    (scipy's trust-region reflective least squares: a lock-step Levenberg-Marquardt over the
-    windows was 3x faster but ended elsewhere on ill-posed windows, moving estimates by a
-    carrier crest and more)."""
-    from scipy.optimize import least_squares  # 0.3 s to import: not at the registry's load
+def _residuals(comp: PulseCompressor, windows: np.ndarray, sizes: np.ndarray
+               ) -> trf.Residuals:
+    """_projected for trf.least_squares on delays padded to a common width: each window at
+    its own number of delays (the windows with as many together: the padding's columns would
+    double a projection's work), zero Jacobian columns for the padding."""
+    def residuals(rows: np.ndarray, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        f = np.empty((len(rows), comp.n_rx))
+        jac = np.zeros((len(rows), comp.n_rx, lags.shape[1]))
+        for same in _groups(sizes[rows]):
+            k = sizes[rows[same[0]]]
+            f[same], jac[same, :, :k] = _projected(comp, windows[rows[same]], lags[same, :k])
+        return f, jac
 
-    projection = _Projection(comp, window)
-    return least_squares(projection.residual, start, jac=projection.jacobian,
-                         bounds=(start - _BOUND_LAGS, start + _BOUND_LAGS),
-                         max_nfev=MAX_EVALUATIONS, xtol=1e-6, ftol=1e-6).x
+    return residuals
+
+
+def _groups(sizes: np.ndarray) -> list[np.ndarray]:
+    """The indices of the windows with each number of echoes."""
+    return [np.flatnonzero(sizes == k) for k in np.unique(sizes)]
+
+
+def _joint(comp: PulseCompressor, windows: np.ndarray, starts: Sequence[np.ndarray],
+           paths: int) -> list[np.ndarray]:
+    """All delays of each window moved together, at most _BOUND_LAGS from its greedy ones,
+    every window at once: scipy's trust-region reflective least squares in lock-step
+    (trf.py: each window takes the steps least_squares takes on it alone; a lock-step
+    Levenberg-Marquardt ended elsewhere on ill-posed windows, moving estimates by a carrier
+    crest and more). The delays are padded to `paths`, a parameter, so a window's steps do
+    not depend on the others in its batch."""
+    padded, sizes = _padded(starts, paths)
+    moved = trf.least_squares(_residuals(comp, windows, sizes), padded,
+                              padded - _BOUND_LAGS, padded + _BOUND_LAGS, sizes,
+                              ftol=1e-6, xtol=1e-6, max_nfev=MAX_EVALUATIONS)
+    return [lags[:k] for lags, k in zip(moved, sizes, strict=True)]
+
+
+def _padded(lags: Sequence[np.ndarray], width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each window's delays padded with zeros to `width` (n, width), and how many are its."""
+    sizes = np.array([row.size for row in lags])
+    padded = np.zeros((len(lags), width))
+    for out, row in zip(padded, lags, strict=True):
+        out[:row.size] = row
+    return padded, sizes
 
 
 def _squares(rows: np.ndarray) -> np.ndarray:
@@ -173,45 +191,39 @@ def _greedy(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
                        noise_gain * noise_variance(comp, windows))
     found = [np.empty(0)] * len(windows)
     rows, lags, residual = np.arange(len(windows)), np.empty((len(windows), 0)), windows
+    echoes = np.empty((len(windows), 0, comp.n_rx), complex)  # segments of lags (kept)
     for _ in range(paths):
         top = dc.lags[np.argmax(dc.envelope(residual), axis=1)]
-        candidate = np.concatenate(
-            [lags, lobe_top(comp, residual, top, dc.lag_step)[:, None]], axis=1)
-        trial = _fit(comp, windows[rows], candidate).residual
+        new = lobe_top(comp, residual, top, dc.lag_step)
+        candidate = np.concatenate([lags, new[:, None]], axis=1)
+        # a segment does not depend on the lags asked with it: only the new one's is made
+        grown = np.concatenate([echoes, comp.segment(new)[:, None, :]], axis=1)
+        trial = _Solved(windows[rows], grown).residual
         # the next echo would explain nothing real: stop before fitting noise
         take = ~(_squares(residual) - _squares(trial) < floor[rows]) | (lags.shape[1] == 0)
         for i, stopped in zip(rows[~take], lags[~take], strict=True):
             found[i] = stopped
-        rows, lags, residual = rows[take], candidate[take], trial[take]
+        rows, lags, residual, echoes = rows[take], candidate[take], trial[take], grown[take]
     for i, kept in zip(rows, lags, strict=True):
         found[i] = kept
     return found
-
-
-def _by_size(arrays: Sequence[np.ndarray]) -> dict[int, list[int]]:
-    """The indices of the arrays of each length (windows fitted with as many echoes)."""
-    groups: dict[int, list[int]] = {}
-    for i, a in enumerate(arrays):
-        groups.setdefault(a.size, []).append(i)
-    return groups
 
 
 def fit_echoes(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
                noise_gain: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
     """Delays (fractional lags, sorted) and complex amplitudes of up to `paths` echoes in
     each window (n, n_rx): the greedy echoes of every window at once (each as it would be
-    alone), then each window's joint fit."""
+    alone), then their joint fits, every window at once."""
+    moved = _joint(comp, windows, _greedy(comp, windows, paths, nfft, noise_gain), paths)
     fitted = []
-    for window, start in zip(windows, _greedy(comp, windows, paths, nfft, noise_gain),
-                             strict=True):
-        lags = np.sort(_joint(comp, window, start))
+    for lags in map(np.sort, moved):
         fitted.append(lags[np.concatenate(([True], np.diff(lags) > _MERGE_LAGS))])
-    out = [(lags, np.empty(0, complex)) for lags in fitted]
-    for rows in _by_size(fitted).values():
-        amplitudes = _fit(comp, windows[rows], np.array([fitted[i] for i in rows])).amplitudes
-        for i, a in zip(rows, amplitudes, strict=True):
-            out[i] = (fitted[i], a)
-    return out
+    amplitudes: list[np.ndarray] = [np.empty(0, complex)] * len(windows)
+    for same in _groups(np.array([lags.size for lags in fitted])):
+        solved = _fit(comp, windows[same], np.array([fitted[i] for i in same]))
+        for i, a in zip(same, solved.amplitudes, strict=True):
+            amplitudes[i] = a
+    return list(zip(fitted, amplitudes, strict=True))
 
 
 def locate_multipath(windows: np.ndarray, comp: PulseCompressor,

@@ -9,7 +9,7 @@ the multipath fit there).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache, partial
 
@@ -69,14 +69,13 @@ class Pencil:
     def components(self, windows: np.ndarray, order: int, fraction: float
                    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """For each window (n, n_rx): the delays (lags, front-end group delay removed) and
-        |amplitudes| of the echoes heard, split components merged (see _clusters)."""
+        |amplitudes| of the echoes heard, split components merged (see _strongest)."""
         out = []
         for _, poles, amplitude in self._pencil(windows, order, fraction):
             lags = self._lags(poles)
             audible = np.flatnonzero(self._audible(lags, poles))
-            clusters = [audible[c] for c in _clusters(lags[audible], amplitude[audible])]
-            out.append((np.array([lags[c[0]] for c in clusters]),
-                        np.array([amplitude[c[0]] for c in clusters])))
+            kept = audible[_strongest(lags[audible], amplitude[audible])]
+            out.append((lags[kept], amplitude[kept]))
         return out
 
     def first_paths(self, windows: np.ndarray, p: PencilParams) -> list[float]:
@@ -89,8 +88,6 @@ class Pencil:
     def _pencil(self, windows: np.ndarray, order: int, fraction: float
                 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Each window's band-passed dechirped samples z, its poles and their |amplitudes|."""
-        from scipy.linalg import eigh
-
         dechirped = np.lib.stride_tricks.sliding_window_view(
             windows * self.conjugate, self.band.size, axis=-1)
         z = dechirped @ self.band[::-1]  # np.convolve(..., mode="valid") of every window
@@ -100,14 +97,10 @@ class Pencil:
         # matrix, as the top eigenvectors of its Gram matrix (the same to rounding, a fraction
         # of an SVD), found through the real symmetric matrix it is unitarily similar to
         gram = _real_gram(np.lib.stride_tricks.sliding_window_view(z, width + 1, axis=-1))
-        top = min(order, width + 1)
+        top_eigenvectors = _top_eigenvectors(width + 1, min(order, width + 1))
         out = []
-        for zi, g in zip(z, gram, strict=True):
-            power, real = eigh(g, subset_by_index=[width + 1 - top, width], driver="evx")
-            # no more exponentials than the numerical rank: a lone clean echo is one pole
-            keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
-            rows = _from_real(real[:, ::-1][:, :keep]).conj().T
-            poles = np.linalg.eigvals(rows[:, 1:] @ np.linalg.pinv(rows[:, :-1]))
+        for zi, poles in zip(z, _shift_eigenvalues([_subspace(*top_eigenvectors(g))
+                                                    for g in gram]), strict=True):
             # poles ** k as exp(k log pole): numpy's complex power of large k is ten times dearer
             vandermonde = np.exp(np.arange(n)[:, None] * np.log(poles)[None, :])
             out.append((zi, poles, np.abs(np.linalg.lstsq(vandermonde, zi, rcond=None)[0])))
@@ -154,12 +147,78 @@ def _from_real(vectors: np.ndarray) -> np.ndarray:
                            ((first - 1j * last) / math.sqrt(2))[::-1]])
 
 
-def _clusters(lags: np.ndarray, amplitude: np.ndarray) -> list[np.ndarray]:
-    """Indices of components closer than _PENCIL_MERGE_LAGS (one echo split by the pencil),
-    in order of delay, each cluster's strongest first."""
+@lru_cache(maxsize=16)
+def _top_eigenvectors(size: int, top: int) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The `top` largest eigenvalues (ascending) and their eigenvectors of a real symmetric
+    matrix (size, size): what scipy.linalg.eigh(subset_by_index=..., driver="evx") returns,
+    by the LAPACK routine it calls, without its checks and workspace query on every call
+    (a tenth of the pencil's time)."""
+    from scipy.linalg import LinAlgError, lapack  # 0.7 s to import: not at the registry's load
+
+    example = np.empty((size, size))
+    syevx, syevx_lwork = lapack.get_lapack_funcs(("syevx", "syevx_lwork"), (example,))
+    optimal, info = syevx_lwork(size, lower=1)  # the workspace query eigh makes
+    if info != 0:
+        raise LinAlgError(f"syevx workspace query failed (info {info})")
+    lwork = int(optimal)
+
+    def solve(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w, v, found, _, info = syevx(matrix, compute_v=1, range="I", il=size - top + 1,
+                                     iu=size, lower=1, lwork=lwork)
+        if info != 0:
+            raise LinAlgError(f"syevx failed (info {info})")
+        return w[:found], v[:, :found]
+
+    return solve
+
+
+def _subspace(power: np.ndarray, real: np.ndarray) -> np.ndarray:
+    """The signal subspace's rows (keep, m), strongest first, from the top eigenpairs of the
+    real Gram matrix (ascending): no more exponentials than the numerical rank, so a lone
+    clean echo is one pole."""
+    keep = max(1, int(np.sum(power > power[-1] * 10 ** (-_PENCIL_RANK_DB / 10))))
+    return _from_real(real[:, ::-1][:, :keep]).conj().T
+
+
+_SHERMAN_MORRISON_MIN = 1e-8  # 1 - |c|^2 below this: X nearly singular, through pinv instead
+
+
+def _shift_eigenvalues(subspaces: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Each window's poles: the eigenvalues of Y pinv(X), X and Y its subspace's rows
+    (keep, m) without their last and first column (the shift invariance), the windows with
+    as many rows at once. The rows are orthonormal, so X X^H = I - c c^H (c the last
+    column) and pinv(X) = X^H (I + c c^H / (1 - c^H c)) (Sherman-Morrison): no SVD."""
+    out: list[np.ndarray] = [np.empty(0, complex)] * len(subspaces)
+    groups: dict[int, list[int]] = {}
+    for i, rows in enumerate(subspaces):
+        groups.setdefault(len(rows), []).append(i)
+    for members in groups.values():
+        rows = np.stack([subspaces[i] for i in members])
+        x, y, c = rows[..., :-1], rows[..., 1:], rows[..., -1:]
+        rest = 1.0 - np.sum(np.abs(c[..., 0]) ** 2, axis=1)
+        shift = y @ x.conj().transpose(0, 2, 1)
+        with np.errstate(divide="ignore", invalid="ignore"):  # rest ~ 0: through pinv below
+            matrices = shift + (shift @ c) @ (c.conj().transpose(0, 2, 1) / rest[:, None, None])
+        near = np.flatnonzero(rest < _SHERMAN_MORRISON_MIN)
+        if near.size:
+            matrices[near] = y[near] @ np.linalg.pinv(x[near])
+        out_poles = np.linalg.eigvals(matrices)
+        for i, poles in zip(members, out_poles, strict=True):
+            out[i] = poles
+    return out
+
+
+def _strongest(lags: np.ndarray, amplitude: np.ndarray) -> np.ndarray:
+    """The index of the strongest component of each cluster of components closer than
+    _PENCIL_MERGE_LAGS (one echo split by the pencil), in order of delay (the earliest of
+    equally strong ones)."""
+    if not lags.size:
+        return np.empty(0, dtype=int)
     order = np.argsort(lags)
-    gaps = np.flatnonzero(np.diff(lags[order]) > _PENCIL_MERGE_LAGS) + 1
-    return [c[np.argsort(-amplitude[c])] for c in np.split(order, gaps)]
+    cluster = np.concatenate(([0], np.cumsum(np.diff(lags[order]) > _PENCIL_MERGE_LAGS)))
+    ranked = np.lexsort((-amplitude[order], cluster))  # by cluster, strongest first
+    first = np.concatenate(([True], np.diff(cluster[ranked]) > 0))
+    return order[ranked[first]]
 
 
 @lru_cache(maxsize=16)
