@@ -71,10 +71,15 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "beyond_paper_windows": len(beyond_windows),
         "beyond_paper_batch": CHUNK,
         "targets_ms": PER_WINDOW_TARGETS_MS,
+        "quiet_floor_ms": QUIET_FLOOR_MS,
     }
 
 
 PER_WINDOW_TARGETS_MS = {"paper": 0.4, "adaptive": 1.0, "multipath": 1.5}  # issue 16, target 3
+# The floor on this machine when idle (0.063-0.064 ms in the runs of 2026-12-21): the issue's
+# targets in ms hold there, so each is printed as the ratio to that floor, which is what a
+# run on a loaded machine (its floor up to 2.4x higher) is compared with.
+QUIET_FLOOR_MS = 0.064
 BEYOND_PAPER_WINDOWS = 100  # windows each estimator beyond the paper is timed on
 
 
@@ -351,9 +356,11 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
 
 def render(result: dict[str, Any]) -> str:
     """The figures of a bench run as text, each beside the issue's target for it (in seconds
-    or ms, and as the ratio to this run's floor that the target corresponds to)."""
+    or ms, and as the ratio to the floor that the target corresponds to: the ratios are what
+    is compared, as load raises the floor and the figures alike)."""
     floor = result["floor_ms_per_capture"]
     targets = result["targets_ms"]
+    quiet = QUIET_FLOOR_MS
     lines = [
         f"compression + {result['estimator_runs']} estimator runs, "
         f"{result['window_samples']}-sample window, one core"
@@ -362,15 +369,16 @@ def render(result: dict[str, Any]) -> str:
         f"P95 {result['per_capture_ms_p95']:.3f} ms over {result['repeats']} captures",
         f"  batch of {result['batch']}: {result['captures_per_s']:.0f} captures/s, "
         f"{result['batch_ms_per_capture']:.3f} ms per capture = {result['batch_ratio']:.1f}x "
-        f"the floor (target {targets['paper']} ms = {targets['paper'] / floor:.1f}x)",
-        f"  floor, {result['floor']}: {floor:.3f} ms per window",
+        f"the floor (target {targets['paper']} ms = {targets['paper'] / quiet:.1f}x)",
+        f"  floor, {result['floor']}: {floor:.3f} ms per window (the targets' ratios are to "
+        f"its {quiet} ms on this machine idle)",
         "  each estimator beyond the paper alone, per window: median of single windows; "
         f"in batches of {result['beyond_paper_batch']} of {result['beyond_paper_windows']} "
         "windows (targets: per window in a batch):",
     ]
     for label, row in result["beyond_paper_ms"].items():
         target = targets.get(label)
-        aim = f" (target {target} ms = {target / floor:.1f}x)" if target else ""
+        aim = f" (target {target} ms = {target / quiet:.1f}x)" if target else ""
         lines.append(f"    {label}: single {row['single_ms_median']:.2f} ms = "
                      f"{row['single_ms_median'] / floor:.1f}x; batch {row['batch_ms']:.2f} ms = "
                      f"{row['batch_ms'] / floor:.1f}x the floor{aim}")
