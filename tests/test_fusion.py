@@ -144,3 +144,43 @@ def test_one_window_is_its_own_fusion(scene: Scene) -> None:
         math.nan, np.array([math.nan]), comp))
     with pytest.raises(ValueError, match="k = 3 is not allowed"):
         align(comp, window).fused(3)
+
+
+# Far points of the paper's room (3.0 to 3.4 m from the speaker) where, in a 1.5 ms window,
+# the pencil with the order tuned on 1 ms windows puts the first path 33 to 54 mm late even
+# without noise (its unmodelled echoes pull it), 4 to 6 carrier crests (docs/calibration.md)
+FAR_POINTS = np.array([[5.6, 3.2, 1.0], [4.5, 3.7, 1.0], [5.1, 3.7, 1.0], [4.4, 3.8, 1.0]])
+
+
+def test_fused_long_windows_of_far_points_land_on_the_right_crest() -> None:
+    """Three jittered noise-free 1.5 ms windows at each far point, fused: `adaptive` (its
+    pencil's order scaled with the window) within 1 mm of the geometric distance, where the
+    tuned order alone is more than 25 mm off (so this test fails with it)."""
+    from labapp.ranging.pencil import PencilParams, locate_pencil
+
+    scene = Scene("physical", 0.3, window_s=1.5e-3)
+    comp = _comp(scene)
+    truth = scene.distances_m(FAR_POINTS)
+    fusions = [align(comp, _windows(scene, p, np.array([0.0, 0.4, -0.5]))).fused()
+               for p in FAR_POINTS]
+    assert all(f.coherent for f in fusions)
+    windows = np.array([f.window for f in fusions])
+    got = estimate_distances(comp, windows, RUNS[:1])[RUNS[0].label]
+    fused = np.array([f.distance_m(float(g), np.full(3, np.nan), comp)
+                      for f, g in zip(fusions, got, strict=True)])
+    np.testing.assert_allclose(fused, truth, rtol=0, atol=1e-3)
+    tuned = locate_pencil(windows, comp, [PencilParams()])[0] * (
+        comp.sound_speed_mps / comp.fs_hz) + np.array([f.offset_lags for f in fusions]) * (
+        comp.sound_speed_mps / comp.fs_hz)
+    assert np.all(np.abs(tuned - truth) > 0.025)
+
+
+def test_adaptive_keeps_the_tuned_pencil_up_to_1_ms() -> None:
+    """The paper's 1 ms window (and shorter) keeps the order tuned on it, so every 1 ms
+    result is as before; a 1.5 ms window fits half as many exponentials again."""
+    from labapp.ranging.adaptive import pencil_params
+    from labapp.ranging.pencil import PencilParams
+
+    for window_s, order in ((0.5e-3, PencilParams().order), (1e-3, PencilParams().order),
+                            (1.5e-3, 15), (2e-3, 20)):
+        assert pencil_params(_comp(Scene("physical", 0.3, window_s=window_s))).order == order
