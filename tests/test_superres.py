@@ -394,7 +394,9 @@ def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, mo
     results = report.ReportResults.from_json(data)
     assert report.render_markdown(results) == text
     # speed-ups change no number (issue 16): these records as the report wrote them before
-    # (tests/data/estimators_report_small.json, commit c5c9928), all but the measured times
+    # (tests/data/estimators_report_small.json, commit c5c9928), all but the measured times;
+    # only the 2 ms window's adaptive errors are later (commit 4f9fe96: its pencil's order
+    # grew with the window, issue 14), each within 4 um of before
     reference = json.loads((Path(__file__).parent / "data" / "estimators_report_small.json")
                            .read_text())
     measured = {k: v for k, v in data.items() if k != "run_time_s"}
