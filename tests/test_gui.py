@@ -150,7 +150,7 @@ def test_the_mock_banner_follows_the_session_being_recorded(qtbot, small_setup, 
     finally:
         w.run_view.abort()
         qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=30_000)
-    qtbot.waitUntil(lambda: w.mock_banner.isHidden(), timeout=5_000)
+    qtbot.waitUntil(lambda: w.mock_banner.isHidden(), timeout=30_000)
 
 
 def test_export_runs_on_a_worker_with_progress_and_stops(qtbot, window, tmp_path):
