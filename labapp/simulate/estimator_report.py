@@ -754,7 +754,9 @@ The paper's room, alpha 0.3, physical mode, with the receiver sampling for
 {long.window_s * 1e3:g} ms ({long.samples} samples) instead of 1 ms, the window
 again closing when the chirp ends: twice the awake time ({_energy_text(long.energy)}) and twice the
 in-window bandwidth ({long.bandwidth_khz:.2f} kHz).
-Every estimator parameter is unchanged (tuned on 1 ms windows).
+Every estimator parameter is the one tuned on 1 ms windows, but for `adaptive`'s pencil
+order, which grows with the window (labapp.ranging.adaptive.pencil_params: 10 at 1 ms, 20 at
+2 ms).
 """)
     for window in long.cases:
         add(f"### {long.window_s * 1e3:g} ms window, {window.snr_db:g} dB\n")
