@@ -159,6 +159,21 @@ def test_costs_are_counted_for_every_estimator(paper_comp):
         <= correlation.macs / 10
 
 
+def test_adaptive_is_costed_at_the_pencil_order_it_runs():
+    """At 2 ms adaptive's pencil has order 20 (adaptive.pencil_params), and its dearer branch
+    is costed so; at 1 ms, the tuned order 10, as dechirp-pencil's default."""
+    from labapp.ranging import cost
+    from labapp.simulate.scene import Scene
+
+    for window_s, order in ((1e-3, 10), (2e-3, 20)):
+        comp = Scene("physical", 0.3, window_s=window_s).processing(()).compressor()
+        pencil = REGISTRY["dechirp-pencil"].cost(comp, PencilParams(order=order))
+        adaptive = REGISTRY["adaptive"].cost(comp, AdaptiveParams())
+        # the dearer branch plus the SNR estimate that decides (a 256-point FFT)
+        assert adaptive.macs == pencil.macs + cost.fft(256) + 4 * comp.n_rx
+        assert f"top {order} eigenvectors" in adaptive.dominant
+
+
 def test_estimators_json_flags_one_recommended_with_macs(capsys):
     assert main(["estimators", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["estimators"]

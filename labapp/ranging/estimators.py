@@ -22,7 +22,7 @@ import numpy as np
 
 from labapp.config import ConfigError
 from labapp.ranging import cost
-from labapp.ranging.adaptive import AdaptiveParams, locate_adaptive
+from labapp.ranging.adaptive import AdaptiveParams, locate_adaptive, pencil_params
 from labapp.ranging.compression import PulseCompressor
 from labapp.ranging.dechirp import DechirpPhaseParams, locate_dechirp_phase
 from labapp.ranging.fits import FitCache
@@ -340,7 +340,7 @@ REGISTRY: dict[str, Estimator] = {
             "dechirp-pencil where the window's out-of-band SNR estimate >= switch_snr_db, "
             "multipath below it",
             AdaptiveParams, (AdaptiveParams(),),
-            lambda comp, p: cost.larger(_pencil_cost(comp, PencilParams()),
+            lambda comp, p: cost.larger(_pencil_cost(comp, pencil_params(comp)),
                                         _multipath_cost(comp, MultipathParams()),
                                         cost.fft(256) + 4 * comp.n_rx),
             locate=locate_adaptive,
