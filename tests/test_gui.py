@@ -153,6 +153,24 @@ def test_the_mock_banner_follows_the_session_being_recorded(qtbot, small_setup, 
     qtbot.waitUntil(lambda: w.mock_banner.isHidden(), timeout=30_000)
 
 
+def test_the_banner_at_a_runs_end_does_not_wait_for_its_thread(qtbot, small_setup, tmp_path,
+                                                                monkeypatch):
+    """The run's end reaches the window while its thread may still be winding down
+    (is_running() still True): the banner then follows the Set-up tab, not the run that
+    ended (it stayed up, now and then, after a resumed mock run was aborted)."""
+    out = tmp_path / "c.labapp"
+    w = start_a_long_run(qtbot, small_setup, out, 1)
+    w.run_view.abort()
+    qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=30_000)
+    w.setup_view.set_value("device.kind", "nidaq")
+    w.resume(out)  # the run view now holds the session's mock set-up
+    w.run_view.abort()
+    qtbot.waitUntil(lambda: not w.run_view.is_running(), timeout=30_000)
+    monkeypatch.setattr(w.run_view, "is_running", lambda: True)  # its thread not yet stopped
+    w._run_finished("aborted", "")
+    assert w.mock_banner.isHidden()
+
+
 def test_export_runs_on_a_worker_with_progress_and_stops(qtbot, window, tmp_path):
     run_to_end(qtbot, window, tmp_path / "x.labapp")
     view = window.analysis

@@ -180,10 +180,12 @@ class MainWindow(QMainWindow):
             return
         self._running()
 
-    def _show_mock_banner(self) -> None:
+    def _show_mock_banner(self, run_over: bool = False) -> None:
         """While the mock records, or would record at Start: a resumed session records
-        with its own device, whatever the Set-up tab says."""
-        running = self.run_view.is_running() and self.run_view.setup is not None
+        with its own device, whatever the Set-up tab says. run_over: called as the run
+        ends, when its thread may not have stopped yet (is_running() is still True then)."""
+        running = (not run_over and self.run_view.is_running()
+                   and self.run_view.setup is not None)
         kind = (self.run_view.setup.device.kind if running  # type: ignore[union-attr]
                 else self.setup_view.value("device.kind"))
         self.mock_banner.setVisible(kind == "mock")
@@ -227,7 +229,7 @@ class MainWindow(QMainWindow):
 
     def _run_finished(self, state: str, path: str) -> None:
         self.start_button.setEnabled(self.setup_view.setup is not None)
-        self._show_mock_banner()
+        self._show_mock_banner(run_over=True)
         if not path:  # a review: no new session to analyse
             return
         self.rt60_view.session = self.power_view.session = Path(path)
