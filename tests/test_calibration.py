@@ -86,6 +86,52 @@ def test_foreign_response_is_recovered(rx):
     assert np.max(np.abs(_wrapped(correction.phase_rad(f) - truth))) < 0.08
 
 
+@pytest.mark.parametrize("rx", [ForeignReceiver("b8", order=8),
+                                ForeignReceiver("res", resonance_hz=40e3, q=8.0)])
+def test_foreign_gain_is_recovered(rx):
+    """Each point's log gain, its spreading and air absorption removed, equals
+    ln|H_true / H_model| (scipy's analog response) up to a constant, within 0.02 (0.2 dB),
+    anechoic; the fitted trend equals the truth's least-squares slope within 0.03 dB/kHz."""
+    _, samples, correction = _calibrate(_anechoic(), rx)
+    f = np.array([s.frequency_hz for s in samples])
+    measured = np.array([s.log_gain for s in samples])
+    truth = np.log(np.abs(rx.response(f) / BandPass().response(f)))
+    assert np.max(np.abs((measured - measured.mean()) - (truth - truth.mean()))) < 0.02
+    true_slope = np.polyfit(f - f.mean(), truth, 1)[0]
+    assert abs(correction.log_gain_slope_per_hz - true_slope) < 3e-6
+
+
+@pytest.mark.parametrize("estimator", ["dechirp-pencil", "multipath", "adaptive"])
+def test_first_path_rule_divides_by_the_measured_gain(estimator):
+    """A direct path and an echo four times louder (beyond 1 / first_path_fraction): the
+    model takes the echo; a calibration that measured the chain five times louder at the
+    echo's frequency than at the direct path's takes the direct path; a calibration with a
+    flat gain changes nothing."""
+    from labapp.jobs import Batch, process
+    from labapp.ranging.calibration import PhaseCorrection
+    from labapp.ranging.dechirp import samples_per_cycle
+    from labapp.ranging.estimators import EstimatorRun, get
+
+    base = Scene("physical", 0.3).processing((EstimatorRun(get(estimator),
+                                                           get(estimator).params_type()),))
+    comp = base.compressor()
+    lags = np.array([600.0, 1500.0])
+    f = comp.fs_hz / samples_per_cycle(comp, lags)
+    window = (comp.segment(lags) * np.array([[1.0], [4.0]])).sum(axis=0).real[None]
+    correction = PhaseCorrection((0.0,), float(f.mean()), 20e3, 50e3,
+                                 float(np.log(5.0) / (f[1] - f[0])))
+
+    def lag(correction: PhaseCorrection | None) -> float:
+        p = base if correction is None else replace(
+            base, front_end=calibrated(base.front_end, correction))
+        distance = process(p, Batch(window))[base.runs[0].label][0]
+        return distance * comp.fs_hz / comp.sound_speed_mps
+
+    assert abs(lag(None) - lags[1]) < 0.2
+    assert abs(lag(replace(correction, log_gain_slope_per_hz=0.0)) - lags[1]) < 0.2
+    assert abs(lag(correction) - lags[0]) < 0.2
+
+
 @pytest.mark.parametrize("coefficients", [(0.3, -0.6), (0.3, -0.6, 0.15),
                                           (0.3, -0.6, 0.05, 0.04)])
 def test_degree_chosen_on_the_points_is_the_polynomial_s(coefficients):
@@ -211,6 +257,22 @@ def test_file_round_trip_and_provenance(butter8_session, tmp_path):
     loaded = calibration.load(calibration.save(made, tmp_path / "c.json"))
     assert loaded == made
     assert loaded.excluded_points(session) == (3, 7)
+    assert loaded.correction.log_gain_slope_per_hz != 0.0
+
+
+def test_a_file_written_before_gains_corrects_the_phase_alone(butter8_session, tmp_path):
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    made = calibration.make_calibration(Session.load(butter8_session, windows=False), [3, 7])
+    doc = json.loads(calibration.save(made, tmp_path / "c.json").read_text())
+    del doc["correction"]["log_gain_slope_per_hz"]
+    for sample in doc["samples"]:
+        del sample["log_gain"]
+    (tmp_path / "old.json").write_text(json.dumps(doc))
+    old = calibration.load(tmp_path / "old.json")
+    assert old.correction == replace(made.correction, log_gain_slope_per_hz=0.0)
+    assert np.all(old.correction.relative_gain(np.array([26e3, 40e3])) == 1.0)
 
 
 def test_another_session_keeps_every_point(butter8_session, tmp_path):

@@ -124,6 +124,12 @@ class BandPass:
     def group_delay_s(self, frequency_hz: float, step_hz: float = 1.0) -> float:
         return float(group_delay_s(self.response, np.array(frequency_hz), step_hz))
 
+    def measured_gain(self, frequency_hz: np.ndarray) -> np.ndarray:
+        """The chain's gain beyond this response that a calibration measured (1 for the
+        model alone; ranging.calibration.CalibratedBandPass): what first-path rules divide
+        echo amplitudes by, never part of the matched reference."""
+        return np.ones(np.shape(frequency_hz))
+
 
 def _poly(roots: np.ndarray) -> np.ndarray:
     """The monic polynomial with these roots, as scipy.signal's zpk2tf builds it: one

@@ -20,6 +20,14 @@ whose phase curves more than the echoes' bias, with points to show it, gets the 
 The result multiplies the modelled front end (CalibratedBandPass), so the reference, the fits'
 segments and the pencil's group delay all see it without any estimator knowing.
 
+The gain: |a| with the direct path's spreading and air absorption removed is the chain's gain
+beyond the model at that frequency, up to a constant. Its trend over the points' frequencies
+(a least-squares line in ln|C|) is what the first-path rules divide echo amplitudes by
+(dechirp.measured_gain), continued over the band: echoes are heard higher in the descending
+chirp than any direct path of the grid, and a resonant transducer there makes them look
+louder than the direct path. It stays out of the matched reference: reshaping the reference
+by a gain extrapolated beyond the points made peak prominence worse (docs/calibration.md).
+
 Repetitions: the windows recorded at one point are first fused coherently (ranging.fusion:
 aligned to sub-sample, averaged), so the fit sees their noise divided by their number and
 their trigger jitter averaged; each phase carries its standard error (the least-squares
@@ -65,6 +73,7 @@ class PhaseSample:
     windows: int
     phase_sigma_rad: float = 0.0  # standard error from noise and trigger jitter (0: unknown)
     slope_sigma_rad_per_hz: float = 0.0
+    log_gain: float = math.nan  # ln of the chain's gain beyond the model, up to a constant
 
 
 def measure_window(comp: PulseCompressor, window: np.ndarray, true_lag: float
@@ -130,12 +139,13 @@ def phase_samples(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, floa
         hz_per_sample = comp.chirp.rate_hz_per_s / comp.fs_hz
         jitter = 2 * math.pi * f * lag_sigma / comp.fs_hz
         rows.append((f, a / abs(a), (b / a).imag / hz_per_sample, count,
-                     math.hypot(phase_sigma, jitter), slope_sigma / abs(hz_per_sample)))
+                     math.hypot(phase_sigma, jitter), slope_sigma / abs(hz_per_sample),
+                     _log_gain(abs(a), f, fused_lag * comp.sound_speed_mps / comp.fs_hz)))
     if not rows:
         raise UserError("calibration windows = 0 usable is not allowed: every window was "
                         "silent; record at least one capture that hears the chirp.")
     rows.sort(key=lambda r: r[0])
-    groups: list[list[tuple[float, complex, float, int, float, float]]] = [[rows[0]]]
+    groups: list[list[tuple[float, complex, float, int, float, float, float]]] = [[rows[0]]]
     for row in rows[1:]:
         if row[0] - groups[-1][0][0] <= MERGE_HZ:
             groups[-1].append(row)
@@ -149,19 +159,43 @@ def phase_samples(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, floa
             float(np.angle(np.sum(weight * np.array([r[1] for r in g])))),
             float(np.median([r[2] for r in g])), int(sum(r[3] for r in g)),
             float(1.0 / math.sqrt(weight.sum())),
-            float(np.median([r[5] for r in g]) / math.sqrt(len(g)))))
+            float(np.median([r[5] for r in g]) / math.sqrt(len(g))),
+            float(np.mean([r[6] for r in g]))))
     return out
+
+
+def _log_gain(amplitude: float, frequency_hz: float, distance_m: float) -> float:
+    """ln of the chain's gain beyond the model, up to a constant: a direct path's amplitude
+    with its spreading (1 / distance) and its ISO 9613-1 air absorption (at 20 C and 50 %,
+    which a lab need not have measured: 0.1 dB/m per 10 % of humidity at 40 kHz) removed."""
+    from labapp.acoustics.transducers import air_attenuation_db_per_m
+    from labapp.config import EnvironmentConfig
+
+    air = EnvironmentConfig()
+    db_per_m = float(air_attenuation_db_per_m(np.array(frequency_hz), air.temperature_c,
+                                              air.relative_humidity_pct, air.pressure_kpa))
+    return math.log(amplitude * distance_m) + db_per_m * distance_m * math.log(10) / 20
 
 
 @dataclass(frozen=True)
 class PhaseCorrection:
     """psi(f): a polynomial in (f - centre_hz) / SCALE_HZ on [low_hz, high_hz], straight
-    lines beyond. Frozen and hashable (it is part of a compressor's layout)."""
+    lines beyond; and the chain's gain measured at the calibration's frequencies (relative_
+    gain). Frozen and hashable (it is part of a compressor's layout)."""
 
     coefficients: tuple[float, ...]  # lowest degree first
     centre_hz: float
     low_hz: float
     high_hz: float
+    log_gain_slope_per_hz: float = 0.0  # the measured gain's trend: d ln|C| / df (0: flat)
+
+    def relative_gain(self, frequency_hz: np.ndarray) -> np.ndarray:
+        """The chain's measured gain beyond the model, relative to centre_hz: its trend over
+        the calibration's frequencies, continued beyond them as the phase's is (later
+        echoes are heard above every frequency a grid point's direct path reaches: 27 to
+        31 kHz in the paper's room, docs/calibration.md)."""
+        f = np.asarray(frequency_hz, dtype=float)
+        return np.asarray(np.exp(self.log_gain_slope_per_hz * (f - self.centre_hz)))
 
     def phase_rad(self, frequency_hz: np.ndarray) -> np.ndarray:
         f = np.asarray(frequency_hz, dtype=float)
@@ -224,7 +258,18 @@ def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
     coefficients = least_squares(lambda c: design @ c - target, start, loss="soft_l1",
                                  f_scale=ROBUST_RAD).x
     return PhaseCorrection(tuple(float(c) for c in coefficients), centre,
-                           float(f.min() - half_band_hz), float(f.max() + half_band_hz))
+                           float(f.min() - half_band_hz), float(f.max() + half_band_hz),
+                           gain_slope(samples))
+
+
+def gain_slope(samples: Sequence[PhaseSample]) -> float:
+    """The least-squares slope of the samples' log gains over frequency (0 with fewer than
+    two measured): a trend, as each point's gain is off by its echoes (about 1 dB)."""
+    measured = [(s.frequency_hz, s.log_gain) for s in samples if math.isfinite(s.log_gain)]
+    if len({f for f, _ in measured}) < 2:
+        return 0.0
+    f, log_gain = np.array(measured).T
+    return float(np.polyfit(f - f.mean(), log_gain, 1)[0])
 
 
 def chosen_degree(samples: Sequence[PhaseSample], half_band_hz: float) -> int:
@@ -359,6 +404,11 @@ class CalibratedBandPass(BandPass):
         if self.correction is None:
             return h
         return h * np.exp(1j * self.correction.phase_rad(f))
+
+    def measured_gain(self, frequency_hz: np.ndarray) -> np.ndarray:
+        if self.correction is None:
+            return super().measured_gain(frequency_hz)
+        return self.correction.relative_gain(frequency_hz)
 
 
 def calibrated(front_end: BandPass | None, correction: PhaseCorrection) -> CalibratedBandPass:

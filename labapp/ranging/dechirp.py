@@ -107,6 +107,17 @@ def samples_per_cycle(comp: PulseCompressor, lag: np.ndarray | float) -> np.ndar
     return comp.fs_hz / comp.chirp.instantaneous_frequency_hz(t)
 
 
+def measured_gain(comp: PulseCompressor, lag: np.ndarray) -> np.ndarray:
+    """The chain's calibrated gain beyond the model (PulseCompressor.measured_gain; 1 without
+    one) at each lag's mid-window frequency. First-path rules divide echo amplitudes by it:
+    a later echo is heard higher in the descending chirp, so a transducer resonant above
+    the direct path's frequency makes echoes look stronger than they are."""
+    lag = np.asarray(lag, dtype=float)
+    if comp.measured_gain is None:
+        return np.ones(lag.shape)
+    return comp.measured_gain(comp.fs_hz / samples_per_cycle(comp, lag))
+
+
 def carrier_phase_lag(comp: PulseCompressor, lag: np.ndarray | float,
                       amplitude: np.ndarray | complex, phase_offset_rad: float = 0.0
                       ) -> np.ndarray:

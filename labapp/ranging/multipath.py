@@ -23,6 +23,7 @@ from labapp.ranging.dechirp import (
     check_nfft,
     finish_lags,
     lobe_top,
+    measured_gain,
 )
 from labapp.ranging.fits import FitCache
 from labapp.ranging.params import check_range, check_whole
@@ -241,7 +242,8 @@ def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
             fit_echoes, comp, paths=p.paths, nfft=p.nfft, noise_gain=p.noise_gain))
         firsts = []
         for lags, amplitudes in echoes:
-            strong = np.abs(amplitudes) >= p.first_path_fraction * np.abs(amplitudes).max()
+            heard = np.abs(amplitudes) / measured_gain(comp, lags)  # dechirp.measured_gain
+            strong = heard >= p.first_path_fraction * heard.max()
             first = int(np.argmax(strong))
             firsts.append((lags[first], amplitudes[first]))
         lags, amplitudes = (np.array(column) for column in zip(*firsts, strict=True))

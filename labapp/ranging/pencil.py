@@ -18,7 +18,7 @@ import numpy as np
 from labapp.acoustics.transducers import group_delay_s
 from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
-from labapp.ranging.dechirp import dechirp_reference, finish_lags
+from labapp.ranging.dechirp import dechirp_reference, finish_lags, measured_gain
 from labapp.ranging.fits import FitCache
 from labapp.ranging.params import check_range, check_whole
 from labapp.waveforms import lowpass_fir
@@ -80,10 +80,13 @@ class Pencil:
 
     def first_paths(self, windows: np.ndarray, p: PencilParams) -> list[float]:
         """Each window's earliest echo at least first_path_fraction of the strongest (NaN if
-        none)."""
-        return [float(lags[np.argmax(amplitude >= p.first_path_fraction * amplitude.max())])
-                if lags.size else math.nan
-                for lags, amplitude in self.components(windows, p.order, p.pencil_fraction)]
+        none), amplitudes divided by the chain's calibrated gain (dechirp.measured_gain)."""
+        out = []
+        for lags, amplitude in self.components(windows, p.order, p.pencil_fraction):
+            heard = amplitude / measured_gain(self.comp, lags)  # the path's, not the chain's
+            out.append(float(lags[np.argmax(heard >= p.first_path_fraction * heard.max())])
+                       if lags.size else math.nan)
+        return out
 
     def _pencil(self, windows: np.ndarray, order: int, fraction: float
                 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -215,13 +215,16 @@ def load(path: Path) -> Calibration:
         raise _bad(path, "version", doc.get("version"), f"this labapp reads version {VERSION}")
     try:
         c = doc["correction"]
+        # gains were added later: a file without them corrects the phase alone
         correction = PhaseCorrection(tuple(float(v) for v in c["coefficients"]),
                                      float(c["centre_hz"]), float(c["low_hz"]),
-                                     float(c["high_hz"]))
+                                     float(c["high_hz"]),
+                                     float(c.get("log_gain_slope_per_hz", 0.0)))
         samples = tuple(PhaseSample(float(s["frequency_hz"]), float(s["phase_rad"]),
                                     float(s["slope_rad_per_hz"]), int(s["windows"]),
                                     float(s.get("phase_sigma_rad", 0.0)),
-                                    float(s.get("slope_sigma_rad_per_hz", 0.0)))
+                                    float(s.get("slope_sigma_rad_per_hz", 0.0)),
+                                    float(s.get("log_gain", math.nan)))
                         for s in doc["samples"])
         s = doc["source"]
         source = Source(str(s["session"]), float(s["created_at"]),
@@ -234,7 +237,7 @@ def load(path: Path) -> Calibration:
                    "the file lacks it or holds a wrong type; write it again with "
                    "'labapp calibrate'") from None
     values = [*correction.coefficients, correction.centre_hz, correction.low_hz,
-              correction.high_hz]
+              correction.high_hz, correction.log_gain_slope_per_hz]
     if not all(math.isfinite(v) for v in values) or not correction.low_hz < correction.high_hz:
         raise _bad(path, "correction", asdict(correction),
                    "it must hold finite numbers with low_hz < high_hz")
