@@ -185,12 +185,12 @@ def _replay(args: argparse.Namespace) -> int:
         try:
             replayed = replay_session(session, runs, cal, args.adc_bits, args.sound_speed,
                                       args.refine, args.workers,
-                                      on_rows=table.write if table else None)
+                                      on_rows=table.write if table is not None else None)
         except BaseException:
-            if table:
+            if table is not None:
                 table.discard()
             raise
-        if table:
+        if table is not None:
             table.finish(replayed.frame)
         frame, points, labels = replayed.frame, replayed.points, replayed.labels
         excluded = replayed.excluded

@@ -150,11 +150,11 @@ def _fit_shifts(splines: BSpline, reference: np.ndarray) -> tuple[np.ndarray, np
         residual = residual.transpose(1, 0, 2)  # (windows, j, p): in powers of e
         gram = np.matmul(residual.transpose(0, 2, 1), residual) / j.size
         costs.append(gram.reshape(gram.shape[0], -1) @ to_powers)
-    spans = len(edges) - 1
-    shift, value = _polynomial_minima(np.concatenate(costs), np.repeat(edges[:-1], len(gram)),
-                                      np.repeat(edges[1:], len(gram)))
+    spans, windows = len(edges) - 1, taylor.shape[2]
+    shift, value = _polynomial_minima(np.concatenate(costs), np.repeat(edges[:-1], windows),
+                                      np.repeat(edges[1:], windows))
     best = np.argmin(value.reshape(spans, -1), axis=0)  # each window's lowest span
-    pick = best * len(gram) + np.arange(len(gram))
+    pick = best * windows + np.arange(windows)
     return shift[pick], value[pick]
 
 
