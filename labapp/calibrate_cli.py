@@ -13,8 +13,8 @@ import numpy as np
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="measure the receive chain's phase from captures at "
-                                         "known distances (docs/calibration.md)")
+    p = sub.add_parser("calibrate", help="measure the receive chain's phase and gain from "
+                                         "captures at known distances (docs/calibration.md)")
     p.add_argument("session", type=Path, help="a calibration session (all its points are "
                    "used) or a measurement session with --points")
     p.add_argument("--points", type=int, nargs="+", metavar="I",
@@ -43,15 +43,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     src = cal.source
     print(f"{path}: calibration from {src.session}, points {', '.join(map(str, src.points))} "
           f"({src.captures} captures), labapp {cal.labapp_version}")
-    print("  frequency (Hz)  extra phase (rad)  +- (rad)  extra group delay (us)  windows")
-    for s in cal.samples:
+    print("  frequency (Hz)  extra phase (rad)  +- (rad)  extra group delay (us)  "
+          "gain (dB)  windows")
+    gains = np.array([s.log_gain for s in cal.samples])
+    gains_db = 20 / np.log(10) * (gains - np.nanmean(gains))
+    for s, gain_db in zip(cal.samples, gains_db, strict=True):
         delay_us = float(cal.correction.group_delay_s(np.asarray(s.frequency_hz))) * 1e6
         print(f"  {s.frequency_hz:14.0f}  {s.phase_rad:17.3f}  {s.phase_sigma_rad:8.3f}  "
-              f"{delay_us:22.2f}  {s.windows:7d}")
+              f"{delay_us:22.2f}  {gain_db:9.1f}  {s.windows:7d}")
     print(f"  phase measured over {cal.correction.low_hz:.0f} .. {cal.correction.high_hz:.0f} "
           f"Hz; beyond, a constant group delay; fitted phase +- {cal.phase_sigma_rad:.3f} rad "
           "(noise and trigger jitter; the echoes' bias, about 0.1 rad, comes on top), group "
           f"delay +- {cal.delay_sigma_s() * 1e6:.1f} us (degree "
           f"{len(cal.correction.coefficients) - 1}, chosen on the points)")
+    slope_db_per_khz = 20 / np.log(10) * cal.correction.log_gain_slope_per_hz * 1e3
+    print(f"  gain (relative to the points' mean, spreading and air absorption removed): "
+          f"trend {slope_db_per_khz:+.2f} dB/kHz over the band, which the first-path rules "
+          "divide echo amplitudes by")
     return 0
 

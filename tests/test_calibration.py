@@ -88,17 +88,42 @@ def test_foreign_response_is_recovered(rx):
 
 @pytest.mark.parametrize("rx", [ForeignReceiver("b8", order=8),
                                 ForeignReceiver("res", resonance_hz=40e3, q=8.0)])
-def test_foreign_gain_is_recovered(rx):
+def test_foreign_gain_is_measured(rx):
     """Each point's log gain, its spreading and air absorption removed, equals
     ln|H_true / H_model| (scipy's analog response) up to a constant, within 0.02 (0.2 dB),
-    anechoic; the fitted trend equals the truth's least-squares slope within 0.03 dB/kHz."""
-    _, samples, correction = _calibrate(_anechoic(), rx)
+    anechoic."""
+    _, samples, _ = _calibrate(_anechoic(), rx)
     f = np.array([s.frequency_hz for s in samples])
     measured = np.array([s.log_gain for s in samples])
     truth = np.log(np.abs(rx.response(f) / BandPass().response(f)))
     assert np.max(np.abs((measured - measured.mean()) - (truth - truth.mean()))) < 0.02
-    true_slope = np.polyfit(f - f.mean(), truth, 1)[0]
-    assert abs(correction.log_gain_slope_per_hz - true_slope) < 3e-6
+
+
+def test_a_resonance_s_gain_trend_is_recovered():
+    """Q 8 at 40 kHz, anechoic: the fitted trend equals the least-squares slope of the true
+    ln|H_true / H_model| at the points within 0.03 dB/kHz."""
+    rx = ForeignReceiver("res", resonance_hz=40e3, q=8.0)
+    _, samples, correction = _calibrate(_anechoic(), rx)
+    f = np.array([s.frequency_hz for s in samples])
+    truth = np.log(np.abs(rx.response(f) / BandPass().response(f)))
+    assert abs(correction.log_gain_slope_per_hz - np.polyfit(f - f.mean(), truth, 1)[0]) < 3e-6
+
+
+def test_a_gain_slope_within_its_error_is_not_extrapolated():
+    """Log gains on an exact line: its slope over 8 kHz (many standard errors of the echoes'
+    0.1 bias per point), none over 400 Hz, where the same slope is within two."""
+    from labapp.ranging.calibration import ECHO_FLOOR_RAD, gain_slope
+
+    slope = 1e-4  # 0.87 dB/kHz
+
+    def samples(span_hz: float) -> list[PhaseSample]:
+        f = np.linspace(27e3, 27e3 + span_hz, 5)
+        return [PhaseSample(fi, 0.0, 0.0, 1, log_gain=slope * (fi - 27e3)) for fi in f]
+
+    assert gain_slope(samples(8e3)) == pytest.approx(slope, rel=1e-9)
+    # over 400 Hz the slope's standard error is 0.1 / 316 Hz = 3.2e-4 > slope / 2
+    assert ECHO_FLOOR_RAD / np.sqrt(np.sum((np.linspace(0, 400, 5) - 200) ** 2)) > slope / 2
+    assert gain_slope(samples(400.0)) == 0.0
 
 
 @pytest.mark.parametrize("estimator", ["dechirp-pencil", "multipath", "adaptive"])
@@ -236,7 +261,9 @@ def test_cli_calibrate_then_replay_improves_p50(butter8_session, tmp_path, capsy
     assert doc["source"]["session"] == "b8" and doc["hardware"]["mock.receiver"] == "butter8"
     assert doc["labapp_version"] and doc["source"]["captures"] == 5
     assert len(doc["samples"]) >= 3  # points hearing the same frequencies are merged
-    capsys.readouterr()
+    printed = capsys.readouterr().out
+    slope = doc["correction"]["log_gain_slope_per_hz"]
+    assert f"trend {20 / np.log(10) * slope * 1e3:+.2f} dB/kHz" in printed
     assert main(["replay", str(butter8_session), "--calibration", str(cal), "--estimators",
                  "adaptive", "--json", "--out", str(tmp_path / "out")]) == 0
     captured = capsys.readouterr()
@@ -257,7 +284,7 @@ def test_file_round_trip_and_provenance(butter8_session, tmp_path):
     loaded = calibration.load(calibration.save(made, tmp_path / "c.json"))
     assert loaded == made
     assert loaded.excluded_points(session) == (3, 7)
-    assert loaded.correction.log_gain_slope_per_hz != 0.0
+    assert all(np.isfinite(s.log_gain) for s in loaded.samples)
 
 
 def test_a_file_written_before_gains_corrects_the_phase_alone(butter8_session, tmp_path):
@@ -265,6 +292,7 @@ def test_a_file_written_before_gains_corrects_the_phase_alone(butter8_session, t
     from labapp.session.session import Session
 
     made = calibration.make_calibration(Session.load(butter8_session, windows=False), [3, 7])
+    made = replace(made, correction=replace(made.correction, log_gain_slope_per_hz=1e-4))
     doc = json.loads(calibration.save(made, tmp_path / "c.json").read_text())
     del doc["correction"]["log_gain_slope_per_hz"]
     for sample in doc["samples"]:

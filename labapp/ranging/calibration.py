@@ -55,6 +55,7 @@ SCALE_HZ = 1000.0  # the polynomial's variable is (f - centre) / SCALE_HZ
 ROBUST_RAD = 0.3  # residuals beyond this (rad, or a slope's over the half band) count less
 ECHO_FLOOR_RAD = 0.1  # a point's phase bias by its echoes (measured: 0.07..0.10 rad at 20 dB
 # and at 40 dB alike, docs/calibration.md): repetitions do not average it
+GAIN_SIGNIFICANCE = 2.0  # standard errors a gain slope must reach to be used (gain_slope)
 CREST_TOLERANCE_RAD = 0.2  # calibration phase error the crest choice tolerates (measured,
 # docs/calibration.md: up to 0.4 rad moved 1 % of adaptive's windows at 20 to 30 dB)
 CREST_TOLERANCE_S = 5e-6  # calibration group-delay error adaptive tolerates (measured: a pure
@@ -263,13 +264,21 @@ def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
 
 
 def gain_slope(samples: Sequence[PhaseSample]) -> float:
-    """The least-squares slope of the samples' log gains over frequency (0 with fewer than
-    two measured): a trend, as each point's gain is off by its echoes (about 1 dB)."""
+    """The least-squares slope of the samples' log gains over frequency, or 0 where it is
+    within GAIN_SIGNIFICANCE standard errors of 0: each point's gain is off by its echoes
+    as its phase is (ECHO_FLOOR_RAD: a complex bias moves ln|a| as much as arg a), so points
+    that hear nearly the same frequencies (the five nearest the speaker: 700 Hz) give a
+    slope of noise, which the band-wide extrapolation would multiply."""
     measured = [(s.frequency_hz, s.log_gain) for s in samples if math.isfinite(s.log_gain)]
     if len({f for f, _ in measured}) < 2:
         return 0.0
     f, log_gain = np.array(measured).T
-    return float(np.polyfit(f - f.mean(), log_gain, 1)[0])
+    x = f - f.mean()
+    slope = float(x @ (log_gain - log_gain.mean()) / (x @ x))
+    residual = log_gain - log_gain.mean() - slope * x
+    scatter = float(residual @ residual) / (x.size - 2) if x.size > 2 else 0.0
+    sigma = math.sqrt(max(scatter, ECHO_FLOOR_RAD ** 2) / float(x @ x))
+    return slope if abs(slope) >= GAIN_SIGNIFICANCE * sigma else 0.0
 
 
 def chosen_degree(samples: Sequence[PhaseSample], half_band_hz: float) -> int:

@@ -527,10 +527,26 @@ def render(results: Sequence[ReceiverResult],
         "",
         "The resonant transducers make the late echoes, which arrive at higher instantaneous "
         "frequencies, nearer the resonance, louder than the direct path (about -18 dB at "
-        "25 kHz for Q 8 at 40 kHz): at 1 ms every estimator's P95 is then above 0.10 m, "
-        "calibrated or not, and at 1.5 ms still for the Q 8 resonance, since the "
-        "calibration corrects the phase only, not the magnitude that the first-path rules "
-        "compare across echoes.",
+        "25 kHz against the resonance for Q 8 at 40 kHz), so the first-path rules, which "
+        "compare echo amplitudes, took an echo. The calibration therefore also measures the "
+        "chain's gain: each point's fitted amplitude with its spreading and air absorption "
+        "removed (within 0.2 dB of the true response, anechoic, tests/test_calibration.py), "
+        "whose trend, a line in ln|C(f)| continued over the band, the first-path rules of "
+        "`dechirp-pencil`, `multipath` and `adaptive` divide each echo's amplitude by; the "
+        "matched reference is left as it is. The grid's direct paths hear only 27 to 31 kHz "
+        "(the calibration points' frequencies), while its echoes reach 45 kHz, so the trend "
+        "is continued, not interpolated: measured once with scripts on resonant-40k, fused "
+        "1.5 ms, interpolating the five points' gains and holding it flat beyond gave a "
+        "fused P95 of 0.533 m, the line 0.055 m, and the receiver's true gain over the "
+        "whole band (an oracle) 0.055 m as well; without the gain, 1.139 m. The 1.5 ms "
+        "tables above hold the resonant receivers' rows with the gain: "
+        + "; ".join(f"{r.receiver} calibrated P95 {r.p95[adaptive, True]:.3f} m"
+                    for r in recommended if r.receiver.startswith("resonant"))
+        + ". What remains in their fused tail is not the first-path rule: at 2.9 to 3.6 m "
+        "every window of a point is 40 to 65 mm off alike (the pencil's delay pulled by "
+        "echoes it leaves unmodelled, as the next paragraph describes), and a few "
+        "fused windows take a spurious component earlier than the direct path that none of "
+        "their single windows has.",
         "",
         "Three windows fused per point at 1.5 ms: with the pencil order tuned on 1 ms "
         "windows (10 exponentials), the fused P95 sat just above 0.05 m (0.051 to 0.054 m "
@@ -548,14 +564,7 @@ def render(results: Sequence[ReceiverResult],
         "off without noise and gives the fused table above. Before that, a guard keeping the "
         "median of the three windows where it and the fused crest differ improved the "
         "600-point P95s by 0.001 to 0.007 m and worsened the trade-off grid's by 0.005 m: "
-        "not kept. The resonant-40k receiver's fused P50 went from 11.5 mm to 0.4 mm with "
-        "the scaled order, but more than 5 % of its points still take an echo louder than "
-        "the direct path (65 of 595 beyond 50 mm, 107 before), so its P95 lies in that tail "
-        "and rose (fused 0.731 to 1.139 m, one calibrated window in the 1.5 ms table 0.114 "
-        "to 0.751 m): its magnitude, which the calibration does not correct, is what the "
-        "first-path rule compares (measured once with scripts, fused: first_path_fraction "
-        "0.2 instead of 0.3 gave it 0.066 m and butter2 0.033 m either way; not adopted, "
-        "being chosen on a held-out receiver).",
+        "not kept.",
         "",
         "Robust crest choice (issue 14, item 2), measured once with scripts, not "
         "regenerated here: a session-wide constant phase offset estimated without known "
@@ -565,10 +574,11 @@ def render(results: Sequence[ReceiverResult],
         "to read its phase); the pencil's first-path phase read from a joint least-squares "
         "fit of every component it found, instead of a lone projection, changed no crest "
         "(butter2, two draws: 46 % and 48 % on the right crest either way). A gain tilt "
-        "beside the phase (ln|C(f)| from each window's amplitude slope, for the resonant "
-        "receivers) left `adaptive` as it was and made peak prominence's calibrated P95 "
-        "0.506 m instead of 0.165 m on butter4 (its extrapolation beyond the frequencies "
-        "measured reshapes the matched reference): not kept. The calibration, which "
+        "in the matched reference (ln|C(f)| from each window's amplitude slope) left "
+        "`adaptive` as it was and made peak prominence's calibrated P95 0.506 m instead of "
+        "0.165 m on butter4 (its extrapolation beyond the frequencies measured reshapes the "
+        "matched reference): not kept; the gain now acts on the first-path rules alone "
+        "(above). The calibration, which "
         "estimates the constant phase and the group-delay offsets (and "
         "their variation over the band) from known distances, is what is kept.",
     ]
