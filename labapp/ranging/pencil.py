@@ -81,9 +81,15 @@ class Pencil:
     def first_paths(self, windows: np.ndarray, p: PencilParams) -> list[float]:
         """Each window's earliest echo at least first_path_fraction of the strongest (NaN if
         none), amplitudes divided by the chain's calibrated gain (dechirp.measured_gain)."""
+        found = self.components(windows, p.order, p.pencil_fraction)
+        if not found:
+            return []
+        # the path's amplitude, not the chain's: one call for every window's components
+        gains = np.split(measured_gain(self.comp, np.concatenate([lags for lags, _ in found])),
+                         np.cumsum([lags.size for lags, _ in found])[:-1])
         out = []
-        for lags, amplitude in self.components(windows, p.order, p.pencil_fraction):
-            heard = amplitude / measured_gain(self.comp, lags)  # the path's, not the chain's
+        for (lags, amplitude), gain in zip(found, gains, strict=True):
+            heard = amplitude / gain
             out.append(float(lags[np.argmax(heard >= p.first_path_fraction * heard.max())])
                        if lags.size else math.nan)
         return out
