@@ -444,3 +444,30 @@ def test_report_verdicts_follow_the_targets():
     assert good.endswith("`labapp simulate fusion --foreign-receiver butter8 --window-ms "
                          "1.5 --calibration-points 5 --calibration-repetitions 30 --json` |")
     assert lines[-1] == "Fused P95 above 0.05 m: ellip-3 (0.051 m, one window 0.051 m)."
+
+
+def test_second_room_rows_name_the_command_that_prints_them():
+    """The second room's options are what its command-line arguments give the fusion study,
+    and its rows print that command."""
+    from labapp.cli import build_parser
+    from labapp.simulate import calibration_study as study
+    from labapp.simulate.cli import options_from
+    from labapp.simulate.fusion_study import fusion_runs
+    from labapp.simulate.studies import StudyOptions
+
+    parsed = options_from(build_parser().parse_args(["simulate", "fusion",
+                                                     *study.SECOND_ROOM_ARGS]))
+    ours = study.second_room(StudyOptions())
+    assert (parsed.room_size_m, parsed.source_xyz, parsed.alphas) == (
+        ours.room_size_m, ours.source_xyz, ours.alphas)
+    assert np.array_equal(parsed.grid.xyz(), ours.grid.xyz())
+    label, ref = (r.label for r in fusion_runs())
+    cell = {"p50": 0.001, "p95": 0.02}
+    data = {"windows": 3, "jitter_samples": 1.0, "snr_db": 20.0, "calibration_points": 5,
+            "calibration_repetitions": 30, "coherent_fraction": 1.0, "points": 370,
+            "estimators": {f"{label}, 1 window": cell, f"{label}, fused 3": cell,
+                           f"{ref}, fused 3": {"p50": 0.01, "p95": 0.05}}}
+    lines = study._recommended_section([], [("bessel4", data)], "c", [("bessel4", data)])
+    rows = [line for line in lines if line.startswith("| `bessel4`")]
+    assert len(rows) == 2
+    assert rows[1].endswith(" --json " + " ".join(study.SECOND_ROOM_ARGS) + "` |")

@@ -54,6 +54,18 @@ EVALUATION_RECEIVERS = ("butter8", "ellip-3", "bessel4", "resonant-40k",
                         "resonant-38k-latency3us", "butter4-latency5us")
 CONTROL_RECEIVERS = ("butter2",)  # labapp's own model through the independent path
 RECOMMENDED_WINDOW_S = 1.5e-3  # the trade-off study's recommendation (docs/estimators.md)
+# A room no choice was made in: larger, more reverberant, the speaker near a corner, a grid
+# that reaches 6 m (its direct paths hear up to 37 kHz, the paper room's up to 31 kHz).
+SECOND_ROOM_ARGS = ("--room", "7.5", "5", "3", "--source", "1.2", "1", "1.5", "--grid",
+                    "2", "1.5", "1.2", "0.2", "25", "15", "--alpha", "0.15")
+
+
+def second_room(options: StudyOptions) -> StudyOptions:
+    """The options SECOND_ROOM_ARGS give the fusion study (tests/test_calibration.py)."""
+    from labapp.geometry import Grid
+
+    return replace(options, room_size_m=(7.5, 5.0, 3.0), source_xyz=(1.2, 1.0, 1.5),
+                   alphas=(0.15,), grid=Grid.rectangle((2.0, 1.5), 0.2, 25, 15, 1.2))
 
 
 def study_runs() -> tuple[EstimatorRun, ...]:
@@ -288,11 +300,13 @@ def _targets_table(results: Sequence[ReceiverResult]) -> list[str]:
 
 
 def _recommended_section(results: Sequence[ReceiverResult],
-                         fused: Sequence[tuple[str, dict[str, Any]]], command: str
+                         fused: Sequence[tuple[str, dict[str, Any]]], command: str,
+                         second_room: Sequence[tuple[str, dict[str, Any]]] = ()
                          ) -> list[str]:
     """The recommended window's single-window table and targets, and the fusion study's
-    three windows per point (fusion_study.fusion_study's JSON data, per receiver)."""
-    from labapp.simulate.fusion_study import FUSED_TARGET_M, fusion_runs
+    three windows per point (fusion_study.fusion_study's JSON data, per receiver), in the
+    paper's room and in the second room."""
+    from labapp.simulate.fusion_study import FUSED_TARGET_M
 
     ms = f"{RECOMMENDED_WINDOW_S * 1e3:g}"
     lines = [
@@ -312,7 +326,6 @@ def _recommended_section(results: Sequence[ReceiverResult],
     if not fused:
         return lines
     first = fused[0][1]
-    label, pp = (r.label for r in fusion_runs())
     k = first["windows"]
     lines += [
         "",
@@ -328,6 +341,34 @@ def _recommended_section(results: Sequence[ReceiverResult],
         f"P50 <= {FUSED_TARGET_M[0] * 1e3:g} mm, P95 <= {FUSED_TARGET_M[1]:g} m, P95 no worse "
         "than peak prominence's (fused too). Each row is printed by the command beside it.",
         "",
+        *_fused_table(fused, ()),
+    ]
+    if second_room:
+        lines += [
+            "",
+            f"### Targets, {ms} ms, {k} windows fused per point, in a second room",
+            "",
+            "The same study in a room none of labapp's choices was made in: 7.5 x 5 x 3 m, "
+            "wall absorption 0.15 (more reverberant than the paper's 0.3), the speaker at "
+            "(1.2, 1, 1.5) near a corner, 375 points at 0.2 m pitch from (2, 1.5) at 1.2 m "
+            "(5 calibrate, 370 are evaluated), 1 to 6 m from the speaker, so that the "
+            "direct paths hear up to 37 kHz (the "
+            "paper's room: up to 31 kHz) and the calibration's points other frequencies.",
+            "",
+            *_fused_table(second_room, SECOND_ROOM_ARGS),
+        ]
+    return lines
+
+
+def _fused_table(fused: Sequence[tuple[str, dict[str, Any]]], extra_args: Sequence[str]
+                 ) -> list[str]:
+    """One row per receiver of the fusion study's JSON data, with the command (and these
+    extra arguments) that prints it, and a sentence naming the rows above the P95 target."""
+    from labapp.simulate.fusion_study import FUSED_TARGET_M, fusion_runs
+
+    label, pp = (r.label for r in fusion_runs())
+    k = fused[0][1]["windows"]
+    lines = [
         f"| receiver | role | `{label}` 1 window P50 / P95 | `{label}` fused P50 / P95 "
         f"| `{pp}` fused P95 | fused coherently | P50 <= {FUSED_TARGET_M[0] * 1e3:g} mm "
         f"| P95 <= {FUSED_TARGET_M[1]:g} m | P95 <= peak prominence's | points | command |",
@@ -339,13 +380,13 @@ def _recommended_section(results: Sequence[ReceiverResult],
             f"{pp}, fused {k}"]
         role = ("control" if name in CONTROL_RECEIVERS else
                 "tuning" if name in TUNING_RECEIVERS else "held out")
+        command = " ".join((fusion_command(name), *extra_args))
         lines.append(
             f"| `{name}` | {role} | {one['p50'] * 1e3:.1f} mm / {one['p95']:.3f} m "
             f"| {both['p50'] * 1e3:.1f} mm / {both['p95']:.3f} m | {ref['p95']:.3f} m "
             f"| {data['coherent_fraction']:.0%} | {_verdict(both['p50'] <= FUSED_TARGET_M[0])} "
             f"| {_verdict(both['p95'] <= FUSED_TARGET_M[1])} "
-            f"| {_verdict(both['p95'] <= ref['p95'])} | {data['points']} "
-            f"| `{fusion_command(name)}` |")
+            f"| {_verdict(both['p95'] <= ref['p95'])} | {data['points']} | `{command}` |")
     missed = [f"{name} ({data['estimators'][f'{label}, fused {k}']['p95']:.3f} m, one window "
               f"{data['estimators'][f'{label}, 1 window']['p95']:.3f} m)" for name, data in fused
               if data["estimators"][f"{label}, fused {k}"]["p95"] > FUSED_TARGET_M[1]]
@@ -364,7 +405,8 @@ def fusion_command(receiver: str) -> str:
 def render(results: Sequence[ReceiverResult],
            tuning: Sequence[tuple[PointRule, int | None, ReceiverResult]], command: str,
            recommended: Sequence[ReceiverResult] = (),
-           fused: Sequence[tuple[str, dict[str, Any]]] = ()) -> str:
+           fused: Sequence[tuple[str, dict[str, Any]]] = (),
+           second_room: Sequence[tuple[str, dict[str, Any]]] = ()) -> str:
     adaptive = study_runs()[0].label
     lines = [
         "# Calibration against receivers labapp does not model",
@@ -456,7 +498,7 @@ def render(results: Sequence[ReceiverResult],
         lines.append(f"| {rule}{kept} | {named} | " + " | ".join(cells) + " |")
     lines += ["", "## Targets, the paper's 1 ms window", "", *_targets_table(results)]
     if recommended:
-        lines += _recommended_section(recommended, fused, command)
+        lines += _recommended_section(recommended, fused, command, second_room)
     control = [r for r in results if r.receiver in CONTROL_RECEIVERS]
     foreign = [r for r in results if r.receiver not in CONTROL_RECEIVERS]
     plain = [r for r in foreign if RECEIVERS[r.receiver].resonance_hz is None]
@@ -548,6 +590,7 @@ def render(results: Sequence[ReceiverResult],
         "fused windows take a spurious component earlier than the direct path that none of "
         "their single windows has.",
         "",
+        *_second_room_reading(second_room),
         "Three windows fused per point at 1.5 ms: with the pencil order tuned on 1 ms "
         "windows (10 exponentials), the fused P95 sat just above 0.05 m (0.051 to 0.054 m "
         "on butter2, cheby1-4, butter8 and ellip-3) and was points at 1.8 to 3.6 m from the "
@@ -585,6 +628,39 @@ def render(results: Sequence[ReceiverResult],
     return "\n".join(lines) + "\n"
 
 
+def _second_room_reading(second_room: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
+    """What the second room's fused table says, and what the Q 8 resonance meets there."""
+    from labapp.simulate.fusion_study import FUSED_TARGET_M, fusion_runs
+
+    if not second_room:
+        return []
+    label = fusion_runs()[0].label
+    k = second_room[0][1]["windows"]
+
+    def p95(data: dict[str, Any]) -> float:
+        return float(data["estimators"][f"{label}, fused {k}"]["p95"])
+
+    met = [name for name, data in second_room if p95(data) <= FUSED_TARGET_M[1]]
+    missed = [f"{name} ({p95(data):.3f} m)" for name, data in second_room
+              if p95(data) > FUSED_TARGET_M[1]]
+    return [
+        f"In the second room the fused P95 target is met by {', '.join(met) or 'none'}"
+        + (f" and not by {', '.join(missed)}" if missed else "") + ". Its grid reaches 6 m, "
+        "so its direct paths, and the calibration's five points, hear up to 37 kHz, nearer "
+        "the 40 kHz resonance, where the resonance's phase bends faster than the straight "
+        "line the points choose (leave-one-point-out) and its gain faster than the line "
+        "through them: measured once with scripts on resonant-40k, one window, the median "
+        "error is 0.4 to 1.0 mm up to 4 m and about 10 mm (one carrier period) beyond, and "
+        "9 % of the windows take another echo than the direct path (from 2 m on). Its "
+        "one-window P95 was 1.49 m without the gain and 2.22 m with it, its fused P95 1.37 "
+        "and 0.85 m; resonant-38k-latency3us's one-window P95 0.146 and 0.094 m, fused "
+        "0.019 and 0.020 m; butter4 and bessel4 are the same with and without the gain (its "
+        "slope is within two standard errors of zero there). A transducer resonant inside "
+        "the band needs a calibration that follows its resonance, not a line.",
+        "",
+    ]
+
+
 def write_report(out: Path, options: StudyOptions,
                  repetitions: int = CALIBRATION_REPEATS) -> Path:
     """docs/calibration.md: the study over every receiver, rendered."""
@@ -595,13 +671,16 @@ def write_report(out: Path, options: StudyOptions,
     recommended = calibration_study(options, repetitions=repetitions,
                                     window_s=RECOMMENDED_WINDOW_S)
     # exactly what fusion_command prints: the fusion study's own options and defaults
-    fused = [(name, fusion_study(replace(options, grid=paper_grid()), receiver=name,
-                                 calibration_points=CALIBRATION_POINTS,
-                                 calibration_repetitions=repetitions,
-                                 window_s=RECOMMENDED_WINDOW_S).data)
-             for name in (*CONTROL_RECEIVERS, *TUNING_RECEIVERS, *EVALUATION_RECEIVERS)]
+    names = (*CONTROL_RECEIVERS, *TUNING_RECEIVERS, *EVALUATION_RECEIVERS)
+    fused, elsewhere = ([(name, fusion_study(room, receiver=name,
+                                             calibration_points=CALIBRATION_POINTS,
+                                             calibration_repetitions=repetitions,
+                                             window_s=RECOMMENDED_WINDOW_S).data)
+                         for name in names]
+                        for room in (replace(options, grid=paper_grid()),
+                                     second_room(replace(options, grid=paper_grid()))))
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.md"
     path.write_text(render(results, tuning, "labapp simulate calibration", recommended,
-                           fused), encoding="utf-8")
+                           fused, elsewhere), encoding="utf-8")
     return path
