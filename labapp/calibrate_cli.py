@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from labapp.ranging.calibration import PhaseSample
 
 # The calibration (scipy, pandas) is imported when the command runs, so building this parser
 # stays instant (labapp.cli's start-up).
@@ -56,9 +61,23 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
           "(noise and trigger jitter; the echoes' bias, about 0.1 rad, comes on top), group "
           f"delay +- {cal.delay_sigma_s() * 1e6:.1f} us (degree "
           f"{len(cal.correction.coefficients) - 1}, chosen on the points)")
-    slope_db_per_khz = 20 / np.log(10) * cal.correction.log_gain_slope_per_hz * 1e3
     print(f"  gain (relative to the points' mean, spreading and air absorption removed): "
-          f"trend {slope_db_per_khz:+.2f} dB/kHz over the band, which the first-path rules "
-          "divide echo amplitudes by")
+          f"{_gain_sentence(cal.samples)}")
     return 0
+
+
+def _gain_sentence(samples: Sequence[PhaseSample]) -> str:
+    """The gain trend, its standard error and whether the first-path rules use it."""
+    from labapp.ranging.calibration import GAIN_SIGNIFICANCE, gain_trend
+
+    slope, sigma = gain_trend(samples)
+    to_db_per_khz = 20 / np.log(10) * 1e3
+    if not np.isfinite(sigma):
+        return "not measured (one frequency heard), so not used"
+    trend = f"trend {slope * to_db_per_khz:+.2f} +- {sigma * to_db_per_khz:.2f} dB/kHz"
+    if abs(slope) >= GAIN_SIGNIFICANCE * sigma:
+        return f"{trend}, which the first-path rules divide echo amplitudes by over the band"
+    return (f"{trend}, within {GAIN_SIGNIFICANCE:g} standard errors of none, so not used "
+            "(points at more distances narrow it; more windows per point do not, as each "
+            "point's echoes bias its gain alike)")
 

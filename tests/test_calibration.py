@@ -112,7 +112,7 @@ def test_a_resonance_s_gain_trend_is_recovered():
 def test_a_gain_slope_within_its_error_is_not_extrapolated():
     """Log gains on an exact line: its slope over 8 kHz (many standard errors of the echoes'
     0.1 bias per point), none over 400 Hz, where the same slope is within two."""
-    from labapp.ranging.calibration import ECHO_FLOOR_RAD, gain_slope
+    from labapp.ranging.calibration import ECHO_FLOOR_RAD, gain_slope, gain_trend
 
     slope = 1e-4  # 0.87 dB/kHz
 
@@ -121,6 +121,7 @@ def test_a_gain_slope_within_its_error_is_not_extrapolated():
         return [PhaseSample(fi, 0.0, 0.0, 1, log_gain=slope * (fi - 27e3)) for fi in f]
 
     assert gain_slope(samples(8e3)) == pytest.approx(slope, rel=1e-9)
+    assert gain_trend(samples(400.0))[0] == pytest.approx(slope, rel=1e-9)
     # over 400 Hz the slope's standard error is 0.1 / 316 Hz = 3.2e-4 > slope / 2
     assert ECHO_FLOOR_RAD / np.sqrt(np.sum((np.linspace(0, 400, 5) - 200) ** 2)) > slope / 2
     assert gain_slope(samples(400.0)) == 0.0
@@ -262,8 +263,9 @@ def test_cli_calibrate_then_replay_improves_p50(butter8_session, tmp_path, capsy
     assert doc["labapp_version"] and doc["source"]["captures"] == 5
     assert len(doc["samples"]) >= 3  # points hearing the same frequencies are merged
     printed = capsys.readouterr().out
-    slope = doc["correction"]["log_gain_slope_per_hz"]
-    assert f"trend {20 / np.log(10) * slope * 1e3:+.2f} dB/kHz" in printed
+    used = doc["correction"]["log_gain_slope_per_hz"] != 0.0  # the printed verdict is the file's
+    assert ("the first-path rules divide echo amplitudes by" in printed) == used
+    assert ("so not used" in printed) == (not used)
     assert main(["replay", str(butter8_session), "--calibration", str(cal), "--estimators",
                  "adaptive", "--json", "--out", str(tmp_path / "out")]) == 0
     captured = capsys.readouterr()

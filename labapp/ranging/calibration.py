@@ -264,21 +264,28 @@ def fit_correction(samples: Sequence[PhaseSample], half_band_hz: float,
 
 
 def gain_slope(samples: Sequence[PhaseSample]) -> float:
-    """The least-squares slope of the samples' log gains over frequency, or 0 where it is
-    within GAIN_SIGNIFICANCE standard errors of 0: each point's gain is off by its echoes
-    as its phase is (ECHO_FLOOR_RAD: a complex bias moves ln|a| as much as arg a), so points
-    that hear nearly the same frequencies (the five nearest the speaker: 700 Hz) give a
-    slope of noise, which the band-wide extrapolation would multiply."""
+    """The gain trend the first-path rules use: gain_trend's slope, or 0 where it is within
+    GAIN_SIGNIFICANCE standard errors of 0. Points that hear nearly the same frequencies
+    (the five nearest the speaker: 700 Hz) give a slope of their echoes, which the
+    band-wide extrapolation would multiply."""
+    slope, sigma = gain_trend(samples)
+    return slope if abs(slope) >= GAIN_SIGNIFICANCE * sigma else 0.0
+
+
+def gain_trend(samples: Sequence[PhaseSample]) -> tuple[float, float]:
+    """The least-squares slope of the samples' log gains over frequency (1/Hz) and its
+    standard error, from their scatter about the line but never below ECHO_FLOOR_RAD per
+    sample (a complex echo bias moves ln|a| as much as arg a); (0, inf) with fewer than two
+    frequencies measured."""
     measured = [(s.frequency_hz, s.log_gain) for s in samples if math.isfinite(s.log_gain)]
     if len({f for f, _ in measured}) < 2:
-        return 0.0
+        return 0.0, math.inf
     f, log_gain = np.array(measured).T
     x = f - f.mean()
     slope = float(x @ (log_gain - log_gain.mean()) / (x @ x))
     residual = log_gain - log_gain.mean() - slope * x
     scatter = float(residual @ residual) / (x.size - 2) if x.size > 2 else 0.0
-    sigma = math.sqrt(max(scatter, ECHO_FLOOR_RAD ** 2) / float(x @ x))
-    return slope if abs(slope) >= GAIN_SIGNIFICANCE * sigma else 0.0
+    return slope, math.sqrt(max(scatter, ECHO_FLOOR_RAD ** 2) / float(x @ x))
 
 
 def chosen_degree(samples: Sequence[PhaseSample], half_band_hz: float) -> int:
