@@ -73,3 +73,43 @@ def test_weighted_argmax_is_numpys_argmax_of_the_product(profiles):
     for w in weights:
         np.testing.assert_array_equal(weighted_argmax(mag, w, blocks, block_maxima(w)),
                                       np.argmax(mag * w, axis=-1))
+
+
+@pytest.mark.parametrize("failure", ["ImportError", "OSError", "missing"])
+def test_the_loops_come_from_the_plain_import_when_their_file_fails_to_load(failure):
+    """_peak_loops loads the extension from its file; where that fails for any reason (the
+    loader raises ImportError or OSError, or no folder is found to look in) it imports the module by
+    name, and the peaks are still find_peaks' (a fresh process: the loops load once)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(f"""
+        import importlib.machinery, importlib.util, sys
+        import numpy as np
+        from labapp.ranging import peaks
+        name = peaks._LOOPS
+        if {failure!r} == "missing":
+            plain = importlib.util.find_spec  # (the import system itself does not call it)
+            importlib.util.find_spec = (
+                lambda fullname, package=None:
+                None if fullname == "scipy.signal" else plain(fullname, package))
+        else:
+            real = importlib.util.module_from_spec
+            def failing(spec):
+                if spec.name == name:
+                    raise {failure}("will not load")
+                return real(spec)
+            importlib.util.module_from_spec = failing
+        loops = peaks._peak_loops()
+        assert loops is sys.modules[name] and "scipy.signal" in sys.modules, loops
+        from scipy.signal import find_peaks
+        row = np.abs(np.random.default_rng(0).standard_normal(3000))
+        found, prominences = peaks.peaks(row, 49, prominences=True)
+        expected, props = find_peaks(row, distance=49, prominence=0.0)
+        assert np.array_equal(found, expected)
+        assert np.array_equal(prominences, props["prominences"])
+    """)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr

@@ -35,9 +35,21 @@ def _peak_loops() -> ModuleType:
     design and scipy.stats: 0.5-0.9 s here, longer than a replay of the paper's estimators
     spends on a session's windows. The extension itself needs only numpy, so it is loaded
     from its file in scipy.signal's folder (and registered under its own name, so a later
-    `import scipy.signal` uses this very module); the plain import is the fallback."""
+    `import scipy.signal` uses this very module); the plain import is the fallback, whenever
+    that file is not found or fails to load (an ImportError or OSError from the loader: a
+    scipy laid out otherwise, a file that will not load)."""
     if _LOOPS in sys.modules:
         return sys.modules[_LOOPS]
+    try:
+        return _load_beside_scipy_signal()
+    except (ImportError, OSError):
+        sys.modules.pop(_LOOPS, None)  # a module that failed half-way is not left registered
+        return importlib.import_module(_LOOPS)
+
+
+def _load_beside_scipy_signal() -> ModuleType:
+    """The loops' extension loaded from its file in scipy.signal's folder (ImportError where
+    there is none)."""
     package = importlib.util.find_spec("scipy.signal")  # imports scipy only, not scipy.signal
     folders = package.submodule_search_locations if package else None
     for folder in folders or ():
@@ -49,7 +61,7 @@ def _peak_loops() -> ModuleType:
             sys.modules[_LOOPS] = module
             spec.loader.exec_module(module)
             return module
-    return importlib.import_module(_LOOPS)
+    raise ImportError(f"no {_LOOPS} extension in scipy.signal's folder")
 
 
 def peaks(row: np.ndarray, distance: int, prominences: bool = False
