@@ -173,25 +173,31 @@ class PulseCompressor:
             raise ValueError(f"window shape = {w.shape} is not allowed: profile() takes one.")
         return DistanceProfile(self, w, self.correlate_analytic(w))
 
-    def segment(self, lags: np.ndarray) -> np.ndarray:
+    def segment(self, lags: np.ndarray, factored: bool = False) -> np.ndarray:
         """The reference as the window would hear it at these (fractional) lags: (L, n_rx).
 
         Closed form, so a delay between samples is exact: u(T_A + (k - lag) / fs), the chirp
-        through the known front end, zero outside the chirp.
+        through the known front end, zero outside the chirp. factored=True takes the carrier
+        from per-sample and per-lag factors (_carrier), for the fits' inner loops: a third of
+        the time, as accurate as the direct formula (~1e-12 rad) but rounded otherwise. The
+        default keeps the direct formula's last bits, which a finite difference of segments
+        (estimator_study's Cramer-Rao crest bound) magnifies into 1e-4 of its result.
         """
-        return self._segment(lags, derivative=False)[0]
+        return self._segment(lags, derivative=False, factored=factored)[0]
 
     def segment_with_derivative(self, lags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """segment(lags) and its exact derivative with respect to the lag, for the fits."""
-        u, du = self._segment(lags, derivative=True)
+        """segment(lags, factored=True) and its exact derivative with respect to the lag, for
+        the fits."""
+        u, du = self._segment(lags, derivative=True, factored=True)
         assert du is not None
         return u, du
 
-    def _segment(self, lags: np.ndarray, derivative: bool
+    def _segment(self, lags: np.ndarray, derivative: bool, factored: bool
                  ) -> tuple[np.ndarray, np.ndarray | None]:
         lags = np.atleast_1d(np.asarray(lags, dtype=float))
         t = self.wake_delay_s + (np.arange(self.n_rx)[None, :] - lags[:, None]) / self.fs_hz
-        carrier = self.chirp.analytic(t)
+        carrier = (np.where(self.chirp.support(t), self._carrier(lags), 0.0) if factored
+                   else self.chirp.analytic(t))
         f = self.chirp.instantaneous_frequency_hz(t)
         grid, table, table_slope = self._front_end_table
         # Every complex product below has named operands: numpy computes a product whose
@@ -207,7 +213,39 @@ class PulseCompressor:
         if self.front_end is not None:
             slope = self.chirp.rate_hz_per_s * np.interp(f, grid, table_slope)
             du = du + slope * carrier
-        return u, -du / self.fs_hz
+        # -du / fs as numpy's complex division by fs + 0j computes it, bit for bit (the real
+        # and imaginary parts times 1 / fs), without that loop's tenth of a segment's time
+        return u, (du.view(float) * (-1.0 / self.fs_hz)).view(complex)
+
+    @cached_property
+    def _sample_carrier(self) -> tuple[int, np.ndarray]:
+        """_carrier's table: exp(j phase(T_A + k / fs)) for each sample k of the window, and
+        the length of the runs its per-lag factors cover (about sqrt(n_rx))."""
+        tau = self.wake_delay_s + np.arange(self.n_rx) / self.fs_hz
+        return math.isqrt(self.n_rx - 1) + 1, np.exp(1j * self.chirp.phase(tau))
+
+    def _carrier(self, lags: np.ndarray) -> np.ndarray:
+        """exp(j phase(t)) at t = tau_k - sigma (tau_k = T_A + k / fs, sigma = lag / fs) for
+        each lag (L,) and sample k, without a complex exp per sample (the most of a segment's
+        time): the phase is quadratic, phase(tau_k - sigma) = phase(tau_k) + b + w k with
+        b = -2 pi sigma (f(T_A) - rate sigma / 2) and w = -2 pi rate sigma / fs, so with
+        k = runs q + r the carrier is the sample's table times exp(j (b + w r)) times
+        exp(j w runs q): about 2 sqrt(n_rx) exps per lag. Each term is computed directly,
+        not as a power, so the phase keeps the absolute error of the direct formula
+        (~1e-12 rad on its thousands of radians: about 1e-15 m). Zero outside the chirp is
+        the caller's (support)."""
+        runs, table = self._sample_carrier
+        chirp = self.chirp
+        sigma = lags / self.fs_hz
+        f_wake = chirp.f_start_hz + chirp.rate_hz_per_s * self.wake_delay_s
+        b = -2.0 * np.pi * sigma * (f_wake - 0.5 * chirp.rate_hz_per_s * sigma)
+        w = (-2.0 * np.pi * chirp.rate_hz_per_s / self.fs_hz) * sigma
+        blocks = -(-self.n_rx // runs)
+        within = np.exp(1j * (b[:, None] + w[:, None] * np.arange(runs)))
+        across = np.exp(1j * (w[:, None] * (runs * np.arange(blocks))))
+        product = across[:, :, None] * within[:, None, :]
+        steps = product.reshape(len(lags), blocks * runs)[:, :self.n_rx]
+        return steps * table
 
     @cached_property
     def _front_end_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -112,7 +112,8 @@ def _dot(matrices: np.ndarray, vectors: np.ndarray) -> np.ndarray:
 def _fit(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray) -> _Solved:
     """Each window's echo amplitudes at its lags (n, K), and its residual."""
     n, k = lags.shape
-    return _Solved(windows, comp.segment(lags.reshape(-1)).reshape(n, k, comp.n_rx))
+    return _Solved(windows, comp.segment(lags.reshape(-1), factored=True)
+                   .reshape(n, k, comp.n_rx))
 
 
 def _projected(comp: PulseCompressor, windows: np.ndarray, lags: np.ndarray
@@ -197,7 +198,7 @@ def _greedy(comp: PulseCompressor, windows: np.ndarray, paths: int, nfft: int,
         new = lobe_top(comp, residual, top, dc.lag_step)
         candidate = np.concatenate([lags, new[:, None]], axis=1)
         # a segment does not depend on the lags asked with it: only the new one's is made
-        grown = np.concatenate([echoes, comp.segment(new)[:, None, :]], axis=1)
+        grown = np.concatenate([echoes, comp.segment(new, factored=True)[:, None, :]], axis=1)
         trial = _Solved(windows[rows], grown).residual
         # the next echo would explain nothing real: stop before fitting noise
         take = ~(_squares(residual) - _squares(trial) < floor[rows]) | (lags.shape[1] == 0)
