@@ -151,18 +151,20 @@ def _not_a_knot(rows: np.ndarray, knots: Sequence[np.ndarray], length: int) -> n
     # PPoly.__call__: the interval holding each point (the row's first one before its second
     # knot, its last one from its second-last knot on), then its polynomial at s = x - x_left
     # evaluated as scipy's evaluate_poly1 does: ((c3 + c2 s) + c1 s^2) + c0 s^3. The knots
-    # are whole lags, so interval j holds the points x[j] .. x[j + 1] - 1: np.repeat gives
-    # the indices searchsorted would, at a fraction of its cost (row by row: a row's
-    # temporaries stay in cache, all rows' would not).
+    # are whole lags, so interval j holds the points x[j] .. x[j + 1] - 1: np.repeat of the
+    # intervals' values gives what indexing them at searchsorted's indices would, at a
+    # fraction of its cost (row by row: a row's temporaries stay in cache, all rows' would
+    # not).
     at = np.arange(length, dtype=np.float64)
     out = np.empty((len(knots), length))
+    per_interval = np.stack([x[:-1], c3, c2, c1, c0])
     for r, (a, b) in enumerate(zip(start, last, strict=True)):
         bounds = x[a:b + 1].astype(np.intp)
         bounds[0], bounds[-1] = 0, length
-        j = np.repeat(np.arange(a, b), np.diff(bounds))
-        z = at - x[j]
+        left, k3, k2, k1, k0 = np.repeat(per_interval[:, a:b], np.diff(bounds), axis=1)
+        z = at - left
         z2 = z * z
-        out[r] = ((c3[j] + c2[j] * z) + c1[j] * z2) + c0[j] * (z2 * z)
+        out[r] = ((k3 + k2 * z) + k1 * z2) + k0 * (z2 * z)
     return out
 
 
