@@ -14,6 +14,7 @@ from labapp.ranging.estimators import (
     ExponentialWindowParams,
     LinearWindowParams,
     PeakProminenceParams,
+    Profiles,
     exponential_window,
     linear_window,
     paper_runs,
@@ -175,7 +176,7 @@ def brute_force_peak_prominence(x, distance, ppf):
 )
 def test_peak_prominence_agrees_with_brute_force(x, distance, ppf):
     comp = SimpleNamespace(samples_for_distance=lambda _m: distance)
-    got = pick_peak_prominence(x[None, :], comp, [PeakProminenceParams(ppf=ppf)])[0, 0]
+    got = pick_peak_prominence(Profiles(x[None, :]), comp, [PeakProminenceParams(ppf=ppf)])[0, 0]
     assert got == brute_force_peak_prominence(x, distance, ppf)
 
 
@@ -191,7 +192,7 @@ def test_delta_peak_on_a_constructed_profile():
                    for c, h in zip(centres, heights, strict=True))
     mag = np.abs(np.cos(2 * np.pi * n / 5.6)) * envelope
     comp = PulseCompressor.from_config(RangingConfig.paper())
-    picks = pick_delta_peak(mag[None, :], comp, [DeltaPeakParams("score"),
+    picks = pick_delta_peak(Profiles(mag[None, :]), comp, [DeltaPeakParams("score"),
                                                  DeltaPeakParams("largest-rise")])[:, 0]
     assert abs(picks[0] - 1300) <= 6
     assert abs(picks[1] - 1050) <= 6

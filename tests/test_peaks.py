@@ -9,7 +9,7 @@ from labapp.bench import synthetic_windows
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import envelope_knots
-from labapp.ranging.peaks import peak_envelopes, peaks
+from labapp.ranging.peaks import local_maxima, peak_envelopes, peaks
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +34,10 @@ def test_peaks_are_find_peaks(profiles, distance):
         np.testing.assert_array_equal(prominences, props["prominences"])
         np.testing.assert_array_equal(peaks(row, distance)[0],
                                       find_peaks(row, distance=distance)[0])
+        # from the local maxima found once (Profiles.maxima shares them among pickers)
+        shared, shared_prominences = peaks(row, distance, True, maxima=local_maxima(row))
+        np.testing.assert_array_equal(shared, expected)
+        np.testing.assert_array_equal(shared_prominences, props["prominences"])
 
 
 def test_envelopes_are_cubic_splines_to_the_bit(profiles):

@@ -10,7 +10,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from labapp.ranging.compression import PulseCompressor
-from labapp.ranging.estimators import EstimatorRun, default_runs
+from labapp.ranging.estimators import EstimatorRun, Profiles, default_runs
 from labapp.ranging.fits import FitCache
 from labapp.ranging.refine import refine_index
 
@@ -71,10 +71,11 @@ def _positions(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun
         magnitude, envelope = np.abs(analytic.real), np.abs(analytic)
     else:
         magnitude = np.abs(comp.correlate(w))
+    profiles = Profiles(magnitude)  # shared by the pickers below
     for members in pickers:
         pick = runs[members[0]].estimator.pick
         assert pick is not None  # every estimator without a locator is a profile picker
-        picks = pick(magnitude, comp, [runs[k].params for k in members])
+        picks = pick(profiles, comp, [runs[k].params for k in members])
         for row, k in enumerate(members):
             found = picks[row] >= 0
             positions[k, found] = picks[row, found]

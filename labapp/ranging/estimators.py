@@ -2,7 +2,7 @@
 
 Each estimator picks one lag of |R| (or of its peak envelope) per window; it is a pure function
 of the compression result (the estimators beyond the paper, in dechirp.py, multipath.py,
-pencil.py and adaptive.py, of the window). Pickers take a batch, magnitude shape (n, L), and
+pencil.py and adaptive.py, of the window). Pickers take a batch, Profiles of |R| (n, L), and
 several parameter sets at once (so shared work, such as find_peaks for a PPF sweep, is done
 once), and return indices into the profile of shape (n_sets, n), -1 where there is nothing to
 pick. Definitions follow the authors' scripts (reference.md section 2), written on the
@@ -28,7 +28,13 @@ from labapp.ranging.dechirp import DechirpPhaseParams, locate_dechirp_phase
 from labapp.ranging.fits import FitCache
 from labapp.ranging.multipath import MAX_EVALUATIONS, MultipathParams, locate_multipath
 from labapp.ranging.params import PAPER_FS_HZ, check_range, paper_samples_m
-from labapp.ranging.peaks import block_maxima, peak_envelopes, peaks, weighted_argmax
+from labapp.ranging.peaks import (
+    block_maxima,
+    local_maxima,
+    peak_envelopes,
+    peaks,
+    weighted_argmax,
+)
 from labapp.ranging.pencil import PencilParams, locate_pencil
 
 
@@ -89,7 +95,20 @@ class DeltaPeakParams:
                          "it must be a positive distance in metres")
 
 
-Picker = Callable[[np.ndarray, PulseCompressor, Sequence[Any]], np.ndarray]
+class Profiles:
+    """|R| of a batch of windows (n, L), and what more than one picker starts from, made on
+    first use, once per batch: each row's local maxima (find_peaks' first step), from which
+    peak-prominence's peaks and delta-peak's envelope knots are both selected."""
+
+    def __init__(self, magnitude: np.ndarray) -> None:
+        self.magnitude = magnitude
+
+    @cached_property
+    def maxima(self) -> list[np.ndarray]:
+        return [local_maxima(row) for row in self.magnitude]
+
+
+Picker = Callable[[Profiles, PulseCompressor, Sequence[Any]], np.ndarray]
 Locator = Callable[[np.ndarray, PulseCompressor, Sequence[Any], FitCache], np.ndarray]
 CostModel = Callable[[PulseCompressor, Any], cost.Cost]
 
@@ -149,10 +168,11 @@ def params_text(params: Any, separator: str = ", ", always: Sequence[str] = ()) 
                           if k in always or v != getattr(default, k))
 
 
-# --- pickers: (magnitude (n, L), compressor, parameter sets) -> indices (n_sets, n) -----------
+# --- pickers: (Profiles (n, L), compressor, parameter sets) -> indices (n_sets, n) ------------
 
-def pick_maximum(mag: np.ndarray, comp: PulseCompressor, sets: Sequence[NoParams]) -> np.ndarray:
-    return np.tile(np.argmax(mag, axis=-1), (len(sets), 1))
+def pick_maximum(profiles: Profiles, comp: PulseCompressor, sets: Sequence[NoParams]
+                 ) -> np.ndarray:
+    return np.tile(np.argmax(profiles.magnitude, axis=-1), (len(sets), 1))
 
 
 def _x(comp: PulseCompressor) -> tuple[np.ndarray, float, float]:
@@ -197,9 +217,10 @@ def _stacked_weights(comp: PulseCompressor, weights: Weights, sets: tuple[Any, .
 
 
 def _windowed(weights: Weights) -> Picker:
-    def pick(mag: np.ndarray, comp: PulseCompressor, sets: Sequence[Any]) -> np.ndarray:
+    def pick(profiles: Profiles, comp: PulseCompressor, sets: Sequence[Any]) -> np.ndarray:
         """argmax of |R| w for each set's window w (peaks.weighted_argmax: np.argmax's
         result, the products computed only where the maximum can be)."""
+        mag = profiles.magnitude
         stacked, blocks = _stacked_weights(comp, weights, tuple(sets))
         if mag.shape[0] < BOUNDED_ARGMAX_ROWS:  # its fixed cost outweighs a few products
             return np.stack([np.argmax(mag * w, axis=-1) for w in stacked])
@@ -209,15 +230,16 @@ def _windowed(weights: Weights) -> Picker:
     return pick
 
 
-def pick_peak_prominence(mag: np.ndarray, comp: PulseCompressor,
+def pick_peak_prominence(profiles: Profiles, comp: PulseCompressor,
                          sets: Sequence[PeakProminenceParams]) -> np.ndarray:
     """First peak whose prominence is at least ppf times the largest (peaks >= 300 lags apart)."""
+    mag = profiles.magnitude
     out = np.full((len(sets), mag.shape[0]), -1)
     for distance_m in {p.min_peak_distance_m for p in sets}:
         distance = comp.samples_for_distance(distance_m)
         chosen = [j for j, p in enumerate(sets) if p.min_peak_distance_m == distance_m]
-        for i, row in enumerate(mag):
-            found, prom = peaks(row, distance, prominences=True)
+        for i, (row, maxima) in enumerate(zip(mag, profiles.maxima, strict=True)):
+            found, prom = peaks(row, distance, prominences=True, maxima=maxima)
             if not found.size:
                 continue
             assert prom is not None
@@ -226,14 +248,16 @@ def pick_peak_prominence(mag: np.ndarray, comp: PulseCompressor,
     return out
 
 
-def envelope_knots(row: np.ndarray, span: int) -> np.ndarray:
-    """The knots of MATLAB's envelope(x, span, 'peak'): its peaks >= span apart, or the ends."""
+def envelope_knots(row: np.ndarray, span: int, maxima: np.ndarray | None = None
+                   ) -> np.ndarray:
+    """The knots of MATLAB's envelope(x, span, 'peak'): its peaks >= span apart, or the ends
+    (maxima: the row's local maxima, where known)."""
     n = row.size
-    found = peaks(row, span)[0] if n > span + 1 else np.array([], dtype=int)
+    found = peaks(row, span, maxima=maxima)[0] if n > span + 1 else np.array([], dtype=int)
     return found if found.size >= 2 else np.concatenate(([0], found, [n - 1]))
 
 
-def pick_delta_peak(mag: np.ndarray, comp: PulseCompressor,
+def pick_delta_peak(profiles: Profiles, comp: PulseCompressor,
                     sets: Sequence[DeltaPeakParams]) -> np.ndarray:
     """Peaks of the peak envelope; score = height + rise from the previous peak, or the rise.
 
@@ -241,11 +265,13 @@ def pick_delta_peak(mag: np.ndarray, comp: PulseCompressor,
     envelopes of all rows are built together (peaks.peak_envelopes), once per envelope span
     and peak spacing that the sets ask for.
     """
+    mag = profiles.magnitude
     out = np.full((len(sets), mag.shape[0]), -1)
     for key in dict.fromkeys((p.envelope_span_m, p.min_peak_distance_m) for p in sets):
         span = comp.samples_for_distance(key[0])
         spacing = comp.samples_for_distance(key[1])
-        envelopes = peak_envelopes(mag, [envelope_knots(row, span) for row in mag])
+        envelopes = peak_envelopes(mag, [envelope_knots(row, span, maxima) for row, maxima
+                                         in zip(mag, profiles.maxima, strict=True)])
         chosen = [(j, p) for j, p in enumerate(sets)
                   if (p.envelope_span_m, p.min_peak_distance_m) == key]
         for i, env in enumerate(envelopes):

@@ -64,13 +64,19 @@ def _load_beside_scipy_signal() -> ModuleType:
     raise ImportError(f"no {_LOOPS} extension in scipy.signal's folder")
 
 
-def peaks(row: np.ndarray, distance: int, prominences: bool = False
-          ) -> tuple[np.ndarray, np.ndarray | None]:
+def local_maxima(row: np.ndarray) -> np.ndarray:
+    """find_peaks' first step: the row's local maxima (the middle of a flat top)."""
+    return _peak_loops()._local_maxima_1d(np.asarray(row, order="C", dtype=np.float64))[0]
+
+
+def peaks(row: np.ndarray, distance: int, prominences: bool = False,
+          maxima: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """find_peaks(row, distance=distance)[0], and with prominences=True the peaks'
-    prominences too (find_peaks(..., prominence=0.0)[1]['prominences']: none is dropped)."""
+    prominences too (find_peaks(..., prominence=0.0)[1]['prominences']: none is dropped).
+    maxima: the row's local_maxima, where they are already known."""
     loops = _peak_loops()
     x = np.asarray(row, order="C", dtype=np.float64)
-    found = loops._local_maxima_1d(x)[0]
+    found = loops._local_maxima_1d(x)[0] if maxima is None else maxima
     found = found[loops._select_by_peak_distance(found, x[found], float(distance))]
     if not prominences:
         return found, None
