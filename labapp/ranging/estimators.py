@@ -279,7 +279,7 @@ def pick_delta_peak(profiles: Profiles, comp: PulseCompressor,
             if not found.size:
                 continue
             heights = env[found]
-            rise = np.diff(heights, prepend=0.0)
+            rise = heights - np.concatenate(([0.0], heights[:-1]))  # np.diff(prepend=0)
             for j, p in chosen:
                 score = heights + rise if p.variant == "score" else rise
                 out[j, i] = found[np.argmax(score)]
