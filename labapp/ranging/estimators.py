@@ -98,7 +98,8 @@ class DeltaPeakParams:
 class Profiles:
     """|R| of a batch of windows (n, L), and what more than one picker starts from, made on
     first use, once per batch: each row's local maxima (find_peaks' first step), from which
-    peak-prominence's peaks and delta-peak's envelope knots are both selected."""
+    peak-prominence's peaks and delta-peak's envelope knots are both selected, and its block
+    maxima, which bound every windowed estimator's argmax (peaks.weighted_argmax)."""
 
     def __init__(self, magnitude: np.ndarray) -> None:
         self.magnitude = magnitude
@@ -106,6 +107,10 @@ class Profiles:
     @cached_property
     def maxima(self) -> list[np.ndarray]:
         return [local_maxima(row) for row in self.magnitude]
+
+    @cached_property
+    def blocks(self) -> np.ndarray:
+        return block_maxima(self.magnitude)
 
 
 Picker = Callable[[Profiles, PulseCompressor, Sequence[Any]], np.ndarray]
@@ -224,8 +229,7 @@ def _windowed(weights: Weights) -> Picker:
         stacked, blocks = _stacked_weights(comp, weights, tuple(sets))
         if mag.shape[0] < BOUNDED_ARGMAX_ROWS:  # its fixed cost outweighs a few products
             return np.stack([np.argmax(mag * w, axis=-1) for w in stacked])
-        mag_blocks = block_maxima(mag)
-        return np.stack([weighted_argmax(mag, w, mag_blocks, wb)
+        return np.stack([weighted_argmax(mag, w, profiles.blocks, wb)
                          for w, wb in zip(stacked, blocks, strict=True)])
     return pick
 
