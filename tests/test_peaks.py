@@ -58,27 +58,6 @@ def test_any_knots_any_values_and_the_special_cases():
     np.testing.assert_array_equal(peak_envelopes(rows, knots), expected)
 
 
-def test_weighted_argmax_is_numpys_argmax_of_the_product(profiles):
-    from labapp.ranging.estimators import exponential_window, linear_window, quadratic_window
-    from labapp.ranging.peaks import block_maxima, weighted_argmax
-
-    comp = PulseCompressor.from_config(RangingConfig.paper())
-    rng = np.random.default_rng(2)
-    n = profiles.shape[1]
-    nan_row, inf_row = profiles[0].copy(), profiles[1].copy()
-    nan_row[100], inf_row[5000] = np.nan, np.inf
-    mag = np.vstack([profiles, np.zeros(n), np.round(rng.random(n) * 3), np.full(n, 2.0),
-                     nan_row, inf_row])
-    weights = [*(linear_window(comp, k) for k in (0.25, 0.5, 1.0, 2.0)),
-               quadratic_window(comp, 1), quadratic_window(comp, -1),
-               *(exponential_window(comp, a) for a in (0.99, 0.995, 0.999, 0.9995)),
-               rng.standard_normal(n), -np.ones(n)]  # any sign, and negative throughout
-    blocks = block_maxima(mag)
-    for w in weights:
-        np.testing.assert_array_equal(weighted_argmax(mag, w, blocks, block_maxima(w)),
-                                      np.argmax(mag * w, axis=-1))
-
-
 @pytest.mark.parametrize("failure", ["ImportError", "OSError", "missing"])
 def test_the_loops_come_from_the_plain_import_when_their_file_fails_to_load(failure):
     """_peak_loops loads the extension from its file; where that fails for any reason (the

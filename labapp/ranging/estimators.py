@@ -28,13 +28,7 @@ from labapp.ranging.dechirp import DechirpPhaseParams, locate_dechirp_phase
 from labapp.ranging.fits import FitCache
 from labapp.ranging.multipath import MAX_EVALUATIONS, MultipathParams, locate_multipath
 from labapp.ranging.params import PAPER_FS_HZ, check_range, paper_samples_m
-from labapp.ranging.peaks import (
-    block_maxima,
-    local_maxima,
-    peak_envelopes,
-    peaks,
-    weighted_argmax,
-)
+from labapp.ranging.peaks import local_maxima, peak_envelopes, peaks
 from labapp.ranging.pencil import PencilParams, locate_pencil
 
 
@@ -98,8 +92,7 @@ class DeltaPeakParams:
 class Profiles:
     """|R| of a batch of windows (n, L), and what more than one picker starts from, made on
     first use, once per batch: each row's local maxima (find_peaks' first step), from which
-    peak-prominence's peaks and delta-peak's envelope knots are both selected, and its block
-    maxima, which bound every windowed estimator's argmax (peaks.weighted_argmax)."""
+    peak-prominence's peaks and delta-peak's envelope knots are both selected."""
 
     def __init__(self, magnitude: np.ndarray) -> None:
         self.magnitude = magnitude
@@ -107,10 +100,6 @@ class Profiles:
     @cached_property
     def maxima(self) -> list[np.ndarray]:
         return [local_maxima(row) for row in self.magnitude]
-
-    @cached_property
-    def blocks(self) -> np.ndarray:
-        return block_maxima(self.magnitude)
 
 
 Picker = Callable[[Profiles, PulseCompressor, Sequence[Any]], np.ndarray]
@@ -206,31 +195,26 @@ def exponential_window(comp: PulseCompressor, base: float) -> np.ndarray:
 
 
 Weights = Callable[[PulseCompressor, Any], np.ndarray]
-BOUNDED_ARGMAX_ROWS = 8  # windows from which the bounded argmax pays (single captures: not)
 
 
 @lru_cache(maxsize=64)
 def _stacked_weights(comp: PulseCompressor, weights: Weights, sets: tuple[Any, ...]
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """The windows of these parameter sets on a compressor's lag axis and their block
-    maxima (peaks.weighted_argmax), built once (read-only: tables of the layout alone)."""
+                     ) -> np.ndarray:
+    """The windows of these parameter sets on a compressor's lag axis, built once (read-only:
+    tables of the layout alone)."""
     stacked = np.stack([weights(comp, p) for p in sets])
-    blocks = block_maxima(stacked)
     stacked.setflags(write=False)
-    blocks.setflags(write=False)
-    return stacked, blocks
+    return stacked
 
 
 def _windowed(weights: Weights) -> Picker:
     def pick(profiles: Profiles, comp: PulseCompressor, sets: Sequence[Any]) -> np.ndarray:
-        """argmax of |R| w for each set's window w (peaks.weighted_argmax: np.argmax's
-        result, the products computed only where the maximum can be)."""
+        """argmax of |R| w for each set's window w, one window at a time (a batch's products
+        for one window stay in cache; bounding 64-lag blocks first to skip most products
+        cost more in numpy calls than it saved: the paper's 14 runs 8 % slower)."""
         mag = profiles.magnitude
-        stacked, blocks = _stacked_weights(comp, weights, tuple(sets))
-        if mag.shape[0] < BOUNDED_ARGMAX_ROWS:  # its fixed cost outweighs a few products
-            return np.stack([np.argmax(mag * w, axis=-1) for w in stacked])
-        return np.stack([weighted_argmax(mag, w, profiles.blocks, wb)
-                         for w, wb in zip(stacked, blocks, strict=True)])
+        return np.stack([np.argmax(mag * w, axis=-1)
+                         for w in _stacked_weights(comp, weights, tuple(sets))])
     return pick
 
 
