@@ -9,7 +9,7 @@ from labapp.bench import synthetic_windows
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import envelope_knots
-from labapp.ranging.peaks import peak_envelopes, peaks
+from labapp.ranging.peaks import local_maxima, peak_envelopes, peaks
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +34,10 @@ def test_peaks_are_find_peaks(profiles, distance):
         np.testing.assert_array_equal(prominences, props["prominences"])
         np.testing.assert_array_equal(peaks(row, distance)[0],
                                       find_peaks(row, distance=distance)[0])
+        # from the local maxima found once (Profiles.maxima shares them among pickers)
+        shared, shared_prominences = peaks(row, distance, True, maxima=local_maxima(row))
+        np.testing.assert_array_equal(shared, expected)
+        np.testing.assert_array_equal(shared_prominences, props["prominences"])
 
 
 def test_envelopes_are_cubic_splines_to_the_bit(profiles):
@@ -54,22 +58,41 @@ def test_any_knots_any_values_and_the_special_cases():
     np.testing.assert_array_equal(peak_envelopes(rows, knots), expected)
 
 
-def test_weighted_argmax_is_numpys_argmax_of_the_product(profiles):
-    from labapp.ranging.estimators import exponential_window, linear_window, quadratic_window
-    from labapp.ranging.peaks import block_maxima, weighted_argmax
+@pytest.mark.parametrize("failure", ["ImportError", "OSError", "missing"])
+def test_the_loops_come_from_the_plain_import_when_their_file_fails_to_load(failure):
+    """_peak_loops loads the extension from its file; where that fails for any reason (the
+    loader raises ImportError or OSError, or no folder is found to look in) it imports the module by
+    name, and the peaks are still find_peaks' (a fresh process: the loops load once)."""
+    import subprocess
+    import sys
+    import textwrap
 
-    comp = PulseCompressor.from_config(RangingConfig.paper())
-    rng = np.random.default_rng(2)
-    n = profiles.shape[1]
-    nan_row, inf_row = profiles[0].copy(), profiles[1].copy()
-    nan_row[100], inf_row[5000] = np.nan, np.inf
-    mag = np.vstack([profiles, np.zeros(n), np.round(rng.random(n) * 3), np.full(n, 2.0),
-                     nan_row, inf_row])
-    weights = [*(linear_window(comp, k) for k in (0.25, 0.5, 1.0, 2.0)),
-               quadratic_window(comp, 1), quadratic_window(comp, -1),
-               *(exponential_window(comp, a) for a in (0.99, 0.995, 0.999, 0.9995)),
-               rng.standard_normal(n), -np.ones(n)]  # any sign, and negative throughout
-    blocks = block_maxima(mag)
-    for w in weights:
-        np.testing.assert_array_equal(weighted_argmax(mag, w, blocks, block_maxima(w)),
-                                      np.argmax(mag * w, axis=-1))
+    code = textwrap.dedent(f"""
+        import importlib.machinery, importlib.util, sys
+        import numpy as np
+        from labapp.ranging import peaks
+        name = peaks._LOOPS
+        if {failure!r} == "missing":
+            plain = importlib.util.find_spec  # (the import system itself does not call it)
+            importlib.util.find_spec = (
+                lambda fullname, package=None:
+                None if fullname == "scipy.signal" else plain(fullname, package))
+        else:
+            real = importlib.util.module_from_spec
+            def failing(spec):
+                if spec.name == name:
+                    raise {failure}("will not load")
+                return real(spec)
+            importlib.util.module_from_spec = failing
+        loops = peaks._peak_loops()
+        assert loops is sys.modules[name] and "scipy.signal" in sys.modules, loops
+        from scipy.signal import find_peaks
+        row = np.abs(np.random.default_rng(0).standard_normal(3000))
+        found, prominences = peaks.peaks(row, 49, prominences=True)
+        expected, props = find_peaks(row, distance=49, prominence=0.0)
+        assert np.array_equal(found, expected)
+        assert np.array_equal(prominences, props["prominences"])
+    """)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr

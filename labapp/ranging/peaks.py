@@ -35,9 +35,21 @@ def _peak_loops() -> ModuleType:
     design and scipy.stats: 0.5-0.9 s here, longer than a replay of the paper's estimators
     spends on a session's windows. The extension itself needs only numpy, so it is loaded
     from its file in scipy.signal's folder (and registered under its own name, so a later
-    `import scipy.signal` uses this very module); the plain import is the fallback."""
+    `import scipy.signal` uses this very module); the plain import is the fallback, whenever
+    that file is not found or fails to load (an ImportError or OSError from the loader: a
+    scipy laid out otherwise, a file that will not load)."""
     if _LOOPS in sys.modules:
         return sys.modules[_LOOPS]
+    try:
+        return _load_beside_scipy_signal()
+    except (ImportError, OSError):
+        sys.modules.pop(_LOOPS, None)  # a module that failed half-way is not left registered
+        return importlib.import_module(_LOOPS)
+
+
+def _load_beside_scipy_signal() -> ModuleType:
+    """The loops' extension loaded from its file in scipy.signal's folder (ImportError where
+    there is none)."""
     package = importlib.util.find_spec("scipy.signal")  # imports scipy only, not scipy.signal
     folders = package.submodule_search_locations if package else None
     for folder in folders or ():
@@ -49,16 +61,22 @@ def _peak_loops() -> ModuleType:
             sys.modules[_LOOPS] = module
             spec.loader.exec_module(module)
             return module
-    return importlib.import_module(_LOOPS)
+    raise ImportError(f"no {_LOOPS} extension in scipy.signal's folder")
 
 
-def peaks(row: np.ndarray, distance: int, prominences: bool = False
-          ) -> tuple[np.ndarray, np.ndarray | None]:
+def local_maxima(row: np.ndarray) -> np.ndarray:
+    """find_peaks' first step: the row's local maxima (the middle of a flat top)."""
+    return _peak_loops()._local_maxima_1d(np.asarray(row, order="C", dtype=np.float64))[0]
+
+
+def peaks(row: np.ndarray, distance: int, prominences: bool = False,
+          maxima: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """find_peaks(row, distance=distance)[0], and with prominences=True the peaks'
-    prominences too (find_peaks(..., prominence=0.0)[1]['prominences']: none is dropped)."""
+    prominences too (find_peaks(..., prominence=0.0)[1]['prominences']: none is dropped).
+    maxima: the row's local_maxima, where they are already known."""
     loops = _peak_loops()
     x = np.asarray(row, order="C", dtype=np.float64)
-    found = loops._local_maxima_1d(x)[0]
+    found = loops._local_maxima_1d(x)[0] if maxima is None else maxima
     found = found[loops._select_by_peak_distance(found, x[found], float(distance))]
     if not prominences:
         return found, None
@@ -139,74 +157,18 @@ def _not_a_knot(rows: np.ndarray, knots: Sequence[np.ndarray], length: int) -> n
     # PPoly.__call__: the interval holding each point (the row's first one before its second
     # knot, its last one from its second-last knot on), then its polynomial at s = x - x_left
     # evaluated as scipy's evaluate_poly1 does: ((c3 + c2 s) + c1 s^2) + c0 s^3. The knots
-    # are whole lags, so interval j holds the points x[j] .. x[j + 1] - 1: np.repeat gives
-    # the indices searchsorted would, at a fraction of its cost (row by row: a row's
-    # temporaries stay in cache, all rows' would not).
+    # are whole lags, so interval j holds the points x[j] .. x[j + 1] - 1: np.repeat of the
+    # intervals' values gives what indexing them at searchsorted's indices would, at a
+    # fraction of its cost (row by row: a row's temporaries stay in cache, all rows' would
+    # not).
     at = np.arange(length, dtype=np.float64)
     out = np.empty((len(knots), length))
+    per_interval = np.stack([x[:-1], c3, c2, c1, c0])
     for r, (a, b) in enumerate(zip(start, last, strict=True)):
         bounds = x[a:b + 1].astype(np.intp)
         bounds[0], bounds[-1] = 0, length
-        j = np.repeat(np.arange(a, b), np.diff(bounds))
-        z = at - x[j]
+        left, k3, k2, k1, k0 = np.repeat(per_interval[:, a:b], np.diff(bounds), axis=1)
+        z = at - left
         z2 = z * z
-        out[r] = ((c3[j] + c2[j] * z) + c1[j] * z2) + c0[j] * (z2 * z)
-    return out
-
-
-ARGMAX_BLOCK = 64  # lags per block of weighted_argmax's bounds
-
-
-def block_maxima(values: np.ndarray, block: int = ARGMAX_BLOCK) -> np.ndarray:
-    """The maximum of every run of `block` values along the last axis (the last run may be
-    shorter): (..., ceil(L / block))."""
-    length = values.shape[-1]
-    full = length // block * block
-    head = values[..., :full].reshape(*values.shape[:-1], -1, block).max(axis=-1)
-    if full == length:
-        return head
-    return np.concatenate([head, values[..., full:].max(axis=-1, keepdims=True)], axis=-1)
-
-
-def weighted_argmax(mag: np.ndarray, weight: np.ndarray, mag_blocks: np.ndarray,
-                    weight_blocks: np.ndarray, block: int = ARGMAX_BLOCK) -> np.ndarray:
-    """np.argmax(mag * weight, axis=-1), exactly, for mag >= 0 (n, L) and weight (L,), with
-    the products computed only in the blocks that can hold the maximum.
-
-    mag_blocks and weight_blocks are block_maxima of each. In a block, every product is at
-    most the product of the maxima when the weight's maximum is >= 0 (rounding is monotonic),
-    and at most 0 when the weight is negative throughout; the products of the block with the
-    highest bound give a value the maximum reaches, so only blocks whose bound reaches it are
-    computed, and the first index of the maximum among them is np.argmax's. Rows holding a
-    non-finite value, and a row whose products are all negative, take np.argmax itself.
-    """
-    n, length = mag.shape
-    out = np.empty(n, dtype=np.intp)
-    finite = np.isfinite(mag_blocks).all(axis=1)
-    bound = np.where(weight_blocks >= 0, mag_blocks * weight_blocks, 0.0)
-    rows = np.flatnonzero(finite)
-    if rows.size:
-        offsets = np.arange(block)
-
-        def products(r: np.ndarray, b: np.ndarray) -> np.ndarray:
-            index = b[:, None] * block + offsets
-            inside = index < length
-            index = np.minimum(index, length - 1)
-            return np.where(inside, mag[r[:, None], index] * weight[index], -np.inf)
-
-        top = np.argmax(bound[rows], axis=1)
-        reached = products(rows, top).max(axis=1)
-        where = bound[rows] >= reached[:, None]
-        local, b = np.nonzero(where)  # row-major: each row's blocks in order
-        r = rows[local]
-        prods = products(r, b)
-        values, at = prods.max(axis=1), prods.argmax(axis=1)
-        starts = np.flatnonzero(np.concatenate(([True], local[1:] != local[:-1])))
-        best = np.maximum.reduceat(values, starts)
-        hits = np.flatnonzero(values == np.repeat(best, np.diff(np.append(starts, local.size))))
-        first = hits[np.unique(local[hits], return_index=True)[1]]
-        out[rows] = b[first] * block + at[first]
-        finite[rows[best < 0]] = False
-    for i in np.flatnonzero(~finite):
-        out[i] = np.argmax(mag[i] * weight)
+        out[r] = ((k3 + k2 * z) + k1 * z2) + k0 * (z2 * z)
     return out
