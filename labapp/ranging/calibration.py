@@ -168,7 +168,8 @@ def phase_samples(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, floa
 def _log_gain(amplitude: float, frequency_hz: float, distance_m: float) -> float:
     """ln of the chain's gain beyond the model, up to a constant: a direct path's amplitude
     with its spreading (1 / distance) and its ISO 9613-1 air absorption (at 20 C and 50 %,
-    which a lab need not have measured: 0.1 dB/m per 10 % of humidity at 40 kHz) removed."""
+    which a lab need not have measured: at 40 kHz it is 1.07 to 1.32 dB/m from 30 to 70 %)
+    removed."""
     from labapp.acoustics.transducers import air_attenuation_db_per_m
     from labapp.config import EnvironmentConfig
 
@@ -181,8 +182,8 @@ def _log_gain(amplitude: float, frequency_hz: float, distance_m: float) -> float
 @dataclass(frozen=True)
 class PhaseCorrection:
     """psi(f): a polynomial in (f - centre_hz) / SCALE_HZ on [low_hz, high_hz], straight
-    lines beyond; and the chain's gain measured at the calibration's frequencies (relative_
-    gain). Frozen and hashable (it is part of a compressor's layout)."""
+    lines beyond; and the trend of the chain's gain measured at the calibration's
+    frequencies (relative_gain). Frozen and hashable (it is part of a compressor's layout)."""
 
     coefficients: tuple[float, ...]  # lowest degree first
     centre_hz: float
