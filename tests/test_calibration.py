@@ -1,6 +1,7 @@
 """Calibration: the fit against analytic responses, the file, replay's exclusion, the CLI."""
 
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -348,6 +349,46 @@ def test_bad_inputs(butter8_session, tmp_path):
     assert err.value.field == "mock.receiver" and err.value.allowed == "butter8"
 
 
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda d: d["correction"].update(coefficients="abc"),
+     "correction.coefficients = 'abc' is not allowed: it must be a non-empty list"),
+    (lambda d: d["correction"].update(coefficients=None),
+     "correction.coefficients = None is not allowed: it must be a non-empty list"),
+    (lambda d: d["correction"]["coefficients"].__setitem__(0, "abc"),
+     "correction.coefficients[0] = 'abc' is not allowed: it must be a finite number"),
+    (lambda d: d["correction"].update(centre_hz=float("nan")),
+     "correction.centre_hz = nan is not allowed: it must be a finite number"),
+    (lambda d: d["correction"].update(low_hz=1e6),
+     "correction.low_hz = 1000000.0 is not allowed: it must be below correction.high_hz"),
+    (lambda d: d.update(phase_sigma_rad=-1),
+     "phase_sigma_rad = -1 is not allowed: it must be at least 0"),
+    (lambda d: d["correction"].update(log_gain_slope_per_hz="1e-4"),
+     "correction.log_gain_slope_per_hz = '1e-4' is not allowed: it must be a finite number"),
+    (lambda d: d["samples"][0].update(windows=2.5),
+     "samples[0].windows = 2.5 is not allowed: it must be a whole number"),
+    (lambda d: d["source"]["points"].__setitem__(0, "x"),
+     "source.points[0] = 'x' is not allowed: it must be a whole number"),
+])
+def test_every_defect_of_a_file_names_its_field(butter8_session, tmp_path, edit, message):
+    """One sentence naming the field, its value and what is allowed (a new user's edits)."""
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    made = calibration.make_calibration(Session.load(butter8_session, windows=False), [1])
+    doc = json.loads(calibration.save(made, tmp_path / "g.json").read_text())
+    edit(doc)
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match=re.escape(message)) as err:
+        calibration.load(tmp_path / "bad.json")
+    assert str(err.value).count(". ") == 0 and str(err.value).endswith(".")
+
+
+def test_calibrate_writes_into_a_folder_it_makes(butter8_session, tmp_path):
+    out = tmp_path / "new" / "folder" / "c.json"
+    assert main(["calibrate", str(butter8_session), "--points", "1", "--out", str(out)]) == 0
+    assert out.exists()
+
+
 def test_unknown_receiver_is_one_sentence():
     from labapp.setup import MockSetup
 
@@ -405,7 +446,7 @@ def test_cli_warns_of_an_uncertain_group_delay(butter8_session, tmp_path, capsys
     assert len(delay) == 1 and delay[0].startswith(
         "warning: calibration group-delay uncertainty = ")
     value = float(delay[0].split(" = ")[1].split(" us")[0])
-    assert value > 20 and "tolerates 5 us" in delay[0] and delay[0].count(". ") == 0
+    assert value > 20 and "exceeds the 5 us" in delay[0] and delay[0].count(". ") == 0
     assert f"group delay +- {value:.1f} us" in captured.out
 
 

@@ -120,7 +120,8 @@ def test_delay_sigma_is_the_fitted_group_delay_s_spread(scatter_rad):
     if scatter_rad == 0.3:
         assert typical > CREST_TOLERANCE_S and warning is not None
         assert warning.startswith(f"calibration group-delay uncertainty = {typical * 1e6:.1f} "
-                                  "us is not allowed: the crest choice tolerates 5 us")
+                                  "us exceeds the 5 us the crest choice tolerates")
+        assert "these points hear 5 parts of the band" in warning
         assert warning.count(". ") == 0 and warning.endswith(").")
     else:
         assert typical < CREST_TOLERANCE_S and warning is None

@@ -374,22 +374,24 @@ def accuracy_warning(sigma_rad: float, windows_per_point: int) -> str | None:
     if sigma_rad <= CREST_TOLERANCE_RAD:
         return None
     needed = math.ceil(windows_per_point * (sigma_rad / CREST_TOLERANCE_RAD) ** 2)
-    return (f"calibration phase uncertainty = {sigma_rad:.2f} rad is not allowed: the crest "
-            f"choice tolerates {CREST_TOLERANCE_RAD:g} rad, so record at least {needed} "
-            f"windows per point (now {windows_per_point}).")
+    return (f"calibration phase uncertainty = {sigma_rad:.2f} rad exceeds the "
+            f"{CREST_TOLERANCE_RAD:g} rad the crest choice tolerates, so the calibrated "
+            f"estimates may slip a crest: record at least {needed} windows per point (now "
+            f"{windows_per_point}).")
 
 
-def delay_warning(sigma_s: float, points: int) -> str | None:
+def delay_warning(sigma_s: float, frequencies: int) -> str | None:
     """One sentence when the calibration's group-delay uncertainty (delay_sigma) exceeds
     what the crest choice tolerates: the crest slips on a group-delay error even where the
     phase is right. More windows per point do not help (the echoes' bias is the same in
     each); points at other distances do."""
     if sigma_s <= CREST_TOLERANCE_S:
         return None
-    return (f"calibration group-delay uncertainty = {sigma_s * 1e6:.1f} us is not allowed: "
-            f"the crest choice tolerates {CREST_TOLERANCE_S * 1e6:g} us, so calibrate on "
-            f"points at more distances than these {points} (each hears another part of the "
-            "band; more windows per point do not reduce the echoes' part).")
+    return (f"calibration group-delay uncertainty = {sigma_s * 1e6:.1f} us exceeds the "
+            f"{CREST_TOLERANCE_S * 1e6:g} us the crest choice tolerates, so the calibrated "
+            "estimates may slip a crest: add points at other distances (these points hear "
+            f"{frequencies} parts of the band; more windows per point do not reduce the "
+            "echoes' part).")
 
 
 def coverage_warning(correction: PhaseCorrection, needed_hz: tuple[float, float]

@@ -88,7 +88,7 @@ class Calibration:
         needed_hz that no calibration point heard."""
         per_point = max(1, self.source.captures // max(1, len(self.source.points)))
         out = [accuracy_warning(self.phase_sigma_rad, per_point),
-               delay_warning(self.delay_sigma_s(), len(self.samples))]
+               delay_warning(self.delay_sigma_s(), len(self.samples))]  # frequencies heard
         if needed_hz is not None:
             out.append(coverage_warning(self.correction, needed_hz))
         return [w for w in out if w]
@@ -188,6 +188,7 @@ def save(cal: Calibration, path: Path) -> Path:
            "correction": asdict(cal.correction), "phase_sigma_rad": cal.phase_sigma_rad,
            "samples": [asdict(s) for s in cal.samples]}
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.partial")
     partial.write_text(json.dumps(doc, indent=1), encoding="utf-8")
     partial.replace(path)
@@ -197,6 +198,46 @@ def save(cal: Calibration, path: Path) -> Path:
 def _bad(path: Path, field: str, value: object, allowed: str) -> ConfigError:
     return ConfigError(f"calibration {path.name}: {field} = {value!r} is not allowed: "
                        f"{allowed}.", field=field, value=value, allowed=allowed)
+
+
+class _Reader:
+    """Reads a calibration file's values, each defect one sentence naming its field."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def part(self, value: object, name: str) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise _bad(self.path, name, value, "it must be an object; write the file again "
+                       "with 'labapp calibrate'")
+        return value
+
+    def items(self, parent: dict[str, Any], name: str) -> list[Any]:
+        value = parent.get(name.rsplit(".", 1)[-1])
+        if not isinstance(value, list) or not value:
+            raise _bad(self.path, name, value, "it must be a non-empty list")
+        return value
+
+    def number(self, value: object, name: str, finite: bool = True,
+               minimum: float | None = None) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                finite and not math.isfinite(value)):
+            raise _bad(self.path, name, value, "it must be a finite number")
+        if minimum is not None and value < minimum:
+            raise _bad(self.path, name, value, f"it must be at least {minimum:g}")
+        return float(value)
+
+    def field(self, parent: dict[str, Any], at: str, key: str, default: float | None = None,
+              finite: bool = True, minimum: float | None = None) -> float:
+        name = f"{at}.{key}" if at else key
+        if key not in parent and default is not None:
+            return default
+        return self.number(parent.get(key), name, finite, minimum)
+
+    def count(self, value: object, name: str) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise _bad(self.path, name, value, "it must be a whole number >= 0")
+        return value
 
 
 def load(path: Path) -> Calibration:
@@ -213,34 +254,42 @@ def load(path: Path) -> Calibration:
         raise _bad(path, "format", value, f"it must be {FORMAT!r}")
     if doc.get("version") != VERSION:
         raise _bad(path, "version", doc.get("version"), f"this labapp reads version {VERSION}")
-    try:
-        c = doc["correction"]
-        # gains were added later: a file without them corrects the phase alone
-        correction = PhaseCorrection(tuple(float(v) for v in c["coefficients"]),
-                                     float(c["centre_hz"]), float(c["low_hz"]),
-                                     float(c["high_hz"]),
-                                     float(c.get("log_gain_slope_per_hz", 0.0)))
-        samples = tuple(PhaseSample(float(s["frequency_hz"]), float(s["phase_rad"]),
-                                    float(s["slope_rad_per_hz"]), int(s["windows"]),
-                                    float(s.get("phase_sigma_rad", 0.0)),
-                                    float(s.get("slope_sigma_rad_per_hz", 0.0)),
-                                    float(s.get("log_gain", math.nan)))
-                        for s in doc["samples"])
-        s = doc["source"]
-        source = Source(str(s["session"]), float(s["created_at"]),
-                        tuple(int(p) for p in s["points"]), int(s["captures"]))
-        fields = dict(doc["hardware"])
-        cal = Calibration(correction, samples, source, fields, str(doc["labapp_version"]),
-                          float(doc["created_at"]), float(doc.get("phase_sigma_rad", 0.0)))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise _bad(path, str(exc).strip("'\""), None,
-                   "the file lacks it or holds a wrong type; write it again with "
-                   "'labapp calibrate'") from None
-    values = [*correction.coefficients, correction.centre_hz, correction.low_hz,
-              correction.high_hz, correction.log_gain_slope_per_hz]
-    if not all(math.isfinite(v) for v in values) or not correction.low_hz < correction.high_hz:
-        raise _bad(path, "correction", asdict(correction),
-                   "it must hold finite numbers with low_hz < high_hz")
+    read = _Reader(path)
+    c = read.part(doc.get("correction"), "correction")
+    # gains were added later: a file without them corrects the phase alone
+    correction = PhaseCorrection(
+        tuple(read.number(v, f"correction.coefficients[{k}]")
+              for k, v in enumerate(read.items(c, "correction.coefficients"))),
+        read.field(c, "correction", "centre_hz"), read.field(c, "correction", "low_hz"),
+        read.field(c, "correction", "high_hz"),
+        read.field(c, "correction", "log_gain_slope_per_hz", 0.0))
+    if not correction.low_hz < correction.high_hz:
+        raise _bad(path, "correction.low_hz", correction.low_hz,
+                   f"it must be below correction.high_hz ({correction.high_hz!r})")
+    samples = []
+    for k, sample in enumerate(read.items(doc, "samples")):
+        at = f"samples[{k}]"
+        sample = read.part(sample, at)
+        samples.append(PhaseSample(
+            read.field(sample, at, "frequency_hz"), read.field(sample, at, "phase_rad"),
+            read.field(sample, at, "slope_rad_per_hz"),
+            read.count(sample.get("windows"), f"{at}.windows"),
+            read.field(sample, at, "phase_sigma_rad", 0.0, minimum=0.0),
+            read.field(sample, at, "slope_sigma_rad_per_hz", 0.0, minimum=0.0),
+            read.field(sample, at, "log_gain", math.nan, finite=False)))
+    src = read.part(doc.get("source"), "source")
+    if not isinstance(src.get("session"), str):
+        raise _bad(path, "source.session", src.get("session"), "it must be a session's name")
+    source = Source(src["session"], read.field(src, "source", "created_at"),
+                    tuple(read.count(p, f"source.points[{k}]")
+                          for k, p in enumerate(read.items(src, "source.points"))),
+                    read.count(src.get("captures"), "source.captures"))
+    fields = read.part(doc.get("hardware"), "hardware")
+    if not isinstance(doc.get("labapp_version"), str):
+        raise _bad(path, "labapp_version", doc.get("labapp_version"), "it must be a version")
+    cal = Calibration(correction, tuple(samples), source, dict(fields), doc["labapp_version"],
+                      read.field(doc, "", "created_at"),
+                      read.field(doc, "", "phase_sigma_rad", 0.0, minimum=0.0))
     if doc.get("hardware_hash") != hardware_hash(fields):
         raise _bad(path, "hardware_hash", doc.get("hardware_hash"),
                    "it must be the hash of its hardware fields (the file was edited)")
