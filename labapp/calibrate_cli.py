@@ -62,12 +62,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
           f"delay +- {cal.delay_sigma_s() * 1e6:.1f} us (degree "
           f"{len(cal.correction.coefficients) - 1}, chosen on the points)")
     print(f"  gain (relative to the points' mean, spreading and air absorption removed): "
-          f"{_gain_sentence(cal.samples)}")
+          f"{_gain_sentence(cal.samples, cal.correction.log_gain_slope_per_hz != 0.0)}")
     return 0
 
 
-def _gain_sentence(samples: Sequence[PhaseSample]) -> str:
-    """The gain trend, its standard error and whether the first-path rules use it."""
+def _gain_sentence(samples: Sequence[PhaseSample], used: bool) -> str:
+    """The gain trend, its standard error and whether the first-path rules use it (used:
+    the calibration's slope is not zero, ranging.calibration.gain_slope)."""
     from labapp.ranging.calibration import GAIN_SIGNIFICANCE, gain_trend
 
     slope, sigma = gain_trend(samples)
@@ -75,7 +76,7 @@ def _gain_sentence(samples: Sequence[PhaseSample]) -> str:
     if not np.isfinite(sigma):
         return "not measured (one frequency heard), so not used"
     trend = f"trend {slope * to_db_per_khz:+.2f} +- {sigma * to_db_per_khz:.2f} dB/kHz"
-    if abs(slope) >= GAIN_SIGNIFICANCE * sigma:
+    if used:
         return f"{trend}, which the first-path rules divide echo amplitudes by over the band"
     return (f"{trend}, within {GAIN_SIGNIFICANCE:g} standard errors of none, so not used "
             "(points at more distances narrow it; more windows per point do not, as each "

@@ -118,6 +118,15 @@ def measured_gain(comp: PulseCompressor, lag: np.ndarray) -> np.ndarray:
     return comp.measured_gain(comp.fs_hz / samples_per_cycle(comp, lag))
 
 
+def first_path(comp: PulseCompressor, lags: np.ndarray, amplitudes: np.ndarray,
+               fraction: float) -> int:
+    """The index of the earliest component (lags in order of delay) whose amplitude,
+    divided by the chain's calibrated gain at its frequency (measured_gain), is at least
+    `fraction` of the strongest's: the first-path rule of the pencil and the echo fit."""
+    heard = np.abs(amplitudes) / measured_gain(comp, lags)
+    return int(np.argmax(heard >= fraction * heard.max()))
+
+
 def carrier_phase_lag(comp: PulseCompressor, lag: np.ndarray | float,
                       amplitude: np.ndarray | complex, phase_offset_rad: float = 0.0
                       ) -> np.ndarray:

@@ -22,8 +22,8 @@ from labapp.ranging.dechirp import (
     cached_dechirper,
     check_nfft,
     finish_lags,
+    first_path,
     lobe_top,
-    measured_gain,
 )
 from labapp.ranging.fits import FitCache
 from labapp.ranging.params import check_range, check_whole
@@ -243,9 +243,7 @@ def locate_multipath(windows: np.ndarray, comp: PulseCompressor,
             fit_echoes, comp, paths=p.paths, nfft=p.nfft, noise_gain=p.noise_gain))
         firsts = []
         for lags, amplitudes in echoes:
-            heard = np.abs(amplitudes) / measured_gain(comp, lags)  # dechirp.measured_gain
-            strong = heard >= p.first_path_fraction * heard.max()
-            first = int(np.argmax(strong))
+            first = first_path(comp, lags, amplitudes, p.first_path_fraction)
             firsts.append((lags[first], amplitudes[first]))
         lags, amplitudes = (np.array(column) for column in zip(*firsts, strict=True))
         out[j, live] = finish_lags(comp, windows[live], lags, amplitudes, p.carrier_phase,

@@ -18,7 +18,7 @@ import numpy as np
 from labapp.acoustics.transducers import group_delay_s
 from labapp.config import ConfigError
 from labapp.ranging.compression import PulseCompressor
-from labapp.ranging.dechirp import dechirp_reference, finish_lags, measured_gain
+from labapp.ranging.dechirp import dechirp_reference, finish_lags, first_path
 from labapp.ranging.fits import FitCache
 from labapp.ranging.params import check_range, check_whole
 from labapp.waveforms import lowpass_fir
@@ -81,18 +81,9 @@ class Pencil:
     def first_paths(self, windows: np.ndarray, p: PencilParams) -> list[float]:
         """Each window's earliest echo at least first_path_fraction of the strongest (NaN if
         none), amplitudes divided by the chain's calibrated gain (dechirp.measured_gain)."""
-        found = self.components(windows, p.order, p.pencil_fraction)
-        if not found:
-            return []
-        # the path's amplitude, not the chain's: one call for every window's components
-        gains = np.split(measured_gain(self.comp, np.concatenate([lags for lags, _ in found])),
-                         np.cumsum([lags.size for lags, _ in found])[:-1])
-        out = []
-        for (lags, amplitude), gain in zip(found, gains, strict=True):
-            heard = amplitude / gain
-            out.append(float(lags[np.argmax(heard >= p.first_path_fraction * heard.max())])
-                       if lags.size else math.nan)
-        return out
+        return [float(lags[first_path(self.comp, lags, amplitude, p.first_path_fraction)])
+                if lags.size else math.nan
+                for lags, amplitude in self.components(windows, p.order, p.pencil_fraction)]
 
     def _pencil(self, windows: np.ndarray, order: int, fraction: float
                 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
