@@ -187,6 +187,37 @@ def test_export_runs_on_a_worker_with_progress_and_stops(qtbot, window, tmp_path
     assert 0 < len(list((tmp_path / "part").iterdir())) < len(everything)
 
 
+def test_the_export_draws_in_a_process_of_its_own(qtbot, window, tmp_path, monkeypatch):
+    """matplotlib drawing on a thread of the GUI's process can deadlock with the GUI thread
+    (it held CI for 15 minutes): no figure of the export may be drawn in this process."""
+    from labapp.report import figures
+
+    def drawn_here(*args, **kwargs):
+        raise AssertionError("a figure was drawn in the GUI's process")
+
+    monkeypatch.setattr(figures, "save_heatmaps", drawn_here)
+    monkeypatch.setattr(figures, "save", drawn_here)
+    run_to_end(qtbot, window, tmp_path / "p.labapp")
+    view = window.analysis
+    view.export_in_background(tmp_path / "out")
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    assert view.error.isHidden(), view.error.text()
+    written = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"p_cdf.png", "p_cdf.svg", "p_statistics.csv"} <= written
+
+
+def test_an_export_that_cannot_write_says_so_in_one_sentence(qtbot, window, tmp_path):
+    run_to_end(qtbot, window, tmp_path / "f.labapp")
+    blocked = tmp_path / "a file"
+    blocked.write_text("")
+    view = window.analysis
+    view.export_in_background(blocked)
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    message = view.error.text()
+    assert not view.error.isHidden() and message.startswith(f"{blocked}: the export failed (")
+    assert "Traceback" not in message and blocked.read_text() == ""
+
+
 def test_drill_down_shows_the_point_windows(qtbot, window, tmp_path):
     run_to_end(qtbot, window, tmp_path / "d.labapp")
     window.analysis.drill_down(0)

@@ -4,9 +4,10 @@ Its numbers come from the same data path as the headless replay (labapp.replay),
 operator sees is what the paper gets; its figures (labapp.gui.plots) use the replay's colour
 scale and curve colours, drawn for a resizable panel: the heatmap fills it and a click on a
 cell opens that point's windows, the CDF shows the estimators ticked beside it on a log or
-linear axis that hides no estimate. Replay and export run on worker threads with a progress
-bar and Stop; Export writes exactly the replay's files. Per-point fusion and the calibration
-(labapp.gui.points_view) are shown beside the per-capture numbers, as `labapp replay` does.
+linear axis that hides no estimate. Replay and export run in the background with a progress
+bar and Stop; Export writes exactly the replay's files, from a process of its own. Per-point
+fusion and the calibration (labapp.gui.points_view) are shown beside the per-capture numbers,
+as `labapp replay` does.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from PySide6.QtWidgets import (
 )
 
 from labapp.errors import UserError
-from labapp.gui import plots, points_view, theme
+from labapp.gui import exporting, plots, points_view, theme
 from labapp.gui.figure_view import FigureView
 from labapp.gui.points_view import CalibrationControls, StatisticsPanel
 from labapp.gui.render import Plot
@@ -524,8 +525,9 @@ class AnalysisView(QWidget, JobView):
 
 
 class ExportJob(QObject):
-    """Writes the replay's tables and figures on a worker thread; Stop ends it between two
-    figures (the files written so far stay)."""
+    """Writes the replay's tables and figures from a worker thread, through a process of
+    their own (labapp.gui.exporting); Stop ends it between two figures (the files written
+    so far stay)."""
 
     progressed = Signal(int, int)
     written = Signal(object)  # list of paths
@@ -539,22 +541,9 @@ class ExportJob(QObject):
         self.labels, self.folder, self.cancel = labels, folder, CancelToken()
 
     def run(self) -> None:
-        try:
-            paths = write_outputs(self.session, self.frame, self.stats, self.labels,
-                                  self.folder, on_advance=self._advance, points=self.points)
-        except Cancelled:
-            self.stopped.emit(f"export to {self.folder} stopped; the files written so far "
-                              "are kept.")
-        except (OSError, UserError) as exc:
-            self.failed.emit(f"{self.folder}: the export failed ({exc}).")
-        except Exception as exc:  # an unexpected bug: say it, keep the window alive
-            self.failed.emit(f"the export to {self.folder} failed: {type(exc).__name__}: "
-                             f"{exc}")
-        else:
-            self.written.emit(paths)
-
-    def _advance(self, done: int, total: int) -> None:
-        self.progressed.emit(done, total)
-        if self.cancel.cancelled:
-            raise Cancelled()
+        kind, result = exporting.export(self.session, self.frame, self.stats, self.labels,
+                                        self.folder, self.points, self.cancel,
+                                        self.progressed.emit)
+        {"written": self.written, "stopped": self.stopped, "failed": self.failed}[kind].emit(
+            result)
 

@@ -1,0 +1,88 @@
+"""The Analysis tab's export, written by a process of its own (no Qt here).
+
+matplotlib drawing on a thread of the GUI's process can deadlock with the GUI thread (see
+labapp.gui.render): in CI an export thread and the event loop once stood still together for
+15 minutes, the export inside a heatmap's text layout. So the export, like the rendering, runs
+in a spawned process. It reports each file through a queue and stops, between two figures,
+when the parent sets an event; the files written so far stay.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import queue
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from multiprocessing.synchronize import Event
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from labapp.errors import UserError
+from labapp.jobs import Cancelled, CancelToken
+from labapp.replay import write_outputs
+from labapp.session.session import Session
+
+POLL_S = 0.1
+
+
+def export(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: Sequence[str],
+           folder: Path, points: pd.DataFrame | None, cancel: CancelToken,
+           on_advance: Callable[[int, int], None]) -> tuple[str, Any]:
+    """write_outputs in a child process: ("written", paths), ("stopped", sentence) once
+    `cancel` is set, or ("failed", sentence)."""
+    context = multiprocessing.get_context("spawn")  # a forked Qt process is not safe
+    messages, stop = context.Queue(), context.Event()
+    # the windows stay behind: the tables and figures are made from the estimates
+    args = (replace(session, _captures=None), frame, stats, list(labels), folder, points)
+    try:
+        child = context.Process(target=_write, args=(*args, messages, stop), daemon=True)
+        child.start()
+    except OSError as exc:
+        return "failed", f"{folder}: the export could not start a process ({exc})."
+    try:
+        while True:
+            if cancel.cancelled:
+                stop.set()
+            try:
+                kind, *payload = messages.get(timeout=POLL_S)
+            except queue.Empty:
+                if child.is_alive():
+                    continue
+                try:  # what it sent just before it ended
+                    kind, *payload = messages.get(timeout=POLL_S)
+                except queue.Empty:
+                    return "failed", (f"the export to {folder} ended without a result "
+                                      f"(its process exited with code {child.exitcode}).")
+            if kind != "progress":
+                return kind, payload[0]
+            on_advance(*payload)
+    finally:
+        child.join(timeout=10)
+        if child.is_alive():
+            child.terminate()
+
+
+def _write(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: list[str],
+           folder: Path, points: pd.DataFrame | None, messages: multiprocessing.Queue,
+           stop: Event) -> None:
+    """In the child: write_outputs, each figure reported, stopped once `stop` is set."""
+    def advance(done: int, total: int) -> None:
+        messages.put(("progress", done, total))
+        if stop.is_set():
+            raise Cancelled()
+
+    try:
+        paths = write_outputs(session, frame, stats, labels, folder, on_advance=advance,
+                              points=points)
+    except Cancelled:
+        messages.put(("stopped", f"export to {folder} stopped; the files written so far "
+                                 "are kept."))
+    except (OSError, UserError) as exc:
+        messages.put(("failed", f"{folder}: the export failed ({exc})."))
+    except Exception as exc:  # an unexpected bug: say it, the window stays alive
+        messages.put(("failed", f"the export to {folder} failed: {type(exc).__name__}: "
+                                f"{exc}"))
+    else:
+        messages.put(("written", paths))
