@@ -293,7 +293,7 @@ class PulseCompressor:
         """Window (n_rx,) at lags (m,), or a batch: windows (n, n_rx), each at its lags (n, m)
         (quadrature_envelope and complex_amplitude then return (n, m))."""
         lags = np.asarray(lags, dtype=float)
-        z = self.segment(lags.reshape(-1)).reshape(*lags.shape, self.n_rx)
+        z = self.segment(lags.reshape(-1), factored=True).reshape(*lags.shape, self.n_rx)
         cos, sin = z.real, z.imag
         if np.ndim(window) == 1:
             return (cos @ window, sin @ window, np.einsum("ij,ij->i", cos, cos),
