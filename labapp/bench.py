@@ -192,11 +192,12 @@ def demo_session() -> Path | None:
 def run_replay(session: Path, repeats: int = 3) -> dict[str, Any]:
     """`labapp replay` end to end on a session (fresh processes: start-up, loading, every
     estimator, the tables and figures), the paper's estimators alone with --json, and the
-    figures alone (in this process); each also as a ratio to `python -c "import numpy"`."""
+    figures alone (in this process: the tables, the per-capture and the fused heatmaps and
+    the CDF, as the replay writes them); each also as a ratio to `python -c "import numpy"`."""
     import tempfile
 
     from labapp.ranging.estimators import paper_runs
-    from labapp.replay import estimates, replay_runs, write_outputs
+    from labapp.replay import replay_runs, replay_session, write_outputs
     from labapp.replay import statistics as error_table
     from labapp.session.session import Session
 
@@ -208,18 +209,17 @@ def run_replay(session: Path, repeats: int = 3) -> dict[str, Any]:
                 "paper's estimators, --json": _wall_s(  # statistics on stdout, no files
                     [*cli, "--json", "--estimators", *paper], repeats)}
         loaded = Session.load(session)
-        runs = replay_runs(None)
-        labels = [r.label for r in runs]
-        frame = estimates(loaded, runs)
-        stats = error_table(frame, labels)
+        replayed = replay_session(loaded, replay_runs(None), on_advance=lambda *_: None)
+        labels = replayed.labels
+        stats = error_table(replayed.frame, labels)
         times = []
         for k in range(repeats):
             t0 = time.perf_counter()
-            files = write_outputs(loaded, frame, stats, labels, Path(tmp) / f"f{k}", ("png",),
-                                  lambda done, total: None)
+            files = write_outputs(loaded, replayed.frame, stats, labels, Path(tmp) / f"f{k}",
+                                  ("png",), lambda done, total: None, points=replayed.points)
             times.append(time.perf_counter() - t0)
         wall["figures alone"] = statistics.median(times)
-    return {"session": session.name, "captures": len(frame), "files": len(files),
+    return {"session": session.name, "captures": len(replayed.frame), "files": len(files),
             "floor": "python -c 'import numpy'", "floor_s": floor, "repeats": repeats,
             "steps": {name: {"s": s, "ratio": s / floor, "target_s": REPLAY_TARGETS_S[name],
                              "target_ratio": REPLAY_TARGETS_S[name] / ISSUE_FLOOR_S}

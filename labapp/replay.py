@@ -241,24 +241,29 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
         elif on_advance is not None:
             on_advance(done, total)
 
-    maps = [(frame, "mean |error| per point", "heatmap")]
-    if points is not None:
-        maps.append((points, "|error| of the fused windows", "heatmap_fused"))
-    for rows, what, stem in maps:
+    per_capture = ("mean |error| per point", "heatmap", frame)
+    maps = [per_capture] if points is None else [
+        per_capture, ("|error| of the fused windows", "heatmap_fused", points)]
+    with figures.PngWriter() as png:
         for speaker, name, position in heard:
-            mine = rows if speaker is None else rows[rows["speaker"] == speaker]
-            per_point = point_errors(mine, labels)
             of = f" heard from {name}" if name else ""
-            written += figures.save_heatmaps(
-                {label: per_point[label].to_numpy() for label in labels},
-                per_point[["x", "y"]].to_numpy(), f"{session.title}: {what}{of}", position,
+            tables = [point_errors(rows if speaker is None else rows[rows["speaker"] == speaker],
+                                   labels) for _, _, rows in maps]
+            grid = tables[0]  # every map on the per-capture map's points (a fused point is one)
+            sets = [figures.Heatmaps(
+                f"{session.title}: {what}{of}",
+                {label: aligned[label].to_numpy() for label in labels},
                 {label: out / f"{session.name}_{stem}{name and '_' + name}_{safe_name(label)}"
-                 for label in labels}, formats, advance)
-    errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
-    cdf = figures.cdf_figure(errors, f"{session.title}: CDF of |error|")
-    for fmt in formats:
-        written += figures.save(cdf, out / f"{session.name}_cdf", (fmt,))
-        advance()
+                 for label in labels})
+                for (what, stem, _), aligned in zip(
+                    maps, (t.reindex(grid.index) for t in tables), strict=True)]
+            written += figures.save_heatmaps(sets, grid[["x", "y"]].to_numpy(), position,
+                                             formats, advance, png)
+        errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}
+        cdf = figures.cdf_figure(errors, f"{session.title}: CDF of |error|")
+        for fmt in formats:
+            written += figures.save(cdf, out / f"{session.name}_cdf", (fmt,), png)
+            advance()
     return written + write_logs(session, out)
 
 

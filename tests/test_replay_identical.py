@@ -88,26 +88,49 @@ def test_the_replay_command_writes_the_recorded_estimates(tmp_path, capsys):
 
 
 def test_heatmaps_drawn_on_one_shared_figure_are_the_separate_figures(tmp_path):
-    """save_heatmaps blits every PNG on one figure: pixel for pixel what building each
-    figure on its own and saving it gives (the SVGs come from that same figure)."""
+    """save_heatmaps blits every PNG of every map (the per-capture and the fused maps differ
+    in the figure's title) on one figure: pixel for pixel what building each figure on its
+    own and saving it gives (the SVGs come from that same figure)."""
     from matplotlib.image import imread
 
     from labapp.report import figures
 
     rng = np.random.default_rng(1)
     xy = np.array([(x, y) for y in (1.0, 1.5, 2.0) for x in (2.0, 2.5, 3.0, 3.5)])
-    errors = {f"est{k}[p={k}]": 10 ** rng.uniform(-3.5, 1.2, len(xy)) for k in range(3)}
-    errors["est0[p=0]"][4] = np.nan  # a failed point leaves its cell empty
-    stems = {label: tmp_path / f"shared_{k}" for k, label in enumerate(errors)}
-    written = figures.save_heatmaps(errors, xy, "t: mean |error|", (0.5, 0.5), stems,
-                                    ("png", "svg"))
-    assert len(written) == 6 and all(p.exists() for p in written)
-    for k, label in enumerate(errors):
-        alone = figures.heatmap_panels({label: errors[label]}, xy, "t: mean |error|",
-                                       (0.5, 0.5), 1)
-        figures.save(alone, tmp_path / f"alone_{k}")
-        np.testing.assert_array_equal(imread(tmp_path / f"shared_{k}.png"),
-                                      imread(tmp_path / f"alone_{k}.png"), err_msg=label)
+    maps = []
+    for title in ("t: mean |error|", "t: |error| of the fused windows, a longer title"):
+        errors = {f"est{k}[p={k}]": 10 ** rng.uniform(-3.5, 1.2, len(xy)) for k in range(3)}
+        errors["est0[p=0]"][4] = np.nan  # a failed point leaves its cell empty
+        stems = {label: tmp_path / f"shared_{len(maps)}_{k}" for k, label in enumerate(errors)}
+        maps.append(figures.Heatmaps(title, errors, stems))
+    written = figures.save_heatmaps(maps, xy, (0.5, 0.5), ("png", "svg"))
+    assert len(written) == 12 and all(p.exists() for p in written)
+    for m in maps:
+        for label, stem in m.stems.items():
+            alone = figures.heatmap_panels({label: m.errors[label]}, xy, m.title, (0.5, 0.5), 1)
+            figures.save(alone, tmp_path / "alone")
+            np.testing.assert_array_equal(imread(stem.with_suffix(".png")),
+                                          imread(tmp_path / "alone.png"), err_msg=stem.name)
+
+
+def test_png_files_are_the_figures_pixels(tmp_path):
+    """An opaque figure is written as RGB: the pixels matplotlib renders, alpha dropped; a
+    transparent one keeps its alpha."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.image import imread
+
+    from labapp.report import figures
+
+    for alpha in (1.0, 0.0):
+        fig = figures.cdf_figure({"a": np.array([1e-3, 2e-2, 0.3])}, "t")
+        fig.patch.set_alpha(alpha)
+        figures.save(fig, tmp_path / "f")
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        rendered = np.asarray(canvas.buffer_rgba()) / 255.0
+        stored = imread(tmp_path / "f.png")
+        expected = rendered[..., :3] if alpha == 1.0 else rendered
+        np.testing.assert_array_equal(stored, expected.astype(np.float32))
 
 
 def test_the_fused_points_are_the_recorded_ones():

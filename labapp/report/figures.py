@@ -7,14 +7,17 @@ metre-sized outliers are both visible.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
-from matplotlib.image import imsave
+from PIL import Image
 
 from labapp.ranging.stats import cdf_points
 
@@ -22,14 +25,63 @@ ERROR_NORM = (1e-3, 10.0)
 DPI = 120
 
 
-def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",)) -> list[Path]:
+def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",),
+         png: PngWriter | None = None) -> list[Path]:
+    """The figure in each format; PNGs through `png` (one of its own if none is given)."""
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt in formats:
         path = stem.parent / f"{stem.name}.{fmt}"
-        fig.savefig(path, dpi=DPI)  # constrained layout already fits; "tight" draws twice
+        if fmt == "png":
+            canvas = FigureCanvasAgg(fig)
+            fig.set_dpi(DPI)
+            canvas.draw()
+            with _writer(png) as writer:
+                writer.write(path, np.asarray(canvas.buffer_rgba()))
+        else:
+            fig.savefig(path, dpi=DPI)  # constrained layout already fits; "tight" draws twice
         paths.append(path)
     return paths
+
+
+class PngWriter:
+    """PNG files compressed on a thread of their own while the next figure is drawn (Pillow
+    releases the interpreter's lock while it compresses), as RGB where the figure is opaque:
+    the same pixels, a third less to compress than RGBA. Leaving the block waits for every
+    file, so a stop between two figures leaves no half-written one."""
+
+    def __init__(self) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=1)
+        self._pending: list[Future[None]] = []
+
+    def write(self, path: Path, rgba: np.ndarray) -> Path:
+        """Queue the pixels (copied: the canvas draws on) to be written to path."""
+        pixels = rgba[..., :3] if (rgba[..., 3] == 255).all() else rgba
+        self._pending.append(self._pool.submit(_write_png, path, np.array(pixels)))
+        return path
+
+    def __enter__(self) -> PngWriter:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, *_: object) -> None:
+        self._pool.shutdown(wait=True)
+        if kind is None:  # a file that could not be written fails the block (after the rest)
+            for pending in self._pending:
+                pending.result()
+
+
+def _write_png(path: Path, pixels: np.ndarray) -> None:
+    Image.fromarray(pixels).save(path, format="png", dpi=(DPI, DPI))
+
+
+@contextmanager
+def _writer(png: PngWriter | None) -> Iterator[PngWriter]:
+    """png, or a writer of its own, waited for on leaving."""
+    if png is not None:
+        yield png
+    else:
+        with PngWriter() as own:
+            yield own
 
 
 def cell_edges(centres: np.ndarray) -> np.ndarray:
@@ -85,56 +137,75 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     return fig
 
 
-def save_heatmaps(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, title: str,
-                  source_xy: Sequence[float] | None, stems: Mapping[str, Path],
-                  formats: Sequence[str] = ("png",),
-                  advance: Callable[[], None] | None = None) -> list[Path]:
-    """heatmap_panels({label: errors[label]}, ...) saved to stems[label] for every label, all
-    drawn on one figure: the panels differ only in their cells and their title.
+@dataclass(frozen=True)
+class Heatmaps:
+    """Heatmaps under one figure title: |error| per label (aligned with the points), and the
+    file stem each label is saved to."""
+
+    title: str
+    errors: Mapping[str, np.ndarray]
+    stems: Mapping[str, Path]
+
+
+def save_heatmaps(maps: Sequence[Heatmaps], points_xy: np.ndarray,
+                  source_xy: Sequence[float] | None, formats: Sequence[str] = ("png",),
+                  advance: Callable[[], None] | None = None,
+                  png: PngWriter | None = None) -> list[Path]:
+    """heatmap_panels({label: m.errors[label]}, points_xy, m.title, source_xy, 1) saved to
+    m.stems[label] for every map m and label, all drawn on one figure: the panels differ
+    only in their cells, their title and the figure's title.
 
     The figure is built and laid out once. PNGs are blitted (matplotlib's own technique for
     animations): what never changes is rendered once, and each label redraws over it only
-    the cells, the source marker, the frame and the title, in their usual z-order. Other
-    formats (SVG) are saved whole from the same figure. advance() follows every file.
+    the cells, the source marker, the frame and the titles, in their usual z-order; they are
+    compressed through `png` (one of its own if none is given) while the next is drawn.
+    Other formats (SVG) are saved whole from the same figure. advance() follows every file.
     """
-    labels = list(errors)
-    if not labels:
+    cells = [(m, label) for m in maps for label in m.errors]
+    if not cells:
         return []
-    fig = heatmap_panels({labels[0]: errors[labels[0]]}, points_xy, title, source_xy, 1)
+    first, label = cells[0]
+    fig = heatmap_panels({label: first.errors[label]}, points_xy, first.title, source_xy, 1)
     ax = fig.axes[0]
     mesh = ax.collections[0]
+    heading = fig.suptitle(first.title)  # the Text heatmap_panels made, as it made it
     changing = [mesh, *ax.lines, *ax.spines.values(), ax.title]
 
-    def show(label: str) -> Path:
-        mesh.set_array(np.ma.masked_invalid(on_grid(points_xy, errors[label])))
+    def show(m: Heatmaps, label: str) -> Path:
+        mesh.set_array(np.ma.masked_invalid(on_grid(points_xy, m.errors[label])))
         ax.title.set_text(label)
-        stems[label].parent.mkdir(parents=True, exist_ok=True)
-        return stems[label]
+        heading.set_text(m.title)
+        m.stems[label].parent.mkdir(parents=True, exist_ok=True)
+        return m.stems[label]
 
     written = []
     if "png" in formats:
         canvas = FigureCanvasAgg(fig)
         fig.set_dpi(DPI)
-        for artist in changing:
+        for artist in (*changing, heading):
             artist.set_animated(True)
         canvas.draw()  # lays the figure out and renders what never changes
-        background = canvas.copy_from_bbox(fig.bbox)
-        for label in labels:
-            stem = show(label)
-            canvas.restore_region(background)
-            for artist in changing:
-                fig.draw_artist(artist)
-            path = stem.parent / f"{stem.name}.png"
-            imsave(path, np.asarray(canvas.buffer_rgba()), format="png", dpi=DPI)
-            written.append(path)
-            if advance is not None:
-                advance()
-        for artist in changing:
+        unchanging = canvas.copy_from_bbox(fig.bbox)
+        with _writer(png) as writer:
+            for m in maps:  # the figure's title drawn once per map, the rest once per label
+                heading.set_text(m.title)
+                canvas.restore_region(unchanging)
+                fig.draw_artist(heading)
+                background = canvas.copy_from_bbox(fig.bbox)
+                for label in m.errors:
+                    stem = show(m, label)
+                    canvas.restore_region(background)
+                    for artist in changing:
+                        fig.draw_artist(artist)
+                    written.append(writer.write(stem.parent / f"{stem.name}.png",
+                                                np.asarray(canvas.buffer_rgba())))
+                    if advance is not None:
+                        advance()
+        for artist in (*changing, heading):
             artist.set_animated(False)
     for fmt in (f for f in formats if f != "png"):
-        for label in labels:
-            stem = show(label)
-            written += save(fig, stem, (fmt,))
+        for m, label in cells:
+            written += save(fig, show(m, label), (fmt,))
             if advance is not None:
                 advance()
     return written
