@@ -25,7 +25,7 @@ import numpy as np
 
 from labapp.config import RangingConfig
 from labapp.ranging import PulseCompressor, default_runs, estimate_distances
-from labapp.ranging.estimate import CHUNK
+from labapp.ranging.estimate import LOCATOR_CHUNK
 from labapp.ranging.estimators import EstimatorRun, paper_runs
 
 
@@ -69,7 +69,8 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
         "batch_ratio": 1e3 * batch_s / batch / floor_ms,
         "beyond_paper_ms": beyond,
         "beyond_paper_windows": len(beyond_windows),
-        "beyond_paper_batch": CHUNK,
+        "beyond_paper_batch": LOCATOR_CHUNK,
+        "beyond_paper_singles": min(len(beyond_windows), SINGLE_WINDOWS),
         "targets_ms": PER_WINDOW_TARGETS_MS,
         "quiet_floor_ms": QUIET_FLOOR_MS,
     }
@@ -80,7 +81,8 @@ PER_WINDOW_TARGETS_MS = {"paper": 0.4, "adaptive": 1.0, "multipath": 1.5}  # iss
 # targets in ms hold there, so each is printed as the ratio to that floor, which is what a
 # run on a loaded machine (its floor up to 2.4x higher) is compared with.
 QUIET_FLOOR_MS = 0.064
-BEYOND_PAPER_WINDOWS = 100  # windows each estimator beyond the paper is timed on
+BEYOND_PAPER_WINDOWS = 2 * LOCATOR_CHUNK  # windows each estimator beyond the paper is timed on
+SINGLE_WINDOWS = 100  # of them, each timed alone too
 
 
 def _cpu_s() -> float:
@@ -123,15 +125,16 @@ def _per_window_s(work: Callable[[np.ndarray], object],
 
 def _beyond_paper(comp: PulseCompressor, windows: np.ndarray) -> dict[str, dict[str, float]]:
     """Time per window (ms) of each estimator beyond the paper (each refines itself), each
-    alone: the median over single windows, and per window in batches of CHUNK windows (what
-    estimate_distances hands a locator at a time; it fits them in lock-step), each batch the
-    shortest of three calls, as a single window is. Fits are shared only within one
-    estimate_distances call and one estimator, so none is reused here."""
-    batches = [windows[i:i + CHUNK] for i in range(0, len(windows), CHUNK)]
+    alone: the median over the first SINGLE_WINDOWS windows each alone, and per window in
+    batches of LOCATOR_CHUNK windows (what estimate_distances hands a locator at a time; it
+    fits them in lock-step), each batch the shortest of three calls, as a single window is.
+    Fits are shared only within one estimate_distances call and one estimator, so none is
+    reused here."""
+    batches = [windows[i:i + LOCATOR_CHUNK] for i in range(0, len(windows), LOCATOR_CHUNK)]
     out = {}
     for run in default_runs():
         if not run.estimator.paper:
-            single = _per_window_s(partial(_alone, comp, run), windows)
+            single = _per_window_s(partial(_alone, comp, run), windows[:SINGLE_WINDOWS])
             batched = _per_window_s(partial(_alone, comp, run), batches)
             out[run.label] = {"single_ms_median": 1e3 * statistics.median(single),
                               "batch_ms": 1e3 * sum(batched) / len(windows)}
@@ -372,9 +375,10 @@ def render(result: dict[str, Any]) -> str:
         f"the floor (target {targets['paper']} ms = {targets['paper'] / quiet:.1f}x)",
         f"  floor, {result['floor']}: {floor:.3f} ms per window (the targets' ratios are to "
         f"its {quiet} ms on this machine idle)",
-        "  each estimator beyond the paper alone, per window: median of single windows; "
-        f"in batches of {result['beyond_paper_batch']} of {result['beyond_paper_windows']} "
-        "windows (targets: per window in a batch):",
+        f"  each estimator beyond the paper alone, per window: median of "
+        f"{result['beyond_paper_singles']} single windows; in batches of "
+        f"{result['beyond_paper_batch']} of {result['beyond_paper_windows']} windows (targets: "
+        "per window in a batch):",
     ]
     for label, row in result["beyond_paper_ms"].items():
         target = targets.get(label)

@@ -30,6 +30,7 @@ from labapp.jobs import (
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
 from labapp.ranging.calibration import PhaseCorrection, calibrated
 from labapp.ranging.compression import CompressorLayout
+from labapp.ranging.estimate import LOCATOR_CHUNK
 from labapp.ranging.estimators import EstimatorRun, default_runs
 from labapp.ranging.fusion import Fused, align
 from labapp.ranging.stats import absolute_errors
@@ -39,7 +40,9 @@ from labapp.session.store import CAPTURE_CHUNK, Captures
 from labapp.setup import SessionSetup
 from labapp.waveforms import quantize
 
-JOB_WINDOWS = 64  # windows per job: enough to amortise a worker round trip, few enough to share
+# windows per job: a locator's batch (its fits cost least per window in batches this large),
+# enough to amortise a worker round trip, few enough to share
+JOB_WINDOWS = LOCATOR_CHUNK
 POOL_MIN_WINDOWS = 2000  # fewer windows are done in-process sooner than workers can start
 
 

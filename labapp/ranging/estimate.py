@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from contextlib import nullcontext
 from functools import cache
 
 import numpy as np
@@ -15,6 +14,10 @@ from labapp.ranging.fits import FitCache
 from labapp.ranging.refine import refine_index
 
 CHUNK = 32  # windows compressed together: large enough to amortise calls, small enough for cache
+# windows a locator fits together: its fits are lock-step loops of small matrix operations,
+# whose cost per call is mostly numpy's overhead (multipath per window: 1.3-1.4 ms in 32s,
+# 0.8 ms in 128s; the paper's pickers are fastest in 32s)
+LOCATOR_CHUNK = 128
 
 
 @cache
@@ -35,44 +38,60 @@ def estimate_distances(comp: PulseCompressor, windows: np.ndarray,
     windows is (n_rx,) or (n, n_rx); the result arrays have one entry per window. refine=False
     is the paper's integer-lag pick; refine=True interpolates the picked lobe (see refine.py).
     Window locators (the estimators beyond the paper) always return fractional lags; the fits
-    they share (see fits.py) are shared within each batch of CHUNK windows and then dropped.
+    they share (see fits.py) are shared within each batch of LOCATOR_CHUNK windows and then
+    dropped.
     """
     runs = default_runs() if runs is None else runs
     w = np.atleast_2d(np.asarray(windows, dtype=float))
-    positions = np.concatenate(
-        [_positions(comp, w[i:i + CHUNK], runs, refine) for i in range(0, w.shape[0], CHUNK)],
-        axis=1,
-    ) if w.shape[0] else np.empty((len(runs), 0))
+    positions = np.full((len(runs), w.shape[0]), np.nan)
+    locators = [k for k, run in enumerate(runs) if run.estimator.locate is not None]
+    pickers = [k for k, run in enumerate(runs) if run.estimator.locate is None]
+    if locators:
+        # the locators' matrices are small (at most 196 x 94): BLAS threads only cost them time
+        with _blas().limit(limits=1, user_api="blas"):
+            for i in range(0, w.shape[0], LOCATOR_CHUNK):
+                positions[locators, i:i + LOCATOR_CHUNK] = _located(
+                    comp, w[i:i + LOCATOR_CHUNK], [runs[k] for k in locators])
+    if pickers:
+        for i in range(0, w.shape[0], CHUNK):
+            positions[pickers, i:i + CHUNK] = _picked(comp, w[i:i + CHUNK],
+                                                       [runs[k] for k in pickers], refine)
     distances = (comp.lags[0] + positions) * (comp.sound_speed_mps / comp.fs_hz)
     return {run.label: distances[k] for k, run in enumerate(runs)}
 
 
-def _positions(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun],
-               refine: bool) -> np.ndarray:
-    """Fractional profile index per run and window (NaN where nothing was found)."""
-    positions = np.full((len(runs), w.shape[0]), np.nan)
+def _by_estimator(runs: Sequence[EstimatorRun]) -> list[list[int]]:
+    """The runs' indices, grouped by estimator (its parameter sets are run together)."""
     groups: dict[str, list[int]] = {}
     for k, run in enumerate(runs):
         groups.setdefault(run.estimator.id, []).append(k)
-    pickers = [m for m in groups.values() if runs[m[0]].estimator.locate is None]
-    fits = FitCache()  # these windows' fits, shared by the locators below (adaptive's)
-    locators = [m for m in groups.values() if runs[m[0]].estimator.locate is not None]
-    # the locators' matrices are small (at most 196 x 94): BLAS threads only cost them time
-    with _blas().limit(limits=1, user_api="blas") if locators else nullcontext():
-        for members in locators:
-            locate = runs[members[0]].estimator.locate
-            assert locate is not None
-            params = [runs[k].params for k in members]
-            positions[members] = locate(w, comp, params, fits) - comp.lags[0]
-    if not pickers:
-        return positions
+    return list(groups.values())
+
+
+def _located(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun]
+             ) -> np.ndarray:
+    """Fractional profile index per locator run and window (NaN where nothing was found)."""
+    positions = np.full((len(runs), w.shape[0]), np.nan)
+    fits = FitCache()  # these windows' fits, shared by the locators (adaptive's)
+    for members in _by_estimator(runs):
+        locate = runs[members[0]].estimator.locate
+        assert locate is not None
+        positions[members] = locate(w, comp, [runs[k].params for k in members], fits) \
+            - comp.lags[0]
+    return positions
+
+
+def _picked(comp: PulseCompressor, w: np.ndarray, runs: Sequence[EstimatorRun], refine: bool
+            ) -> np.ndarray:
+    """Fractional profile index per picker run and window (NaN where nothing was found)."""
+    positions = np.full((len(runs), w.shape[0]), np.nan)
     if refine:
         analytic = comp.correlate_analytic(w)
         magnitude, envelope = np.abs(analytic.real), np.abs(analytic)
     else:
         magnitude = np.abs(comp.correlate(w))
     profiles = Profiles(magnitude)  # shared by the pickers below
-    for members in pickers:
+    for members in _by_estimator(runs):
         pick = runs[members[0]].estimator.pick
         assert pick is not None  # every estimator without a locator is a profile picker
         picks = pick(profiles, comp, [runs[k].params for k in members])
