@@ -56,8 +56,7 @@ class PngWriter:
 
     def write(self, path: Path, rgba: np.ndarray) -> Path:
         """Queue the pixels (copied: the canvas draws on) to be written to path."""
-        pixels = rgba[..., :3] if (rgba[..., 3] == 255).all() else rgba
-        self._pending.append(self._pool.submit(_write_png, path, np.array(pixels)))
+        self._pending.append(self._pool.submit(_write_png, path, rgba.copy()))
         return path
 
     def __enter__(self) -> PngWriter:
@@ -70,7 +69,8 @@ class PngWriter:
                 pending.result()
 
 
-def _write_png(path: Path, pixels: np.ndarray) -> None:
+def _write_png(path: Path, rgba: np.ndarray) -> None:
+    pixels = np.ascontiguousarray(rgba[..., :3]) if (rgba[..., 3] == 255).all() else rgba
     Image.fromarray(pixels).save(path, format="png", dpi=(DPI, DPI))
 
 
