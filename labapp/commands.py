@@ -128,27 +128,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return _replay(args)
 
 
-def _output_folder(out: Path) -> None:
-    """Make replay's output folder, before any work: one that cannot be made fails now, not
-    after the replay."""
-    folder = Path(out)
-    while not folder.exists() and folder != folder.parent:  # the part that exists already
-        folder = folder.parent
-    if not folder.is_dir():
-        raise SessionError(f"--out {out} is not allowed: {folder} is an existing file; "
-                           "give a folder (new or existing) for the tables and figures.")
-    try:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SessionError(f"--out {out} cannot be made ({exc.strerror or exc}).") from None
-
-
 def _replay(args: argparse.Namespace) -> int:
     from labapp.replay import (
         CapturesCsv,
         replay_runs,
         replay_session,
         statistics,
+        writable_folder,
         write_outputs,
     )
     from labapp.session.session import Session
@@ -160,7 +146,7 @@ def _replay(args: argparse.Namespace) -> int:
         raise SessionError("--predict-alpha writes its tables and figures into --out: give "
                            "--out DIR with --json.")
     if args.out is not None:
-        _output_folder(args.out)
+        writable_folder(args.out)
     names = [Path(p).stem for p in args.sessions]
     twins = sorted({n for n in names if names.count(n) > 1})
     if twins:

@@ -8,6 +8,7 @@ stored windows are never changed.
 from __future__ import annotations
 
 import re
+import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from itertools import groupby
@@ -36,7 +37,7 @@ from labapp.ranging.fusion import Fused, align
 from labapp.ranging.stats import absolute_errors
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session
-from labapp.session.store import CAPTURE_CHUNK, Captures
+from labapp.session.store import CAPTURE_CHUNK, Captures, SessionError
 from labapp.setup import SessionSetup
 from labapp.waveforms import quantize
 
@@ -208,6 +209,28 @@ class CapturesCsv:
 def _origin(session: Session) -> dict[str, object]:
     return {"recorded_with": session.provenance.driver,
             "simulated": session.provenance.simulated}
+
+
+def writable_folder(out: Path, what: str = "--out") -> None:
+    """Make the tables' and figures' folder (`what`, as the user named it), before any work:
+    one that cannot be made or written fails now, in one sentence, not after the replay."""
+    folder = Path(out)
+    while not folder.exists() and folder != folder.parent:  # the part that exists already
+        folder = folder.parent
+    if not folder.is_dir():
+        raise SessionError(f"{what} {out} is not allowed: {folder} is an existing file; "
+                           "give a folder (new or existing) for the tables and figures.")
+    try:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SessionError(f"{what} {out} cannot be made ({exc.strerror or exc}).") from None
+    try:
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise SessionError(f"{what} {out} is not allowed: no file can be written in it "
+                           f"({exc.strerror or exc}); give a folder you can write to."
+                           ) from None
 
 
 def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,

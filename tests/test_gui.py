@@ -181,10 +181,23 @@ def test_export_runs_on_a_worker_with_progress_and_stops(qtbot, window, tmp_path
     assert view.status.text() == f"wrote {len(everything)} files to {tmp_path / 'all'}"
     assert view.progress.maximum() > 1
     view.export_in_background(tmp_path / "part")
+    view.export_in_background(tmp_path / "second")  # while one runs: said, not dropped
+    assert view.status.text() == ("an export is running: wait for it or press Stop, then "
+                                  f"export to {tmp_path / 'second'} again.")
     view.stop()
     qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
-    assert "stopped; the files written so far are kept" in view.status.text()
+    message = view.status.text()
+    assert message.startswith(f"export to {tmp_path / 'part'} stopped after ")
+    assert message.endswith(" figures; the files written so far are kept.")
     assert 0 < len(list((tmp_path / "part").iterdir())) < len(everything)
+    assert not (tmp_path / "second").exists()
+
+
+def test_export_without_a_session_says_what_to_do_first(qtbot, window, tmp_path):
+    window.analysis.export_in_background(tmp_path / "none")
+    assert window.analysis.status.text() == ("open a session first: there is nothing to "
+                                             "export yet.")
+    assert not (tmp_path / "none").exists()
 
 
 def test_the_export_draws_in_a_process_of_its_own(qtbot, window, tmp_path, monkeypatch):
@@ -211,11 +224,13 @@ def test_an_export_that_cannot_write_says_so_in_one_sentence(qtbot, window, tmp_
     blocked = tmp_path / "a file"
     blocked.write_text("")
     view = window.analysis
-    view.export_in_background(blocked)
-    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    view.export_in_background(blocked / "sub")
     message = view.error.text()
-    assert not view.error.isHidden() and message.startswith(f"{blocked}: the export failed (")
-    assert "Traceback" not in message and blocked.read_text() == ""
+    assert not view.is_busy() and not view.error.isHidden()
+    assert message == (f"the export folder {blocked / 'sub'} is not allowed: {blocked} is an "
+                       "existing file; give a folder (new or existing) for the tables and "
+                       "figures.")
+    assert blocked.read_text() == ""
 
 
 def test_drill_down_shows_the_point_windows(qtbot, window, tmp_path):

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,6 +74,16 @@ def test_replay_into_an_existing_file_is_one_sentence(session, tmp_path, capsys,
     message = one_sentence(capsys)
     assert f"--out {out} is not allowed: {tmp_path / 'afile'} is an existing file" in message
     assert (tmp_path / "afile").read_text() == "keep"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux's /proc")
+def test_replay_into_a_folder_it_cannot_write_is_one_sentence(session, capsys):
+    """/proc exists and is a folder, but no file can be made in it (as a read-only mount):
+    the replay stops before any work, not with a traceback after it."""
+    assert main(["replay", str(session), "--estimators", "maximum", "--out", "/proc"]) == 2
+    message = one_sentence(capsys)
+    assert message.startswith("labapp: --out /proc is not allowed: no file can be written in")
+    assert message.endswith("; give a folder you can write to.")
 
 
 # 3. sweep and export into a folder that does not exist yet --------------------------------

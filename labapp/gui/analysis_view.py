@@ -53,6 +53,7 @@ from labapp.replay import (
     point_errors,
     replay_runs,
     statistics,
+    writable_folder,
     write_outputs,
 )
 from labapp.session.calibration import Calibration
@@ -61,6 +62,8 @@ from labapp.session.session import Session
 
 class ReplayJob(QObject):
     """Loads and replays one session on a worker thread, so the window stays live."""
+
+    doing = "a replay"
 
     progressed = Signal(int, int)  # jobs done, jobs
     replayed = Signal(object)  # points_view.Replayed
@@ -239,14 +242,21 @@ class AnalysisView(QWidget, JobView):
 
     def open_session(self, path: Path) -> None:
         """Replay the session on a worker thread (progress bar, Stop), then show it."""
-        if self.is_busy():
-            self.status.setText(f"a replay is running: wait for it or press Stop, then open "
-                                f"{path} again.")
+        if self._says_busy(f"open {path}"):
             return
         job = ReplayJob(Path(path), self.runs, self.calibration.calibration)
         job.replayed.connect(self._replayed, Qt.ConnectionType.QueuedConnection)
         self._begin(job, job.replayed, f"replaying {Path(path).name} with {len(self.runs)} "
                     "estimator runs...")
+
+    def _says_busy(self, then: str) -> bool:
+        """Whether a replay or an export runs; if one does, the status line says what to do
+        (`then`: what the operator asked for) instead of dropping the request."""
+        if not self.is_busy():
+            return False
+        self.status.setText(f"{self._job.doing} is running: wait for it or press Stop, then "
+                            f"{then} again.")
+        return True
 
     def _progressed(self, done: int, total: int) -> None:
         self.progress.setMaximum(total)
@@ -271,9 +281,7 @@ class AnalysisView(QWidget, JobView):
     def set_calibration(self, path: Path | None) -> None:
         """Replay with this calibration file from now on (None: without), and the current
         session again; a bad file is its one-sentence error and changes nothing."""
-        if self.is_busy():
-            self.status.setText("a replay or export is running: wait for it or press Stop, "
-                                "then choose the calibration again.")
+        if self._says_busy("choose the calibration"):
             return
         try:
             self.calibration.load(path)
@@ -502,6 +510,9 @@ class AnalysisView(QWidget, JobView):
 
     def _export_dialog(self) -> None:
         if self.current is None:
+            self.status.setText("open a session first: there is nothing to export yet.")
+            return
+        if self._says_busy("export"):
             return
         folder = QFileDialog.getExistingDirectory(self, "Export tables and figures to")
         if folder:
@@ -510,7 +521,15 @@ class AnalysisView(QWidget, JobView):
     def export_in_background(self, folder: Path) -> None:
         """export() on a worker thread, with the progress bar and Stop (one figure at a
         time: seconds for a session of many estimators)."""
-        if self.current is None or self.is_busy():
+        if self.current is None:
+            self.status.setText("open a session first: there is nothing to export yet.")
+            return
+        if self._says_busy(f"export to {folder}"):
+            return
+        try:
+            writable_folder(folder, "the export folder")
+        except UserError as exc:
+            self._failed(str(exc))
             return
         session, frame, stats = self.sessions[self.current]
         result = self.replays[session.name]
@@ -529,6 +548,7 @@ class ExportJob(QObject):
     their own (labapp.gui.exporting); Stop ends it between two figures (the files written
     so far stay)."""
 
+    doing = "an export"
     progressed = Signal(int, int)
     written = Signal(object)  # list of paths
     failed = Signal(str)

@@ -68,7 +68,10 @@ def _write(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: l
            folder: Path, points: pd.DataFrame | None, messages: multiprocessing.Queue,
            stop: Event) -> None:
     """In the child: write_outputs, each figure reported, stopped once `stop` is set."""
+    figures = [0, 0]  # written, to write
+
     def advance(done: int, total: int) -> None:
+        figures[:] = done, total
         messages.put(("progress", done, total))
         if stop.is_set():
             raise Cancelled()
@@ -77,10 +80,13 @@ def _write(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: l
         paths = write_outputs(session, frame, stats, labels, folder, on_advance=advance,
                               points=points)
     except Cancelled:
-        messages.put(("stopped", f"export to {folder} stopped; the files written so far "
-                                 "are kept."))
-    except (OSError, UserError) as exc:
-        messages.put(("failed", f"{folder}: the export failed ({exc})."))
+        messages.put(("stopped", f"export to {folder} stopped after {figures[0]} of "
+                                 f"{figures[1]} figures; the files written so far are kept."))
+    except OSError as exc:  # the disk filled, the folder went away
+        messages.put(("failed", f"the export to {folder} failed: {exc.filename or folder} "
+                                f"could not be written ({exc.strerror or exc})."))
+    except UserError as exc:
+        messages.put(("failed", f"the export to {folder} failed: {exc}"))
     except Exception as exc:  # an unexpected bug: say it, the window stays alive
         messages.put(("failed", f"the export to {folder} failed: {type(exc).__name__}: "
                                 f"{exc}"))
