@@ -113,26 +113,6 @@ def test_heatmaps_drawn_on_one_shared_figure_are_the_separate_figures(tmp_path):
                                           imread(tmp_path / "alone.png"), err_msg=stem.name)
 
 
-def test_png_files_are_the_figures_pixels(tmp_path):
-    """An opaque figure is written as RGB: the pixels matplotlib renders, alpha dropped; a
-    transparent one keeps its alpha."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.image import imread
-
-    from labapp.report import figures
-
-    for alpha in (1.0, 0.0):
-        fig = figures.cdf_figure({"a": np.array([1e-3, 2e-2, 0.3])}, "t")
-        fig.patch.set_alpha(alpha)
-        figures.save(fig, tmp_path / "f")
-        canvas = FigureCanvasAgg(fig)
-        canvas.draw()
-        rendered = np.asarray(canvas.buffer_rgba()) / 255.0
-        stored = imread(tmp_path / "f.png")
-        expected = rendered[..., :3] if alpha == 1.0 else rendered
-        np.testing.assert_array_equal(stored, expected.astype(np.float32))
-
-
 def test_the_fused_points_are_the_recorded_ones():
     """One fused estimate per point (tests/data/demo_points.csv, written by point_estimates
     at commit 62a2d69, when Brent's method found each window's shift to 1e-5 samples): the

@@ -21,7 +21,7 @@ from matplotlib.patches import Rectangle
 
 from labapp.gui import theme
 from labapp.ranging.stats import cdf_points
-from labapp.report.figures import ERROR_NORM, cell_edges, on_grid
+from labapp.report.figures import ERROR_NORM, cell_edges, log_error_range, on_grid
 
 Scale = Literal["log", "linear"]
 FUSED = " (fused)"  # after a run's label: the CDF of its fused estimates, one per point
@@ -92,17 +92,12 @@ def axis_range(errors: Mapping[str, np.ndarray], scale: Scale) -> tuple[float, f
     log: from the decade at or below the smallest positive error (never above 1 mm) to the
     decade above the largest; linear: from 0 to the largest 95th percentile of the curves
     shown (their tails go on to the right, towards 1, past the axis end)."""
-    finite = np.concatenate([np.asarray(e, dtype=float)[np.isfinite(e)] for e in
-                             errors.values()] or [np.zeros(0)])
-    if scale == "linear":
-        p95 = [np.percentile(e[np.isfinite(e)], 95) for e in map(np.asarray, errors.values())
-               if np.isfinite(e).any()]
-        hi = 1.15 * max(p95, default=ERROR_NORM[0])
-        return 0.0, max(hi, 1e-6)
-    positive = finite[finite > 0]
-    lo = 10.0 ** np.floor(np.log10(positive.min())) if positive.size else ERROR_NORM[0]
-    hi = 10.0 ** np.ceil(np.log10(positive.max())) if positive.size else ERROR_NORM[1]
-    return min(lo, ERROR_NORM[0]), max(hi, 10 * lo)
+    if scale == "log":
+        return log_error_range(errors)
+    p95 = [np.percentile(e[np.isfinite(e)], 95) for e in map(np.asarray, errors.values())
+           if np.isfinite(e).any()]
+    hi = 1.15 * max(p95, default=ERROR_NORM[0])
+    return 0.0, max(hi, 1e-6)
 
 
 def cdf_figure(errors: Mapping[str, np.ndarray], title: str, scale: Scale = "log",

@@ -132,7 +132,8 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     for ax in axes.ravel()[len(labels):]:
         ax.set_visible(False)
     if mesh is not None:
-        fig.colorbar(mesh, ax=axes, label="|error| (m)", shrink=0.8)
+        # the ends stand for beyond them too: below 1 mm and above 10 m
+        fig.colorbar(mesh, ax=axes, label="|error| (m)", shrink=0.8, extend="both")
     fig.suptitle(title)
     return fig
 
@@ -215,18 +216,35 @@ _LEGEND_INSIDE_MAX = 8  # more curves than this and the legend moves beside the 
 _LINE_STYLES = ("-", "--", ":")
 
 
+def log_error_range(errors: Mapping[str, np.ndarray]) -> tuple[float, float]:
+    """A log |error| axis on which no estimate lies below the start: from the decade at or
+    below the smallest positive error (never above 1 mm) to the decade above the largest."""
+    finite = np.concatenate([np.asarray(e, dtype=float)[np.isfinite(e)] for e in
+                             errors.values()] or [np.zeros(0)])
+    positive = finite[finite > 0]
+    lo = 10.0 ** np.floor(np.log10(positive.min())) if positive.size else ERROR_NORM[0]
+    hi = 10.0 ** np.ceil(np.log10(positive.max())) if positive.size else ERROR_NORM[1]
+    return min(lo, ERROR_NORM[0]), max(hi, 10 * lo)
+
+
 def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
-    """Empirical CDF of |error| per estimator; failed estimates keep a curve below 1."""
+    """Empirical CDF of |error| per estimator; failed estimates keep a curve below 1. The
+    axis hides no estimate (log_error_range): a curve that starts above 0 at its left end
+    has estimates that small, not clipped ones."""
     many = len(errors) > _LEGEND_INSIDE_MAX
+    lo, hi = log_error_range(errors)
     fig = Figure(figsize=(9.5 if many else 7.0, 4.5), layout="constrained")
     ax = fig.subplots()
     for k, (label, err) in enumerate(errors.items()):
         x, f = cdf_points(err)
+        # each curve starts at 0 on the axis start: exact zeros (only these can sit on a
+        # log axis's start) are drawn there
+        x, f = np.concatenate([[lo], np.maximum(x, lo)]), np.concatenate([[0.0], f])
         # ten colours, then the next line style: every curve stays tellable apart
-        ax.step(np.clip(x, ERROR_NORM[0], None), f, where="post", label=label, linewidth=1.2,
+        ax.step(x, f, where="post", label=label, linewidth=1.2,
                 color=f"C{k % 10}", linestyle=_LINE_STYLES[k // 10 % len(_LINE_STYLES)])
     ax.set_xscale("log")
-    ax.set_xlim(*ERROR_NORM)
+    ax.set_xlim(lo, hi)
     ax.set_ylim(0, 1)
     ax.set_xlabel("|error| (m)")
     ax.set_ylabel("fraction of estimates")
