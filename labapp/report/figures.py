@@ -17,6 +17,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.ticker import LogLocator
 from PIL import Image
 
 from labapp.ranging.stats import cdf_points
@@ -245,6 +246,9 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
                 color=f"C{k % 10}", linestyle=_LINE_STYLES[k // 10 % len(_LINE_STYLES)])
     ax.set_xscale("log")
     ax.set_xlim(lo, hi)
+    # minor ticks at 2 and 5: a grid that stays readable over the 8 decades a carrier-phase
+    # estimator spans (and a fifth of the tick objects to lay out)
+    ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
     ax.set_ylim(0, 1)
     ax.set_xlabel("|error| (m)")
     ax.set_ylabel("fraction of estimates")
