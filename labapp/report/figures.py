@@ -7,6 +7,7 @@ metre-sized outliers are both visible.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
@@ -46,13 +47,14 @@ def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",),
 
 
 class PngWriter:
-    """PNG files compressed on a thread of their own while the next figure is drawn (Pillow
+    """PNG files compressed on threads of their own while the next figure is drawn (Pillow
     releases the interpreter's lock while it compresses), as RGB where the figure is opaque:
     the same pixels, a third less to compress than RGBA. Leaving the block waits for every
     file, so a stop between two figures leaves no half-written one."""
 
     def __init__(self) -> None:
-        self._pool = ThreadPoolExecutor(max_workers=1)
+        # compressing is slower than drawing (a heatmap: about 4 ms drawn, 6-10 compressed)
+        self._pool = ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1))
         self._pending: list[Future[None]] = []
 
     def write(self, path: Path, rgba: np.ndarray) -> Path:
@@ -72,7 +74,8 @@ class PngWriter:
 
 def _write_png(path: Path, rgba: np.ndarray) -> None:
     pixels = np.ascontiguousarray(rgba[..., :3]) if (rgba[..., 3] == 255).all() else rgba
-    Image.fromarray(pixels).save(path, format="png", dpi=(DPI, DPI))
+    # zlib level 3, not Pillow's 6: a third less time for files about 6 % larger
+    Image.fromarray(pixels).save(path, format="png", dpi=(DPI, DPI), compress_level=3)
 
 
 @contextmanager
