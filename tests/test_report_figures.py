@@ -50,3 +50,15 @@ def test_png_files_are_the_figures_pixels(tmp_path):
         stored = imread(tmp_path / "f.png")
         expected = rendered[..., :3] if alpha == 1.0 else rendered
         np.testing.assert_array_equal(stored, expected.astype(np.float32))
+
+
+def test_a_single_heatmap_is_as_tall_as_its_grid():
+    """One panel keeps the room's aspect (equal axes): a wide room's figure is short, a deep
+    room's tall, instead of one height with white bands above and below the wide one."""
+    def height(nx: int, ny: int) -> float:
+        xy = np.array([(0.3 * i, 0.3 * j) for j in range(ny) for i in range(nx)])
+        fig = figures.heatmap_panels({"a": np.full(len(xy), 0.01)}, xy, "t", None, 1)
+        return fig.get_size_inches()[1]
+
+    wide, square, deep = height(10, 4), height(6, 6), height(4, 10)
+    assert 2.8 <= wide < square < deep <= 7.0

@@ -117,6 +117,7 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     labels = list(errors)
     rows = -(-len(labels) // columns)
     cols = -(-len(labels) // rows)  # balanced: 5 panels as 3 + 2, not 4 + 1
+    ex, ey = cell_edges(xs), cell_edges(ys)
     size = (5.2, 4.2) if len(labels) == 1 else (3.4 * cols, 2.6 * rows + 0.6)
     fig = Figure(figsize=size, layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
@@ -124,7 +125,7 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
     mesh = None
     for ax, label in zip(axes.ravel(), labels, strict=False):
         grid = on_grid(points_xy, errors[label])
-        mesh = ax.pcolormesh(cell_edges(xs), cell_edges(ys), grid, norm=norm, cmap="viridis")
+        mesh = ax.pcolormesh(ex, ey, grid, norm=norm, cmap="viridis")
         if source_xy is not None:
             # the source usually sits outside the grid: draw it beyond the axes, unclipped
             ax.plot(*source_xy[:2], marker="*", color="red", markersize=10, clip_on=False)
@@ -135,6 +136,9 @@ def heatmap_panels(errors: Mapping[str, np.ndarray], points_xy: np.ndarray, titl
         ax.tick_params(labelsize=7)
     for ax in axes.ravel()[len(labels):]:
         ax.set_visible(False)
+    if len(labels) == 1:  # as tall as the panel's aspect asks: no band of white above it
+        (x0, x1), (y0, y1) = axes[0, 0].get_xlim(), axes[0, 0].get_ylim()
+        fig.set_size_inches(5.2, float(np.clip(3.6 * (y1 - y0) / (x1 - x0) + 1.3, 2.8, 7.0)))
     if mesh is not None:
         # the ends stand for beyond them too: below 1 mm and above 10 m
         fig.colorbar(mesh, ax=axes, label="|error| (m)", shrink=0.8, extend="both")
