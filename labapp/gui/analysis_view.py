@@ -135,6 +135,8 @@ class AnalysisView(QWidget, JobView):
         refresh = QPushButton("Refresh")
         refresh.clicked.connect(self.refresh)
         self.status = QLabel()
+        self.status.setWordWrap(True)  # a long sentence wraps rather than losing its end
+        self.status.setMinimumHeight(2 * self.status.fontMetrics().lineSpacing() + 4)
         self.title = QLabel()  # the session's name (SIMULATED for a mock); its path on hover
         self.title.setStyleSheet("font-size: 15px; font-weight: bold")
         self.error = QLabel()  # what went wrong opening or replaying a session, unmissable
