@@ -44,6 +44,9 @@ from labapp.waveforms import quantize
 # windows per job: a locator's batch (its fits cost least per window in batches this large),
 # enough to amortise a worker round trip, few enough to share
 JOB_WINDOWS = LOCATOR_CHUNK
+# the paper's pickers alone: more, smaller jobs (a 50,000-capture session: 2,400-2,480
+# captures/s in jobs of 64, 2,220-2,350 in jobs of 128)
+PICKER_JOB_WINDOWS = 64
 POOL_MIN_WINDOWS = 2000  # fewer windows are done in-process sooner than workers can start
 
 
@@ -120,7 +123,7 @@ def _chunk_estimates(session: Session, cap: Captures, config: RangingConfig,
                      runs: Sequence[EstimatorRun], adc_bits: int | None, refine: bool,
                      workers: int, advance: Callable[[int, int], None], cancel: CancelToken,
                      correction: PhaseCorrection | None = None) -> pd.DataFrame:
-    """The rows of one chunk of captures: its windows as jobs of JOB_WINDOWS, each on its
+    """The rows of one chunk of captures: its windows as jobs (_job_windows), each on its
     capture's clock (twice with a correction: as recorded, then calibrated)."""
     windows = cap.windows
     if adc_bits is not None:
@@ -129,20 +132,27 @@ def _chunk_estimates(session: Session, cap: Captures, config: RangingConfig,
     suffixes = ("",) if correction is None else ("", CALIBRATED)
     columns = {run.label + x: np.full(len(cap.ids), np.nan) for x in suffixes for run in runs}
     clocks = np.stack([cap.ai_rate_hz, cap.trigger_instant_s], axis=1)
-    jobs, job_rows = [], []
+    jobs, job_rows, per_job = [], [], _job_windows(runs)
     for rate, instant in np.unique(clocks, axis=0):
         rows = np.flatnonzero((clocks[:, 0] == rate) & (clocks[:, 1] == instant))
         for suffix in suffixes:
             processing = _processing(config, float(rate), float(instant), runs, refine,
                                      correction if suffix else None)
-            for start in range(0, rows.size, JOB_WINDOWS):
-                job_rows.append((rows[start:start + JOB_WINDOWS], suffix))
+            for start in range(0, rows.size, per_job):
+                job_rows.append((rows[start:start + per_job], suffix))
                 jobs.append((processing, Batch(windows[job_rows[-1][0]])))
     results = run_jobs(jobs, f"replay {session.name}", workers, advance, cancel)
     for (rows, suffix), result in zip(job_rows, results, strict=True):
         for label, values in result.items():
             columns[label + suffix][rows] = values
     return _frame(session, cap, columns)
+
+
+def _job_windows(runs: Sequence[EstimatorRun]) -> int:
+    """Windows per job: JOB_WINDOWS, or at most PICKER_JOB_WINDOWS when no locator runs."""
+    if all(run.estimator.locate is None for run in runs):
+        return min(JOB_WINDOWS, PICKER_JOB_WINDOWS)
+    return JOB_WINDOWS
 
 
 def _frame(session: Session, cap: Captures, columns: dict[str, np.ndarray]) -> pd.DataFrame:
@@ -422,14 +432,14 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
             fused[key] = (one, rate, instant)
     suffixes = ("",) if correction is None else ("", CALIBRATED)
     coherent = [key for key, (f, _, _) in fused.items() if f.coherent]
-    jobs, owners = [], []
+    jobs, owners, per_job = [], [], _job_windows(runs)
     for clock in dict.fromkeys(fused[key][1:] for key in coherent):
         mine = [key for key in coherent if fused[key][1:] == clock]
         for suffix in suffixes:
             processing = _processing(config, *clock, runs, refine,
                                      correction if suffix else None)
-            for start in range(0, len(mine), JOB_WINDOWS):
-                owners.append((mine[start:start + JOB_WINDOWS], suffix))
+            for start in range(0, len(mine), per_job):
+                owners.append((mine[start:start + per_job], suffix))
                 jobs.append((processing, Batch(np.array([fused[key][0].window
                                                          for key in owners[-1][0]]))))
     results = run_jobs(jobs, f"fusion {session.name}", workers, on_advance, cancel)
