@@ -1,8 +1,9 @@
-"""Figure builders shared by the headless reports (and later the GUI's export).
+"""Figure builders shared by the headless reports and the GUI's export.
 
 Each function turns data into a matplotlib Figure (no pyplot, so no global state and no
-display); `save` writes it. Errors are shown on a log scale from 1 mm, where centimetre work and
-metre-sized outliers are both visible.
+display); `save` writes it. Heatmaps colour |error| on a log scale from 1 mm to 10 m, where
+centimetre work and metre-sized outliers are both visible; a CDF's log axis starts below its
+smallest error, so a carrier-phase estimator's sub-millimetre estimates are not hidden.
 """
 
 from __future__ import annotations
