@@ -130,11 +130,17 @@ def test_abort_mid_run(qtbot, small_setup, tmp_path):
         assert store.status().status == "aborted" and 3 <= store.count() < 120
 
 
-def test_export_writes_the_replay_figures(qtbot, window, tmp_path):
+def test_export_writes_the_replay_figures_and_svg_when_ticked(qtbot, window, tmp_path):
     run_to_end(qtbot, window, tmp_path / "e.labapp")
-    written = window.analysis.export(tmp_path / "export")
-    names = {p.name for p in written}
-    assert {"e_cdf.png", "e_cdf.svg", "e_statistics.csv"} <= names
+    view = window.analysis
+    view.export_svg.setChecked(True)
+    view.export_in_background(tmp_path / "export")
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
+    names = {p.name for p in (tmp_path / "export").iterdir()}
+    assert {"e_cdf.png", "e_cdf.svg", "e_statistics.csv", "e_heatmap_fused_maximum.svg"} \
+        <= names
+    assert len([n for n in names if n.endswith(".svg")]) == len(
+        [n for n in names if n.endswith(".png")])
 
 
 def test_the_mock_banner_follows_the_session_being_recorded(qtbot, small_setup, tmp_path):
@@ -179,6 +185,7 @@ def test_export_runs_on_a_worker_with_progress_and_stops(qtbot, window, tmp_path
     qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
     everything = sorted((tmp_path / "all").iterdir())
     assert view.status.text() == f"wrote {len(everything)} files to {tmp_path / 'all'}"
+    assert not [p for p in everything if p.suffix == ".svg"]  # PNG only, as labapp replay
     assert view.progress.maximum() > 1
     view.export_in_background(tmp_path / "part")
     view.export_in_background(tmp_path / "second")  # while one runs: said, not dropped
@@ -216,7 +223,7 @@ def test_the_export_draws_in_a_process_of_its_own(qtbot, window, tmp_path, monke
     qtbot.waitUntil(lambda: not view.is_busy(), timeout=120_000)
     assert view.error.isHidden(), view.error.text()
     written = {p.name for p in (tmp_path / "out").iterdir()}
-    assert {"p_cdf.png", "p_cdf.svg", "p_statistics.csv"} <= written
+    assert {"p_cdf.png", "p_heatmap_fused_maximum.png", "p_statistics.csv"} <= written
 
 
 def test_an_export_that_cannot_write_says_so_in_one_sentence(qtbot, window, tmp_path):

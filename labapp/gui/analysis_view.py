@@ -54,7 +54,6 @@ from labapp.replay import (
     replay_runs,
     statistics,
     writable_folder,
-    write_outputs,
 )
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session
@@ -132,6 +131,9 @@ class AnalysisView(QWidget, JobView):
         open_button, export_button = QPushButton("Open session..."), QPushButton("Export...")
         open_button.clicked.connect(self._open_dialog)
         export_button.clicked.connect(self._export_dialog)
+        self.export_svg = QCheckBox("SVG too")  # as labapp replay --svg: vector figures
+        self.export_svg.setToolTip("Export every figure as SVG as well as PNG (for papers): "
+                                   "several times the export's time")
         refresh = QPushButton("Refresh")
         refresh.clicked.connect(self.refresh)
         self.status = QLabel()
@@ -152,6 +154,7 @@ class AnalysisView(QWidget, JobView):
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
                   self.heatmap_of, self.speaker_box, open_button, refresh, export_button,
+                  self.export_svg,
                   self.calibration):
             top.addWidget(w)
         top.addStretch(1)
@@ -503,13 +506,6 @@ class AnalysisView(QWidget, JobView):
         if path:
             self.open_session(Path(path))
 
-    def export(self, folder: Path) -> list[Path]:
-        """The headless replay's tables and figures for the current session."""
-        session, frame, stats = self.sessions[self.current]  # type: ignore[index]
-        result = self.replays[session.name]
-        return write_outputs(session, frame, stats, result.labels, folder,
-                             points=result.points)
-
     def _export_dialog(self) -> None:
         if self.current is None:
             self.status.setText("open a session first: there is nothing to export yet.")
@@ -521,8 +517,9 @@ class AnalysisView(QWidget, JobView):
             self.export_in_background(Path(folder))
 
     def export_in_background(self, folder: Path) -> None:
-        """export() on a worker thread, with the progress bar and Stop (one figure at a
-        time: seconds for a session of many estimators)."""
+        """The headless replay's tables and figures for the current session (PNG, and SVG
+        when ticked), written in the background with the progress bar and Stop (one figure
+        at a time: seconds for a session of many estimators)."""
         if self.current is None:
             self.status.setText("open a session first: there is nothing to export yet.")
             return
@@ -535,7 +532,8 @@ class AnalysisView(QWidget, JobView):
             return
         session, frame, stats = self.sessions[self.current]
         result = self.replays[session.name]
-        job = ExportJob(session, frame, stats, result.labels, folder, result.points)
+        formats = ("png", "svg") if self.export_svg.isChecked() else ("png",)
+        job = ExportJob(session, frame, stats, result.labels, folder, result.points, formats)
         job.written.connect(self._exported, Qt.ConnectionType.QueuedConnection)
         self._begin(job, job.written, f"exporting {session.name} to {folder}...")
 
@@ -557,14 +555,16 @@ class ExportJob(QObject):
     stopped = Signal(str)
 
     def __init__(self, session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
-                 labels: list[str], folder: Path, points: pd.DataFrame) -> None:
+                 labels: list[str], folder: Path, points: pd.DataFrame,
+                 formats: tuple[str, ...]) -> None:
         super().__init__()
         self.session, self.frame, self.stats, self.points = session, frame, stats, points
-        self.labels, self.folder, self.cancel = labels, folder, CancelToken()
+        self.labels, self.folder, self.formats = labels, folder, formats
+        self.cancel = CancelToken()
 
     def run(self) -> None:
         kind, result = exporting.export(self.session, self.frame, self.stats, self.labels,
-                                        self.folder, self.points, self.cancel,
+                                        self.folder, self.points, self.formats, self.cancel,
                                         self.progressed.emit)
         {"written": self.written, "stopped": self.stopped, "failed": self.failed}[kind].emit(
             result)

@@ -28,14 +28,15 @@ POLL_S = 0.1
 
 
 def export(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: Sequence[str],
-           folder: Path, points: pd.DataFrame | None, cancel: CancelToken,
-           on_advance: Callable[[int, int], None]) -> tuple[str, Any]:
-    """write_outputs in a child process: ("written", paths), ("stopped", sentence) once
-    `cancel` is set, or ("failed", sentence)."""
+           folder: Path, points: pd.DataFrame | None, formats: Sequence[str],
+           cancel: CancelToken, on_advance: Callable[[int, int], None]) -> tuple[str, Any]:
+    """write_outputs(..., formats) in a child process: ("written", paths), ("stopped",
+    sentence) once `cancel` is set, or ("failed", sentence)."""
     context = multiprocessing.get_context("spawn")  # a forked Qt process is not safe
     messages, stop = context.Queue(), context.Event()
     # the windows stay behind: the tables and figures are made from the estimates
-    args = (replace(session, _captures=None), frame, stats, list(labels), folder, points)
+    args = (replace(session, _captures=None), frame, stats, list(labels), folder, points,
+            list(formats))
     try:
         child = context.Process(target=_write, args=(*args, messages, stop), daemon=True)
         child.start()
@@ -65,8 +66,8 @@ def export(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: S
 
 
 def _write(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: list[str],
-           folder: Path, points: pd.DataFrame | None, messages: multiprocessing.Queue,
-           stop: Event) -> None:
+           folder: Path, points: pd.DataFrame | None, formats: list[str],
+           messages: multiprocessing.Queue, stop: Event) -> None:
     """In the child: write_outputs, each figure reported, stopped once `stop` is set."""
     figures = [0, 0]  # written, to write
 
@@ -77,8 +78,8 @@ def _write(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: l
             raise Cancelled()
 
     try:
-        paths = write_outputs(session, frame, stats, labels, folder, on_advance=advance,
-                              points=points)
+        paths = write_outputs(session, frame, stats, labels, folder, formats,
+                              on_advance=advance, points=points)
     except Cancelled:
         messages.put(("stopped", f"export to {folder} stopped after {figures[0]} of "
                                  f"{figures[1]} figures; the files written so far are kept."))
