@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing
 import queue
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from multiprocessing.synchronize import Event
@@ -25,6 +26,7 @@ from labapp.replay import write_outputs
 from labapp.session.session import Session
 
 POLL_S = 0.1
+STOP_GRACE_S = 5.0  # a Stop waits this long for the figure being drawn, then ends the process
 
 
 def export(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: Sequence[str],
@@ -42,14 +44,23 @@ def export(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: S
         child.start()
     except OSError as exc:
         return "failed", f"{folder}: the export could not start a process ({exc})."
+    stopping_since: float | None = None
     try:
         while True:
-            if cancel.cancelled:
+            if cancel.cancelled and stopping_since is None:
                 stop.set()
+                stopping_since = time.monotonic()
             try:
                 kind, *payload = messages.get(timeout=POLL_S)
             except queue.Empty:
                 if child.is_alive():
+                    if stopping_since is not None and \
+                            time.monotonic() - stopping_since > STOP_GRACE_S:
+                        child.terminate()  # a Stop always stops, even a process that hangs
+                        return "stopped", (f"export to {folder} stopped: its process did "
+                                           f"not answer within {STOP_GRACE_S:.0f} s and was "
+                                           "ended; the files written so far are kept (the "
+                                           "last one may be incomplete).")
                     continue
                 try:  # what it sent just before it ended
                     kind, *payload = messages.get(timeout=POLL_S)
