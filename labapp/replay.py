@@ -149,9 +149,9 @@ def _chunk_estimates(session: Session, cap: Captures, config: RangingConfig,
 
 
 def _job_windows(runs: Sequence[EstimatorRun]) -> int:
-    """Windows per job: JOB_WINDOWS, or at most PICKER_JOB_WINDOWS when no locator runs."""
+    """Windows per job: PICKER_JOB_WINDOWS when no locator runs, else JOB_WINDOWS."""
     if all(run.estimator.locate is None for run in runs):
-        return min(JOB_WINDOWS, PICKER_JOB_WINDOWS)
+        return PICKER_JOB_WINDOWS
     return JOB_WINDOWS
 
 
@@ -286,13 +286,14 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
             tables = [point_errors(rows if speaker is None else rows[rows["speaker"] == speaker],
                                    labels) for _, _, rows in maps]
             grid = tables[0]  # every map on the per-capture map's points (a fused point is one)
-            sets = [figures.Heatmaps(
-                f"{session.title}: {what}{of}",
-                {label: aligned[label].to_numpy() for label in labels},
-                {label: out / f"{session.name}_{stem}{name and '_' + name}_{safe_name(label)}"
-                 for label in labels})
-                for (what, stem, _), aligned in zip(
-                    maps, (t.reindex(grid.index) for t in tables), strict=True)]
+            sets = []
+            for (what, stem, _), table in zip(maps, tables, strict=True):
+                aligned = table.reindex(grid.index)
+                sets.append(figures.Heatmaps(
+                    f"{session.title}: {what}{of}",
+                    {label: aligned[label].to_numpy() for label in labels},
+                    {label: out / f"{session.name}_{stem}{name and '_' + name}_"
+                     f"{safe_name(label)}" for label in labels}))
             written += figures.save_heatmaps(sets, grid[["x", "y"]].to_numpy(), position,
                                              formats, advance, png)
         errors = {k: absolute_errors(frame[k], frame["true_distance_m"]) for k in labels}

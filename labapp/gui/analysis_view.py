@@ -506,11 +506,16 @@ class AnalysisView(QWidget, JobView):
         if path:
             self.open_session(Path(path))
 
-    def _export_dialog(self) -> None:
+    def _refuses_export(self, then: str) -> bool:
+        """Whether an export cannot start now (no session yet, or a job running); the status
+        line then says why."""
         if self.current is None:
             self.status.setText("open a session first: there is nothing to export yet.")
-            return
-        if self._says_busy("export"):
+            return True
+        return self._says_busy(then)
+
+    def _export_dialog(self) -> None:
+        if self._refuses_export("export"):
             return
         folder = QFileDialog.getExistingDirectory(self, "Export tables and figures to")
         if folder:
@@ -520,10 +525,7 @@ class AnalysisView(QWidget, JobView):
         """The headless replay's tables and figures for the current session (PNG, and SVG
         when ticked), written in the background with the progress bar and Stop (one figure
         at a time: seconds for a session of many estimators)."""
-        if self.current is None:
-            self.status.setText("open a session first: there is nothing to export yet.")
-            return
-        if self._says_busy(f"export to {folder}"):
+        if self._refuses_export(f"export to {folder}") or self.current is None:
             return
         try:
             writable_folder(folder, "the export folder")
