@@ -65,6 +65,25 @@ def test_ppf_sweep_reports_an_optimum_inside_its_band():
     assert "model" in res.data["fit"]
 
 
+def test_the_ppf_fit_recovers_a_true_trend_and_reports_none_for_a_flat_optimum():
+    """The fit is reported only where the optima determine it: an exact exponential (rounded
+    to the PPF grid) gives back its own parameters; an optimum at the grid's edge at every
+    SNR, or one that moves at a single SNR, has no trend, whatever curve_fit would return."""
+    from labapp.simulate.studies import PPF_STEP, _fit_optimal_ppf
+
+    snr = np.array([0.1, 1.0, 3.0, 6.0, 10.0, 20.0, 60.0])
+    trend = np.round((0.55 + 0.30 * np.exp(-snr / 6.0)) / PPF_STEP) * PPF_STEP
+    fit = _fit_optimal_ppf(snr, trend)
+    assert fit["ok"]
+    assert fit["a"] == pytest.approx(0.55, abs=0.01)
+    assert fit["b"] == pytest.approx(0.30, abs=0.02)
+    assert fit["c"] == pytest.approx(6.0, rel=0.15)
+    for flat in (np.full(7, 0.50), np.array([0.54, 0.50, 0.50, 0.50, 0.50, 0.50, 0.50])):
+        fit = _fit_optimal_ppf(snr, flat)
+        assert not fit["ok"]
+        assert fit["reason"] == "the optimal PPF shows no trend these SNRs determine"
+
+
 def test_epanechnikov_density_integrates_to_one_and_follows_a_normal():
     rng = np.random.default_rng(0)
     x = rng.normal(1.5, 0.01, 50_000)
@@ -128,7 +147,8 @@ def test_the_reproduction_report_keeps_its_numbers(tmp_path, monkeypatch):
 
     monkeypatch.setattr(report, "StudyOptions", functools.partial(StudyOptions, grid=SMALL))
     monkeypatch.setattr(report.figures, "save", lambda fig, stem, formats=("png",): [])
-    text = report.write_report(tmp_path, workers=1, draws=200).read_text()
+    text = report.write_report(tmp_path, workers=1, draws=200).read_text().replace(
+        f"(labapp {report.__version__},", "(labapp VERSION,")  # the same numbers in any release
     expected = (Path(__file__).parent / "data" / "reproduction_small.md").read_text()
     assert [line for line in text.splitlines() if not line.startswith("Total run time")] == \
         expected.splitlines()

@@ -414,7 +414,7 @@ def test_estimators_report_runs_end_to_end_on_a_small_configuration(tmp_path, mo
     # grew with the window, issue 14), each within 4 um of before
     reference = json.loads((Path(__file__).parent / "data" / "estimators_report_small.json")
                            .read_text())
-    measured = {k: v for k, v in data.items() if k != "run_time_s"}
+    measured = {k: v for k, v in data.items() if k not in ("run_time_s", "labapp_version")}
     measured["cost"] = [{k: v for k, v in row.items() if k != "pc_ms_per_window"}
                         for row in data["cost"]]
     assert _differences(measured, reference) == []
@@ -445,9 +445,12 @@ def _differences(got: object, expected: object, path: str = "") -> list[str]:
         return [d for i, (a, b) in enumerate(zip(got, expected, strict=True))
                 for d in _differences(a, b, f"{path}[{i}]")]
     if isinstance(got, float) and isinstance(expected, float):
-        # the crest table's Cramer-Rao bounds invert a nearly singular Fisher matrix, which
-        # turns the segment's last bits (see PulseCompressor.segment) into 1e-4 of a bound
-        rel = 1e-3 if path.startswith(".crest.rows") else 1e-6
+        # the crest table's Cramer-Rao bounds with every echo unknown project the direct
+        # delay off a nearly singular nuisance block: the BLAS's thread count alone moves
+        # that column by 0.5 % (0.5114 against 0.5087), and cutting the block's singular
+        # values at 1e-10 of the largest moves it to 0.75, so it promises 1 %, not the last
+        # bits; the spans with fewer unknowns agree to 1e-6
+        rel = 1e-2 if path.startswith(".crest.rows") else 1e-6
         close = math.isclose(got, expected, rel_tol=rel, abs_tol=1e-6)
         return [] if close else [f"{path}: {got!r} != {expected!r}"]
     return [] if got == expected else [f"{path}: {got!r} != {expected!r}"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -188,7 +189,8 @@ def windows_study(options: StudyOptions) -> StudyResult:
     )
 
 
-PPF_GRID = np.round(np.arange(0.50, 1.0001, 0.01), 2)
+PPF_STEP = 0.01
+PPF_GRID = np.round(np.arange(0.50, 1.0 + PPF_STEP / 100, PPF_STEP), 2)
 PPF_BAND_M = 0.25
 
 
@@ -246,15 +248,32 @@ def ppf_sweep_study(options: StudyOptions, repeats: int = 3) -> StudyResult:
 
 
 def _fit_optimal_ppf(snr: np.ndarray, optimal: np.ndarray) -> dict[str, Any]:
-    """optimal PPF = a + b exp(-SNR / c), least squares; reported, not used to pick anything."""
+    """optimal PPF = a + b exp(-SNR / c), least squares; reported, not used to pick anything.
+
+    Each optimum is read off a grid of PPF_STEP, so it is uncertain by a uniform quantisation
+    error (PPF_STEP / sqrt 12). The fit counts only when its amplitude and time constant are
+    each at least two standard errors from zero: a flat or nearly flat optimum leaves them
+    undetermined, and curve_fit then returns whatever its iterations end on, which differs
+    from one machine to another. One reason covers every such case, so the report reads the
+    same everywhere.
+    """
     model = "a + b * exp(-snr_db / c)"
     if snr.size < 4:
         return {"model": model, "ok": False, "reason": "needs at least 4 SNR values"}
-    try:
-        (a, b, c), _ = curve_fit(_exp_model, snr, optimal, p0=(optimal[-1], -0.3, 5.0),
-                                 maxfev=20_000)
-    except (RuntimeError, ValueError) as exc:
-        return {"model": model, "ok": False, "reason": str(exc)}
+    no_trend = {"model": model, "ok": False,
+                "reason": "the optimal PPF shows no trend these SNRs determine"}
+    sigma = np.full(snr.size, PPF_STEP / np.sqrt(12.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # overflow in exp, undetermined covariance: judged below
+        try:
+            (a, b, c), covariance = curve_fit(
+                _exp_model, snr, optimal, p0=(optimal[-1], -0.3, 5.0), sigma=sigma,
+                absolute_sigma=True, maxfev=20_000)
+        except (RuntimeError, ValueError):
+            return no_trend
+    error = np.sqrt(np.diag(covariance))
+    if not np.all(np.isfinite(error)) or abs(b) < 2 * error[1] or abs(c) < 2 * error[2]:
+        return no_trend
     residual = float(np.sqrt(np.mean((_exp_model(snr, a, b, c) - optimal) ** 2)))
     return {"model": model, "ok": True, "a": float(a), "b": float(b), "c": float(c),
             "rms_residual": residual}
