@@ -27,6 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "replay --calibration leaves them out of that session's statistics")
     p.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
+    p.add_argument("--force", action="store_true", help="write the calibration even when, "
+                   "each point left out of the fit in turn, it does no better than none")
     p.set_defaults(func=cmd_calibrate)
 
 
@@ -36,6 +38,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     session = Session.load(args.session, windows=False)
     cal = calibration.make_calibration(session, args.points)
+    cross = cal.cross_validation
+    if cross is not None and not cross.helps and not args.force:
+        print(f"labapp: {args.out} was not written: {cross.sentence()} (--force writes it "
+              "all the same).", file=sys.stderr)
+        return 1
     path = calibration.save(cal, args.out)
     # the band a measurement session hears; a calibration session's own (all points used)
     # says nothing of the sessions it will be applied to
@@ -63,6 +70,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
           f"{len(cal.correction.coefficients) - 1}, chosen on the points)")
     print(f"  gain (relative to the points' mean, spreading and air absorption removed): "
           f"{_gain_sentence(cal.samples, cal.correction.log_gain_slope_per_hz != 0.0)}")
+    print(f"  noise: {cal.correction.noise_ratio:.2f} x the out-of-band reading (from the "
+          "points' repeated windows; 1 is white noise)")
+    if cross is not None:
+        print(f"  cross-validation: {cross.sentence()}")
     return 0
 
 

@@ -14,7 +14,12 @@ from typing import Any
 
 from labapp.errors import ConfigError
 from labapp.schema import build
-from labapp.waveforms import speed_of_sound_mps, standard_wake_delay_s
+from labapp.waveforms import (
+    CRAMER_MAX_WATER_FRACTION,
+    speed_of_sound_mps,
+    standard_wake_delay_s,
+    water_vapour_fraction,
+)
 
 MIN_WINDOW_SAMPLES = 8
 
@@ -106,11 +111,12 @@ class AcquisitionConfig:
 
 @dataclass(frozen=True)
 class EnvironmentConfig:
-    """Air conditions; sound_speed_mps overrides the speed derived from temperature."""
+    """Air conditions; sound_speed_mps overrides the speed derived from them (Cramer)."""
 
     temperature_c: float = 20.0
     relative_humidity_pct: float = 50.0
     pressure_kpa: float = 101.325
+    co2_ppm: float = 400.0
     sound_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
@@ -125,7 +131,17 @@ class EnvironmentConfig:
             "it must be from 0 to 100 %",
         )
         _positive("ranging.environment.pressure_kpa", self.pressure_kpa)
-        if self.sound_speed_mps is not None:
+        _require(math.isfinite(self.co2_ppm) and 0.0 <= self.co2_ppm <= 10_000.0,
+                 "ranging.environment.co2_ppm", self.co2_ppm, "it must be from 0 to 10000 ppm")
+        if self.sound_speed_mps is None:
+            water = water_vapour_fraction(self.temperature_c, self.relative_humidity_pct,
+                                          self.pressure_kpa)
+            _require(water <= CRAMER_MAX_WATER_FRACTION,
+                     "ranging.environment.relative_humidity_pct", self.relative_humidity_pct,
+                     f"at {self.temperature_c:g} C it makes the water vapour's mole fraction "
+                     f"{water:.3f}, beyond the {CRAMER_MAX_WATER_FRACTION:g} the sound-speed "
+                     "formula holds for; lower it, or give ranging.environment.sound_speed_mps")
+        else:
             _require(
                 math.isfinite(self.sound_speed_mps) and 250.0 <= self.sound_speed_mps <= 400.0,
                 "ranging.environment.sound_speed_mps", self.sound_speed_mps,
@@ -136,7 +152,8 @@ class EnvironmentConfig:
     def resolved_sound_speed_mps(self) -> float:
         if self.sound_speed_mps is not None:
             return self.sound_speed_mps
-        return speed_of_sound_mps(self.temperature_c)
+        return speed_of_sound_mps(self.temperature_c, self.relative_humidity_pct,
+                                  self.pressure_kpa, self.co2_ppm)
 
 
 @dataclass(frozen=True)

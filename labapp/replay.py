@@ -373,8 +373,9 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
                     on_align: Callable[[int, int], None] | None = None) -> pd.DataFrame:
     """One row per point of `frame` (per point and speaker, with several speakers): its
     windows fused (labapp.ranging.fusion: coherent on the first window's clock, else the
-    median of frame's per-capture estimates), `fusion` saying which, and with a correction
-    the calibrated runs as well (as estimates does). Progress of the alignment, point by
+    median of frame's per-capture estimates), `fusion` saying which (tested against the
+    noise a correction's noise ratio scales), and with a correction the calibrated runs as
+    well (as estimates does). Progress of the alignment, point by
     point, then of the fused windows' jobs: bars on stderr, or on_align(done, total) and
     on_advance(done, total).
 
@@ -404,7 +405,10 @@ def point_estimates(session: Session, frame: pd.DataFrame, runs: Sequence[Estima
             for speaker in dict.fromkeys(speakers.tolist()):
                 mine = speakers == speaker
                 rate, instant = float(clocks[mine][0, 0]), float(clocks[mine][0, 1])
-                yield ((point, speaker), _processing(config, rate, instant, (), refine),
+                # the calibration's noise ratio, if any, reads the noise the windows' match
+                # is tested against (ranging.snr); the phase plays no part in the alignment
+                yield ((point, speaker),
+                       _processing(config, rate, instant, (), refine, correction),
                        windows[mine], clocks[mine])
 
     fused: dict[tuple[int, int], tuple[Fused, float, float]] = {}

@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 from drivers.base import USB_6212, UnsupportedSettingError, validate, validate_rates
 from drivers.mock import FAULT_KINDS
+from labapp.acoustics.chain import RealisticChain
 from labapp.acquisition import WAKE_PULSE_WIDTH_S, measurement_config
 from labapp.config import ConfigError, RangingConfig
 from labapp.geometry import Grid, Order, Point, Room, Speaker, check_inside, true_distances
@@ -67,16 +68,19 @@ class MockSetup:
     """The simulated room and front end the mock DAQ hears (ignored with a real device)."""
 
     mode: Literal["paper", "physical"] = "physical"
-    noise_v: float = 0.002
-    latency_s: float = 0.0
-    jitter_s: float = 0.0
+    noise_v: float = 0.0005
+    latency_s: float = 3e-6
+    jitter_s: float = 2e-6
     seed: int = 0
     realtime: bool = False
     faults: dict[str, str] = field(default_factory=dict)
-    receiver: str = "model"  # or a receiver of labapp.acoustics.receivers (not the model's)
+    # "realistic" (the chain below), "model" (labapp's own front end) or a receiver of
+    # labapp.acoustics.receivers
+    receiver: str = "realistic"
+    chain: RealisticChain = field(default_factory=RealisticChain)
 
     def __post_init__(self) -> None:
-        if self.receiver != "model":
+        if self.receiver not in ("model", "realistic"):
             from labapp.acoustics.receivers import receiver
 
             receiver(self.receiver)

@@ -9,7 +9,7 @@ import numpy as np
 
 from labapp.acoustics import AcousticChannel, ChannelModel, ShoeboxRoom
 from labapp.acoustics.microphone import RoomMicrophone
-from labapp.acoustics.receivers import receiver
+from labapp.acoustics.receivers import Receiver, receiver
 from labapp.acoustics.transducers import (
     BandPass,
     Directivity,
@@ -61,6 +61,10 @@ def _microphone(setup: SessionSetup, speaker: Speaker, seed: int) -> RoomMicroph
     channel = AcousticChannel(ShoeboxRoom(setup.room.size_m, setup.room.absorption),
                               np.asarray(speaker.position_m), chirp_of(r), model,
                               r.environment, directivities[speaker.directivity])
-    foreign = None if setup.mock.receiver == "model" else receiver(setup.mock.receiver)
+    foreign: Receiver | None = None
+    if setup.mock.receiver == "realistic":
+        foreign = setup.mock.chain
+    elif setup.mock.receiver != "model":
+        foreign = receiver(setup.mock.receiver)
     return RoomMicrophone(channel, r.chirp, noise_v=setup.mock.noise_v, seed=seed,
                           receiver=foreign)

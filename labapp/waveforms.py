@@ -13,11 +13,41 @@ import numpy as np
 
 WAKE_PULSE_HIGH_V = 5.0  # a 0 -> 5 V edge: never drive +-10 V into a PFI line
 _TIME_SLACK_S = 1e-12
+CRAMER_MAX_WATER_FRACTION = 0.06
 
 
-def speed_of_sound_mps(temperature_c: float) -> float:
-    """Speed of sound in dry air, c = 331.3 sqrt(1 + T/273.15) m/s (343.2 m/s at 20 C)."""
-    return 331.3 * math.sqrt(1.0 + temperature_c / 273.15)
+def water_vapour_fraction(temperature_c: float, relative_humidity_pct: float,
+                          pressure_kpa: float) -> float:
+    """The water vapour's mole fraction in air (Cramer 1993, eqs. A1 to A3)."""
+    t, p = temperature_c, pressure_kpa * 1e3
+    kelvin = t + 273.15
+    enhancement = 1.00062 + 3.14e-8 * p + 5.6e-7 * t * t
+    saturation_pa = math.exp(1.2811805e-5 * kelvin ** 2 - 1.9509874e-2 * kelvin
+                             + 34.04926034 - 6.3536311e3 / kelvin)
+    return relative_humidity_pct / 100.0 * enhancement * saturation_pa / p
+
+
+def speed_of_sound_mps(temperature_c: float, relative_humidity_pct: float,
+                       pressure_kpa: float = 101.325, co2_ppm: float = 400.0) -> float:
+    """Speed of sound in humid air by Cramer's formula (docs/acoustics.md): 343.99 m/s at
+    20 C, 50 % RH, 101.325 kPa, 400 ppm CO2, where dry air as an ideal gas gives 343.21.
+
+    Humidity alone moves it by 0.2 %, 7 mm at 3 m: too much to leave out at these
+    accuracies. Written out here rather than imported from pyfar (which has the same
+    formula and is the tests' oracle): importing pyfar takes seconds, and every replay needs
+    this. Cramer fitted 0 to 30 C and water vapour mole fractions up to
+    CRAMER_MAX_WATER_FRACTION; beyond 0 to 30 C the polynomial extrapolates smoothly (dry,
+    it stays within 0.25 m/s of the ideal gas from -40 to 60 C).
+    """
+    t, p = temperature_c, pressure_kpa * 1e3
+    x_w = water_vapour_fraction(temperature_c, relative_humidity_pct, pressure_kpa)
+    x_c = co2_ppm * 1e-6
+    return (331.5024 + 0.603055 * t - 0.000528 * t * t
+            + (51.471935 + 0.1495874 * t - 0.000782 * t * t) * x_w
+            + (-1.82e-7 + 3.73e-8 * t - 2.93e-10 * t * t) * p
+            + (-85.20931 - 0.228525 * t + 5.91e-5 * t * t) * x_c
+            - 2.835149 * x_w * x_w - 2.15e-13 * p * p + 29.179762 * x_c * x_c
+            + 0.000486 * x_w * p * x_c)
 
 
 @dataclass(frozen=True)

@@ -238,7 +238,7 @@ def test_calibration_moves_the_estimates_to_the_truth():
 
 def _setup(tmp: Path, receiver: str) -> Path:
     text = (ROOT / "sessions" / "paper-room.toml").read_text(encoding="utf-8")
-    text = text.replace('receiver = "model"', f'receiver = "{receiver}"')
+    text = text.replace('receiver = "realistic"', f'receiver = "{receiver}"')
     text = text.replace("repetitions = 3 ", "repetitions = 1 ")
     path = tmp / f"{receiver}.toml"
     path.write_text(text, encoding="utf-8")

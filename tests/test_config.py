@@ -14,7 +14,7 @@ def test_defaults_are_the_paper_system():
     cfg = RangingConfig()
     assert cfg.wake_delay_s == pytest.approx(0.029)
     assert cfg.window_samples == 196
-    assert cfg.sound_speed_mps == pytest.approx(343.2, abs=0.05)
+    assert cfg.sound_speed_mps == pytest.approx(343.99, abs=0.01)  # 20 C, 50 % RH
     assert RangingConfig.paper().sound_speed_mps == 340.0
 
 
@@ -50,3 +50,12 @@ def test_from_dict_round_trips_and_rejects_unknown_keys():
         RangingConfig.from_dict({"chirp": {"f_strat_hz": 1.0}})
     with pytest.raises(ConfigError, match="rooms is not a known setting"):
         RangingConfig.from_dict({"rooms": {}})
+
+
+def test_a_climate_beyond_the_sound_speed_formula_is_one_sentence_naming_the_humidity():
+    with pytest.raises(ConfigError, match=r"relative_humidity_pct = 100.0 is not allowed: at 60 C "
+                                          r"it makes the water vapour's mole fraction 0\.198"):
+        EnvironmentConfig(temperature_c=60.0, relative_humidity_pct=100.0)
+    EnvironmentConfig(temperature_c=60.0, relative_humidity_pct=100.0, sound_speed_mps=366.0)
+    with pytest.raises(ConfigError, match=r"co2_ppm = -1\.0 is not allowed"):
+        EnvironmentConfig(co2_ppm=-1.0)

@@ -129,7 +129,7 @@ def test_repetitions_are_the_ones_written():
     setup = load_setup(PAPER_ROOM)
     assert setup.repetitions == BASE["session"]["repetitions"] == 3
     assert setup.room.absorption == tuple(BASE["room"]["absorption"])
-    assert setup.ranging.sound_speed_mps == pytest.approx(speed_of_sound_mps(20.0))
+    assert setup.ranging.sound_speed_mps == pytest.approx(speed_of_sound_mps(20.0, 50.0))
     assert len(setup.grid.points) == 63
 
 

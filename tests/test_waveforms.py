@@ -6,9 +6,26 @@ import pytest
 from labapp import waveforms as wf
 
 
-def test_speed_of_sound_at_20c_is_343_2():
-    assert wf.speed_of_sound_mps(20.0) == pytest.approx(343.2, abs=0.05)
-    assert wf.speed_of_sound_mps(0.0) == pytest.approx(331.3)
+@pytest.mark.parametrize("temperature_c", [0.0, 12.5, 21.0, 30.0])
+@pytest.mark.parametrize("humidity_pct", [0.0, 45.0, 100.0])
+@pytest.mark.parametrize(("pressure_kpa", "co2_ppm"), [(101.325, 400.0), (80.0, 2000.0)])
+def test_speed_of_sound_is_cramers_as_pyfar_computes_it(temperature_c, humidity_pct,
+                                                        pressure_kpa, co2_ppm):
+    from pyfar.constants import speed_of_sound_cramer
+
+    expected = speed_of_sound_cramer(temperature_c, humidity_pct / 100.0, co2_ppm,
+                                     pressure_kpa * 1e3)
+    got = wf.speed_of_sound_mps(temperature_c, humidity_pct, pressure_kpa, co2_ppm)
+    assert got == pytest.approx(float(expected), abs=1e-9)
+
+
+def test_humidity_raises_the_speed_of_sound_by_about_0_2_percent():
+    """21 C: 343.78 m/s as dry air, 344.54 m/s at 45 % RH; dry Cramer stays near the ideal
+    gas, c = 331.3 sqrt(1 + T / 273.15), across the set-up's temperature range."""
+    assert wf.speed_of_sound_mps(21.0, 45.0) == pytest.approx(344.54, abs=0.01)
+    for t in (-40.0, 0.0, 20.0, 60.0):
+        ideal = 331.3 * math.sqrt(1.0 + t / 273.15)
+        assert wf.speed_of_sound_mps(t, 0.0) == pytest.approx(ideal, abs=0.25)
 
 
 def test_instantaneous_frequency_is_the_derivative_of_the_phase():

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from labapp.acoustics.channel import AcousticChannel
-from labapp.acoustics.receivers import ForeignReceiver
+from labapp.acoustics.receivers import Receiver, filtered_windows, input_noise
 from labapp.config import ChirpConfig
 from labapp.waveforms import ao_chirp_volts
 
@@ -21,8 +21,10 @@ class RoomMicrophone:
     The room plays the configured chirp exactly (closed form, at the true sample instants), so
     AO0 must carry that chirp: anything else is refused rather than heard wrongly. The
     amplifier is AC-coupled, so the drive's DC offset does not radiate. noise_v is the front
-    end's own noise (RMS), seeded. receiver: hardware other than the modelled front end
-    (acoustics.receivers), heard through its own filter instead of the channel's.
+    end's own noise (RMS) at the ADC, white, seeded. receiver: hardware other than the
+    modelled front end (acoustics.receivers, acoustics.chain), heard through its own filter
+    instead of the channel's, with its own input noise (band-limited by that filter) drawn
+    from the same seeded generator.
     """
 
     channel: AcousticChannel
@@ -30,7 +32,7 @@ class RoomMicrophone:
     gain: float = DEFAULT_GAIN
     noise_v: float = 0.0
     seed: int = 0
-    receiver: ForeignReceiver | None = None
+    receiver: Receiver | None = None
     _rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -46,8 +48,11 @@ class RoomMicrophone:
         scale = self.gain * self.chirp.amplitude_v / 2.5
         xyz = np.asarray(receiver_xyz, dtype=float)
         heard = (self.channel.windows(xyz, sample_times_s) if self.receiver is None
-                 else self.receiver.windows(self.channel, xyz, sample_times_s))
+                 else filtered_windows(self.receiver, self.channel, xyz, sample_times_s))
         volts = scale * heard[0]
+        if self.receiver is not None and self.receiver.input_noise_v > 0:
+            step = float(sample_times_s[1] - sample_times_s[0])
+            volts = volts + input_noise(self.receiver, volts.size, step, self._rng)
         if self.noise_v > 0:
             volts = volts + self.noise_v * self._rng.standard_normal(volts.shape)
         return volts

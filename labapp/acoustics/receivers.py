@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -60,33 +60,83 @@ class ForeignReceiver:
             h = h * (w0 / self.q) * s / (s * s + (w0 / self.q) * s + w0 * w0)
         return np.where(f < 0, np.conj(h), h)
 
+    @property
+    def input_noise_v(self) -> float:
+        """None of its own: the mock's white noise at the ADC (mock.noise_v) stands alone."""
+        return 0.0
+
+    def noise_response(self, frequency_hz: np.ndarray) -> np.ndarray:
+        return self.response(frequency_hz)
+
     def windows(self, channel: AcousticChannel, receivers: np.ndarray,
                 sample_times_s: np.ndarray) -> np.ndarray:
-        """The windows this receiver records (n_receivers, n_samples), noise-free.
+        """The windows this receiver records (n_receivers, n_samples), noise-free."""
+        return filtered_windows(self, channel, receivers, sample_times_s)
 
-        channel's own front end is ignored: the pressure comes from the same room without
-        one, and this receiver's filter acts on it in time (exactly, for a band-limited
-        record: the FFT of the zero-padded record times the analog response)."""
-        import scipy.fft
 
-        t = np.asarray(sample_times_s, dtype=float)
-        step = float(t[1] - t[0])
-        settle = math.ceil(SETTLE_S / step)
-        grid = t[0] + self.latency_s + np.arange(-settle, t.size) * step
-        bare = replace(channel, model=ChannelModel(channel.model.mode,
-                                                   channel.model.integer_delays,
-                                                   channel.model.air_absorption, None))
-        fade = np.clip(np.arange(grid.size) * step / _FADE_S, 0.0, 1.0)
-        nfft = scipy.fft.next_fast_len(4 * grid.size, real=True)
-        h = self.response(scipy.fft.rfftfreq(nfft, step))
-        receivers = np.atleast_2d(np.asarray(receivers, dtype=float))
-        out = np.empty((receivers.shape[0], t.size))
-        for start in range(0, receivers.shape[0], _CHUNK):
-            pressure = bare.windows(receivers[start:start + _CHUNK], grid) * fade
-            filtered = scipy.fft.irfft(scipy.fft.rfft(pressure, nfft, axis=-1) * h, nfft,
-                                       axis=-1)
-            out[start:start + _CHUNK] = filtered[:, settle:settle + t.size]
-        return out
+class Receiver(Protocol):
+    """What filtered_windows needs of a receiver: its responses, its noise entering before
+    its filter, and its trigger latency."""
+
+    @property
+    def latency_s(self) -> float: ...
+
+    @property
+    def input_noise_v(self) -> float: ...
+
+    def response(self, frequency_hz: np.ndarray) -> np.ndarray: ...
+
+    def noise_response(self, frequency_hz: np.ndarray) -> np.ndarray: ...
+
+
+def filtered_windows(rx: Receiver, channel: AcousticChannel, receivers: np.ndarray,
+                     sample_times_s: np.ndarray) -> np.ndarray:
+    """The windows a receiver records (n_receivers, n_samples), noise-free.
+
+    channel's own front end is ignored: the pressure comes from the same room without one,
+    and the receiver's filter acts on it in time (exactly, for a band-limited record: the FFT
+    of the zero-padded record times the analog response)."""
+    import scipy.fft
+
+    t = np.asarray(sample_times_s, dtype=float)
+    step = float(t[1] - t[0])
+    settle = math.ceil(SETTLE_S / step)
+    grid = t[0] + rx.latency_s + np.arange(-settle, t.size) * step
+    bare = replace(channel, model=ChannelModel(channel.model.mode,
+                                               channel.model.integer_delays,
+                                               channel.model.air_absorption, None))
+    fade = np.clip(np.arange(grid.size) * step / _FADE_S, 0.0, 1.0)
+    nfft = scipy.fft.next_fast_len(4 * grid.size, real=True)
+    h = rx.response(scipy.fft.rfftfreq(nfft, step))
+    receivers = np.atleast_2d(np.asarray(receivers, dtype=float))
+    out = np.empty((receivers.shape[0], t.size))
+    for start in range(0, receivers.shape[0], _CHUNK):
+        pressure = bare.windows(receivers[start:start + _CHUNK], grid) * fade
+        filtered = scipy.fft.irfft(scipy.fft.rfft(pressure, nfft, axis=-1) * h, nfft,
+                                   axis=-1)
+        out[start:start + _CHUNK] = filtered[:, settle:settle + t.size]
+    return out
+
+
+def input_noise(rx: Receiver, n_samples: int, step_s: float, rng: np.random.Generator
+                ) -> np.ndarray:
+    """The receiver's own noise as its window holds it: drawn white from well before the
+    window, through noise_response, so it arrives band-limited with input_noise_v RMS."""
+    import scipy.fft
+
+    settle = math.ceil(SETTLE_S / step_s)
+    n = settle + n_samples
+    nfft = scipy.fft.next_fast_len(4 * n, real=True)
+    h = rx.noise_response(scipy.fft.rfftfreq(nfft, step_s))
+    # unit white noise has variance sum over all nfft bins of |H_k|^2 / nfft after the filter
+    weight = np.full(h.size, 2.0)
+    weight[0] = 1.0
+    if nfft % 2 == 0:
+        weight[-1] = 1.0
+    unit_rms = math.sqrt(float(np.sum(weight * np.abs(h) ** 2)) / nfft)
+    white = rng.standard_normal(n)
+    coloured = scipy.fft.irfft(scipy.fft.rfft(white, nfft) * h, nfft)[settle:n]
+    return coloured * (rx.input_noise_v / unit_rms)
 
 
 # Receivers the mock and the studies know by name (mock.receiver = NAME in a set-up).
@@ -109,6 +159,7 @@ def receiver(name: str, field: str = "mock.receiver") -> ForeignReceiver:
     try:
         return RECEIVERS[name]
     except KeyError:
-        raise ConfigError(f"{field} = {name!r} is not allowed: it must be 'model' (labapp's "
-                          f"own front end) or one of {', '.join(RECEIVERS)}.", field=field,
-                          value=name, allowed=("model", *RECEIVERS)) from None
+        raise ConfigError(f"{field} = {name!r} is not allowed: it must be 'realistic' (the "
+                          f"chain of [mock.chain]), 'model' (labapp's own front end) or one "
+                          f"of {', '.join(RECEIVERS)}.", field=field, value=name,
+                          allowed=("realistic", "model", *RECEIVERS)) from None

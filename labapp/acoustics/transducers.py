@@ -130,6 +130,12 @@ class BandPass:
         echo amplitudes by, never part of the matched reference."""
         return np.ones(np.shape(frequency_hz))
 
+    @property
+    def noise_ratio(self) -> float:
+        """The window's noise variance over its out-of-band reading (ranging.snr): 1 for
+        the model, whose noise is white at the ADC; a calibration measures the chain's."""
+        return 1.0
+
 
 def _poly(roots: np.ndarray) -> np.ndarray:
     """The monic polynomial with these roots, as scipy.signal's zpk2tf builds it: one

@@ -124,6 +124,36 @@ def point_window(comp: PulseCompressor, windows: np.ndarray, true_lag: float
     return fused.window, true_lag - fused.offset_lags, spread
 
 
+def noise_ratio(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, float]]
+                ) -> float | None:
+    """The windows' noise variance over its out-of-band reading (ranging.snr), measured
+    where the noise lives: two windows of one point, aligned (ranging.fusion), differ by
+    their noise alone, in band and out, so half their difference's mean square is the
+    noise variance the out-of-band reading should have given. The median over every point's
+    windows after its first; None when no point has two windows on one clock (a ratio then
+    cannot be measured, and 1, white noise, stands)."""
+    from labapp.ranging.fusion import MAX_SHIFT_SAMPLES, align
+    from labapp.ranging.snr import noise_variance
+
+    ratios = []
+    for comp, windows, _ in comp_windows:
+        w = np.atleast_2d(np.asarray(windows, dtype=float))
+        if w.shape[0] < 2:
+            continue
+        alignment = align(comp, w)
+        read = noise_variance(comp, w) / comp.noise_ratio  # the out-of-band reading itself
+        for k in range(1, w.shape[0]):
+            # not alignment.agrees, which reads the noise this measures; a window at the
+            # shift bound is another signal, and the median outvotes a burst
+            if abs(alignment.shifts[k]) >= MAX_SHIFT_SAMPLES - 1e-3:
+                continue
+            difference = alignment.aligned[k] - alignment.aligned[0]
+            inside = np.isfinite(difference)
+            measured = 0.5 * float(np.mean(difference[inside] ** 2))
+            ratios.append(measured / (0.5 * float(read[0] + read[k])))
+    return float(np.median(ratios)) if ratios else None
+
+
 def phase_samples(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, float]]
                   ) -> list[PhaseSample]:
     """One PhaseSample per frequency measured, from (compressor, windows, true lag) per
@@ -190,6 +220,7 @@ class PhaseCorrection:
     low_hz: float
     high_hz: float
     log_gain_slope_per_hz: float = 0.0  # the measured gain's trend: d ln|C| / df (0: flat)
+    noise_ratio: float = 1.0  # the windows' noise variance over its out-of-band reading
 
     def relative_gain(self, frequency_hz: np.ndarray) -> np.ndarray:
         """The chain's measured gain beyond the model, relative to centre_hz: its trend over
@@ -428,6 +459,10 @@ class CalibratedBandPass(BandPass):
         if self.correction is None:
             return super().measured_gain(frequency_hz)
         return self.correction.relative_gain(frequency_hz)
+
+    @property
+    def noise_ratio(self) -> float:
+        return 1.0 if self.correction is None else self.correction.noise_ratio
 
 
 def calibrated(front_end: BandPass | None, correction: PhaseCorrection) -> CalibratedBandPass:

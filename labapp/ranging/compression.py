@@ -64,14 +64,18 @@ class PulseCompressor:
     def __init__(self, chirp: Chirp, fs_hz: float, wake_delay_s: float, n_rx: int,
                  sound_speed_mps: float,
                  front_end: Callable[[np.ndarray], np.ndarray] | None = None,
-                 measured_gain: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+                 measured_gain: Callable[[np.ndarray], np.ndarray] | None = None,
+                 noise_ratio: float = 1.0) -> None:
         """front_end: the receiver's known complex response H(f); the reference then becomes
         the chirp as that front end shapes it, H(f_inst) exp(j phase), a matched filter whose
         peak stays at the true delay despite the front end's group delay. measured_gain: the
-        chain's gain beyond it (BandPass.measured_gain), for the first-path rules alone."""
+        chain's gain beyond it (BandPass.measured_gain), for the first-path rules alone.
+        noise_ratio: the window's noise variance over its out-of-band reading, as a
+        calibration measured it (1: white noise; ranging.snr)."""
         self.chirp = chirp
         self.front_end = front_end
         self.measured_gain = measured_gain
+        self.noise_ratio = float(noise_ratio)
         self.fs_hz = float(fs_hz)
         self.wake_delay_s = float(wake_delay_s)
         self.n_rx = int(n_rx)
@@ -139,7 +143,8 @@ class PulseCompressor:
         front_end = layout.front_end
         return cls(layout.chirp, layout.fs_hz, layout.wake_delay_s, layout.n_rx,
                    layout.sound_speed_mps, front_end.response if front_end else None,
-                   front_end.measured_gain if front_end else None)
+                   front_end.measured_gain if front_end else None,
+                   front_end.noise_ratio if front_end else 1.0)
 
     def samples_for_distance(self, distance_m: float) -> int:
         """A distance expressed in lags on this compressor's grid (at least 1)."""

@@ -1,5 +1,6 @@
-"""The window's noise, read outside the chirp's band: `multipath` stops adding echoes at it and
-`adaptive` switches estimators on the SNR it gives."""
+"""The window's noise, read outside the chirp's band and scaled to the band by the chain's
+noise colour: `multipath` stops adding echoes at it, `adaptive` switches estimators on the SNR
+it gives and fusion tests its windows' coherence against it."""
 
 from __future__ import annotations
 
@@ -20,11 +21,17 @@ def window_snr_db(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
 
 
 def noise_variance(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
-    """Per-sample noise variance of each window, read outside the chirp's band.
+    """Per-sample noise variance of each window: read outside the chirp's band, times the
+    chain's noise ratio (PulseCompressor.noise_ratio).
 
-    Assumes white noise at the ADC (as simulated; amplifier noise after an analog band-pass
-    would be under-read). A Hann-windowed FFT keeps the echoes' leakage 80 dB down 15 kHz from
-    the band, so the bins outside it hold noise only.
+    The window's signal fills the whole band (each echo hears another part of the chirp),
+    so the noise can be read only outside it: a Hann-windowed FFT keeps the echoes' leakage
+    80 dB down 15 kHz from the band, so the bins there hold noise only. That reading is the
+    noise in band only when the noise is white. On real hardware the microphone's and the
+    amplifier's noise pass the band-pass, so the noise is band-limited and the bins outside
+    the band under-read it (by 10 dB on the realistic chain, acoustics.chain). A calibration
+    measures the ratio where the noise lives, from its points' repeated windows
+    (ranging.calibration.noise_ratio), and the compressor carries it; without one it is 1.
     """
     import scipy.fft  # 0.3 s to import: on first use, not when the registry loads
 
@@ -35,4 +42,4 @@ def noise_variance(comp: PulseCompressor, windows: np.ndarray) -> np.ndarray:
     lo = min(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) - _BAND_MARGIN_HZ
     hi = max(comp.chirp.f_start_hz, comp.chirp.f_stop_hz) + _BAND_MARGIN_HZ
     outside = ((f > 0) & (f < lo)) | ((f > hi) & (f < f[-1]))
-    return spectrum[:, outside].mean(axis=1) / np.sum(taper ** 2)
+    return comp.noise_ratio * spectrum[:, outside].mean(axis=1) / np.sum(taper ** 2)

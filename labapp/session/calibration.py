@@ -13,7 +13,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,14 +25,19 @@ from labapp.ranging.calibration import (
     PhaseCorrection,
     PhaseSample,
     accuracy_warning,
+    calibrated,
     coverage_warning,
     delay_sigma,
     delay_warning,
     fit_correction,
+    noise_ratio,
     phase_samples,
     phase_sigma,
+    point_window,
 )
 from labapp.ranging.compression import CompressorLayout, PulseCompressor
+from labapp.ranging.estimate import estimate_distances
+from labapp.ranging.estimators import RECOMMENDED, default_runs
 from labapp.session.session import Session
 from labapp.session.store import SessionStore
 from labapp.setup import SessionSetup
@@ -81,6 +86,8 @@ class Calibration:
     labapp_version: str
     created_at: float
     phase_sigma_rad: float = 0.0  # the fitted phase's standard error (noise, jitter)
+    # how it did on its own points, each left out of the fit (made here, not stored)
+    cross_validation: CrossValidation | None = field(default=None, compare=False)
 
     def warnings(self, needed_hz: tuple[float, float] | None = None) -> list[str]:
         """One sentence each: the phase too uncertain for the crest choice (and the windows
@@ -135,13 +142,13 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
     truth = session.points["true_distance_m"]
     # per (point, clock): the windows a point recorded on one clock are fused before the fit
     by_point: dict[tuple[int, float, float], list[np.ndarray]] = {}
-    comps: dict[tuple[float, float], PulseCompressor] = {}
+    layouts: dict[tuple[float, float], CompressorLayout] = {}
     for cap in session.iter_captures():
         for k in np.flatnonzero(np.isin(cap.point_idx, chosen)):
             clock = (float(cap.ai_rate_hz[k]), float(cap.trigger_instant_s[k]))
-            if clock not in comps:
-                comps[clock] = PulseCompressor.from_layout(CompressorLayout.from_config(
-                    config, clock[0], wake_delay_s=clock[1]))
+            if clock not in layouts:
+                layouts[clock] = CompressorLayout.from_config(config, clock[0],
+                                                              wake_delay_s=clock[1])
             by_point.setdefault((int(cap.point_idx[k]), *clock), []).append(
                 np.asarray(cap.windows[k], dtype=float))
     if not by_point:
@@ -149,14 +156,15 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
                           "no capture at them; give points that were recorded.",
                           field="--points", value=chosen, allowed="recorded grid points")
     used: list[tuple[PulseCompressor, np.ndarray, float]] = []
+    owners: list[tuple[int, CompressorLayout]] = []
     for (point, rate, instant), windows in by_point.items():
-        comp = comps[(rate, instant)]
+        layout = layouts[(rate, instant)]
+        comp = PulseCompressor.from_layout(layout)
         lag = float(truth.loc[point]) * comp.fs_hz / comp.sound_speed_mps
         used.append((comp, np.array(windows), lag))
-    samples = phase_samples(used)
-    comp = used[0][0]
-    half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
-    correction = fit_correction(samples, half_band)
+        owners.append((point, layout))
+    correction, samples = _fit(used)
+    cross = _cross_validation(used, owners)
     with SessionStore.open(session.path) as store:
         created = float(store.meta("created_at") or 0.0)
     fields = hardware(session.setup)
@@ -164,7 +172,73 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
     return Calibration(correction, tuple(samples),
                        Source(session.name, created, tuple(chosen), captures), fields,
                        labapp.__version__, time.time(),
-                       phase_sigma(samples, correction, half_band))
+                       phase_sigma(samples, correction, _half_band(used[0][0])), cross)
+
+
+def _half_band(comp: PulseCompressor) -> float:
+    return 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
+
+
+def _fit(used: list[tuple[PulseCompressor, np.ndarray, float]]
+         ) -> tuple[PhaseCorrection, list[PhaseSample]]:
+    """The correction (with the chain's noise ratio) and its samples, from (compressor,
+    windows, true lag) per point."""
+    samples = phase_samples(used)
+    ratio = noise_ratio(used)
+    correction = fit_correction(samples, _half_band(used[0][0]))
+    return replace(correction, noise_ratio=ratio or 1.0), samples
+
+
+def _cross_validation(used: list[tuple[PulseCompressor, np.ndarray, float]],
+                      owners: list[tuple[int, CompressorLayout]]) -> CrossValidation | None:
+    """Leave one point out: the correction fitted on the other points, the recommended
+    estimator on the left-out point's fused windows with and without it, against the point's
+    known distance. None with fewer than three points (two others are the least a phase over
+    frequency can be fitted on)."""
+    points = sorted({point for point, _ in owners})
+    if len(points) < 3:
+        return None
+    runs = default_runs((RECOMMENDED,))
+    label = runs[0].label
+    without, with_ = [], []
+    for left_out in points:
+        correction, _ = _fit([u for u, (p, _) in zip(used, owners, strict=True)
+                              if p != left_out])
+        errors: tuple[list[float], list[float]] = ([], [])
+        for (comp, windows, lag), (point, layout) in zip(used, owners, strict=True):
+            if point != left_out:
+                continue
+            window, fused_lag, _ = point_window(comp, windows, lag)
+            truth_m = fused_lag * comp.sound_speed_mps / comp.fs_hz
+            corrected = replace(layout, front_end=calibrated(layout.front_end, correction))
+            for errs, one in zip(errors, (layout, corrected), strict=True):
+                got = estimate_distances(PulseCompressor.from_layout(one), window, runs)
+                errs.append(abs(float(got[label][0]) - truth_m))
+        without.append(float(np.nanmedian(errors[0])))
+        with_.append(float(np.nanmedian(errors[1])))
+    return CrossValidation(tuple(points), tuple(without), tuple(with_))
+
+
+@dataclass(frozen=True)
+class CrossValidation:
+    """The recommended estimator's |error| (metres) at each calibration point left out of
+    the fit, without and with the calibration the other points make."""
+
+    points: tuple[int, ...]
+    uncalibrated_m: tuple[float, ...]
+    calibrated_m: tuple[float, ...]
+
+    @property
+    def helps(self) -> bool:
+        """Calibrated, the left-out points' median error is no larger than without."""
+        return bool(np.median(self.calibrated_m) <= np.median(self.uncalibrated_m))
+
+    def sentence(self) -> str:
+        verdict = "no better than" if not self.helps else "better than or as good as"
+        return (f"left out of the fit one at a time, points {', '.join(map(str, self.points))}"
+                f" are {1e3 * float(np.median(self.calibrated_m)):.1f} mm off (median) "
+                f"calibrated against {1e3 * float(np.median(self.uncalibrated_m)):.1f} mm "
+                f"without: this calibration is {verdict} none")
 
 
 def heard_band_hz(session: Session) -> tuple[float, float]:
@@ -262,7 +336,8 @@ def load(path: Path) -> Calibration:
               for k, v in enumerate(read.items(c, "correction.coefficients"))),
         read.field(c, "correction", "centre_hz"), read.field(c, "correction", "low_hz"),
         read.field(c, "correction", "high_hz"),
-        read.field(c, "correction", "log_gain_slope_per_hz", 0.0))
+        read.field(c, "correction", "log_gain_slope_per_hz", 0.0),
+        read.field(c, "correction", "noise_ratio", 1.0, minimum=1e-3))
     if not correction.low_hz < correction.high_hz:
         raise _bad(path, "correction.low_hz", correction.low_hz,
                    f"it must be below correction.high_hz ({correction.high_hz!r})")

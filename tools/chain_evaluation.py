@@ -1,0 +1,137 @@
+"""Accuracy on the realistic receive chain, end to end as an operator gets it: for each case
+(room x chain x climate x window) the mock records a calibration session and a measurement
+session (other seeds), `labapp calibrate` fits 5 points spread over distance, and
+`labapp replay --calibration` runs the estimators on the other session. Prints one row per
+case and estimator (single window and fused P50 / P95, the share of points fused
+coherently) as Markdown. A maintainer's tool: `python tools/chain_evaluation.py [--quick]`.
+
+The chain the mock's default set-up uses is the tuning case; the held-out chain, the second
+room and the humid climate were not looked at while choosing anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import tomli_w
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_ROOM = ROOT / "sessions" / "paper-room.toml"
+ESTIMATORS = ("adaptive", "dechirp-pencil", "multipath")
+
+ROOMS = {
+    "paper room": {},
+    "second room": {  # 7.5 x 5 x 3 m, alpha 0.15, speaker near a corner, points 0.7 to 4.3 m off
+        "room": {"size_m": [7.5, 5.0, 3.0], "absorption": [0.15] * 6},
+        "speaker": {"position_m": [0.6, 0.6, 1.2], "aim": [0.0, 0.0, 1.0],
+                    "directivity": "quasi-omni"},
+        "grid": {"origin_m": [1.2, 1.0], "pitch_m": 0.35, "columns": 9, "rows": 7,
+                 "z_m": 1.0},
+    },
+}
+CHAINS = {
+    "default chain": {},
+    "held-out chain": {"chain": {"speaker_rolloff_hz": 32000.0, "speaker_rolloff_q": 0.8,
+                                 "mic_resonance_hz": 34000.0, "mic_resonance_q": 4.0,
+                                 "stage_centres_hz": [26000.0, 41000.0],
+                                 "stage_q": [1.6, 1.6]},
+                       "latency_s": 5e-6, "jitter_s": 2.5e-6},
+}
+CLIMATES = {"20 C, 50 %": {}, "26 C, 70 %": {"temperature_c": 26.0,
+                                              "relative_humidity_pct": 70.0}}
+
+
+def setup_file(folder: Path, name: str, room: dict, chain: dict, climate: dict,
+               window_s: float, seed: int, noise_v: float) -> Path:
+    doc = tomllib.loads(PAPER_ROOM.read_text())
+    for key, value in room.items():
+        doc[key] = value
+    mock = doc["mock"]
+    mock["seed"] = seed
+    mock.update({k: v for k, v in chain.items() if k != "chain"})
+    mock["chain"] = {**mock["chain"], **chain.get("chain", {}), "input_noise_v": noise_v}
+    doc["ranging"]["environment"].update(climate)
+    doc["ranging"]["timing"]["tau_rx_s"] = window_s
+    path = folder / f"{name}.toml"
+    path.write_bytes(tomli_w.dumps(doc).encode())
+    return path
+
+
+def labapp(*args: object) -> str:
+    """Runs one labapp command; its standard output (its progress bars are dropped)."""
+    return subprocess.run(["labapp", *map(str, args)], check=True, capture_output=True,
+                          text=True).stdout
+
+
+def spread_points(points: pd.DataFrame, count: int = 5) -> list[int]:
+    """count grid points at evenly spaced quantiles of the distance to the speaker."""
+    order = points.sort_values("true_distance_m")["point"].to_numpy()
+    return [int(order[round(q * (order.size - 1))]) for q in np.linspace(0, 1, count)]
+
+
+def case(folder: Path, room: dict, chain: dict, climate: dict, window_s: float,
+         noise_v: float) -> pd.DataFrame:
+    cal_cfg = setup_file(folder, "cal", room, chain, climate, window_s, 101, noise_v)
+    run_cfg = setup_file(folder, "run", room, chain, climate, window_s, 202, noise_v)
+    labapp("record", "--mock", "--config", cal_cfg, "--out", folder / "cal.labapp")
+    labapp("record", "--mock", "--config", run_cfg, "--out", folder / "run.labapp")
+    labapp("replay", folder / "cal.labapp", "--estimators", "maximum", "--out", folder / "c")
+    points = pd.read_csv(folder / "c" / "cal_points.csv")
+    printed = labapp("calibrate", folder / "cal.labapp", "--points",
+                     *map(str, spread_points(points)), "--out", folder / "cal.json", "--force")
+    cross = next(line for line in printed.splitlines() if "cross-validation" in line)
+    print(cross.strip(), file=sys.stderr)
+    labapp("replay", folder / "run.labapp", "--calibration", folder / "cal.json",
+           "--estimators", *ESTIMATORS, "--out", folder / "o")
+    captures = pd.read_csv(folder / "o" / "run_captures.csv")
+    fused = pd.read_csv(folder / "o" / "run_points.csv")
+    rows = []
+    for estimator in ESTIMATORS:
+        label = f"{estimator} +cal"
+        single = np.abs(captures[label] - captures["true_distance_m"])
+        both = np.abs(fused[label] - fused["true_distance_m"])
+        rows.append({"estimator": label,
+                     "single P50 (mm)": 1e3 * np.median(single),
+                     "single P95 (mm)": 1e3 * np.percentile(single, 95),
+                     "fused P50 (mm)": 1e3 * np.median(both),
+                     "fused P95 (mm)": 1e3 * np.percentile(both, 95),
+                     "coherent": float(np.mean(fused["fusion"] == "coherent"))})
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the tuning case alone")
+    parser.add_argument("--noise-v", type=float, default=0.010,
+                        help="input noise before the band-pass (V RMS): 10 mV is about "
+                             "20 dB window SNR in the paper's room")
+    args = parser.parse_args()
+    pairs = list(zip(CHAINS, CLIMATES, strict=True))  # the held-out chain in the humid air
+    cases = [(r, c, k, w) for w in (1.5e-3, 1e-3) for r in ROOMS for c, k in pairs]
+    if args.quick:
+        cases = cases[:1]
+    tables = []
+    for room, chain, climate, window_s in cases:
+        with tempfile.TemporaryDirectory() as tmp:
+            table = case(Path(tmp), ROOMS[room], CHAINS[chain], CLIMATES[climate], window_s,
+                         args.noise_v)
+        table.insert(0, "case", f"{room}, {chain}, {climate}, {window_s * 1e3:g} ms")
+        print(table.to_string(index=False, float_format="%.1f"), file=sys.stderr)
+        tables.append(table)
+    table = pd.concat(tables)
+    print("| " + " | ".join(table.columns) + " |")
+    print("|" + "---|" * len(table.columns))
+    for row in table.itertuples(index=False):
+        print("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v)
+                                for v in row) + " |")
+
+
+if __name__ == "__main__":
+    main()
