@@ -84,7 +84,9 @@ class GridProcedure:
     store: SessionStore
     driver: BaseDriver
     config: RangingConfig
-    measurement: MeasurementConfig
+    # what the device is set up for: repetition k is recorded with measurements[k % n]
+    # (several when the set-up steps the wake-up instant, SessionSetup.wake_delays_s)
+    measurements: tuple[MeasurementConfig, ...]
     points: list[Point]
     repetitions: int
     true_distance_m: dict[int, float]
@@ -146,7 +148,7 @@ class GridProcedure:
         self.state = RunStatus.RUNNING
         self.store.set_status(RunStatus.RUNNING)
         try:
-            self.driver.configure(self.measurement)
+            self.driver.configure(self.measurements[0])
             queue = list(self.points)
             position = 0
             while queue:
@@ -202,6 +204,8 @@ class GridProcedure:
                 break
             if self.select_speaker is not None:
                 self.select_speaker(speaker)
+            if len(self.measurements) > 1:
+                self.driver.configure(self.measurements[rep % len(self.measurements)])
             record = self.driver.capture()
             self.store.add_capture(point.index, rep, record, speaker)
             captured += 1  # this process holds the recorder lock: no one else adds any

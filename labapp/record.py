@@ -57,8 +57,11 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
     live with each capture (default: every one; () for none, when nobody looks at them, so
     the estimators never pace the recording)."""
     d = setup.device
-    measurement = measurement_config(setup.ranging, d.name, d.trigger, d.ai_range_v, d.rx_name,
-                                     d.loopback_channel, d.timeout_s, d.pfi)
+    measurements = tuple(
+        measurement_config(replace(setup.ranging, timing=replace(setup.ranging.timing,
+                                                                  wake_delay_s=t)),
+                           d.name, d.trigger, d.ai_range_v, d.rx_name, d.loopback_channel,
+                           d.timeout_s, d.pfi) for t in setup.wake_delays_s())
     truth = {p.idx: p.true_distance_m for p in store.points()}
     by_speaker: tuple[dict[int, float], ...] = ()
     select = None
@@ -80,8 +83,9 @@ def procedure_for(setup: SessionSetup, store: SessionStore, driver: BaseDriver,
     else:
         raise SessionError("a real device needs an operator to confirm each point: this "
                            "recording has no way to ask one.")
-    return GridProcedure(store, driver, setup.ranging, measurement, setup.grid.visiting_order(),
-                         setup.repetitions, truth, positioner, on_event,
+    return GridProcedure(store, driver, setup.ranging, measurements,
+                         setup.grid.visiting_order(), setup.repetitions * len(measurements),
+                         truth, positioner, on_event,
                          runs=default_runs() if runs is None else runs,
                          truth_by_speaker=by_speaker, select_speaker=select)
 

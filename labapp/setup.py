@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from drivers.base import USB_6212, UnsupportedSettingError, validate, validate_rates
 from drivers.mock import FAULT_KINDS
 from labapp.acoustics.chain import RealisticChain
@@ -110,11 +112,26 @@ class SessionSetup:
     mock: MockSetup = field(default_factory=MockSetup)
     speakers: tuple[Speaker, ...] = ()
     speaker_gap_s: float = 0.05
+    wake_steps: int = 1
 
     @property
     def played(self) -> tuple[Speaker, ...]:
         """Every speaker, in the order they play (one alone without [[extra_speakers]])."""
         return self.speakers or (self.speaker,)
+
+    def wake_delays_s(self) -> tuple[float, ...]:
+        """The wake-up instants the repetitions cycle through: the set-up's alone, or
+        wake_steps of them from it down to the earliest at which every grid point's direct
+        path has reached the microphone before the window starts (with 1 ms to spare). Each
+        instant makes a point hear another part of the chirp's band, so a calibration at a
+        few near points measures the chain over the whole band at a high SNR."""
+        r = self.ranging
+        if self.wake_steps == 1:
+            return (r.wake_delay_s,)
+        farthest = max(float(d) for s in self.played
+                       for d in true_distances(self.grid, s)) / r.sound_speed_mps
+        earliest = min(r.wake_delay_s, farthest + 1e-3)
+        return tuple(float(t) for t in np.linspace(r.wake_delay_s, earliest, self.wake_steps))
 
     @staticmethod
     def speaker_field(k: int) -> str:
@@ -128,6 +145,10 @@ class SessionSetup:
                               field="session.repetitions", value=self.repetitions,
                               allowed="1 .. 10000")
         _non_negative("session.speaker_gap_s", self.speaker_gap_s)
+        if not (isinstance(self.wake_steps, int) and 1 <= self.wake_steps <= 64):
+            raise ConfigError(f"session.wake_steps = {self.wake_steps!r} is not allowed: it "
+                              "must be a whole number from 1 to 64.", field="session.wake_steps",
+                              value=self.wake_steps, allowed="1 .. 64")
         if self.speakers and self.speakers[0] != self.speaker:
             raise ValueError("speaker must be the first of speakers")
         if len(self.speakers) > 1 and self.device.kind != "mock":
@@ -174,6 +195,8 @@ class SessionSetup:
         grid = {"order": self.grid.order,
                 "points": [[p.index, p.x, p.y, p.z, p.label] for p in self.grid.points]}
         session: dict[str, Any] = {"repetitions": self.repetitions, "notes": self.notes}
+        if self.wake_steps > 1:
+            session["wake_steps"] = self.wake_steps
         extra: dict[str, Any] = {}
         if len(self.speakers) > 1:
             session["speaker_gap_s"] = self.speaker_gap_s
@@ -253,12 +276,14 @@ class RoomSection:
 
 @dataclass(frozen=True)
 class SessionSection:
-    """[session]: windows per point (per speaker), the operator's notes, and the time between
-    one speaker's chirp and the next's when several play in turn."""
+    """[session]: windows per point (per speaker), the operator's notes, the time between
+    one speaker's chirp and the next's when several play in turn, and the wake-up instants
+    each repetition is recorded at (a calibration that hears the whole band)."""
 
     repetitions: int = 1
     notes: str = ""
     speaker_gap_s: float = 0.05
+    wake_steps: int = 1
 
 
 @dataclass(frozen=True)
@@ -282,7 +307,8 @@ def setup_from_dict(data: dict[str, Any], base: Path | None = None) -> SessionSe
     return SessionSetup(ranging=parts.ranging, room=parts.room.room(), speaker=parts.speaker,
                         grid=parts.grid.grid(base), repetitions=parts.session.repetitions,
                         notes=parts.session.notes, device=parts.device, mock=parts.mock,
-                        speakers=speakers, speaker_gap_s=parts.session.speaker_gap_s)
+                        speakers=speakers, speaker_gap_s=parts.session.speaker_gap_s,
+                        wake_steps=parts.session.wake_steps)
 
 
 def load_setup(path: Path) -> SessionSetup:

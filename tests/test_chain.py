@@ -162,3 +162,38 @@ def test_calibrate_refuses_a_calibration_its_own_points_say_does_harm(noisy_sess
     assert "no better than none (--force writes it all the same)." in err
     assert len(err.splitlines()) == 1 and not out.exists()
     assert main([*args, "--force"]) == 0 and out.exists()
+
+
+def test_wake_steps_record_each_repetition_at_its_own_wake_up_instant(tmp_path):
+    """session.wake_steps = 4: every repetition of a point at 4 instants, from the set-up's
+    wake-up down to 1 ms after the farthest point's direct path arrives, so a near point
+    hears 4 parts of the band; the session stores each capture's instant."""
+    from labapp.session.session import Session
+
+    text = (ROOT / "sessions" / "paper-room.toml").read_text(encoding="utf-8")
+    text = text.replace("# wake_steps = 12 ", "wake_steps = 4 ").replace(
+        "repetitions = 3 ", "repetitions = 2 ")
+    text = text.replace("x_m = [2.66, 2.34, 2.04, 1.73, 1.42, 1.13, 0.81, 0.51, 0.20]",
+                        "x_m = [2.66, 2.34]").replace(
+        "y_m = [2.13, 1.83, 1.52, 1.22, 0.92, 0.61, 0.31]", "y_m = [2.13]")
+    config = tmp_path / "wake.toml"
+    config.write_text(text, encoding="utf-8")
+    setup = load_setup(config)
+    delays = setup.wake_delays_s()
+    assert len(delays) == 4 and delays[0] == setup.ranging.wake_delay_s
+    assert np.all(np.diff(delays) < 0)
+    out = tmp_path / "wake.labapp"
+    assert main(["record", "--mock", "--config", str(config), "--out", str(out)]) == 0
+    session = Session.load(out)
+    farthest = float(session.points["true_distance_m"].max()) / setup.ranging.sound_speed_mps
+    assert delays[-1] == pytest.approx(farthest + 1e-3)
+    cap = session.captures
+    assert len(cap.ids) == 2 * 2 * 4
+    for point in (0, 1):
+        instants = cap.trigger_instant_s[cap.point_idx == point]
+        np.testing.assert_allclose(np.sort(np.unique(np.round(instants, 7)))[::-1],
+                                   np.round(delays, 7), atol=2e-5)  # on the AO clock's grid
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("wake_steps = 4 ", "wake_steps = 0 "), encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"^session\.wake_steps = 0 is not allowed"):
+        load_setup(bad)

@@ -25,6 +25,7 @@ import tomli_w
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_ROOM = ROOT / "sessions" / "paper-room.toml"
 ESTIMATORS = ("adaptive", "dechirp-pencil", "multipath")
+WAKE_STEPS = 12
 
 ROOMS = {
     "paper room": {},
@@ -77,15 +78,27 @@ def spread_points(points: pd.DataFrame, count: int = 5) -> list[int]:
 
 
 def case(folder: Path, room: dict, chain: dict, climate: dict, window_s: float,
-         noise_v: float) -> pd.DataFrame:
-    cal_cfg = setup_file(folder, "cal", room, chain, climate, window_s, 101, noise_v)
+         noise_v: float, calibration: str) -> pd.DataFrame:
+    """calibration "spread": 5 points of a session of the same grid, spread over distance;
+    "wake": the 3 points nearest the speaker, each recorded twice at WAKE_STEPS wake-up
+    instants (session.wake_steps), so that they hear the whole band."""
     run_cfg = setup_file(folder, "run", room, chain, climate, window_s, 202, noise_v)
-    labapp("record", "--mock", "--config", cal_cfg, "--out", folder / "cal.labapp")
     labapp("record", "--mock", "--config", run_cfg, "--out", folder / "run.labapp")
-    labapp("replay", folder / "cal.labapp", "--estimators", "maximum", "--out", folder / "c")
-    points = pd.read_csv(folder / "c" / "cal_points.csv")
-    printed = labapp("calibrate", folder / "cal.labapp", "--points",
-                     *map(str, spread_points(points)), "--out", folder / "cal.json", "--force")
+    labapp("replay", folder / "run.labapp", "--estimators", "maximum", "--out", folder / "c")
+    points = pd.read_csv(folder / "c" / "run_points.csv")
+    if calibration == "wake":
+        near = points.nsmallest(3, "true_distance_m")[["x", "y", "z"]]
+        near.to_csv(folder / "near.csv", index=False)
+        wake_room = {**room, "grid": {"csv": str(folder / "near.csv")},
+                     "session": {"repetitions": 2, "wake_steps": WAKE_STEPS}}
+        cal_cfg = setup_file(folder, "cal", wake_room, chain, climate, window_s, 101, noise_v)
+        chosen: list[str] = []
+    else:
+        cal_cfg = setup_file(folder, "cal", room, chain, climate, window_s, 101, noise_v)
+        chosen = ["--points", *map(str, spread_points(points))]
+    labapp("record", "--mock", "--config", cal_cfg, "--out", folder / "cal.labapp")
+    printed = labapp("calibrate", folder / "cal.labapp", *chosen, "--out", folder / "cal.json",
+                     "--force")
     cross = next(line for line in printed.splitlines() if "cross-validation" in line)
     print(cross.strip(), file=sys.stderr)
     labapp("replay", folder / "run.labapp", "--calibration", folder / "cal.json",
@@ -109,6 +122,9 @@ def case(folder: Path, room: dict, chain: dict, climate: dict, window_s: float,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the tuning case alone")
+    parser.add_argument("--calibration", choices=("spread", "wake"), default="spread",
+                        help="5 points spread over distance (default), or 3 near points "
+                             "at stepped wake-up instants")
     parser.add_argument("--noise-v", type=float, default=0.010,
                         help="input noise before the band-pass (V RMS): 10 mV is about "
                              "20 dB window SNR in the paper's room")
@@ -121,7 +137,7 @@ def main() -> None:
     for room, chain, climate, window_s in cases:
         with tempfile.TemporaryDirectory() as tmp:
             table = case(Path(tmp), ROOMS[room], CHAINS[chain], CLIMATES[climate], window_s,
-                         args.noise_v)
+                         args.noise_v, args.calibration)
         table.insert(0, "case", f"{room}, {chain}, {climate}, {window_s * 1e3:g} ms")
         print(table.to_string(index=False, float_format="%.1f"), file=sys.stderr)
         tables.append(table)

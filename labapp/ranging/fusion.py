@@ -12,10 +12,14 @@ windows' clocks (offset_lags) averages their trigger jitter as well.
 
 Non-coherent fallback: the median of the per-window estimates, used for a point when any of
 its windows does not match the first within its noise: a mean squared residual after
-alignment above COHERENCE_RATIO times twice the lower of the two windows' noise variances
-(read out of band, snr.noise_variance; the lower, as a burst raises its own window's) plus
-RESIDUAL_FLOOR of the window's power (the interpolation's own error), or a shift at the
-search bound (the microphone moved by more than 2.6 mm, a burst, a window of another point).
+alignment above COHERENCE_RATIO times twice the noise variance plus RESIDUAL_FLOOR of the
+window's power (the interpolation's own error), or a shift at the search bound (the
+microphone moved by more than 2.6 mm, a burst, a window of another point). The noise
+variance is the lower of the two windows' readings out of band (snr.noise_variance; the
+lower, as a burst raises its own window's), or, with three windows or more, the point's own
+in band if that is higher: half the mean square difference of its closest pair of aligned
+windows. Band-limited noise (a real front end's) is under-read out of band; the closest
+pair measures it where it is, and a single bad window cannot lower it.
 Matching windows of the paper's room stayed below 2 at 3 to 20 dB (600 pairs each); a
 16-sample burst at the window's peak level, a move of 1 cm or another point's window gave 4.8
 and more, or hit the bound.
@@ -95,16 +99,32 @@ def align(comp: PulseCompressor, windows: np.ndarray) -> Alignment:
     # every window's spline in one solve (they share the knots); each is then a view of it
     splines = make_interp_spline(n, w[1:].T, k=_SPLINE_ORDER)
     shifts, residuals = _fit_shifts(splines, w[0])
-    agrees = (np.abs(shifts) < MAX_SHIFT_SAMPLES - 1e-3) & (residuals <= (
-        COHERENCE_RATIO * 2.0 * np.minimum(noise[0], noise[1:]) + RESIDUAL_FLOOR * power))
     aligned = [w[0]]
     for k, shift in enumerate(shifts):
         at = n - shift  # window k + 1's fractional index of window 0's sample n
         reached = (at >= 0) & (at <= n[-1])
         spline = BSpline.construct_fast(splines.t, splines.c[:, k], splines.k)
         aligned.append(np.where(reached, spline(np.clip(at, 0, n[-1])), np.nan))
-    return Alignment(np.array(aligned), np.concatenate(([0.0], shifts)),
+    aligned_windows = np.array(aligned)
+    floor = np.maximum(np.minimum(noise[0], noise[1:]), _in_band_noise(aligned_windows))
+    agrees = (np.abs(shifts) < MAX_SHIFT_SAMPLES - 1e-3) & (residuals <= (
+        COHERENCE_RATIO * 2.0 * floor + RESIDUAL_FLOOR * power))
+    return Alignment(aligned_windows, np.concatenate(([0.0], shifts)),
                      np.concatenate(([True], agrees)))
+
+
+def _in_band_noise(aligned: np.ndarray) -> float:
+    """The noise variance the point's own windows show, in band and out: half the mean
+    square difference of its closest pair of aligned windows (0 with fewer than three, where
+    the closest pair is the only one and would vouch for itself). A burst or a moved
+    microphone raises the pairs it is in, not the closest, so it still fails the test."""
+    if aligned.shape[0] < 3:
+        return 0.0
+    closest = math.inf
+    for i, j in itertools.combinations(range(aligned.shape[0]), 2):
+        difference = aligned[i] - aligned[j]
+        closest = min(closest, 0.5 * float(np.nanmean(difference * difference)))
+    return closest
 
 
 _GRID_PER_SAMPLE = 16  # starting points per sample of shift: well inside one cost lobe

@@ -193,10 +193,13 @@ def _cross_validation(used: list[tuple[PulseCompressor, np.ndarray, float]],
                       owners: list[tuple[int, CompressorLayout]]) -> CrossValidation | None:
     """Leave one point out: the correction fitted on the other points, the recommended
     estimator on the left-out point's fused windows with and without it, against the point's
-    known distance. None with fewer than three points (two others are the least a phase over
-    frequency can be fitted on)."""
-    points = sorted({point for point, _ in owners})
-    if len(points) < 3:
+    known distance. Only the points between the nearest and the farthest are left out: each
+    hears its own part of the band, and without an end point the others would have to
+    extrapolate the phase to it, which the whole calibration never does for its own band.
+    None with fewer than three points."""
+    lags = {point: lag for (_, _, lag), (point, _) in zip(used, owners, strict=True)}
+    points = sorted(lags, key=lags.__getitem__)[1:-1]
+    if not points:
         return None
     runs = default_runs((RECOMMENDED,))
     label = runs[0].label
