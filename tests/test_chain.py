@@ -115,26 +115,27 @@ def test_the_calibration_measures_the_noise_colour(noisy_sessions, tmp_path):
     assert measured == pytest.approx(truth, rel=0.2)
 
 
-def test_calibrated_fusion_holds_with_band_limited_noise(noisy_sessions, tmp_path):
-    """With the noise colour measured, at least 90 % of the points fuse coherently; read
-    out of band alone (the calibration's ratio set to 1), the windows' mismatch looks like
-    more than noise and most points fall back to the median."""
+def test_fusion_holds_with_band_limited_noise_calibrated_or_not(noisy_sessions, tmp_path,
+                                                                monkeypatch):
+    """At least 90 % of the points fuse coherently, uncalibrated (the closest pair of a
+    point's windows measures its noise in band) and calibrated (the noise colour measured
+    too); with the noise read out of band alone, as before, most fall back to the median."""
+    import labapp.ranging.fusion as fusion
+
     cal = tmp_path / "cal.json"
     assert main(["calibrate", str(noisy_sessions["cal"]), "--points", "0", "15", "31", "47",
                  "62", "--out", str(cal)]) == 0
-    white = tmp_path / "white.json"
-    doc = json.loads(cal.read_text())
-    doc["correction"]["noise_ratio"] = 1.0
-    white.write_text(json.dumps(doc))
-    shares = []
-    for name, path in (("measured", cal), ("white", white)):
-        out = tmp_path / name
-        assert main(["replay", str(noisy_sessions["run"]), "--calibration", str(path),
-                     "--estimators", "adaptive", "--out", str(out)]) == 0
-        fusion = pd.read_csv(out / "run_points.csv")["fusion"]
-        shares.append(float(np.mean(fusion == "coherent")))
-    assert shares[0] >= 0.9
-    assert shares[1] < 0.5
+
+    def coherent(*extra: str) -> float:
+        out = tmp_path / f"out{len(list(tmp_path.iterdir()))}"
+        assert main(["replay", str(noisy_sessions["run"]), *extra, "--estimators", "adaptive",
+                     "--out", str(out)]) == 0
+        return float(np.mean(pd.read_csv(out / "run_points.csv")["fusion"] == "coherent"))
+
+    assert coherent() >= 0.9
+    assert coherent("--calibration", str(cal)) >= 0.9
+    monkeypatch.setattr(fusion, "_in_band_noise", lambda aligned: 0.0)
+    assert coherent() < 0.5
 
 
 def test_calibrate_refuses_a_calibration_its_own_points_say_does_harm(noisy_sessions, tmp_path,
