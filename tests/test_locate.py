@@ -63,7 +63,7 @@ def test_four_sessions_locate_the_grid(four, tmp_path, capsys):
         assert st["n"] + st["n_failed"] == 6
     adaptive = data["estimators"]["adaptive"]
     assert adaptive["n"] == 6 and adaptive["p50"] < 0.01 and adaptive["p100"] < 0.1
-    assert data["sound_speed_mps"] == pytest.approx(343.21, abs=0.01)  # 20 C, not solved
+    assert data["sound_speed_mps"] == pytest.approx(343.99, abs=0.01)  # 20 C, 50 %: not solved
     table = pd.read_csv(tmp_path / "locate_points.csv")
     fused = table[(table["estimator"] == "adaptive") & (table["window"] == "median")]
     # the point the last session lacks: three ranges, still located
@@ -81,7 +81,7 @@ def test_a_multi_speaker_session_is_located(tmp_path, capsys):
                   "--out", tmp_path / "out")
     adaptive = data["estimators"]["adaptive"]
     assert adaptive["n"] == 6 and adaptive["p50"] < 0.01
-    assert data["sound_speed_mps"] == pytest.approx(343.21, abs=1.0)
+    assert data["sound_speed_mps"] == pytest.approx(343.99, abs=1.0)
     assert len(data["speakers"]) == 4
 
 

@@ -138,9 +138,11 @@ def test_unknown_study_is_rejected(capsys):
 
 def test_the_reproduction_report_keeps_its_numbers(tmp_path, monkeypatch):
     """`labapp simulate report` on a 12-microphone grid and 200 Monte Carlo draws writes the
-    very document it wrote before the speed-ups (tests/data/reproduction_small.md, commit
-    c5c9928, its run-time line aside). Figures are built but not rendered: numbers only."""
+    very document it wrote when it was pinned (tests/data/reproduction_small.md, by
+    tools/pin_golden.py; its run-time line aside), so a speed-up changes no number. Figures
+    are built but not rendered: numbers only."""
     import functools
+    import os
     from pathlib import Path
 
     import labapp.simulate.report as report
@@ -149,6 +151,8 @@ def test_the_reproduction_report_keeps_its_numbers(tmp_path, monkeypatch):
     monkeypatch.setattr(report.figures, "save", lambda fig, stem, formats=("png",): [])
     text = report.write_report(tmp_path, workers=1, draws=200).read_text().replace(
         f"(labapp {report.__version__},", "(labapp VERSION,")  # the same numbers in any release
-    expected = (Path(__file__).parent / "data" / "reproduction_small.md").read_text()
-    assert [line for line in text.splitlines() if not line.startswith("Total run time")] == \
-        expected.splitlines()
+    lines = [line for line in text.splitlines() if not line.startswith("Total run time")]
+    golden = Path(__file__).parent / "data" / "reproduction_small.md"
+    if os.environ.get("LABAPP_PIN_GOLDEN") == "1":
+        golden.write_text("\n".join(lines) + "\n")
+    assert lines == golden.read_text().splitlines()

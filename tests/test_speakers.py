@@ -76,13 +76,25 @@ def test_a_multi_speaker_session_resumes_where_it_stopped(small_setup, tmp_path)
     assert len(pairs) == 24  # every (point, speaker) once
 
 
+def _schema_1_copy(path: Path) -> Path:
+    """The demo as a session of schema 1 wrote it: no speaker column, user_version 1."""
+    shutil.copy(DEMO, path)
+    conn = sqlite3.connect(path)
+    conn.execute("ALTER TABLE captures DROP COLUMN speaker")
+    conn.execute("PRAGMA user_version = 1")
+    conn.commit()
+    conn.close()
+    return path
+
+
 def test_a_schema_1_session_opens_read_only_and_migrates_when_written(tmp_path):
-    with SessionStore.open(DEMO) as store:
-        assert store.version == 1  # the bundled demo: read as it is, never changed
+    old = _schema_1_copy(tmp_path / "old.labapp")
+    with SessionStore.open(old) as store:
+        assert store.version == 1  # read as it is, never changed
         cap = store.captures()
     assert (cap.speaker == 0).all()
     copy = tmp_path / "demo.labapp"
-    shutil.copy(DEMO, copy)
+    shutil.copy(old, copy)
     with SessionStore.open(copy, writable=True) as store:
         assert store.version == SCHEMA_VERSION
         np.testing.assert_array_equal(store.captures().windows, cap.windows)

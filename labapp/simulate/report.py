@@ -19,6 +19,7 @@ from labapp import __version__
 from labapp.report import figures
 from labapp.simulate import paper_tables as paper
 from labapp.simulate.montecarlo import montecarlo_study
+from labapp.simulate.scene import environment
 from labapp.simulate.studies import (
     PAPER_METHODS,
     StudyOptions,
@@ -263,7 +264,7 @@ DIFFERENCES = """
   does not define the envelope peaks' first rise, and our choice (rise from the zero guard lag)
   may differ from theirs.
 - **Physical mode** (fractional delays, ISO 9613-1 air absorption, the 25..45 kHz front end with
-  a matched reference, 343.2 m/s) makes reflective rooms much kinder: air absorption takes
+  a matched reference, 344.0 m/s) makes reflective rooms much kinder: air absorption takes
   7-15 dB off the 10 m paths that ruin the maximum method in paper mode.
 - **Monte Carlo at 0-1 dB**: the authors' sigma jumps to 0.3-0.9 m; ours grows more slowly under
   either convention. Their 10,000 draws may include full-window outliers that our seeds do not
@@ -283,7 +284,9 @@ def write_report(out: Path, seed: int = 0, workers: int | None = None,
             "Paper mode: integer-sample delays, frequency-independent reflections, no air "
             "absorption, 340 m/s, no node ADC (the authors' simplifications). Physical mode: "
             "exact fractional delays, ISO 9613-1 air absorption at 20 C / 50 % RH, the 25..45 "
-            "kHz front end (matched in processing), 343.2 m/s, 12-bit node ADC. Geometry: room "
+            "kHz front end (matched in processing), "
+            f"{environment('physical').resolved_sound_speed_mps:.1f} m/s (Cramer's formula), "
+            "12-bit node ADC. Geometry: room "
             "6 x 4 x 2.5 m, source (2.95, 1.90, 1.00), 600 microphones at 0.1 m pitch. Peak "
             "prominence runs at the authors' simulation PPF, 0.63 (0.65 is also in the tables).")
     _room_section(rep, base)

@@ -37,7 +37,8 @@ def paper_grid() -> Grid:
 
 
 def environment(mode: Mode, temperature_c: float = 20.0) -> EnvironmentConfig:
-    """paper: 340 m/s as the authors fixed it; physical: 20 C, 50 % RH (343.2 m/s) unless told."""
+    """paper: 340 m/s as the authors fixed it; physical: 20 C, 50 % RH (343.99 m/s, Cramer's
+    formula) unless told."""
     if mode == "paper":
         return EnvironmentConfig(sound_speed_mps=340.0)
     return EnvironmentConfig(temperature_c=temperature_c, relative_humidity_pct=50.0)

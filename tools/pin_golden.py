@@ -1,10 +1,15 @@
-"""Rewrites tests/data/demo_estimates.csv and demo_points.csv from sessions/demo.labapp: every
-estimator's per-capture estimates (repr'd floats) and each point's fused estimate, which
-tests/test_replay_identical.py then holds the replay to. Run it only when a change is meant
-to change the demo's numbers (say why in the commit): `python tools/pin_demo.py`."""
+"""Rewrites the golden data the tests hold labapp to: tests/data/demo_estimates.csv and
+demo_points.csv from sessions/demo.labapp (every estimator's per-capture estimates as repr'd
+floats, each point's fused estimate: tests/test_replay_identical.py), and the two small
+reports' records (tests/data/reproduction_small.md, estimators_report_small.json: their tests,
+run with LABAPP_PIN_GOLDEN=1, write them). Run it only when a change is meant to change
+those numbers, and say why in the commit: `python tools/pin_golden.py`."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 from labapp.replay import estimates, point_estimates, replay_runs
@@ -12,9 +17,18 @@ from labapp.session.session import Session
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
+REPORT_TESTS = ("tests/test_simulate.py::test_the_reproduction_report_keeps_its_numbers",
+                "tests/test_superres.py::"
+                "test_estimators_report_runs_end_to_end_on_a_small_configuration")
 
 
 def main() -> None:
+    pin_demo()
+    subprocess.run([sys.executable, "-m", "pytest", "-q", *REPORT_TESTS], cwd=ROOT,
+                   env={**os.environ, "LABAPP_PIN_GOLDEN": "1"}, check=True)
+
+
+def pin_demo() -> None:
     session = Session.load(ROOT / "sessions" / "demo.labapp")
     runs = replay_runs(None)
     labels = [r.label for r in runs]
