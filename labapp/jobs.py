@@ -155,6 +155,15 @@ def shutdown_pools() -> None:
         _POOLS.popitem()[1].shutdown(wait=True, cancel_futures=True)
 
 
+def _cancel_own(futures: Iterable[Future[Any]]) -> None:
+    """A caller that stops early cancels its own futures that have not started, and only
+    those: the pool is shared (the GUI's Analysis and Positioning tabs may both be using it),
+    so another caller's work goes on. What is already running finishes on its worker and is
+    dropped; shutdown_pools, at exit, waits for it."""
+    for fut in futures:
+        fut.cancel()
+
+
 def _bar_advance(progress: Progress) -> Callable[[int, int], None]:
     return lambda done, total: progress.advance(done - progress.done)
 
@@ -218,10 +227,7 @@ def run_jobs(jobs: Sequence[tuple[Processing, Batch]], label: str,
             out[futures[fut]] = fut.result()
             advance(done, len(jobs))
     finally:
-        if any(not fut.done() for fut in futures):  # stopped early: free the workers
-            for fut in futures:
-                fut.cancel()
-            shutdown_pools()
+        _cancel_own(futures)
     return out  # type: ignore[return-value]
 
 
@@ -251,10 +257,7 @@ def map_streamed(fn: Callable[..., T], items: Iterable[tuple[Any, ...]], workers
             cancel.check()
             yield pending.popleft().result()
     finally:
-        if pending:  # stopped early: free the workers
-            for fut in pending:
-                fut.cancel()
-            shutdown_pools()
+        _cancel_own(pending)
 
 
 AHEAD = 4  # items in flight per worker: each busy while the next ones wait their turn

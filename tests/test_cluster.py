@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -136,3 +137,24 @@ def test_a_streamed_map_keeps_the_order_and_stops_when_cancelled(workers):
             if len(got) == 3:
                 token.cancel()
     assert got == [0, 1, 4]
+
+
+def _slow_square(x: int) -> int:
+    time.sleep(0.02)
+    return x * x
+
+
+def test_a_stop_in_one_streamed_map_leaves_another_running():
+    """Two users of the shared pool in one process (the GUI's Analysis and Positioning tabs):
+    the one that stops cancels its own work only; the other, whose items wait in the pool's
+    queue behind the first one's, still gets every result."""
+    token = CancelToken()
+    first = map_streamed(_slow_square, ((k,) for k in range(40)), 2, token)
+    assert next(first) == 0
+    second = map_streamed(_slow_square, ((k,) for k in range(40)), 2)
+    got = [next(second)]
+    token.cancel()
+    with pytest.raises(Cancelled):
+        next(first)
+    got.extend(second)
+    assert got == [k * k for k in range(40)]
