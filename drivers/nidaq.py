@@ -9,6 +9,7 @@ AO channels to 0 V with an on-demand task.
 from __future__ import annotations
 
 import importlib
+import logging
 import time
 from contextlib import suppress
 from types import ModuleType
@@ -33,6 +34,8 @@ from drivers.base import (
     trigger_instant_s,
     validate,
 )
+
+log = logging.getLogger(__name__)
 
 NOT_INSTALLED = ("the NI-DAQmx runtime is not installed on this computer: install it from NI "
                  "(nidaqmx-python alone cannot talk to a device)")
@@ -251,9 +254,16 @@ class NidaqDriver(BaseDriver):
             self._zero_outputs(self.config.device)
 
     def _zero_outputs(self, device: str) -> None:
-        with suppress(Exception), self.nidaqmx.Task("labapp-ao-zero") as zero:
-            zero.ao_channels.add_ao_voltage_chan(f"{device}/ao0:1")
-            zero.write([0.0, 0.0], auto_start=True)
+        """Drive AO0 and AO1 to 0 V; a failure is logged as a warning (the teardown goes on:
+        it runs on error paths, whose own error must not be replaced)."""
+        try:
+            with self.nidaqmx.Task("labapp-ao-zero") as zero:
+                zero.ao_channels.add_ao_voltage_chan(f"{device}/ao0:1")
+                zero.write([0.0, 0.0], auto_start=True)
+        except Exception as exc:
+            log.warning("%s/ao0:1 could not be driven back to 0 V (%s): the speaker may still "
+                        "be driven; check the outputs, or unplug the device", device,
+                        self._translate(exc), exc_info=True)
 
     def close(self) -> None:
         self.release()

@@ -9,17 +9,29 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from dataclasses import asdict
 from typing import Any
 
 from drivers.base import DaqError
-from labapp import __version__, calibrate_cli, commands, doctor, locate_cli, logs_cli
+from labapp import (
+    __version__,
+    calibrate_cli,
+    commands,
+    doctor,
+    locate_cli,
+    logfile,
+    logs_cli,
+)
 from labapp.argtypes import positive_int
 from labapp.errors import UserError
 from labapp.simulate import cli as simulate_cli
+
+log = logging.getLogger(__name__)
 
 
 def _estimator_rows() -> list[dict[str, Any]]:
@@ -124,6 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    log_file = logfile.start()
     try:
         try:
             args = build_parser().parse_args(argv)
@@ -135,6 +148,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             except KeyboardInterrupt:
                 print("\nlabapp: interrupted; nothing more was written.", file=sys.stderr)
                 return 130
+            except Exception as exc:  # a bug: one line here, the traceback in the log file
+                command = shlex.join(sys.argv[1:] if argv is None else argv)
+                log.exception("labapp %s failed", command)
+                print(f"labapp: unexpected error ({type(exc).__name__}: {exc}); the "
+                      f"traceback is in {log_file}: please send that file with your report.",
+                      file=sys.stderr)
+                return 1
         finally:
             sys.stdout.flush()  # a reader that left early (| head) shows here, not at exit
     except BrokenPipeError:

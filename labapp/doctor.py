@@ -3,8 +3,9 @@
 Python and the key packages; the NI-DAQmx runtime and the devices it sees; whether Qt can
 open a window, probed in a child process so that a missing system library cannot take doctor
 down (the xcb plugin's missing libraries are named from `ldd`); where the GUI's settings, new
-sessions and replay output go. Exit 0 when a mock session can run (numpy, scipy, pandas and
-labapp import, the default set-up loads), 1 otherwise; `--json` for machine-readable output.
+sessions and replay output go, and the log file to send with a report. Exit 0 when a mock
+session can run (numpy, scipy, pandas and labapp import, the default set-up loads), 1
+otherwise; `--json` for machine-readable output.
 
 Only the standard library is imported here, everything else inside the checks, so that
 `import labapp.cli` stays quick and `python -m labapp.doctor` still reports when labapp's
@@ -228,17 +229,13 @@ def _probe(env: dict[str, str], run: Run) -> dict[str, Any]:
 
 
 def check_paths() -> dict[str, Any]:
-    """Where the GUI keeps its settings (labapp.gui.app.settings_path) and where new sessions
-    and replay output go by default."""
-    paths: dict[str, Any] = {"settings": None, "settings_error": None,
+    """Where the GUI keeps its settings, where the log file to send with a report is
+    (labapp.userdirs), and where new sessions and replay output go by default."""
+    from labapp.userdirs import log_path, settings_path
+
+    paths: dict[str, Any] = {"settings": str(settings_path()), "log": str(log_path()),
                              "sessions": str(Path("sessions").resolve()),  # the GUI's default
                              "replay_out": None}
-    try:
-        from labapp.gui.app import settings_path
-
-        paths["settings"] = str(settings_path())
-    except Exception as exc:
-        paths["settings_error"] = f"the GUI cannot be imported ({type(exc).__name__}: {exc})"
     try:
         from labapp.defaults import DEFAULT_REPLAY_OUT
 
@@ -279,7 +276,8 @@ def report_lines(info: dict[str, Any]) -> list[str]:
     if qt["xcb_missing"]:
         lines.append(f"  the xcb plugin lacks {', '.join(qt['xcb_missing'])}: on Debian/Ubuntu "
                      f"apt-get install {' '.join(qt['apt_packages'])}")
-    lines.append(f"GUI settings: {paths['settings'] or paths['settings_error']}")
+    lines.append(f"GUI settings: {paths['settings']}")
+    lines.append(f"Log (tracebacks; send it with a report): {paths['log']}")
     lines.append(f"New GUI sessions in {paths['sessions']}/, replay output in "
                  f"{paths.get('replay_out') or '?'}/ (both relative to the current folder)")
     if mock["ready"]:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 # The user's home is left alone (issue 13, item 5): before anything below is imported, so
 # before any QApplication or QSettings exists, every per-user folder points into a temporary
-# folder that is removed at the end. The GUI's settings (labapp.gui.app.settings_path),
+# folder that is removed at the end. The GUI's settings and the log file (labapp.userdirs),
 # matplotlib's and fontconfig's caches and Qt's own files land there, also in the processes
 # tests start (they inherit the environment). tests/test_home_isolation.py checks it.
 PER_USER = {"HOME": "", "XDG_CONFIG_HOME": ".config", "XDG_DATA_HOME": ".local/share",

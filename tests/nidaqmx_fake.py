@@ -61,7 +61,7 @@ class FakeNidaqmx:
     def __init__(self, devices=(("Dev1", "USB-6212"),), timebase_hz=20e6, runtime=True,
                  read_error=None, fill=None, fail=None):
         """read_error: a DAQmxErrors member every read raises; fail: {(task name, method):
-        DAQmxErrors member} for Task.start/stop/close/control to raise."""
+        DAQmxErrors member} for Task.start/stop/close/control/write to raise."""
         self.events: list[tuple[str, str]] = []
         self.tasks: dict[str, object] = {}
         self.written: list[tuple[str, object]] = []
@@ -115,7 +115,12 @@ class FakeNidaqmx:
 
         for method in ("start", "stop", "close", "control"):
             getattr(task, method).side_effect = call(method)
-        task.write.side_effect = lambda data, **k: self.written.append((name, data))
+        def write(data, **kwargs):
+            if (name, "write") in self.fail:
+                raise daq_error(self.fail[(name, "write")], task_name=name)
+            self.written.append((name, data))
+
+        task.write.side_effect = write
         task.__enter__.return_value = task
         self.tasks[name] = task
         return task

@@ -78,3 +78,22 @@ def test_a_prediction_without_a_folder_is_one_sentence(tmp_path, capsys, monkeyp
         "labapp: --predict-alpha writes its tables and figures into --out: give --out DIR "
         "with --json.")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unexpected_error_is_one_line_and_its_traceback_goes_to_the_log(monkeypatch, capsys):
+    from labapp import cli, logfile
+    from labapp.userdirs import log_path
+
+    def broken():
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(cli, "_estimator_rows", broken)
+    assert main(["estimators"]) == 1
+    path = logfile.start()
+    assert path == log_path()
+    err = capsys.readouterr().err
+    assert err == (f"labapp: unexpected error (RuntimeError: a bug); the traceback is in "
+                   f"{path}: please send that file with your report.\n")
+    logged = path.read_text(encoding="utf-8")
+    assert "labapp.cli] labapp estimators failed\nTraceback (most recent call last):" in logged
+    assert logged.rstrip().endswith("RuntimeError: a bug")

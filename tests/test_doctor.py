@@ -62,7 +62,8 @@ def test_doctor_runs_and_exits_0_here(capsys):
     assert main(["doctor"]) == 0
     lines = capsys.readouterr().out.splitlines()
     heads = ("Python 3.", "Packages: labapp ", "NI-DAQmx: ", "Qt (", "GUI settings: ",
-             "New GUI sessions in ", "Mock session: ready")
+             "Log (tracebacks; send it with a report): ", "New GUI sessions in ",
+             "Mock session: ready")
     for head in heads:
         assert any(line.startswith(head) for line in lines), head
     assert len(lines) <= 10  # a few lines
@@ -77,10 +78,13 @@ def test_json_has_every_section_and_the_settings_path(capsys):
     assert info["packages"]["numpy"] and info["packages"]["labapp"]
     assert {"runtime", "devices", "message"} <= set(info["nidaqmx"])
     assert {"platform", "display", "window", "message", "xcb_missing"} <= set(info["qt"])
-    from labapp.gui.app import settings_path
+    from labapp.userdirs import log_path, settings_path
 
     assert info["paths"]["settings"] == str(settings_path())
-    assert Path(info["paths"]["settings"]).is_relative_to(os.environ["HOME"])  # conftest's
+    assert info["paths"]["log"] == str(log_path())
+    assert Path(info["paths"]["log"]).parent == Path(info["paths"]["settings"]).parent
+    for key in ("settings", "log"):
+        assert Path(info["paths"][key]).is_relative_to(os.environ["HOME"])  # conftest's
 
 
 def test_exit_1_when_the_default_setup_does_not_load(capsys, monkeypatch, tmp_path):

@@ -41,7 +41,6 @@ def test_this_session_runs_in_a_temporary_home():
     assert home.name.startswith("labapp-test-home-") and Path.home() == home
     for var in PER_USER[1:]:
         assert Path(os.environ[var]).is_relative_to(home), var
-    pytest.importorskip("PySide6")
-    from labapp.gui.app import settings_path
+    from labapp.userdirs import log_path, settings_path
 
-    assert settings_path().is_relative_to(home)
+    assert settings_path().is_relative_to(home) and log_path().is_relative_to(home)

@@ -226,6 +226,19 @@ def test_a_device_lost_while_starting_is_reported_and_releases(task):
     assert_released(fake)
 
 
+def test_a_failure_to_drive_the_outputs_to_0_v_is_a_warning(caplog):
+    """The teardown goes on (it runs on error paths too), but the operator is told."""
+    fake, driver, _config = configured()
+    fake.fail[("labapp-ao-zero", "write")] = E.DEV_CANNOT_BE_ACCESSED
+    with caplog.at_level("WARNING", logger="drivers.nidaq"):
+        driver.release()
+    (record,) = caplog.records
+    assert record.levelname == "WARNING" and record.exc_info is not None
+    assert record.getMessage().startswith("Dev1/ao0:1 could not be driven back to 0 V (")
+    assert "DAQmx -201003" in record.getMessage()
+    assert driver._tasks == {}
+
+
 def test_the_fake_raises_what_nidaqmx_raises_and_refuses_bare_integers():
     read = daq_error(E.SAMPLES_NOT_YET_AVAILABLE, task_name="labapp-ai", samps_per_chan_read=0)
     assert type(read) is nidaqmx.errors.DaqReadError and read.samps_per_chan_read == 0

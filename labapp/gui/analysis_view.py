@@ -12,6 +12,7 @@ as `labapp replay` does.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +85,7 @@ class ReplayJob(QObject):
         except UserError as exc:
             self.failed.emit(str(exc))
         except Exception as exc:  # an unexpected bug: say it, keep the window alive
+            logging.getLogger(__name__).exception("%s could not be replayed", self.path)
             self.failed.emit(f"{self.path} could not be replayed: {type(exc).__name__}: {exc}")
         else:
             self.replayed.emit(result)

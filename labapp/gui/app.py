@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import logging
 import os
 import sys
 import time
@@ -34,24 +35,6 @@ from labapp.errors import UserError
 # are imported when the first window is built, after main() has put a window on the screen.
 
 
-def settings_path() -> Path:
-    """The one file the GUI keeps its settings in (the last valid set-up).
-
-    <per-user config folder>/labapp/labapp.conf, the folder being Qt's GenericConfigLocation
-    ($XDG_CONFIG_HOME, else ~/.config, on Linux): the file QSettings("labapp", "labapp")
-    wrote on Linux, so a remembered set-up carries over. Tests move it by moving HOME and
-    XDG_CONFIG_HOME (tests/conftest.py); `labapp doctor` prints it.
-    """
-    base = QtCore.QStandardPaths.writableLocation(
-        QtCore.QStandardPaths.StandardLocation.GenericConfigLocation)
-    return Path(base or Path.home() / ".config") / "labapp" / "labapp.conf"
-
-
-def settings() -> QtCore.QSettings:
-    """The GUI's settings, always in settings_path() (an INI file on every system)."""
-    return QtCore.QSettings(str(settings_path()), QtCore.QSettings.Format.IniFormat)
-
-
 def devices_note() -> str:
     """What the DAQ choice is: the mock, and the NI devices the runtime lists (if any)."""
     from drivers.base import DaqError
@@ -62,6 +45,7 @@ def devices_note() -> str:
     except DaqError as exc:
         return f"Devices: Mock DAQ (simulated room). No NI devices listed: {exc}"
     except Exception as exc:  # a broken runtime must not take the window with it
+        logging.getLogger(__name__).exception("listing NI devices failed")
         return f"Devices: Mock DAQ (simulated room). Listing NI devices failed: {exc}"
     names = ", ".join(f"{n} ({p})" for n, p in found) or "none connected"
     return f"Devices: Mock DAQ (simulated room); NI: {names}."

@@ -9,6 +9,7 @@ when the parent sets an event; the files written so far stay.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import queue
 import time
@@ -20,6 +21,7 @@ from typing import Any
 
 import pandas as pd
 
+from labapp import logfile
 from labapp.errors import UserError
 from labapp.jobs import Cancelled, CancelToken
 from labapp.replay import write_outputs
@@ -100,6 +102,8 @@ def _write(session: Session, frame: pd.DataFrame, stats: pd.DataFrame, labels: l
     except UserError as exc:
         messages.put(("failed", f"the export to {folder} failed: {exc}"))
     except Exception as exc:  # an unexpected bug: say it, the window stays alive
+        logfile.start()  # this process is the export's own
+        logging.getLogger(__name__).exception("the export to %s failed", folder)
         messages.put(("failed", f"the export to {folder} failed: {type(exc).__name__}: "
                                 f"{exc}"))
     else:

@@ -7,6 +7,7 @@ coordinates through the drawn axes' places, so handlers get them as matplotlib e
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
@@ -119,6 +120,7 @@ class FigureView(QWidget):
         try:
             done = future.result()
         except Exception as exc:  # a figure that cannot be drawn: say so in the panel
+            logging.getLogger(__name__).exception("a figure could not be drawn")
             self.error = f"the figure could not be drawn: {type(exc).__name__}: {exc}"
             self._image = None
         else:

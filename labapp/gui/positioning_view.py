@@ -10,6 +10,7 @@ session, seconds to minutes: it runs on a worker thread with a progress bar and 
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,6 +114,7 @@ class LocateJob(QObject):
         except UserError as exc:
             self.failed.emit(str(exc))
         except Exception as exc:  # an unexpected bug: say it, keep the window alive
+            logging.getLogger(__name__).exception("the set %s could not be located", self.paths)
             self.failed.emit(f"The set could not be located: {type(exc).__name__}: {exc}")
         else:
             room = sessions[0].setup.room.size_m

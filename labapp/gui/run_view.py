@@ -7,6 +7,7 @@ draws. The time from a window's arrival to its plots on screen is measured for e
 
 from __future__ import annotations
 
+import logging
 import shutil
 import threading
 import time
@@ -127,6 +128,7 @@ class Worker(QObject):
                 procedure.abort()
             state = procedure.run()
         except Exception as exc:  # an unexpected bug: report it, the session says 'failed'
+            logging.getLogger(__name__).exception("the run failed")
             self.happened.emit(Update(Failed(f"{type(exc).__name__}: {exc}")))
             state = RunStatus.FAILED
         finally:

@@ -46,14 +46,13 @@ from labapp.geometry import true_distances
 from labapp.gui import theme
 from labapp.schema import choices, default, describe, hints
 from labapp.setup import SessionSetup, SetupFile, setup_from_dict
+from labapp.userdirs import settings_path
 from labapp.waveforms import coverage
 
 
 def _settings() -> QSettings:
-    """labapp.gui.app.settings(): the one place that says where the GUI's settings live."""
-    from labapp.gui.app import settings  # app imports this module, so look it up on use
-
-    return settings()
+    """The GUI's settings, always in labapp.userdirs.settings_path() (INI on every system)."""
+    return QSettings(str(settings_path()), QSettings.Format.IniFormat)
 
 
 SETTINGS_KEY = "setup/last_toml"

@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -36,7 +36,14 @@ from labapp.ranging.calibration import (
 from labapp.ranging.estimators import EstimatorRun, get
 from labapp.ranging.stats import absolute_errors
 from labapp.simulate.engine import full_scale_v, seeds
-from labapp.simulate.scene import SIMULATION_PPF, TAU_RX_S, Scene, paper_grid
+from labapp.simulate.scene import (
+    SIMULATION_PPF,
+    TAU_RX_S,
+    PointRule,
+    Scene,
+    calibration_points,
+    paper_grid,
+)
 from labapp.simulate.studies import StudyOptions
 from labapp.waveforms import quantize
 
@@ -73,20 +80,6 @@ def study_runs() -> tuple[EstimatorRun, ...]:
             EstimatorRun(get("dechirp-phase"), get("dechirp-phase").params_type()),
             EstimatorRun(get("peak-prominence"),
                          get("peak-prominence").params_type(ppf=SIMULATION_PPF)))
-
-
-PointRule = Literal["spread", "nearest"]
-
-
-def calibration_points(distances_m: np.ndarray, n: int = CALIBRATION_POINTS,
-                       rule: PointRule = "spread") -> np.ndarray:
-    """n points spread over the grid's distances (its quantiles 1/(2n) .. 1 - 1/(2n)), so
-    their windows hear n parts of the chirp's band; or the n nearest the speaker."""
-    order = np.argsort(distances_m)
-    if rule == "nearest":
-        return np.sort(order[:n])
-    ranks = np.round((np.arange(n) + 0.5) / n * (order.size - 1)).astype(int)
-    return np.sort(order[ranks])
 
 
 @dataclass(frozen=True)
@@ -140,7 +133,7 @@ def receiver_result(scene: Scene, receivers: np.ndarray, rx: ForeignReceiver,
     fsv = full_scale_v(clean, [SNR_DB])
     base = scene.processing(tuple(runs), False, 12, fsv)
     comp = base.compressor()
-    chosen = calibration_points(truth, rule=rule)
+    chosen = calibration_points(truth, CALIBRATION_POINTS, rule)
     keep = np.setdiff1d(np.arange(truth.size), chosen)
     cal_seed, eval_seed = seeds(seed, 2)
     half_band = 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz

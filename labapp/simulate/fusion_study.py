@@ -27,9 +27,9 @@ from labapp.ranging.estimators import REGISTRY, EstimatorRun, default_runs
 from labapp.ranging.fusion import align
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
-from labapp.simulate import calibration_study
 from labapp.simulate.engine import full_scale_v, seeds
 from labapp.simulate.scene import FS_HZ, SIMULATION_PPF, SWEEP_ALPHA, Scene
+from labapp.simulate.scene import calibration_points as calibration_points_of
 from labapp.simulate.studies import ROWS_PER_BATCH, StudyOptions, StudyResult, deferred
 from labapp.waveforms import quantize
 
@@ -59,7 +59,7 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
     estimates and their fusions (see the module's docstring). `receiver`: heard through a
     receiver labapp does not model (acoustics.receivers); calibration_points > 0: the
     processing calibrated on the noisy windows of that many points at known distances
-    (calibration_study.calibration_points), which are then left out of the results;
+    (simulate.scene.calibration_points), which are then left out of the results;
     calibration_repetitions > 0: those points recorded that many more times (their own
     jitter and noise) for the calibration alone, as a lab records a calibration."""
     cancel = cancel or CancelToken()
@@ -83,7 +83,7 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
     processing = scene.processing(tuple(runs), options.refine)
     truth = scene.distances_m(receivers)
     if calibration_points:
-        chosen = calibration_study.calibration_points(truth, calibration_points)
+        chosen = calibration_points_of(truth, calibration_points)
         recorded = noisy[chosen]
         if calibration_repetitions:
             rng = np.random.default_rng(seeds(seed + 1, 1)[0])

@@ -1,10 +1,12 @@
-"""The paper's simulation set-ups (reference.md section 2) and how each mode realises them."""
+"""The paper's simulation set-ups (docs/reference.md section 2) and how each mode realises
+them."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Literal
 
 import numpy as np
 
@@ -34,6 +36,21 @@ TAU_RX_S = 0.001
 def paper_grid() -> Grid:
     """The 600 microphones: 30 x 20 at 0.1 m pitch from (3.0, 2.0), at 1 m."""
     return Grid.rectangle((3.0, 2.0), 0.1, 30, 20, 1.0)
+
+
+PointRule = Literal["spread", "nearest"]
+
+
+def calibration_points(distances_m: np.ndarray, n: int, rule: PointRule = "spread"
+                       ) -> np.ndarray:
+    """The grid points a study calibrates on: n spread over the grid's distances (its
+    quantiles 1/(2n) .. 1 - 1/(2n)), so their windows hear n parts of the chirp's band; or
+    the n nearest the speaker."""
+    order = np.argsort(distances_m)
+    if rule == "nearest":
+        return np.sort(order[:n])
+    ranks = np.round((np.arange(n) + 0.5) / n * (order.size - 1)).astype(int)
+    return np.sort(order[ranks])
 
 
 def environment(mode: Mode, temperature_c: float = 20.0) -> EnvironmentConfig:
