@@ -5,8 +5,8 @@ Figures, not assertions: the median time per capture over single captures (each 
 shortest of three calls), and the throughput for a batch, both on one core (scipy.fft with
 one worker, no threads) and in CPU time (_cpu_s), with the floor they are divided by
 measured before and after them; commands run end to end are timed by the wall clock.
-Every figure is printed beside the issue's target for it (issue 16), as a ratio to the
-floor measured in the same run (render).
+Every figure is printed beside its target, as a ratio to the floor measured in the same run
+(render).
 """
 
 from __future__ import annotations
@@ -76,8 +76,8 @@ def run(repeats: int = 300, batch: int = 1000, refine: bool = False) -> dict[str
     }
 
 
-PER_WINDOW_TARGETS_MS = {"paper": 0.4, "adaptive": 1.0, "multipath": 1.5}  # issue 16, target 3
-# The floor on this machine when idle (0.063-0.064 ms in the runs of 2026-12-21): the issue's
+PER_WINDOW_TARGETS_MS = {"paper": 0.4, "adaptive": 1.0, "multipath": 1.5}
+# The floor on this machine when idle (0.063-0.064 ms in the runs of 2026-12-21): the
 # targets in ms hold there, so each is printed as the ratio to that floor, which is what a
 # run on a loaded machine (its floor up to 2.4x higher) is compared with.
 QUIET_FLOOR_MS = 0.064
@@ -177,10 +177,10 @@ def run_startup(repeats: int = 5) -> dict[str, Any]:
             "commands": {name: {"s": s, "ratio": s / floor} for name, s in wall.items()}}
 
 
-# The issue's targets in seconds, and the floor they were set against (issue 16: `python -c
-# "import numpy"` took 0.11 s there); bench prints each figure as a ratio to the floor it
+# The targets in seconds, and the floor they were set against (`python -c "import numpy"`
+# took 0.11 s where they were set); bench prints each figure as a ratio to the floor it
 # measures in the same run, beside the target's own ratio.
-ISSUE_FLOOR_S = 0.11
+TARGETS_FLOOR_S = 0.11
 REPLAY_TARGETS_S = {"every estimator, every figure": 4.0, "paper's estimators, --json": 1.5,
                     "figures alone": 1.0}
 
@@ -225,11 +225,11 @@ def run_replay(session: Path, repeats: int = 3) -> dict[str, Any]:
     return {"session": session.name, "captures": len(replayed.frame), "files": len(files),
             "floor": "python -c 'import numpy'", "floor_s": floor, "repeats": repeats,
             "steps": {name: {"s": s, "ratio": s / floor, "target_s": REPLAY_TARGETS_S[name],
-                             "target_ratio": REPLAY_TARGETS_S[name] / ISSUE_FLOOR_S}
+                             "target_ratio": REPLAY_TARGETS_S[name] / TARGETS_FLOOR_S}
                       for name, s in wall.items()}}
 
 
-SCALE_TARGETS = {"paper": 2000.0, "every": 300.0}  # captures/s (issue 16, target 5)
+SCALE_TARGETS = {"paper": 2000.0, "every": 300.0}  # captures/s
 SCALE_RSS_LIMIT_MB = 1024.0
 
 
@@ -296,8 +296,8 @@ def run_scale(captures: int = 50_000, session: Path | None = None) -> dict[str, 
             "rss_limit_mb": SCALE_RSS_LIMIT_MB}
 
 
-# issue 16, target 4: estimators-report <= 120 s; report at least 2x faster than the 192 s
-# 'labapp simulate report' took before the speed-ups (commit cabf7af, this 2-core machine)
+# estimators-report <= 120 s; report at least 2x faster than the 192 s 'labapp simulate
+# report' once took on this 2-core machine
 STUDY_TARGETS_S = {"estimators-report": 120.0, "report": 192.0 / 2}
 
 
@@ -314,7 +314,7 @@ def run_studies(workers: int = 2) -> dict[str, Any]:
                               1) for name in STUDY_TARGETS_S}
     return {"floor": "python -c 'import numpy'", "floor_s": floor, "workers": workers,
             "steps": {name: {"s": s, "ratio": s / floor, "target_s": STUDY_TARGETS_S[name],
-                             "target_ratio": STUDY_TARGETS_S[name] / ISSUE_FLOOR_S}
+                             "target_ratio": STUDY_TARGETS_S[name] / TARGETS_FLOOR_S}
                       for name, s in wall.items()}}
 
 
@@ -358,7 +358,7 @@ def run_sessions(points_reps: tuple[int, int] = (63, 10)) -> dict[str, Any]:
 
 
 def render(result: dict[str, Any]) -> str:
-    """The figures of a bench run as text, each beside the issue's target for it (in seconds
+    """The figures of a bench run as text, each beside its target (in seconds
     or ms, and as the ratio to the floor that the target corresponds to: the ratios are what
     is compared, as load raises the floor and the figures alike)."""
     floor = result["floor_ms_per_capture"]
@@ -390,7 +390,7 @@ def render(result: dict[str, Any]) -> str:
         s = result["startup"]
         lines.append(f"start-up, median of {s['repeats']} fresh processes, as a ratio to the "
                      f"floor {s['floor']} ({s['floor_s']:.2f} s; target <= 5x, i.e. <= 0.5 s "
-                     "at the issue's 0.11 s):")
+                     f"at the targets' {TARGETS_FLOOR_S} s):")
         lines += [f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor"
                   for name, row in s["commands"].items()]
     for key, what in (("replay", "replay of {session} ({captures} captures, {files} files), "
@@ -399,8 +399,8 @@ def render(result: dict[str, Any]) -> str:
         if key in result:
             s = result[key]
             lines.append(f"{what.format(**s)}, as a ratio to the floor {s['floor']} "
-                         f"({s['floor_s']:.2f} s; the issue's targets were set at "
-                         f"{ISSUE_FLOOR_S} s):")
+                         f"({s['floor_s']:.2f} s; the targets were set at "
+                         f"{TARGETS_FLOOR_S} s):")
             lines += [f"  {name}: {row['s']:.2f} s = {row['ratio']:.1f}x the floor (target "
                       f"{row['target_s']:g} s = {row['target_ratio']:.0f}x)"
                       for name, row in s["steps"].items()]

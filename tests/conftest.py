@@ -8,7 +8,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-# The user's home is left alone (issue 13, item 5): before anything below is imported, so
+# The user's home is left alone: before anything below is imported, so
 # before any QApplication or QSettings exists, every per-user folder points into a temporary
 # folder that is removed at the end. The GUI's settings and the log file (labapp.userdirs),
 # matplotlib's and fontconfig's caches and Qt's own files land there, also in the processes

@@ -22,7 +22,7 @@ def test_each_window_counts_its_shortest_call(monkeypatch):
 
 
 def test_every_target_is_printed_beside_its_figure():
-    """render puts each of the issue's targets on the line of the figure it is for."""
+    """render puts each target on the line of the figure it is for."""
     result = bench.run(repeats=2, batch=4)
     row = {"s": 2.0, "ratio": 20.0, "target_s": 1.0, "target_ratio": 9.0}
     result["studies"] = {"floor": "numpy", "floor_s": 0.1, "workers": 2,

@@ -1,5 +1,5 @@
 """Jobs on a Dask LocalCluster: the same numbers as the local pool, whatever the cluster's
-size, a killed worker's jobs re-run, cancellation, and one-sentence errors (issue 19)."""
+size, a killed worker's jobs re-run, cancellation, and one-sentence errors."""
 
 from __future__ import annotations
 

@@ -66,7 +66,7 @@ def test_maximum_is_the_argmax_of_brute_force_xcorr_and_errs_by_the_sample_grid(
         got = estimate_distances(comp, window, default_runs(("maximum",)))["maximum"][0]
         assert got == pytest.approx(expected, abs=1e-12)
         errors.append(abs(got - d))
-    # reference.md section 1: the integer grid alone costs about 1 cm (median), no noise
+    # docs/reference.md section 1: the integer grid alone costs about 1 cm (median), no noise
     assert 0.005 < np.median(errors) < 0.015
 
 

@@ -1,4 +1,4 @@
-"""Regression tests for the GUI bugs of issue 15, each written to fail before its fix."""
+"""Regression tests for GUI bugs, each written to fail before its fix."""
 
 import threading
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""The Analysis tab's per-point fusion and calibration (issue 14), and its heatmap of a
+"""The Analysis tab's per-point fusion and calibration, and its heatmap of a
 session of several speakers (one speaker's errors at a time), driven through its widgets."""
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""What an operator expects of the GUI (issue 15): a schema-made set-up tree with labels,
+"""What an operator expects of the GUI: a schema-made set-up tree with labels,
 units and tooltips, one light theme, units on every axis, Start on the Run tab, a mock
 banner, readable CDFs, heatmaps that fill their panels, and an event loop that keeps up."""
 

@@ -1,4 +1,4 @@
-"""Reviewing a recorded session through the Run tab, as if live (issue 15): the replaying
+"""Reviewing a recorded session through the Run tab, as if live: the replaying
 driver plays its windows back in order, the Run tab shows the same estimates the headless
 replay gives, step-through works, and the recording is left untouched."""
 

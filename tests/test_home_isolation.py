@@ -1,4 +1,4 @@
-"""The test suite leaves the user's home alone (issue 13, item 5).
+"""The test suite leaves the user's home alone.
 
 tests/conftest.py moves HOME and the XDG folders to a temporary folder before anything is
 imported or created; here a GUI test that saves the GUI's settings runs in a fresh pytest with

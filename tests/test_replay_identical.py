@@ -1,13 +1,13 @@
 """Speed-ups never change a result: the demo session replays to the very estimates recorded
-before them (tests/data/demo_estimates.csv, written by `labapp replay` at commit c5c9928,
-every estimator, as repr'd floats).
+before them (tests/data/demo_estimates.csv, written by `labapp replay`, every estimator, as
+repr'd floats).
 
 The paper's estimators are equal to the last bit, in the in-process path (one worker) and in
 the command's per-capture CSV. The estimators beyond the paper are equal to 1 um
-(BEYOND_PAPER_M): since issue 16 they fit batches of windows together (multipath's greedy
-echoes through a Cholesky factor in place of lstsq, batched lobe tops and carrier phases),
-which changes their last bits (every demo estimate within 1e-10 m); a carrier-crest slip
-(about 1 cm) still fails.
+(BEYOND_PAPER_M): they fit batches of windows together (multipath's greedy echoes through a
+Cholesky factor in place of lstsq, batched lobe tops and carrier phases), which changes their
+last bits (every demo estimate within 1e-10 m); a carrier-crest slip (about 1 cm) still
+fails.
 """
 
 import csv
@@ -115,7 +115,7 @@ def test_heatmaps_drawn_on_one_shared_figure_are_the_separate_figures(tmp_path):
 
 def test_the_fused_points_are_the_recorded_ones():
     """One fused estimate per point (tests/data/demo_points.csv, written by point_estimates
-    at commit 62a2d69, when Brent's method found each window's shift to 1e-5 samples): the
+    when Brent's method found each window's shift to 1e-5 samples): the
     same fusion, and every estimate within BEYOND_PAPER_M. Not to the bit, even for the
     paper's estimators: a fused distance is referred to the windows' mean trigger instant,
     which moves with the shifts' last digits (the largest change: 1.6e-9 m)."""

@@ -1,6 +1,6 @@
 """The edges of a session: a SIGKILL at any moment (its creation included) is resumable and
-loses no capture (issue 13, item 2); a closed session is one file, and reading one never
-creates files beside it (item 3)."""
+loses no capture; a closed session is one file, and reading one never creates files beside
+it."""
 
 from __future__ import annotations
 

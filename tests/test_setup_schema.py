@@ -1,6 +1,6 @@
 """The set-up schema: a typo, a wrong type or a missing key in any section is one sentence
 naming the field (with the nearest valid name), never a default silently used or a
-traceback (issue 13, item 1)."""
+traceback."""
 
 from __future__ import annotations
 

@@ -36,7 +36,8 @@ def test_crlb_matches_the_closed_forms_for_a_single_chirp():
     omega = 2 * np.pi * chirp.instantaneous_frequency_hz(t - delay)
     assert known == pytest.approx(1 / np.sqrt(np.sum(omega**2)), rel=0.02)
     assert unknown == pytest.approx(1 / np.sqrt(196 * np.var(omega)), rel=0.02)
-    assert 340 * unknown == pytest.approx(0.02, rel=0.1)  # reference.md: about 2 cm at 0 dB
+    # with the carrier's phase unknown: about 2 cm at 0 dB (docs/reference.md section 5)
+    assert 340 * unknown == pytest.approx(0.02, rel=0.1)
 
 
 def test_wider_chirps_are_more_precise_and_results_are_seeded():

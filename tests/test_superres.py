@@ -134,7 +134,7 @@ def test_adaptive_takes_the_pencil_above_its_switch_and_the_fit_below(banded):
 
 
 def test_median_within_a_millimetre_anechoic_at_20_db():
-    """Issue target: anechoic room (alpha 0.9999 absorbs every reflection), 20 dB window SNR."""
+    """The target: anechoic room (alpha 0.9999 absorbs every reflection), 20 dB window SNR."""
     scene = replace(Scene("physical", 0.3), max_reflections=0)
     rx = np.array([[4.1, 2.7, 1.0]])
     truth = scene.distances_m(rx)[0]

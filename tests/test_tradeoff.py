@@ -26,7 +26,7 @@ from labapp.simulate.tradeoff import (
     with_section,
 )
 
-ACTIVE_UA = 113.1 + 81.5 + 81.5 + 300.0  # the paper's power table (reference.md)
+ACTIVE_UA = 113.1 + 81.5 + 81.5 + 300.0  # the paper's power table (docs/reference.md section 2)
 PASSIVE_UA = 0.03 + 1.9
 
 

@@ -1,6 +1,6 @@
 """Errors a user can cause are one sentence with exit status 2 (or, for an option, argparse's
 usage line and one sentence), found before any long work; and rt60 reads any WAV encoding of
-the same impulse response to the same reverberation time (issue 13, item 6)."""
+the same impulse response to the same reverberation time."""
 
 from __future__ import annotations
 

@@ -4,9 +4,9 @@ SNR here is the window's signal power (mean square of the noise-free window, eve
 included) over the noise power: `reference="window"`, the default everywhere.
 
 The authors used MATLAB awgn(x, SNR) without 'measured', which takes the signal power as 1 W
-(0 dBW) whatever it is (reference.md section 2). Their Monte Carlo table is reproduced closely
-if, in addition, their received amplitudes were 1/d rather than 1/(4 pi d) (as several image-
-source tools scale them): `reference="paper"` is that convention on our 1/(4 pi d) scale, a
+(0 dBW) whatever it is (docs/reference.md section 2). Their Monte Carlo table is reproduced
+closely if, in addition, their received amplitudes were 1/d rather than 1/(4 pi d) (as several
+image-source tools scale them): `reference="paper"` is that convention on our 1/(4 pi d) scale, a
 reference power of 1/(4 pi)^2. It exists to compare with the paper, not to measure with.
 """
 

@@ -1,6 +1,6 @@
 """Pulse compression: one FFT correlation of the receive window against the chirp.
 
-Layout (reference.md section 2, generalised). The reference is the chirp sampled on the
+Layout (docs/reference.md section 2, generalised). The reference is the chirp sampled on the
 receiver's own grid, t_j = T_A + (j - n0) / fs for j = 0 .. n_ref - 1, so reference sample n0
 is the wake-up instant; with the paper's numbers (fs = 196 kHz, T_A = 29 ms) t_j = j / fs
 exactly and n_ref = 5881. The correlation at lag m (samples) is

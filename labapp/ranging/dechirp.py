@@ -1,7 +1,7 @@
 """Stretch processing: the correlation envelope from one short FFT, and the carrier-phase step.
 
 Multiplying the window by the conjugate chirp turns every path into a tone whose frequency is
-the chirp rate times its delay (reference.md section 1: reflections arrive at other
+the chirp rate times its delay (docs/reference.md section 1: reflections arrive at other
 instantaneous frequencies). For a chirp whose phase is quadratic the identity is exact:
 
     sum_n y[n] conj(z(t_n - tau)) = const(tau) * DFT{ y[n] conj(z(t_n)) } at nu = -k tau,

@@ -5,7 +5,7 @@ of the compression result (the estimators beyond the paper, in dechirp.py, multi
 pencil.py and adaptive.py, of the window). Pickers take a batch, Profiles of |R| (n, L), and
 several parameter sets at once (so shared work, such as find_peaks for a PPF sweep, is done
 once), and return indices into the profile of shape (n_sets, n), -1 where there is nothing to
-pick. Definitions follow the authors' scripts (reference.md section 2), written on the
+pick. Definitions follow the authors' scripts (docs/reference.md section 2), written on the
 profile's layout so that they hold for any sample rate, wake-up time and sound speed, and equal
 the scripts at the MATLAB indices.
 """

@@ -120,8 +120,8 @@ def _fit_shifts(splines: BSpline, reference: np.ndarray) -> tuple[np.ndarray, np
     s (the knots are at whole samples), so the cost is a polynomial in e of degree 2k, built
     from the pieces' Taylor coefficients for all windows at once; on each such span it is
     minimised from the best of a grid by safeguarded Newton steps, and the lowest span wins.
-    Brent's bounded method on this cost, one window at a time (before issue 16), found the
-    same minima to its 1e-5-sample tolerance (tests/test_fusion.py) at several times the cost.
+    Brent's bounded method on this cost, one window at a time, finds the same minima to its
+    1e-5-sample tolerance (tests/test_fusion.py) at several times the cost.
     """
     k = splines.k
     breaks = np.unique(splines.t)

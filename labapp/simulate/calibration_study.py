@@ -8,8 +8,8 @@ are then left out of the statistics of both. Same noise draws for both (paired).
 the calibration from FEW_REPEATS windows per point (the demo's repetitions), and each
 calibration's error against the receiver's true response, which the study knows. All of it
 at the paper's 1 ms window and at the recommended RECOMMENDED_WINDOW_S, where the report
-adds issue 14's fused targets from the fusion study (fusion_study.fusion_study, exactly as
-fusion_command prints them).
+adds the fused targets (fusion_study.FUSED_TARGET_M) from the fusion study
+(fusion_study.fusion_study, exactly as fusion_command prints them).
 """
 
 from __future__ import annotations
@@ -602,7 +602,7 @@ def render(results: Sequence[ReceiverResult],
         "600-point P95s by 0.001 to 0.007 m and worsened the trade-off grid's by 0.005 m: "
         "not kept.",
         "",
-        "Robust crest choice (issue 14, item 2), measured once with scripts, not "
+        "Robust crest choice, measured once with scripts, not "
         "regenerated here: a session-wide constant phase offset estimated without known "
         "distances (the circular mean of every window's phase at its envelope delay) carries "
         "no information at 20 dB (butter2, butter4, butter8, resonant-38k-latency3us: "

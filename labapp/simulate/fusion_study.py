@@ -1,5 +1,6 @@
 """Several windows per point in simulation: triggers that jitter, independent noise, fusion;
-and `labapp simulate fusion`, issue 14's targets for three windows fused per point.
+and `labapp simulate fusion`, against the targets for three windows fused per point
+(FUSED_TARGET_M).
 
 Each window of a point is simulated in closed form at its own trigger instant, drawn
 uniformly within +-jitter/2 samples of the nominal one (on a 1/JITTER_STEPS-sample grid, so
@@ -161,10 +162,10 @@ def _estimate(processing: Processing, windows: np.ndarray, label: str, options: 
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
 
-FUSION_WINDOWS = 3  # the demo's repetitions, issue 14's targets
+FUSION_WINDOWS = 3  # the demo's repetitions, which the targets are for
 FUSION_SNR_DB = 20.0
 FUSION_JITTER_SAMPLES = 1.0  # triggers up to one sample apart
-FUSED_TARGET_M = (0.002, 0.05)  # P50, P95 of three windows fused (issue 14)
+FUSED_TARGET_M = (0.002, 0.05)  # P50, P95 of three windows fused
 
 
 def fusion_runs() -> tuple[EstimatorRun, ...]:

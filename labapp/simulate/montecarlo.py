@@ -94,7 +94,7 @@ def montecarlo_study(options: StudyOptions, draws: int = 10_000,
 def _analytic_with_derivative(scene: Scene, rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Analytic window and its time derivative (central difference of the closed form).
 
-    The bounds use the direct path alone: the single-arrival delay problem of reference.md
+    The bounds use the direct path alone: the single-arrival delay problem of docs/reference.md
     section 5. (With the reflections counted as known signal, their beats with the direct path
     would add bandwidth no estimator here may assume it knows.)
     """
