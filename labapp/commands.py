@@ -278,8 +278,11 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_gui(args: argparse.Namespace) -> int:
     import os
 
-    from labapp.doctor import no_display
+    from labapp.doctor import GUI_INSTALL, gui_missing, no_display
 
+    if missing := gui_missing():
+        raise SessionError(f"the GUI needs {' and '.join(missing)}, which this installation "
+                           f"lacks: {GUI_INSTALL}.")
     reason = no_display(os.environ)
     if reason is not None:  # Qt would abort the process with its own messages
         raise SessionError(f"the GUI cannot start: {reason}.")

@@ -33,6 +33,8 @@ PACKAGES = ("labapp", "numpy", "scipy", "pandas", "PySide6", "pyqtgraph", "nidaq
             "pyrato")
 DISTRIBUTIONS = {"PySide6": ("PySide6", "PySide6-Essentials")}  # names pip may know it by
 MOCK_NEEDS = ("numpy", "scipy", "pandas", "labapp")
+GUI_NEEDS = ("PySide6", "pyqtgraph")  # the `gui` extra (pyproject.toml)
+GUI_INSTALL = "pip install 'labapp[gui]' (in a checkout: pip install -e '.[gui]')"
 NO_DISPLAY_NEEDED = {"offscreen", "minimal", "minimalegl", "vnc", "eglfs", "linuxfb",
                      "vkkhrdisplay"}
 PROBE_TIMEOUT_S = 30.0
@@ -70,6 +72,12 @@ def package_versions() -> dict[str, str | None]:
             except metadata.PackageNotFoundError:
                 continue
     return versions
+
+
+def gui_missing() -> list[str]:
+    """The packages of the `gui` extra that are not installed (found without importing them:
+    Qt takes a second to import)."""
+    return [name for name in GUI_NEEDS if find_spec(name) is None]
 
 
 def check_mock() -> dict[str, Any]:
@@ -197,8 +205,7 @@ def check_qt(env: Mapping[str, str] | None = None, run: Run = subprocess.run,
         result["xcb_missing"] = missing
         result["apt_packages"] = [debian_package(name) for name in missing or []]
     if plugin_dir is None:
-        result.update(window=False, message="PySide6 is not installed "
-                                             "(pip install PySide6-Essentials)")
+        result.update(window=False, message=f"PySide6 is not installed: {GUI_INSTALL}")
     elif (reason := no_display(env, system)) is not None:
         result.update(window=False, message=reason)
     else:

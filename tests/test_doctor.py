@@ -158,3 +158,18 @@ def test_importing_doctor_loads_nothing_heavy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=Path(__file__).resolve().parent.parent)
     assert out.stdout.strip() == "[]"
+
+
+def test_the_gui_without_its_extra_is_one_sentence(monkeypatch, capsys):
+    """A headless install (no `gui` extra) runs everything but `labapp gui`, which says what
+    to install; doctor names the same command."""
+    real = doctor.find_spec
+    monkeypatch.setattr(doctor, "find_spec",
+                        lambda name: None if name in doctor.GUI_NEEDS else real(name))
+    assert main(["gui", "--mock"]) == 2
+    assert capsys.readouterr().err == (
+        "labapp: the GUI needs PySide6 and pyqtgraph, which this installation lacks: "
+        "pip install 'labapp[gui]' (in a checkout: pip install -e '.[gui]').\n")
+    assert doctor.check_qt()["message"] == (
+        "PySide6 is not installed: pip install 'labapp[gui]' (in a checkout: "
+        "pip install -e '.[gui]')")

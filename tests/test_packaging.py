@@ -153,3 +153,23 @@ def test_gui_quit_after_that_is_not_a_number_is_one_sentence(tmp_path):
     assert done.returncode == 2
     assert "LABAPP_GUI_QUIT_AFTER_MS='soon' is not allowed" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_only_the_gui_imports_the_gui_extra():
+    """PySide6 and pyqtgraph are the `gui` extra: a headless install (a replay, a Dask
+    worker) has neither, so no module outside labapp.gui may import them (.ci/run's wheel
+    check runs the headless commands without them)."""
+    grimp = pytest.importorskip("grimp")
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    extra = config["project"]["optional-dependencies"]["gui"]
+    assert {r.split(">")[0].split("<")[0] for r in extra} == {"pyqtgraph", "PySide6-Essentials"}
+    graph = grimp.build_graph(*PACKAGES, include_external_packages=True)
+    importers = {m for qt in ("PySide6", "pyqtgraph")
+                 for m in graph.find_modules_that_directly_import(qt)}
+    assert importers and all(m.startswith("labapp.gui.") for m in importers), sorted(importers)
+
+
+def test_the_licence_file_is_the_one_pyproject_names():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert config["project"]["license"] == {"text": "MIT"}
+    assert (ROOT / "LICENSE").read_text(encoding="utf-8").startswith("MIT License\n")
