@@ -148,6 +148,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             except KeyboardInterrupt:
                 print("\nlabapp: interrupted; nothing more was written.", file=sys.stderr)
                 return 130
+            except BrokenPipeError:
+                raise  # the reader left (below): not a bug of ours
             except Exception as exc:  # a bug: one line here, the traceback in the log file
                 command = shlex.join(sys.argv[1:] if argv is None else argv)
                 log.exception("labapp %s failed", command)
