@@ -3,8 +3,9 @@
 Python and the key packages; the NI-DAQmx runtime and the devices it sees; whether Qt can
 open a window, probed in a child process so that a missing system library cannot take doctor
 down (the xcb plugin's missing libraries are named from `ldd`); where the GUI's settings, new
-sessions and replay output go. Exit 0 when a mock session can run (numpy, scipy, pandas and
-labapp import, the default set-up loads), 1 otherwise; `--json` for machine-readable output.
+sessions and replay output go, and the log file to send with a report. Exit 0 when a mock
+session can run (numpy, scipy, pandas and labapp import, the default set-up loads), 1
+otherwise; `--json` for machine-readable output.
 
 Only the standard library is imported here, everything else inside the checks, so that
 `import labapp.cli` stays quick and `python -m labapp.doctor` still reports when labapp's
@@ -32,6 +33,8 @@ PACKAGES = ("labapp", "numpy", "scipy", "pandas", "PySide6", "pyqtgraph", "nidaq
             "pyrato")
 DISTRIBUTIONS = {"PySide6": ("PySide6", "PySide6-Essentials")}  # names pip may know it by
 MOCK_NEEDS = ("numpy", "scipy", "pandas", "labapp")
+GUI_NEEDS = ("PySide6", "pyqtgraph")  # the `gui` extra (pyproject.toml)
+GUI_INSTALL = "pip install 'labapp[gui]' (in a checkout: pip install -e '.[gui]')"
 NO_DISPLAY_NEEDED = {"offscreen", "minimal", "minimalegl", "vnc", "eglfs", "linuxfb",
                      "vkkhrdisplay"}
 PROBE_TIMEOUT_S = 30.0
@@ -69,6 +72,12 @@ def package_versions() -> dict[str, str | None]:
             except metadata.PackageNotFoundError:
                 continue
     return versions
+
+
+def gui_missing() -> list[str]:
+    """The packages of the `gui` extra that are not installed (found without importing them:
+    Qt takes a second to import)."""
+    return [name for name in GUI_NEEDS if find_spec(name) is None]
 
 
 def check_mock() -> dict[str, Any]:
@@ -196,8 +205,7 @@ def check_qt(env: Mapping[str, str] | None = None, run: Run = subprocess.run,
         result["xcb_missing"] = missing
         result["apt_packages"] = [debian_package(name) for name in missing or []]
     if plugin_dir is None:
-        result.update(window=False, message="PySide6 is not installed "
-                                             "(pip install PySide6-Essentials)")
+        result.update(window=False, message=f"PySide6 is not installed: {GUI_INSTALL}")
     elif (reason := no_display(env, system)) is not None:
         result.update(window=False, message=reason)
     else:
@@ -228,17 +236,13 @@ def _probe(env: dict[str, str], run: Run) -> dict[str, Any]:
 
 
 def check_paths() -> dict[str, Any]:
-    """Where the GUI keeps its settings (labapp.gui.app.settings_path) and where new sessions
-    and replay output go by default."""
-    paths: dict[str, Any] = {"settings": None, "settings_error": None,
+    """Where the GUI keeps its settings, where the log file to send with a report is
+    (labapp.userdirs), and where new sessions and replay output go by default."""
+    from labapp.userdirs import log_path, settings_path
+
+    paths: dict[str, Any] = {"settings": str(settings_path()), "log": str(log_path()),
                              "sessions": str(Path("sessions").resolve()),  # the GUI's default
                              "replay_out": None}
-    try:
-        from labapp.gui.app import settings_path
-
-        paths["settings"] = str(settings_path())
-    except Exception as exc:
-        paths["settings_error"] = f"the GUI cannot be imported ({type(exc).__name__}: {exc})"
     try:
         from labapp.defaults import DEFAULT_REPLAY_OUT
 
@@ -279,7 +283,8 @@ def report_lines(info: dict[str, Any]) -> list[str]:
     if qt["xcb_missing"]:
         lines.append(f"  the xcb plugin lacks {', '.join(qt['xcb_missing'])}: on Debian/Ubuntu "
                      f"apt-get install {' '.join(qt['apt_packages'])}")
-    lines.append(f"GUI settings: {paths['settings'] or paths['settings_error']}")
+    lines.append(f"GUI settings: {paths['settings']}")
+    lines.append(f"Log (tracebacks; send it with a report): {paths['log']}")
     lines.append(f"New GUI sessions in {paths['sessions']}/, replay output in "
                  f"{paths.get('replay_out') or '?'}/ (both relative to the current folder)")
     if mock["ready"]:

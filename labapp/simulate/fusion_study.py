@@ -1,5 +1,6 @@
 """Several windows per point in simulation: triggers that jitter, independent noise, fusion;
-and `labapp simulate fusion`, issue 14's targets for three windows fused per point.
+and `labapp simulate fusion`, against the targets for three windows fused per point
+(FUSED_TARGET_M).
 
 Each window of a point is simulated in closed form at its own trigger instant, drawn
 uniformly within +-jitter/2 samples of the nominal one (on a 1/JITTER_STEPS-sample grid, so
@@ -27,9 +28,9 @@ from labapp.ranging.estimators import REGISTRY, EstimatorRun, default_runs
 from labapp.ranging.fusion import align
 from labapp.ranging.stats import absolute_errors
 from labapp.report import figures
-from labapp.simulate import calibration_study
 from labapp.simulate.engine import full_scale_v, seeds
 from labapp.simulate.scene import FS_HZ, SIMULATION_PPF, SWEEP_ALPHA, Scene
+from labapp.simulate.scene import calibration_points as calibration_points_of
 from labapp.simulate.studies import ROWS_PER_BATCH, StudyOptions, StudyResult, deferred
 from labapp.waveforms import quantize
 
@@ -59,7 +60,7 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
     estimates and their fusions (see the module's docstring). `receiver`: heard through a
     receiver labapp does not model (acoustics.receivers); calibration_points > 0: the
     processing calibrated on the noisy windows of that many points at known distances
-    (calibration_study.calibration_points), which are then left out of the results;
+    (simulate.scene.calibration_points), which are then left out of the results;
     calibration_repetitions > 0: those points recorded that many more times (their own
     jitter and noise) for the calibration alone, as a lab records a calibration."""
     cancel = cancel or CancelToken()
@@ -83,7 +84,7 @@ def repeated_estimates(scene: Scene, receivers: np.ndarray, runs: Sequence[Estim
     processing = scene.processing(tuple(runs), options.refine)
     truth = scene.distances_m(receivers)
     if calibration_points:
-        chosen = calibration_study.calibration_points(truth, calibration_points)
+        chosen = calibration_points_of(truth, calibration_points)
         recorded = noisy[chosen]
         if calibration_repetitions:
             rng = np.random.default_rng(seeds(seed + 1, 1)[0])
@@ -161,10 +162,10 @@ def _estimate(processing: Processing, windows: np.ndarray, label: str, options: 
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
 
-FUSION_WINDOWS = 3  # the demo's repetitions, issue 14's targets
+FUSION_WINDOWS = 3  # the demo's repetitions, which the targets are for
 FUSION_SNR_DB = 20.0
 FUSION_JITTER_SAMPLES = 1.0  # triggers up to one sample apart
-FUSED_TARGET_M = (0.002, 0.05)  # P50, P95 of three windows fused (issue 14)
+FUSED_TARGET_M = (0.002, 0.05)  # P50, P95 of three windows fused
 
 
 def fusion_runs() -> tuple[EstimatorRun, ...]:
