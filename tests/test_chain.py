@@ -198,3 +198,19 @@ def test_wake_steps_record_each_repetition_at_its_own_wake_up_instant(tmp_path):
     bad.write_text(text.replace("wake_steps = 4 ", "wake_steps = 0 "), encoding="utf-8")
     with pytest.raises(ConfigError, match=r"^session\.wake_steps = 0 is not allowed"):
         load_setup(bad)
+
+
+def test_a_calibration_holds_for_its_chain_and_latency_not_its_noise_level():
+    from dataclasses import replace
+
+    from labapp.session.calibration import hardware
+
+    setup = load_setup(ROOT / "sessions" / "paper-room.toml")
+    chain = setup.mock.chain
+    louder = replace(setup, mock=replace(setup.mock, chain=replace(chain, input_noise_v=0.02)))
+    other = replace(setup, mock=replace(setup.mock, chain=replace(chain, mic_resonance_q=5.0)))
+    later = replace(setup, mock=replace(setup.mock, latency_s=5e-6))
+    assert hardware(louder) == hardware(setup)
+    assert hardware(other)["mock.chain"] != hardware(setup)["mock.chain"]
+    assert hardware(later)["mock.latency_s"] != hardware(setup)["mock.latency_s"]
+    assert hardware(setup)["mock.chain"]["stage_q"] == [1.4, 1.4]  # as JSON stores it

@@ -45,7 +45,6 @@ class RealisticChain:
     stage_centres_hz: tuple[float, float] = (27_000.0, 43_000.0)
     stage_q: tuple[float, float] = (1.4, 1.4)
     input_noise_v: float = 0.002
-    name: str = "realistic"
 
     def __post_init__(self) -> None:
         for field in ("speaker_rolloff_hz", "mic_resonance_hz"):

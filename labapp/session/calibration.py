@@ -59,7 +59,19 @@ def hardware(setup: SessionSetup) -> dict[str, Any]:
             "ranging.acquisition.front_end_band_hz": list(band) if band else None,
             "device.kind": setup.device.kind,
             "device.rx_name": setup.device.rx_name or setup.device.name,
-            "mock.receiver": setup.mock.receiver if setup.device.kind == "mock" else None}
+            "mock.receiver": setup.mock.receiver if setup.device.kind == "mock" else None,
+            **_mock_chain(setup)}
+
+
+def _mock_chain(setup: SessionSetup) -> dict[str, Any]:
+    """The mock's realistic chain (its responses; not its noise level, which a calibration
+    does not depend on) and trigger latency: its hardware when it plays it, as JSON holds it
+    (lists), so a stored calibration compares equal."""
+    m = setup.mock
+    if setup.device.kind != "mock" or m.receiver != "realistic":
+        return {}
+    chain = {k: v for k, v in asdict(m.chain).items() if k != "input_noise_v"}
+    return {"mock.chain": json.loads(json.dumps(chain)), "mock.latency_s": m.latency_s}
 
 
 def hardware_hash(fields: dict[str, Any]) -> str:
