@@ -31,9 +31,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    from labapp.outfiles import refuse_existing
     from labapp.session import calibration
     from labapp.session.session import Session
 
+    refuse_existing(args.out)  # before the work: never over a session, nor its own input
     session = Session.load(args.session, windows=False)
     cal = calibration.make_calibration(session, args.points)
     path = calibration.save(cal, args.out)

@@ -10,15 +10,17 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict
 from typing import Any
 
 from drivers.base import DaqError
 from labapp import __version__, calibrate_cli, commands, doctor, locate_cli, logs_cli
 from labapp.argtypes import positive_int
-from labapp.errors import UserError
+from labapp.errors import Stopped, UserError
 from labapp.simulate import cli as simulate_cli
 
 
@@ -123,18 +125,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+STOP_SIGNALS = ("SIGTERM", "SIGHUP")  # a `kill`, a closed terminal: stopped as by Ctrl-C
+
+
+def _raise_stopped(signum: int, frame: object) -> None:
+    raise Stopped(signum)
+
+
+@contextlib.contextmanager
+def stopped_by_signals() -> Iterator[None]:
+    """Inside the block SIGTERM and SIGHUP raise Stopped (a KeyboardInterrupt) in the main
+    thread, so every clean-up Ctrl-C runs (workers ended, partial files removed, a
+    recording closed resumable) runs for them too; the handlers before are restored."""
+    if threading.current_thread() is not threading.main_thread():  # only it has handlers
+        yield
+        return
+    names = [name for name in STOP_SIGNALS if hasattr(signal, name)]  # Windows: no SIGHUP
+    before = {name: signal.signal(getattr(signal, name), _raise_stopped) for name in names}
+    try:
+        yield
+    finally:
+        for name, handler in before.items():
+            signal.signal(getattr(signal, name), handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         try:
             args = build_parser().parse_args(argv)
+            # the GUI's event loop is left alone: it closes its window on its own terms
+            signals = stopped_by_signals() if args.command != "gui" else contextlib.nullcontext()
             try:
-                return int(args.func(args))
+                with signals:
+                    return int(args.func(args))
             except (UserError, DaqError) as exc:
                 print(f"labapp: {exc}", file=sys.stderr)
                 return 2
-            except KeyboardInterrupt:
-                print("\nlabapp: interrupted; nothing more was written.", file=sys.stderr)
-                return 130
+            except KeyboardInterrupt as exc:
+                how = f"stopped by {exc}" if isinstance(exc, Stopped) else "interrupted"
+                print(f"\nlabapp: {how}; nothing more was written.", file=sys.stderr)
+                return 128 + exc.signum if isinstance(exc, Stopped) else 130
         finally:
             sys.stdout.flush()  # a reader that left early (| head) shows here, not at exit
     except BrokenPipeError:

@@ -10,6 +10,7 @@ from typing import Any
 
 from labapp.argtypes import absorption, adc_bits, positive_int, sound_speed
 from labapp.defaults import DEFAULT_CONFIG, DEFAULT_REPLAY_OUT
+from labapp.errors import Stopped
 from labapp.session.store import RunStatus, SessionError, SessionStore
 
 # Building these parsers imports nothing heavy (labapp.cli's start-up): replay, recording and
@@ -81,6 +82,22 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    import sqlite3
+
+    try:
+        return _record(args)
+    except sqlite3.OperationalError as exc:  # a full or failing disk (SQLite says which)
+        path = args.resume or args.out
+        if not Path(path).exists():
+            raise SessionError(f"session {path} cannot be created ({exc}): nothing was "
+                               "created; make room on its disk or choose another folder."
+                               ) from None
+        raise SessionError(f"session {path} cannot be written ({exc}): the captures stored "
+                           "before are kept; make room on its disk (or make it writable), "
+                           f"then continue with labapp record --resume {path}.") from None
+
+
+def _record(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from labapp.record import (
@@ -114,8 +131,9 @@ def cmd_record(args: argparse.Namespace) -> int:
                                   terminal_confirm, runs=())
         try:
             state = procedure.run()
-        except KeyboardInterrupt:
-            store.set_status(RunStatus.ABORTED, "interrupted from the keyboard")
+        except KeyboardInterrupt as exc:
+            store.set_status(RunStatus.ABORTED, f"stopped by {exc}" if isinstance(exc, Stopped)
+                             else "interrupted from the keyboard")
             raise
         print(f"\n{store.path}: {store.status().status}, {store.count()} captures")
     return 0 if state == RunStatus.COMPLETED else 1
@@ -209,8 +227,10 @@ def _replay(args: argparse.Namespace) -> int:
     if len(tables) > 1 and args.out is not None:
         import pandas as pd
 
+        from labapp.outfiles import write_csv
+
         compare = pd.concat([t.assign(**origins[t["session"].iloc[0]]) for t in tables])
-        compare.set_index(["session", "estimator"]).to_csv(args.out / "compare.csv")
+        write_csv(compare.set_index(["session", "estimator"]), args.out / "compare.csv")
     if args.json:
         print(json.dumps(results[0] if len(results) == 1 else {"sessions": results}, indent=1))
     else:
@@ -226,12 +246,13 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _write_prediction(session: Any, frame: Any, runs: Any, alpha: float, out: Path) -> None:
+    from labapp.outfiles import write_csv
     from labapp.replay import point_errors, predicted_frame, safe_name, statistics
     from labapp.report import figures
 
     labels = [r.label for r in runs]
     predicted = predicted_frame(session, alpha, runs)
-    statistics(predicted, labels).to_csv(out / f"{session.name}_predicted_statistics.csv")
+    write_csv(statistics(predicted, labels), out / f"{session.name}_predicted_statistics.csv")
     measured, model = point_errors(frame, labels), point_errors(predicted, labels)
     for label in labels:
         fig = figures.heatmap_panels(
@@ -261,17 +282,18 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from labapp.outfiles import refuse_existing, written
     from labapp.session.bundle import export_csv, export_hdf5, export_npz
     from labapp.session.session import Session
 
-    session = Session.load(args.session)
     suffix = {"csv": ".csv", "npz": ".npz", "hdf5": ".h5"}[args.format]
     out = args.out or args.session.with_suffix(suffix)
+    refuse_existing(out)
+    session = Session.load(args.session)
     writer = {"csv": export_csv, "npz": export_npz, "hdf5": export_hdf5}[args.format]
-    try:
-        print(f"wrote {writer(session, out)}")
-    except OSError as exc:
-        raise SessionError(f"--out {out} cannot be written ({exc.strerror or exc}).") from None
+    with written(out, "--out", new=True) as partial:  # a full disk leaves none half-written
+        writer(session, partial)
+    print(f"wrote {out}")
     return 0
 
 

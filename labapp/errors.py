@@ -14,3 +14,14 @@ class ConfigError(UserError):
                  allowed: object = None) -> None:
         super().__init__(message)
         self.field, self.value, self.allowed = field, value, allowed
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP (its name the message): the command stops as Ctrl-C stops it, by
+    the same clean-up (a KeyboardInterrupt), and says which signal stopped it."""
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -146,6 +147,25 @@ class Room:
 def true_distances(grid: Grid, speaker: Speaker) -> np.ndarray:
     """Ground truth: the 3-D distance from the speaker to each point."""
     return np.linalg.norm(grid.xyz() - np.asarray(speaker.position_m), axis=1)
+
+
+# the nearest a microphone may be to a speaker: the speaker (a tweeter under its reflecting
+# half-sphere) and the microphone are centimetres across, and the model of spreading and
+# directivity (and the mock's room, 1/r) is of a point source heard from afar
+MIN_SPEAKER_DISTANCE_M = 0.1
+
+
+def check_clearance(grid: Grid, position_m: Sequence[float], name: str = "the speaker") -> None:
+    """Every grid point at least MIN_SPEAKER_DISTANCE_M from the speaker at position_m (its
+    name in the sentence): a point at the speaker has no range to measure."""
+    gaps = np.linalg.norm(grid.xyz() - np.asarray(position_m, dtype=float), axis=1)
+    for p, gap in zip(grid.points, gaps, strict=True):
+        if gap < MIN_SPEAKER_DISTANCE_M:
+            raise ConfigError(f"grid point {p.index} at {gap:.3f} m from {name} is not "
+                              f"allowed: a microphone must be at least "
+                              f"{MIN_SPEAKER_DISTANCE_M:g} m from a speaker.",
+                              field="grid.x_m", value=p.index,
+                              allowed=f">= {MIN_SPEAKER_DISTANCE_M:g} m from {name}")
 
 
 def check_inside(room: Room, grid: Grid, speaker: Speaker, name: str = "speaker") -> None:

@@ -131,8 +131,12 @@ def default_workers() -> int:
     return min(2, os.cpu_count() or 1)
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _leave_signals_to_parent() -> None:
+    """A worker leaves Ctrl-C, SIGTERM and SIGHUP (sent to its whole process group) to the
+    parent, which ends the workers once it has stopped cleanly."""
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), signal.SIG_IGN)
 
 
 _POOLS: dict[int, ProcessPoolExecutor] = {}
@@ -143,7 +147,7 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     if workers not in _POOLS:
         # spawn, not fork: forking a process whose BLAS/FFT threads exist can deadlock the child
         _POOLS[workers] = ProcessPoolExecutor(
-            max_workers=workers, initializer=_ignore_sigint,
+            max_workers=workers, initializer=_leave_signals_to_parent,
             mp_context=multiprocessing.get_context("spawn"))
     return _POOLS[workers]
 

@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from labapp.errors import UserError
 from labapp.jobs import CancelToken, Progress
+from labapp.outfiles import write_csv
 from labapp.positioning.ambiguity import Crests
 from labapp.positioning.gdop import dop
 from labapp.positioning.solver import minimum_ranges
@@ -247,8 +248,8 @@ def write_outputs(result: Positions, out: Path, room_xy: Sequence[float]) -> lis
     out.mkdir(parents=True, exist_ok=True)
     obs = result.obs
     written = [out / "locate_points.csv", out / "locate_statistics.csv"]
-    points_table(result).assign(simulated=obs.simulated).to_csv(written[0], index=False)
-    result.statistics.assign(simulated=obs.simulated).to_csv(written[1])
+    write_csv(points_table(result).assign(simulated=obs.simulated), written[0], index=False)
+    write_csv(result.statistics.assign(simulated=obs.simulated), written[1])
     errors = {loc.label: horizontal_errors(loc.point.xyz, obs.points) for loc in result.located}
     title = f"{len(obs.anchors)} speakers, {len(obs.points)} points"
     if obs.simulated:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from labapp.argtypes import positive_float
+from labapp.outfiles import new_file, written
 from labapp.power import LifeGrid, PowerBudget, components_from_csv
 
 # labapp.acoustics (scipy.signal, pandas) and the figures (matplotlib) are imported by the
@@ -117,20 +118,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise rt60.RT60Error(f"sweep {args.f_start:g} .. {args.f_stop:g} Hz is not allowed: it "
                              f"must rise and stay below the Nyquist frequency ({args.fs / 2:g} "
                              "Hz).")
-    if args.out.exists():
-        raise rt60.RT60Error(f"{args.out} already exists: choose another file.")
-    folder = args.out.parent
-    while not folder.exists() and folder != folder.parent:  # the part that exists already
-        folder = folder.parent
-    if not folder.is_dir():
-        raise rt60.RT60Error(f"{args.out} is not allowed: {folder} is a file, not a folder.")
     sweep = rt60.exponential_sweep(args.f_start, args.f_stop, args.duration, args.fs)
-    try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)  # as record makes a session's
-    except OSError as exc:
-        raise rt60.RT60Error(f"{args.out} is not allowed: its folder cannot be made "
-                             f"({exc.strerror or exc}).") from None
-    wavfile.write(args.out, int(args.fs), sweep.astype("float32"))
+    with written(new_file(args.out, "file"), "file", new=True) as partial:
+        wavfile.write(partial, int(args.fs), sweep.astype("float32"))
     print(f"wrote {args.out}: {args.duration:g} s, {args.f_start:g} .. {args.f_stop:g} Hz; play "
           "it, record the room, then: labapp rt60 RECORDING.wav --sweep "
           f"{args.out}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import suppress
 from dataclasses import dataclass, replace
 from itertools import groupby
 from operator import itemgetter
@@ -28,6 +29,7 @@ from labapp.jobs import (
     map_streamed,
     run_jobs,
 )
+from labapp.outfiles import partial_path, write_csv, write_error
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
 from labapp.ranging.calibration import PhaseCorrection, calibrated
 from labapp.ranging.compression import CompressorLayout
@@ -37,7 +39,7 @@ from labapp.ranging.fusion import Fused, align
 from labapp.ranging.stats import absolute_errors
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session
-from labapp.session.store import CAPTURE_CHUNK, Captures, SessionError
+from labapp.session.store import CAPTURE_CHUNK, Captures, SessionError, SessionStore
 from labapp.setup import SessionSetup
 from labapp.waveforms import quantize
 
@@ -194,25 +196,37 @@ class CapturesCsv:
     def __init__(self, session: Session, out: Path) -> None:
         out.mkdir(parents=True, exist_ok=True)
         self.path = out / f"{session.name}_captures.csv"
-        self._partial = out / f".{session.name}_captures.csv.partial"
+        self._partial = partial_path(self.path)
         self._origin = _origin(session)
-        self._file = self._partial.open("w", encoding="utf-8", newline="")
+        try:
+            self._file = self._partial.open("w", encoding="utf-8", newline="")
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
         self._header = True
 
     def write(self, rows: pd.DataFrame) -> None:
-        rows.assign(**self._origin).to_csv(self._file, header=self._header, index=False)
+        try:
+            rows.assign(**self._origin).to_csv(self._file, header=self._header, index=False)
+        except OSError as exc:  # a full disk: the replay stops, leaving no part of the table
+            self.discard()
+            raise write_error(self.path, exc) from None
         self._header = False
 
     def finish(self, frame: pd.DataFrame) -> Path:
         """Close the table (frame: every row, for the header of a session without any)."""
         if self._header:
             self.write(frame)
-        self._file.close()
-        self._partial.replace(self.path)
+        try:
+            self._file.close()
+            self._partial.replace(self.path)
+        except OSError as exc:
+            self.discard()
+            raise write_error(self.path, exc) from None
         return self.path
 
     def discard(self) -> None:
-        self._file.close()
+        with suppress(OSError):  # closing flushes: on a full disk that fails again
+            self._file.close()
         self._partial.unlink(missing_ok=True)
 
 
@@ -257,13 +271,13 @@ def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,
     out.mkdir(parents=True, exist_ok=True)
     written = [out / f"{session.name}_captures.csv", out / f"{session.name}_statistics.csv"]
     if captures_csv:
-        frame.assign(**_origin(session)).to_csv(written[0], index=False)
-    stats.assign(**_origin(session)).to_csv(written[1])
+        write_csv(frame.assign(**_origin(session)), written[0], index=False)
+    write_csv(stats.assign(**_origin(session)), written[1])
     if points is not None:
         written += [out / f"{session.name}_points.csv",
                     out / f"{session.name}_point_statistics.csv"]
-        points.assign(**_origin(session)).to_csv(written[-2], index=False)
-        statistics(points, labels).assign(**_origin(session)).to_csv(written[-1])
+        write_csv(points.assign(**_origin(session)), written[-2], index=False)
+        write_csv(statistics(points, labels).assign(**_origin(session)), written[-1])
     heard = heatmap_speakers(session.setup)
     total = (len(labels) * len(heard) * (1 if points is None else 2) + 1) * len(formats)
     bar = Progress(total, f"figures {session.name}") if on_advance is None else None
@@ -320,14 +334,16 @@ def write_logs(session: Session, out: Path) -> list[Path]:
     rt60 = [r for r in session.logs.get("rt60", []) if "summary" in r or "bands" in r]
     if rt60:
         path = out / f"{session.name}_rt60.csv"
-        pd.DataFrame(rt60[-1].get("summary") or rt60[-1]["bands"]).to_csv(path, index=False)
+        write_csv(pd.DataFrame(rt60[-1].get("summary") or rt60[-1]["bands"]), path,
+                  index=False)
         written.append(path)
     power = session.logs.get("power", [])
     if power:
         path = out / f"{session.name}_power.csv"
         rows = pd.DataFrame(power[-1]["components"])
         totals = {k: power[-1][k] for k in ("active_w", "passive_w", "total_w")}
-        pd.concat([rows, pd.DataFrame([{"name": "total", **totals}])]).to_csv(path, index=False)
+        write_csv(pd.concat([rows, pd.DataFrame([{"name": "total", **totals}])]), path,
+                  index=False)
         written.append(path)
     return written
 
@@ -471,8 +487,9 @@ def _fuse(key: tuple[int, int], processing: Processing, windows: np.ndarray,
           clocks: np.ndarray) -> tuple[tuple[int, int], Fused, float, float]:
     """One point's windows fused (a worker's job: module-level, so it pickles), with the
     (rate, trigger instant) of its first window; windows on different clocks are not one
-    signal to average, and fall back to the median."""
-    if np.all(clocks == clocks[0]):
+    signal to average, and fall back to the median (as do windows with a NaN sample: no
+    estimator ranges them)."""
+    if np.all(clocks == clocks[0]) and np.isfinite(windows).all():
         result = align(processing.compressor(), windows).fused()
     else:
         result = Fused(windows[0], 0.0, False, len(windows))
@@ -531,6 +548,7 @@ def replay_session(session: Session, runs: Sequence[EstimatorRun],
     if cal is not None:
         cal.check_applies(session.setup)
         excluded = cal.excluded_points(session)
+        _check_left(session, excluded)
         labels += [label + CALIBRATED for label in labels]
     correction = cal.correction if cal is not None else None
 
@@ -550,3 +568,17 @@ def replay_session(session: Session, runs: Sequence[EstimatorRun],
                                  workers, cancel=cancel, correction=correction,
                                  on_advance=stage("points"), on_align=stage("align"))
     return Replayed(session, frame, points, labels, excluded)
+
+
+def _check_left(session: Session, excluded: tuple[int, ...]) -> None:
+    """Refuse a calibration made from every point the session recorded: with its points
+    left out, nothing would be left to evaluate it on (nor a cell to draw)."""
+    if not excluded:
+        return
+    with SessionStore.open(session.path) as store:
+        recorded = {point for point, _ in store.done()}
+    if recorded <= set(excluded):
+        raise SessionError(f"--calibration was made from every point {session.name} recorded "
+                           f"({len(recorded)} points), so none is left to evaluate it on: "
+                           "replay another session of this hardware with it, or calibrate on "
+                           "some points only (labapp calibrate --points).")

@@ -20,7 +20,16 @@ from drivers.base import USB_6212, UnsupportedSettingError, validate, validate_r
 from drivers.mock import FAULT_KINDS
 from labapp.acquisition import WAKE_PULSE_WIDTH_S, measurement_config
 from labapp.config import ConfigError, RangingConfig
-from labapp.geometry import Grid, Order, Point, Room, Speaker, check_inside, true_distances
+from labapp.geometry import (
+    Grid,
+    Order,
+    Point,
+    Room,
+    Speaker,
+    check_clearance,
+    check_inside,
+    true_distances,
+)
 from labapp.schema import build
 from labapp.waveforms import coverage
 
@@ -147,6 +156,15 @@ class SessionSetup:
                         f"wake-up time covers {cov.min_m:.2f} .. {cov.max_m:.2f} m.",
                         field="grid.x_m", value=p.index,
                         allowed=f"{cov.min_m:.2f} .. {cov.max_m:.2f} m from {name}")
+
+    def check_recordable(self) -> SessionSetup:
+        """This set-up, once every grid point is clear of every speaker (check_clearance):
+        what record and the GUI ask of a set-up to record with. A stored session is read
+        without it, so one recorded nearer still opens and replays."""
+        for k, speaker in enumerate(self.played):
+            check_clearance(self.grid, speaker.position_m, "the speaker" if len(self.played)
+                            == 1 else self.speaker_field(k))
+        return self
 
     def _check_device_limits(self) -> None:
         """The measurement this set-up asks of the USB-6212 (which the mock emulates), so a
@@ -293,4 +311,4 @@ def load_setup(path: Path) -> SessionSetup:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}.") from None
-    return setup_from_dict(data, Path(path).parent)
+    return setup_from_dict(data, Path(path).parent).check_recordable()

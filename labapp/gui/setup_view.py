@@ -469,7 +469,7 @@ class SetupView(QWidget):
     def validate(self) -> SessionSetup | None:
         self._mark([], "")
         try:
-            setup = setup_from_dict(self.form_dict())
+            setup = setup_from_dict(self.form_dict()).check_recordable()
         except UserError as exc:
             self.setup = None
             message = str(exc)

@@ -39,10 +39,17 @@ def estimate_distances(comp: PulseCompressor, windows: np.ndarray,
     is the paper's integer-lag pick; refine=True interpolates the picked lobe (see refine.py).
     Window locators (the estimators beyond the paper) always return fractional lags; the fits
     they share (see fits.py) are shared within each batch of LOCATOR_CHUNK windows and then
-    dropped.
+    dropped. A window holding a NaN or infinite sample gets NaN from every estimator.
     """
     runs = default_runs() if runs is None else runs
     w = np.atleast_2d(np.asarray(windows, dtype=float))
+    finite = np.isfinite(w).all(axis=1)
+    if not finite.all():  # a NaN or infinite sample: no estimator ranges it (a failed window)
+        out = {run.label: np.full(w.shape[0], np.nan) for run in runs}
+        if finite.any():
+            for label, values in estimate_distances(comp, w[finite], runs, refine).items():
+                out[label][finite] = values
+        return out
     positions = np.full((len(runs), w.shape[0]), np.nan)
     locators = [k for k, run in enumerate(runs) if run.estimator.locate is not None]
     pickers = [k for k, run in enumerate(runs) if run.estimator.locate is None]

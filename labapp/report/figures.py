@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import LogLocator
 from PIL import Image
 
+from labapp import outfiles
 from labapp.ranging.stats import cdf_points
 
 ERROR_NORM = (1e-3, 10.0)
@@ -42,7 +43,8 @@ def save(fig: Figure, stem: Path, formats: Sequence[str] = ("png",),
             with _writer(png) as writer:
                 writer.write(path, np.asarray(canvas.buffer_rgba()))
         else:
-            fig.savefig(path, dpi=DPI)  # constrained layout already fits; "tight" draws twice
+            with outfiles.written(path) as partial:  # constrained layout fits; "tight" draws twice
+                fig.savefig(partial, dpi=DPI, format=fmt)
         paths.append(path)
     return paths
 
@@ -76,7 +78,8 @@ class PngWriter:
 def _write_png(path: Path, rgba: np.ndarray) -> None:
     pixels = np.ascontiguousarray(rgba[..., :3]) if (rgba[..., 3] == 255).all() else rgba
     # zlib level 3, not Pillow's 6: a third less time for files about 6 % larger
-    Image.fromarray(pixels).save(path, format="png", dpi=(DPI, DPI), compress_level=3)
+    with outfiles.written(path) as partial:
+        Image.fromarray(pixels).save(partial, format="png", dpi=(DPI, DPI), compress_level=3)
 
 
 @contextmanager

@@ -21,6 +21,8 @@ from scipy.io.matlab import MatReadError
 
 from drivers.base import CaptureRecord
 from labapp.config import ConfigError
+from labapp.outfiles import new_file as _new_file
+from labapp.outfiles import refuse_existing as _refuse_existing
 from labapp.session.provenance import Provenance
 from labapp.session.session import Session, create_session
 from labapp.session.store import RunStatus, SessionError, SessionStore
@@ -32,32 +34,6 @@ MAT_UNREADABLE = (*UNREADABLE, TypeError, IndexError, struct.error, MatReadError
 REQUIRED = ("samples", "fs_hz", "mic_xyz", "speaker_xyz", "chirp_f_start_hz", "chirp_f_stop_hz",
             "chirp_duration_s", "wake_delay_s")
 UNKNOWN_ROOM_MARGIN_M = 1.0
-
-
-def _refuse_existing(path: Path) -> None:
-    """--out must be new, in a folder that exists or can be made."""
-    path = Path(path)
-    if path.exists():
-        raise SessionError(f"{path} already exists: choose another --out (nothing is "
-                           "overwritten).")
-    folder = path.parent
-    while not folder.exists() and folder != folder.parent:  # the part that exists already
-        folder = folder.parent
-    if not folder.is_dir():
-        raise SessionError(f"--out {path} is not allowed: {folder} is an existing file, not a "
-                           "folder.")
-
-
-def _new_file(path: Path) -> Path:
-    """An export's file: never an existing one; its folder is made if missing (as record's)."""
-    path = Path(path)
-    _refuse_existing(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SessionError(f"--out {path} is not allowed: its folder {path.parent} cannot be "
-                           f"made ({exc.strerror or exc}).") from None
-    return path
 
 
 def _numbers(bundle: dict[str, np.ndarray], key: str) -> np.ndarray:

@@ -21,6 +21,7 @@ import numpy as np
 
 import labapp
 from labapp.errors import ConfigError
+from labapp.outfiles import new_file, written
 from labapp.ranging.calibration import (
     PhaseCorrection,
     PhaseSample,
@@ -182,16 +183,15 @@ def heard_band_hz(session: Session) -> tuple[float, float]:
 
 
 def save(cal: Calibration, path: Path) -> Path:
+    """The calibration as a new JSON file, written whole or not at all."""
     doc = {"format": FORMAT, "version": VERSION, "labapp_version": cal.labapp_version,
            "created_at": cal.created_at, "hardware": cal.hardware,
            "hardware_hash": hardware_hash(cal.hardware), "source": asdict(cal.source),
            "correction": asdict(cal.correction), "phase_sigma_rad": cal.phase_sigma_rad,
            "samples": [asdict(s) for s in cal.samples]}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(json.dumps(doc, indent=1), encoding="utf-8")
-    partial.replace(path)
+    path = new_file(path)  # never over another file (a session, its own input)
+    with written(path, "--out", new=True) as partial:
+        partial.write_text(json.dumps(doc, indent=1), encoding="utf-8")
     return path
 
 

@@ -236,14 +236,14 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def write_outputs(result: StudyResult, out: Path) -> list[Path]:
+    from labapp.outfiles import write_csv
     from labapp.report import figures
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, table in result.tables.items():
         path = out / f"{result.mode}_{name}.csv"
-        table.to_csv(path)
-        written.append(path)
+        written.append(write_csv(table, path))
     for name, build in result.figures.items():
         written += figures.save(build(), out / f"{result.mode}_{name}")
     return written

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from labapp.config import ConfigError
+from labapp.geometry import check_clearance
 from labapp.jobs import Batch, CancelToken, run_jobs
 from labapp.positioning.ambiguity import Crests
 from labapp.positioning.gdop import dop
@@ -121,6 +122,7 @@ def positioning_study(options: StudyOptions, pos: PositioningOptions,
             raise ConfigError(f"--speakers: speaker {k + 1} at {speaker} m is not allowed: it "
                               f"must lie inside the room {options.room_size_m} m.",
                               field="speakers", value=speaker, allowed="inside the room")
+        check_clearance(options.grid, speaker, f"--speakers speaker {k + 1}")
     runs = default_runs(pos.estimators)
     receivers = options.grid.xyz()
     anchors = np.array(pos.speakers, dtype=float)
