@@ -30,6 +30,7 @@ from labapp.geometry import (
     check_inside,
     true_distances,
 )
+from labapp.infiles import read_bounded, too_large
 from labapp.schema import build
 from labapp.waveforms import coverage
 
@@ -301,14 +302,19 @@ def setup_from_dict(data: dict[str, Any], base: Path | None = None) -> SessionSe
 
 def load_setup(path: Path) -> SessionSetup:
     try:
-        text = Path(path).read_text()
+        raw = read_bounded(Path(path))
     except OSError as exc:
         raise ConfigError(f"config file {path} could not be read: {exc.strerror}.") from None
+    if raw is None:
+        raise ConfigError(f"{too_large(f'config file {path}')}.")
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ConfigError(f"config file {path} is not allowed: it is not UTF-8 text (a set-up "
                           "is a TOML file).") from None
-    try:
-        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}.") from None
+    except RecursionError:
+        raise ConfigError(f"config file {path} is not allowed: its arrays or tables nest too "
+                          "deep to read (a set-up nests a few levels).") from None
     return setup_from_dict(data, Path(path).parent).check_recordable()

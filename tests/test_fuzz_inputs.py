@@ -11,6 +11,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -24,16 +25,46 @@ FUZZ = settings(max_examples=50, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
-def run(*argv: str) -> int:
-    """labapp ARGV with its output swallowed: 0 or 2. An uncaught exception fails the test, and
-    so does a numerical warning (it would print lines beside the one sentence)."""
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()), \
+def run(*argv: str, names: tuple[str, ...] = ()) -> int:
+    """labapp ARGV, its output captured: 0, or 2 with one sentence on stderr. An uncaught
+    exception fails the test, and so does a numerical warning (it would print lines beside
+    the one sentence). The sentence is one line, "labapp: ...", no traceback, and names the
+    problem: one of `names` (the file, or the part of it that is wrong)."""
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err), \
             warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         warnings.simplefilter("error", np.exceptions.ComplexWarning)
         status = main(list(argv))
     assert status in (0, 2), status
+    if status == 2:
+        check_sentence(err.getvalue(), names)
     return status
+
+
+def check_sentence(stderr: str, names: tuple[str, ...]) -> str:
+    """The one sentence a refused input prints, checked as run() promises (after any
+    warnings: "labapp: warning: ..." lines about what was read before it was refused)."""
+    lines = [line for line in stderr.strip().splitlines()
+             if not line.startswith("labapp: warning: ")]
+    assert len(lines) == 1, stderr
+    sentence = lines[0]
+    assert sentence.startswith("labapp: ") and "Traceback" not in sentence, sentence
+    assert len(sentence.split(": ", 1)[1]) > 10, sentence  # says something
+    assert any(name in sentence for name in names), (sentence, names)
+    return sentence
+
+
+def test_the_sentence_check_refuses_what_is_not_one_sentence():
+    for stderr in ("Traceback (most recent call last):\n  File x\nValueError: x\n",
+                   "labapp: b.npz is not a readable bundle.\nlabapp: and a second line\n",
+                   "ValueError: b.npz\n", "labapp: something went wrong somewhere.\n", ""):
+        with pytest.raises(AssertionError):
+            check_sentence(stderr, ("b.npz", "bundle"))
+    assert check_sentence("labapp: b.npz is not a readable NPZ bundle (bad).\n", ("b.npz",))
+
+
+BUNDLE_NAMES = ("b.npz", "bundle")  # the file, or the key: "bundle key 'fs_hz' ..."
 
 
 # --- the NPZ bundle ---------------------------------------------------------------------------
@@ -70,7 +101,8 @@ def test_the_valid_bundle_imports(tmp_path):
 def test_any_bytes_as_a_bundle_are_imported_or_one_sentence(content):
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "b.npz").write_bytes(content)
-        run("import", str(Path(tmp) / "b.npz"), "--out", str(Path(tmp) / "s.labapp"))
+        run("import", str(Path(tmp) / "b.npz"), "--out", str(Path(tmp) / "s.labapp"),
+            names=BUNDLE_NAMES)
 
 
 @FUZZ
@@ -84,7 +116,8 @@ def test_any_bundle_keys_and_arrays_are_imported_or_one_sentence(drop, replace, 
     bundle.update(replace)
     with tempfile.TemporaryDirectory() as tmp:
         np.savez(Path(tmp) / "b.npz", **bundle)
-        if run("import", str(Path(tmp) / "b.npz"), "--out", str(Path(tmp) / "s.labapp")) == 0:
+        if run("import", str(Path(tmp) / "b.npz"), "--out", str(Path(tmp) / "s.labapp"),
+               names=BUNDLE_NAMES) == 0:
             run("info", str(Path(tmp) / "s.labapp"))  # an imported session opens
 
 
@@ -92,7 +125,8 @@ def test_a_plain_npy_array_is_one_sentence(tmp_path):
     """np.load of a .npy gives an array, not the key -> array mapping of an NPZ."""
     with open(tmp_path / "b.npz", "wb") as fh:
         np.save(fh, np.zeros(3))
-    assert run("import", str(tmp_path / "b.npz"), "--out", str(tmp_path / "s.labapp")) == 2
+    assert run("import", str(tmp_path / "b.npz"), "--out", str(tmp_path / "s.labapp"),
+               names=BUNDLE_NAMES) == 2
 
 
 # --- the MATLAB folder ------------------------------------------------------------------------
@@ -153,7 +187,10 @@ def test_any_matlab_folder_is_imported_or_one_sentence(folder):
                     savemat(src / name, content)
                 except (ValueError, TypeError):  # what savemat itself cannot write
                     (src / name).write_bytes(b"")
-        if run("import", str(src), "--out", str(Path(tmp) / "s.labapp")) == 0:
+        # the folder, one of its files (points.csv, a row of it, setup.toml, a .mat file), or
+        # the bundle the folder becomes (its keys, its set-up)
+        if run("import", str(src), "--out", str(Path(tmp) / "s.labapp"),
+               names=(str(src), "bundle", "points.csv")) == 0:
             run("info", str(Path(tmp) / "s.labapp"))
 
 
@@ -169,6 +206,9 @@ def wav_bytes(fmt: int, channels: int, rate: int, bits: int, payload: bytes,
     body = b"WAVE" + b"fmt " + struct.pack("<I", 16) + fmt_chunk + b"data" + struct.pack(
         "<I", size & 0xFFFFFFFF) + payload
     return b"RIFF" + struct.pack("<I", len(body)) + body
+
+
+WAV_NAMES = ("x.wav", "recording", "sweep", "impulse response", "band")  # what is wrong
 
 
 @FUZZ
@@ -187,7 +227,7 @@ def test_any_wav_bytes_are_read_or_one_sentence(content):
         except UserError:
             return
         assert data.ndim == 1 and data.dtype == float and np.all(np.isfinite(data)) and fs > 0
-        run("rt60", str(path), "--bands", "1000")
+        run("rt60", str(path), "--bands", "1000", names=WAV_NAMES)
 
 
 @FUZZ
@@ -200,5 +240,5 @@ def test_any_wav_samples_and_channels_give_bands_or_one_sentence(data, rate):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "x.wav"
         wavfile.write(path, rate, data)
-        run("rt60", str(path), "--bands", "250", "1000")
-        run("rt60", str(path), "--sweep", str(path), "--bands", "250")
+        run("rt60", str(path), "--bands", "250", "1000", names=WAV_NAMES)
+        run("rt60", str(path), "--sweep", str(path), "--bands", "250", names=WAV_NAMES)

@@ -21,6 +21,7 @@ from scipy.io.matlab import MatReadError
 
 from drivers.base import CaptureRecord
 from labapp.config import ConfigError
+from labapp.infiles import read_bounded, too_large
 from labapp.outfiles import new_file as _new_file
 from labapp.outfiles import refuse_existing as _refuse_existing
 from labapp.session.provenance import Provenance
@@ -174,14 +175,68 @@ def _index_by_position(mic: np.ndarray) -> np.ndarray:
     return index.ravel()
 
 
+MAX_BUNDLE_BYTES = 1 << 30  # 1 GiB of arrays: 680,000 windows of 196 samples, in memory
+MAX_BUNDLE_MEMBERS = 1000
+MAX_PACKING = 100  # a large member compressed more than 1:100 is not measured data
+
+
+def check_npz_sizes(source: Path) -> None:
+    """Every array of an NPZ bundle checked from its header before any is read: a shape or
+    dtype that would not fit in memory, a member its archive holds less of than its header
+    declares, or one compressed like a zip bomb is one sentence naming the key. (np.load
+    then reads exactly the declared bytes, so nothing beyond them is decompressed.)"""
+    if not zipfile.is_zipfile(source):
+        with open(source, "rb") as fh:
+            if fh.read(6) == b"\x93NUMPY":  # never read: its header could declare any size
+                raise SessionError(f"{source} holds one array (an .npy file), not an NPZ "
+                                   "bundle: a bundle holds the named arrays of "
+                                   "docs/formats.md.")
+        return  # not an archive: np.load names what it is
+    total = 0
+    with zipfile.ZipFile(source) as archive:
+        members = archive.infolist()
+        if len(members) > MAX_BUNDLE_MEMBERS:
+            raise SessionError(f"{source} holds {len(members)} arrays: a bundle holds at most "
+                               f"{MAX_BUNDLE_MEMBERS} (the keys of docs/formats.md).")
+        for info in members:
+            key = info.filename.removesuffix(".npy")
+            if info.file_size > MAX_BUNDLE_BYTES or (
+                    info.file_size > MAX_BUNDLE_BYTES >> 6
+                    and info.file_size > MAX_PACKING * info.compress_size):
+                raise SessionError(f"bundle key {key!r} unpacks to {info.file_size:,} bytes "
+                                   f"from {info.compress_size:,}: a bundle holds at most "
+                                   f"{MAX_BUNDLE_BYTES:,} bytes of arrays, packed at most "
+                                   f"1:{MAX_PACKING}.")
+            with archive.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version not in ((1, 0), (2, 0)):
+                    raise SessionError(f"bundle key {key!r} is .npy format {version}: a "
+                                       "bundle's arrays are format 1.0 or 2.0 (numpy.savez).")
+                read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                        else np.lib.format.read_array_header_2_0)
+                shape, _, dtype = read(fh)
+                header = fh.tell()
+            if dtype.hasobject:
+                raise SessionError(f"bundle key {key!r} holds Python objects ({dtype}): a "
+                                   "bundle holds numbers (pickles are never loaded).")
+            declared = math.prod(shape) * dtype.itemsize
+            total += declared
+            if total > MAX_BUNDLE_BYTES:
+                raise SessionError(f"bundle key {key!r} declares shape {shape} of {dtype} "
+                                   f"({declared:,} bytes): a bundle holds at most "
+                                   f"{MAX_BUNDLE_BYTES:,} bytes of arrays.")
+            if header + declared > info.file_size:
+                raise SessionError(f"bundle key {key!r} declares shape {shape} of {dtype} "
+                                   f"({declared:,} bytes) but holds "
+                                   f"{info.file_size - header:,}: the bundle is truncated or "
+                                   "damaged.")
+
+
 def import_npz(source: Path, out: Path) -> SessionStore:
     _refuse_existing(out)
     try:
-        loaded = np.load(source, allow_pickle=False)
-        if not isinstance(loaded, np.lib.npyio.NpzFile):
-            raise SessionError(f"{source} holds one array (an .npy file), not an NPZ bundle: "
-                               "a bundle holds the named arrays of docs/formats.md.")
-        with loaded as npz:
+        check_npz_sizes(source)
+        with np.load(source, allow_pickle=False) as npz:
             bundle = {k: npz[k] for k in npz.files}
     except UNREADABLE as exc:
         if isinstance(exc, SessionError):
@@ -327,9 +382,15 @@ def import_mat_folder(folder: Path, out: Path) -> SessionStore:
             raise SessionError(f"{folder} has no {name}: a MATLAB import folder needs "
                                "points.csv, setup.toml and the .mat files points.csv names.")
     try:
-        setup = tomllib.loads((folder / "setup.toml").read_text(encoding="utf-8"))
+        raw = read_bounded(folder / "setup.toml")
+        if raw is None:
+            raise SessionError(f"{too_large(str(folder / 'setup.toml'))}.")
+        setup = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SessionError(f"{folder / 'setup.toml'} is not valid TOML: {exc}.") from None
+    except RecursionError:
+        raise SessionError(f"{folder / 'setup.toml'} is not allowed: its arrays or tables "
+                           "nest too deep to read.") from None
     try:
         with open(folder / "points.csv", newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))

@@ -21,6 +21,7 @@ import numpy as np
 
 import labapp
 from labapp.errors import ConfigError
+from labapp.infiles import read_bounded, too_large
 from labapp.outfiles import new_file, written
 from labapp.ranging.calibration import (
     PhaseCorrection,
@@ -240,15 +241,25 @@ class _Reader:
         return value
 
 
+def _unreadable(path: Path, why: str) -> ConfigError:
+    return ConfigError(f"calibration {path} cannot be read ({why}): give a file written by "
+                       "'labapp calibrate'.", field="--calibration", value=str(path),
+                       allowed="a labapp calibration file")
+
+
 def load(path: Path) -> Calibration:
     """A calibration file, checked: every defect is one sentence naming its field."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        raw = read_bounded(path)
+        doc = None if raw is None else json.loads(raw.decode("utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"calibration {path} cannot be read ({exc}): give a file written "
-                          "by 'labapp calibrate'.", field="--calibration", value=str(path),
-                          allowed="a labapp calibration file") from None
+        raise _unreadable(path, str(exc)) from None
+    except RecursionError:
+        raise _unreadable(path, "its arrays or objects nest too deep") from None
+    if raw is None:
+        raise ConfigError(f"{too_large(f'calibration {path}')}.", field="--calibration",
+                          value=str(path), allowed="a labapp calibration file")
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         value = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise _bad(path, "format", value, f"it must be {FORMAT!r}")
