@@ -87,6 +87,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     try:
         return _record(args)
     except sqlite3.OperationalError as exc:  # a full or failing disk (SQLite says which)
+        print(file=sys.stderr)  # ends the progress line
         path = args.resume or args.out
         if not Path(path).exists():
             raise SessionError(f"session {path} cannot be created ({exc}): nothing was "

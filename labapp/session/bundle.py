@@ -8,6 +8,7 @@ naming the key; a session is only created once the whole bundle has passed.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import struct
 import tomllib
@@ -353,7 +354,10 @@ def export_hdf5(session: Session, out: Path) -> Path:
 
     out = _new_file(out)
     cap = session.captures
-    with h5py.File(out, "x") as f:
+    # built in memory, then written as a plain file: HDF5 crashes the process (SIGSEGV) when
+    # a write of its own fails on a full disk, where this write is an OSError
+    image = io.BytesIO()
+    with h5py.File(image, "w") as f:
         f.attrs["setup"] = json.dumps(session.setup.to_dict())
         f.attrs["status"] = str(session.status.status)  # a StrEnum: h5py wants a str
         for name in ("ids", "point_idx", "repetition", "acquired_at", "ai_rate_hz",
@@ -363,6 +367,8 @@ def export_hdf5(session: Session, out: Path) -> Path:
         pts = session.points.reset_index()
         for col in ("point", "x", "y", "z", "true_distance_m"):
             f.create_dataset(f"points/{col}", data=pts[col].to_numpy())
+    with open(out, "xb") as fh:
+        fh.write(image.getbuffer())
     return Path(out)
 
 
