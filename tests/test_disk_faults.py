@@ -41,8 +41,8 @@ def assert_nothing_half_written(folder: Path) -> None:
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """A 3 x 2 mock session, two windows per point, and a calibration file's source."""
-    from conftest import SMALL_SETUP  # noqa: PLC0415  (tests/ is on the path)
+    """A 3 x 2 mock session, two windows per point (recorded once for the module)."""
+    from conftest import SMALL_SETUP  # tests/ is on the path (rootdir conftest)
 
     folder = tmp_path_factory.mktemp("recorded")
     config = folder / "small.toml"
