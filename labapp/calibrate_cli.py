@@ -25,7 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--points", type=int, nargs="+", metavar="I",
                    help="grid point indices to calibrate on (default: every point); "
                    "replay --calibration leaves them out of that session's statistics")
-    p.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="calibration file to write (JSON; a new file, never overwritten)")
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
     p.set_defaults(func=cmd_calibrate)
 
