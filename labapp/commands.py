@@ -81,21 +81,25 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_info)
 
 
+def _unwritable(path: Path, exc: Exception) -> SessionError:
+    """An SQLite write that failed (a full or failing disk: SQLite says which): a session that
+    exists keeps what it stored and resumes; one being created was not created at all."""
+    if not Path(path).exists():
+        return SessionError(f"session {path} cannot be created ({exc}): nothing was created; "
+                            "make room on its disk or choose another folder.")
+    return SessionError(f"session {path} cannot be written ({exc}): the captures stored "
+                        "before are kept; make room on its disk (or make it writable), then "
+                        f"continue with labapp record --resume {path}.")
+
+
 def cmd_record(args: argparse.Namespace) -> int:
     import sqlite3
 
     try:
         return _record(args)
-    except sqlite3.OperationalError as exc:  # a full or failing disk (SQLite says which)
+    except sqlite3.OperationalError as exc:
         print(file=sys.stderr)  # ends the progress line
-        path = args.resume or args.out
-        if not Path(path).exists():
-            raise SessionError(f"session {path} cannot be created ({exc}): nothing was "
-                               "created; make room on its disk or choose another folder."
-                               ) from None
-        raise SessionError(f"session {path} cannot be written ({exc}): the captures stored "
-                           "before are kept; make room on its disk (or make it writable), "
-                           f"then continue with labapp record --resume {path}.") from None
+        raise _unwritable(args.resume or args.out, exc) from None
 
 
 def _record(args: argparse.Namespace) -> int:
@@ -274,11 +278,16 @@ def _stats_json(stats: Any) -> dict[str, Any]:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
+    import sqlite3
+
     from labapp.session.bundle import import_mat_folder, import_npz
 
     importer = import_mat_folder if args.source.is_dir() else import_npz
-    with importer(args.source, args.out) as store:
-        print(f"{store.path}: {store.count()} captures imported")
+    try:
+        with importer(args.source, args.out) as store:
+            print(f"{store.path}: {store.count()} captures imported")
+    except sqlite3.OperationalError as exc:
+        raise _unwritable(args.out, exc) from None
     return 0
 
 

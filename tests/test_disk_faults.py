@@ -184,6 +184,20 @@ def test_a_read_only_disk_is_one_sentence(recorded, small_disk, capsys, kind):
     assert left_in(disk) == []
 
 
+def test_an_import_onto_a_full_disk_is_one_sentence_and_creates_nothing(recorded, small_disk,
+                                                                        capsys, tmp_path):
+    bundle = tmp_path / "s.npz"
+    assert main(["export", str(recorded), "--format", "npz", "--out", str(bundle)]) == 0
+    disk = small_disk("64k")
+    fill(disk / "filler")
+    capsys.readouterr()
+    assert main(["import", str(bundle), "--out", str(disk / "i.labapp")]) == 2
+    assert f"session {disk / 'i.labapp'} cannot be created (database or disk is full): " \
+           "nothing was created" in one_sentence(capsys)
+    (disk / "filler").unlink()
+    assert left_in(disk) == []
+
+
 def test_a_recording_that_fills_its_disk_is_one_sentence_and_resumes(small_setup, small_disk,
                                                                      capsys):
     disk = small_disk("160k")
