@@ -74,11 +74,16 @@ def test_a_calibration_of_every_point_replayed_on_its_own_session_is_one_sentenc
 
 # --- a grid point at a speaker ----------------------------------------------------------------
 
-def test_a_grid_point_at_the_speaker_is_refused_before_recording(small_setup, tmp_path, capsys):
+def speaker_at_point_0(small_setup) -> Path:
+    """The small set-up with its speaker 5 cm above grid point 0."""
     config = small_setup(repetitions=1)
-    text = config.read_text().replace("position_m = [3.05, 2.20, 1.00]",
-                                      "position_m = [2.66, 2.13, 1.05]")
-    config.write_text(text)
+    config.write_text(config.read_text().replace("position_m = [3.05, 2.20, 1.00]",
+                                                 "position_m = [2.66, 2.13, 1.05]"))
+    return config
+
+
+def test_a_grid_point_at_the_speaker_is_refused_before_recording(small_setup, tmp_path, capsys):
+    config = speaker_at_point_0(small_setup)
     out = tmp_path / "at.labapp"
     assert main(["record", "--mock", "--config", str(config), "--out", str(out)]) == 2
     assert one_sentence(capsys) == (
@@ -88,6 +93,19 @@ def test_a_grid_point_at_the_speaker_is_refused_before_recording(small_setup, tm
     with pytest.raises(ConfigError) as info:  # the GUI's form marks the field
         load_setup(config)
     assert info.value.field == "grid.x_m" and info.value.value == 0
+
+
+def test_the_gui_marks_a_grid_point_at_the_speaker_and_does_not_start(qtbot, small_setup):
+    pytest.importorskip("PySide6")
+    from labapp.gui.app import MainWindow
+
+    window = MainWindow(mock=True)
+    qtbot.addWidget(window)
+    window.setup_view.load_file(speaker_at_point_0(small_setup))
+    assert "grid point 0 at 0.050 m from the speaker is not allowed" in \
+        window.setup_view.error.text()
+    assert window.setup_view.marked() == ["grid.x_m"]
+    assert not window.start_button.isEnabled()
 
 
 def test_simulate_positioning_refuses_a_speaker_on_a_grid_point(tmp_path, capsys):
