@@ -198,6 +198,20 @@ def test_an_import_onto_a_full_disk_is_one_sentence_and_creates_nothing(recorded
     assert left_in(disk) == []
 
 
+def test_a_session_on_a_full_disk_is_not_called_damaged(small_setup, small_disk, capsys):
+    """A disk so full that SQLite cannot map the WAL's index: the session is fine."""
+    disk = small_disk("64k")
+    session = disk / "r.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup(repetitions=40)), "--out",
+                 str(session)]) == 2
+    assert "the captures stored before are kept" in one_sentence(capsys)
+    assert main(["info", str(session)]) == 2
+    assert f"{session} cannot be read now (disk I/O error): its disk is full or failing" in \
+        one_sentence(capsys)
+    remount(disk, "size=8m")
+    assert main(["info", str(session)]) == 0
+
+
 def test_a_recording_that_fills_its_disk_is_one_sentence_and_resumes(small_setup, small_disk,
                                                                      capsys):
     disk = small_disk("160k")

@@ -219,6 +219,11 @@ class SessionStore:
             check = conn.execute("PRAGMA quick_check").fetchone()[0]
             version = conn.execute("PRAGMA user_version").fetchone()[0]
         except sqlite3.DatabaseError as exc:
+            if getattr(exc, "sqlite_errorname", "").startswith(("SQLITE_IOERR", "SQLITE_FULL")):
+                # its disk, not the file: a full disk cannot even map the WAL's index
+                raise SessionError(f"{path} cannot be read now ({exc}): its disk is full or "
+                                   "failing; make room on it and try again (the session "
+                                   "itself is not changed).") from None
             raise SessionError(f"{path} is damaged and cannot be read ({exc}); the captures "
                                "committed before the damage may be recoverable with "
                                "sqlite3 '.recover'.") from None
