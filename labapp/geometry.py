@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -12,6 +13,7 @@ from typing import Literal
 import numpy as np
 
 from labapp.config import ConfigError
+from labapp.infiles import read_bounded, too_large
 
 Order = Literal["row-wise", "serpentine"]
 
@@ -101,8 +103,12 @@ class Grid:
     def from_csv(cls, path: Path, order: Order = "serpentine") -> Grid:
         """A CSV with columns x, y, z (metres) and optionally label; one row a point."""
         try:
-            with open(path, newline="") as fh:
-                rows = list(csv.DictReader(fh))
+            raw = read_bounded(path)
+            if raw is None:
+                raise ConfigError(f"{too_large(f'grid.csv = {str(path)!r}')}.",
+                                  field="grid.csv", value=str(path),
+                                  allowed="a readable CSV file with x, y, z columns")
+            rows = list(csv.DictReader(io.StringIO(raw.decode("utf-8"), newline="")))
         except (OSError, UnicodeDecodeError, csv.Error) as exc:
             reason = getattr(exc, "strerror", None) or "it is not a UTF-8 CSV file"
             raise ConfigError(f"grid.csv = {str(path)!r} is not allowed: it cannot be read "

@@ -194,11 +194,18 @@ def test_a_set_up_nested_5000_deep_is_one_sentence(tmp_path, capsys):
 
 
 @pytest.mark.skipif(not Path("/dev/zero").exists(), reason="no /dev/zero")
-def test_a_device_file_as_config_or_calibration_is_read_within_bounds(session, tmp_path,
-                                                                     capsys):
+def test_a_device_file_as_config_grid_or_calibration_is_read_within_bounds(session, tmp_path,
+                                                                          capsys):
     assert main(["record", "--mock", "--config", "/dev/zero", "--out",
                  str(tmp_path / "s.labapp")]) == 2
     assert "config file /dev/zero is not allowed: it holds more than 8 MiB" in \
+        one_sentence(capsys)
+    grid = tmp_path / "grid.toml"
+    grid.write_text('[room]\nsize_m = [6, 4, 3]\n[speaker]\nposition_m = [3, 2, 1]\n'
+                    '[grid]\ncsv = "/dev/zero"\n')
+    assert main(["record", "--mock", "--config", str(grid), "--out",
+                 str(tmp_path / "s.labapp")]) == 2
+    assert "grid.csv = '/dev/zero' is not allowed: it holds more than 8 MiB" in \
         one_sentence(capsys)
     s = session()
     capsys.readouterr()
