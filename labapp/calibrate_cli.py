@@ -25,7 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--points", type=int, nargs="+", metavar="I",
                    help="grid point indices to calibrate on (default: every point); "
                    "replay --calibration leaves them out of that session's statistics")
-    p.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="calibration file to write (JSON; a new file, never overwritten)")
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
     p.add_argument("--force", action="store_true", help="write the calibration even when, "
                    "each point left out of the fit in turn, it does no better than none")
@@ -33,9 +34,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    from labapp.outfiles import refuse_existing
     from labapp.session import calibration
     from labapp.session.session import Session
 
+    refuse_existing(args.out)  # before the work: never over a session, nor its own input
     session = Session.load(args.session, windows=False)
     cal = calibration.make_calibration(session, args.points)
     cross = cal.cross_validation

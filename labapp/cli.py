@@ -12,8 +12,10 @@ import json
 import logging
 import os
 import shlex
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict
 from typing import Any
 
@@ -28,7 +30,7 @@ from labapp import (
     logs_cli,
 )
 from labapp.argtypes import positive_int
-from labapp.errors import UserError
+from labapp.errors import Stopped, UserError
 from labapp.simulate import cli as simulate_cli
 
 log = logging.getLogger(__name__)
@@ -135,19 +137,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+STOP_SIGNALS = ("SIGTERM", "SIGHUP")  # a `kill`, a closed terminal: stopped as by Ctrl-C
+
+
+def _raise_stopped(signum: int, frame: object) -> None:
+    raise Stopped(signum)
+
+
+@contextlib.contextmanager
+def stopped_by_signals() -> Iterator[None]:
+    """Inside the block SIGTERM and SIGHUP raise Stopped (a KeyboardInterrupt) in the main
+    thread, so every clean-up Ctrl-C runs (workers ended, partial files removed, a
+    recording closed resumable) runs for them too; the handlers before are restored."""
+    if threading.current_thread() is not threading.main_thread():  # only it has handlers
+        yield
+        return
+    names = [name for name in STOP_SIGNALS if hasattr(signal, name)]  # Windows: no SIGHUP
+    before = {name: signal.signal(getattr(signal, name), _raise_stopped) for name in names}
+    try:
+        yield
+    finally:
+        for name, handler in before.items():
+            signal.signal(getattr(signal, name), handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     log_file = logfile.start()
     try:
         try:
             args = build_parser().parse_args(argv)
+            # the GUI's event loop is left alone: it closes its window on its own terms
+            signals = stopped_by_signals() if args.command != "gui" else contextlib.nullcontext()
             try:
-                return int(args.func(args))
+                with signals:
+                    return int(args.func(args))
             except (UserError, DaqError) as exc:
                 print(f"labapp: {exc}", file=sys.stderr)
                 return 2
-            except KeyboardInterrupt:
-                print("\nlabapp: interrupted; nothing more was written.", file=sys.stderr)
-                return 130
+            except KeyboardInterrupt as exc:
+                how = f"stopped by {exc}" if isinstance(exc, Stopped) else "interrupted"
+                print(f"\nlabapp: {how}; nothing more was written.", file=sys.stderr)
+                return 128 + exc.signum if isinstance(exc, Stopped) else 130
             except BrokenPipeError:
                 raise  # the reader left (below): not a bug of ours
             except Exception as exc:  # a bug: one line here, the traceback in the log file

@@ -23,7 +23,17 @@ from drivers.mock import FAULT_KINDS
 from labapp.acoustics.chain import RealisticChain
 from labapp.acquisition import WAKE_PULSE_WIDTH_S, measurement_config
 from labapp.config import ConfigError, RangingConfig
-from labapp.geometry import Grid, Order, Point, Room, Speaker, check_inside, true_distances
+from labapp.geometry import (
+    Grid,
+    Order,
+    Point,
+    Room,
+    Speaker,
+    check_clearance,
+    check_inside,
+    true_distances,
+)
+from labapp.infiles import read_bounded, too_large
 from labapp.schema import build
 from labapp.waveforms import coverage
 
@@ -173,6 +183,15 @@ class SessionSetup:
                         field="grid.x_m", value=p.index,
                         allowed=f"{cov.min_m:.2f} .. {cov.max_m:.2f} m from {name}")
 
+    def check_recordable(self) -> SessionSetup:
+        """This set-up, once every grid point is clear of every speaker (check_clearance):
+        what record and the GUI ask of a set-up to record with. A stored session is read
+        without it, so one recorded nearer still opens and replays."""
+        for k, speaker in enumerate(self.played):
+            check_clearance(self.grid, speaker.position_m, "the speaker" if len(self.played)
+                            == 1 else self.speaker_field(k))
+        return self
+
     def _check_device_limits(self) -> None:
         """The measurement this set-up asks of the USB-6212 (which the mock emulates), so a
         rate, a voltage or a channel the device cannot do is refused before any session
@@ -313,14 +332,19 @@ def setup_from_dict(data: dict[str, Any], base: Path | None = None) -> SessionSe
 
 def load_setup(path: Path) -> SessionSetup:
     try:
-        text = Path(path).read_text()
+        raw = read_bounded(Path(path))
     except OSError as exc:
         raise ConfigError(f"config file {path} could not be read: {exc.strerror}.") from None
+    if raw is None:
+        raise ConfigError(f"{too_large(f'config file {path}')}.")
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ConfigError(f"config file {path} is not allowed: it is not UTF-8 text (a set-up "
                           "is a TOML file).") from None
-    try:
-        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}.") from None
-    return setup_from_dict(data, Path(path).parent)
+    except RecursionError:
+        raise ConfigError(f"config file {path} is not allowed: its arrays or tables nest too "
+                          "deep to read (a set-up nests a few levels).") from None
+    return setup_from_dict(data, Path(path).parent).check_recordable()
