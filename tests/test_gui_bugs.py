@@ -156,7 +156,7 @@ def test_clicking_a_heatmap_cell_opens_its_drill_down(qtbot, window, tmp_path):
     row = view._points.loc[point]
     assert view.sessions[view.current][0]._captures is None  # replayed as streamed
     click_cell(qtbot, view.heatmap, float(row["x"]), float(row["y"]))
-    qtbot.waitUntil(lambda: view.drill_label.text().startswith(f"Point {point} at"),
+    qtbot.waitUntil(lambda: view.drill_label.text().startswith(f"Point {point + 1} at"),
                     timeout=5_000)
 
 

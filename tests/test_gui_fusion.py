@@ -119,7 +119,7 @@ def test_a_calibration_adds_calibrated_choices_and_leaves_its_points_out(qtbot, 
     listed = [view.cdf_runs.item(k).text() for k in range(view.cdf_runs.count())]
     assert LABEL + CALIBRATED in choices and LABEL + CALIBRATED in listed
     assert LABEL + CALIBRATED in view.cdf_shown()  # the recommended one, calibrated
-    assert view.calibration.excluded.text().startswith("points 0, 1 made the calibration")
+    assert view.calibration.excluded.text().startswith("points 1, 2 made the calibration")
     assert view.calibration.label.text() == "calibration c.cal.json"
     result = view.replays["c"]
     assert not set(result.points["point"]) & {0, 1}
@@ -131,7 +131,7 @@ def test_a_calibration_adds_calibrated_choices_and_leaves_its_points_out(qtbot, 
     np.testing.assert_allclose(view.heatmap.plot.args[0],
                                point_errors(result.frame, result.labels)[LABEL + CALIBRATED])
     view.drill_down(0)
-    assert "point 0 made the calibration and is left out" in view.drill_label.text()
+    assert "point 1 made the calibration and is left out" in view.drill_label.text()
     # the headless fusion with the same calibration gives the tab's numbers
     session = Session.load(path, windows=False)
     runs = replay_runs(None)

@@ -468,7 +468,8 @@ class AnalysisView(QWidget, JobView):
         fused = points_view.drill_text(self.replays[self.current],  # type: ignore[index]
                                        point, self.estimator_box.currentText(), speaker)
         self.drill_label.setText(
-            f"Point {point} at ({where['x']:.2f}, {where['y']:.2f}, {where['z']:.2f}) m: "
+            f"Point {points_view.point_number(point)} at ({where['x']:.2f}, "
+            f"{where['y']:.2f}, {where['z']:.2f}) m: "
             f"{len(rows)} window(s){heard}, true distance {truth:.3f} m\n{fused}")
         for plot in (self.drill_windows, self.drill_corr):  # our own items only:
             legend = plot.getPlotItem().legend            # PlotItem.clear() crashes

@@ -73,7 +73,7 @@ _DEVICE_LISTER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labapp-de
 class MainWindow(QMainWindow):
     def __init__(self, mock: bool = False, session: Path | None = None) -> None:
         from labapp.defaults import DEFAULT_CONFIG
-        from labapp.gui import theme
+        from labapp.gui import keys, theme
         from labapp.gui.analysis_view import AnalysisView
         from labapp.gui.logs_view import PowerView, RT60View
         from labapp.gui.positioning_view import PositioningView
@@ -89,8 +89,8 @@ class MainWindow(QMainWindow):
         self.analysis = AnalysisView()
         # the full path: the operator sees where the session will be written, wherever the
         # GUI was started from
-        self.out = QLineEdit(str(Path("sessions").resolve()
-                                 / time.strftime("session-%Y%m%d-%H%M%S.labapp")))
+        self.out = QLineEdit(str(fresh_session_path(Path("sessions").resolve())))
+        self.out.textEdited.connect(self._name_edited)
         self.start_button = QPushButton("Start")
         self.start_button.clicked.connect(self.start)
         resume = QPushButton("Resume session...")
@@ -136,6 +136,7 @@ class MainWindow(QMainWindow):
         self.run_view.finished.connect(self._run_finished)
         self.run_view.start_requested.connect(self.start)
         self.run_view.review_requested.connect(self._review_dialog)
+        keys.install(self, self.tabs)
         self.setup_view.restore_last(DEFAULT_CONFIG)
         if mock:
             self.setup_view.set_value("device.kind", "mock")
@@ -176,9 +177,21 @@ class MainWindow(QMainWindow):
         try:
             self.run_view.start(setup, Path(self.out.text()))
         except UserError as exc:
-            self.notice.setText(str(exc))
+            self._refused(exc)
             return
         self._running()
+
+    def _refused(self, exc: UserError) -> None:
+        """Why Start (or Resume, or Review) did nothing, on the Set-up tab and the Run tab,
+        whichever the operator pressed it on."""
+        self.notice.setText(str(exc))
+        self.run_view.say(str(exc), error=True)
+
+    def _name_edited(self) -> None:
+        """A new name answers a refusal about the old one: the message goes."""
+        if self.notice.text():
+            self.notice.setText("")
+            self.run_view.say("")
 
     def _show_mock_banner(self, run_over: bool = False) -> None:
         """While the mock records, or would record at Start: a resumed session records
@@ -214,8 +227,7 @@ class MainWindow(QMainWindow):
         try:
             self.run_view.review_session(path)
         except UserError as exc:
-            self.notice.setText(str(exc))
-            self.run_view.message.setText(str(exc))
+            self._refused(exc)
             return
         self._running()
 
@@ -223,7 +235,7 @@ class MainWindow(QMainWindow):
         try:
             self.run_view.resume_session(path)
         except UserError as exc:
-            self.notice.setText(str(exc))
+            self._refused(exc)
             return
         self._running()
 
@@ -232,6 +244,8 @@ class MainWindow(QMainWindow):
         self._show_mock_banner(run_over=True)
         if not path:  # a review: no new session to analyse
             return
+        if Path(self.out.text()) == Path(path):  # the next Start records a new session
+            self.out.setText(str(fresh_session_path(Path(path).parent)))
         self.rt60_view.session = self.power_view.session = Path(path)
         self.analysis.open_session(Path(path))
         from labapp.session.store import RunStatus
@@ -243,7 +257,9 @@ class MainWindow(QMainWindow):
         if self.run_view.is_running():
             answer = QMessageBox.question(
                 self, "A session is running", "Stop the running session and close? Every "
-                "window recorded so far is kept; the session can be resumed later.")
+                "window recorded so far is kept; the session can be resumed later.",
+                QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+                QMessageBox.StandardButton.No)  # a stray Enter keeps the run going
             if answer != QMessageBox.StandardButton.Yes:
                 event.ignore()
                 return
@@ -254,6 +270,16 @@ class MainWindow(QMainWindow):
         self.positioning.stop()
         self.positioning.wait()
         event.accept()
+
+
+def fresh_session_path(folder: Path) -> Path:
+    """session-<date>-<time>.labapp in the folder, with -2, -3, ... if that file exists."""
+    stem = time.strftime("session-%Y%m%d-%H%M%S")
+    path, k = folder / f"{stem}.labapp", 1
+    while path.exists():
+        k += 1
+        path = folder / f"{stem}-{k}.labapp"
+    return path
 
 
 def main(argv: Sequence[str] | None = None, mock: bool = False,

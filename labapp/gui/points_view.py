@@ -40,6 +40,12 @@ from labapp.session.session import Session
 POINT_COLUMNS = ["p50", "p95", "n"]
 
 
+def point_number(index: int) -> int:
+    """The number the GUI shows for a grid point: 1 for the grid's first (the session and
+    its tables keep the 0-based index)."""
+    return index + 1
+
+
 def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration | None,
                    on_advance: Callable[[int, int], None], cancel: CancelToken) -> Replayed:
     """What `labapp replay [--calibration CAL]` computes for one session (replay_session);
@@ -75,8 +81,9 @@ def fusion_text(points: pd.DataFrame) -> str:
 def excluded_text(excluded: tuple[int, ...]) -> str:
     if not excluded:
         return ""
-    return (f"points {', '.join(map(str, excluded))} made the calibration and are left out "
-            "of the statistics and figures")
+    numbers = ", ".join(str(point_number(p)) for p in excluded)
+    return (f"points {numbers} made the calibration and are left out of the statistics "
+            "and figures")
 
 
 def with_fused(stats: pd.DataFrame, points: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
@@ -91,7 +98,7 @@ def drill_text(replayed: Replayed, point: int, label: str, speaker: int | None =
     """The point's fused estimate of `label` next to its windows' ones, and how it fused;
     with several speakers, each speaker's (S1, S2, ...), or only `speaker`'s."""
     if point in replayed.excluded:
-        return f"{label}: point {point} made the calibration and is left out."
+        return f"{label}: point {point_number(point)} made the calibration and is left out."
     lines = []
     windows = replayed.frame[replayed.frame["point"] == point]
     fused = replayed.points[replayed.points["point"] == point]

@@ -21,10 +21,13 @@ import pyqtgraph as pg
 from PySide6.QtCore import QCoreApplication, QObject, Qt, QThread, QTimer, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
+    QAbstractButton,
+    QApplication,
     QCheckBox,
     QGridLayout,
     QHBoxLayout,
     QLabel,
+    QMessageBox,
     QProgressBar,
     QPushButton,
     QTableWidget,
@@ -37,6 +40,7 @@ from drivers.base import BaseDriver
 from labapp.acquisition import compressor_for
 from labapp.errors import UserError
 from labapp.gui import live, theme
+from labapp.gui.points_view import point_number
 from labapp.gui.review import Review
 from labapp.gui.threads import start_worker, wait_for
 from labapp.positioner import Confirm, ManualPositioner
@@ -58,7 +62,9 @@ from labapp.session.session import create_session
 from labapp.session.store import RunStatus, SessionError, SessionStore
 from labapp.setup import SessionSetup
 
-PAUSED = "Paused: press Resume to go on, Abort to stop."
+PAUSED = "Paused: press Resume (P) to go on, Abort (A) to stop."
+KEYS = {"Capture": "Space", "Skip": "S", "Redo": "R", "Pause": "P", "Resume": "P",
+        "Abort": "A"}  # each control's key, shown on it
 SHOWN_PICKS = (default_runs()[0].label, *paper_highlights())  # the recommended one first
 RUN_LABELS = [r.label for r in default_runs()]  # an estimator's colour: its place here
 
@@ -168,7 +174,6 @@ class RunView(QWidget):
         self.instruction.setWordWrap(True)
         self.message = QLabel()
         self.message.setWordWrap(True)
-        self.message.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold")
         self.progress = QProgressBar()
         self.eta = QLabel()
         self.start_button = QPushButton("Start")
@@ -188,26 +193,27 @@ class RunView(QWidget):
                                   "font-weight: bold; padding: 5px")
         self.banner.hide()
         self.manual = QCheckBox("Step through points (press Capture or Space at each)")
-        self.buttons = {name: QPushButton(name) for name in
-                        ("Capture", "Skip", "Redo", "Pause", "Resume", "Abort")}
-        for name, tip in (("Capture", "Take this point's windows (Space)"),
+        self.buttons = {name: QPushButton(f"{name} ({KEYS[name]})") for name in KEYS}
+        for name, tip in (("Capture", "Take this point's windows"),
                           ("Skip", "Skip the point waiting, or the rest of this point's "
                                    "windows"),
                           ("Redo", "Take the last captured point again after this one"),
                           ("Pause", "Stop after the window being taken"),
                           ("Resume", "Go on from a pause"),
-                          ("Abort", "Stop; every window so far is kept, the session can be "
-                                    "resumed")):
-            self.buttons[name].setToolTip(tip)
+                          ("Abort", "Stop, once confirmed; every window so far is kept, the "
+                                    "session can be resumed")):
+            self.buttons[name].setToolTip(f"{tip} (key: {KEYS[name]})")
         for name, handler in (("Capture", self.capture), ("Skip", self.skip),
                               ("Redo", self.redo), ("Pause", self.pause),
-                              ("Resume", self.resume), ("Abort", self.abort)):
+                              ("Resume", self.resume), ("Abort", self.confirm_abort)):
             self.buttons[name].clicked.connect(handler)
-        # Space captures wherever the focus is in the window, while this tab is shown (with
-        # a widget-and-children context it did nothing until the operator clicked in here)
-        space = QShortcut(QKeySequence(Qt.Key.Key_Space), self)
-        space.setContext(Qt.ShortcutContext.WindowShortcut)
-        space.activated.connect(self._space)
+        # the keys work wherever the focus is while this tab is shown (a shortcut of a
+        # hidden widget does not fire), but Space presses a focused button or box first
+        for key, handler in (("Space", self._space), ("S", self.skip), ("R", self.redo),
+                             ("P", self._pause_or_resume), ("A", self.confirm_abort)):
+            shortcut = QShortcut(QKeySequence(key), self)
+            shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
+            shortcut.activated.connect(handler)
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         bar = QHBoxLayout()
         bar.addWidget(self.start_button)
@@ -313,7 +319,8 @@ class RunView(QWidget):
         self.review = None
         self.banner.hide()
         self.latencies_ms.clear()
-        self.message.setText("")
+        self._redoing = None
+        self.say("")
         self.eta.setText("")
         self._paused, self._captured_point, self._current = False, None, None
         self.procedure = None  # until the worker has built it (ready)
@@ -381,8 +388,16 @@ class RunView(QWidget):
         return True
 
     def _space(self) -> None:
-        if self.isVisible():
-            self.capture()
+        """Space presses the focused button or check box; elsewhere it captures."""
+        focus = QApplication.focusWidget()
+        if isinstance(focus, QAbstractButton) and self.isAncestorOf(focus):
+            if focus.isEnabled():
+                focus.click()
+            return
+        self.capture()
+
+    def _pause_or_resume(self) -> None:
+        self.resume() if self._paused else self.pause()
 
     def capture(self) -> None:
         if self._active and not self._paused:
@@ -399,10 +414,19 @@ class RunView(QWidget):
 
     def redo(self) -> None:
         if self.procedure is not None and self._captured_point is not None:
-            self.procedure.redo(self._captured_point.index)
-            self.message.setText(f"Point {self._captured_point.index} will be taken again "
-                                 "after the current one; its earlier windows are kept, "
-                                 "marked superseded.")
+            index = self._captured_point.index
+            self.procedure.redo(index)
+            self._redoing = index
+            self.say(f"Point {point_number(index)} will be taken again after the current "
+                     "one; its earlier windows are kept, marked superseded.")
+
+    _redoing: int | None = None  # the point a Redo's message is about, until it is taken
+
+    def say(self, text: str, error: bool = False) -> None:
+        """The message line: an error in red, anything else in the text's colour."""
+        self.message.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold" if error
+                                   else f"color: {theme.TEXT}")
+        self.message.setText(text)
 
     def pause(self) -> None:
         if self.procedure is None or self._paused:
@@ -423,6 +447,18 @@ class RunView(QWidget):
         if self._waiting is not None:
             self.instruction.setText(instruction(self._waiting))
         self._refresh_controls()
+
+    def confirm_abort(self) -> None:
+        """Abort once the operator says so (No is the default: a stray Enter goes on)."""
+        if not self._active:
+            return
+        answer = QMessageBox.question(
+            self, "Abort the run?", "Stop recording now? Every window recorded so far is "
+            "kept; the session can be resumed later.",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.No)
+        if answer == QMessageBox.StandardButton.Yes:
+            self.abort()
 
     def abort(self) -> None:
         if self._worker is not None:
@@ -446,8 +482,12 @@ class RunView(QWidget):
         if isinstance(event, PointStarted):
             self._current = event.point
             where = f"({event.point.x:.2f}, {event.point.y:.2f}, {event.point.z:.2f}) m"
-            text = instruction(event.point) if self._manual() else (
-                f"Point {event.position} of {event.total}: " + (
+            if event.point.index == self._redoing:  # the redo is under way: said
+                self._redoing = None
+                self.say("")
+            number = point_number(event.point.index)
+            text = f"Point {number}: {instruction(event.point)}" if self._manual() else (
+                f"Point {number} (visit {event.position} of {event.total}): " + (
                     f"the windows recorded at {where}" if self.review is not None else
                     f"the virtual microphone moves to {where}"))
             if not self._paused:
@@ -469,8 +509,8 @@ class RunView(QWidget):
             if not self._paused:
                 self.instruction.setText("Running.")
         elif isinstance(event, Failed):
-            self.message.setText(f"Stopped: {event.reason} The session is kept and can be "
-                                 "resumed.")
+            self.say(f"Stopped: {event.reason} The session is kept and can be resumed.",
+                     error=True)
         elif isinstance(event, Finished):
             self.instruction.setText(f"Session {event.status}: {event.captured} captures.")
         self._refresh_controls()
@@ -542,6 +582,9 @@ class RunView(QWidget):
         self._draw_latest()  # the last capture is on screen at the end
         self._active = self._paused = False
         self._worker = None
+        if self._redoing is not None:  # stopped before the redo: nothing will be taken
+            self._redoing = None
+            self.say("")
         total = self.procedure.total() if self.procedure is not None else 0
         text = f"{self.progress.value()} of {total} captured; session {state}"
         if self.latencies_ms:
@@ -568,11 +611,17 @@ class RunView(QWidget):
                "Pause": running and not self._paused,
                "Resume": running and self._paused,
                "Abort": self._active}
+        focus = QApplication.focusWidget()
         for name, button in self.buttons.items():
             button.setEnabled(can[name])
         self.manual.setEnabled(not self._active)
         self.start_button.setEnabled(not self._active and self.can_start)
         self.review_button.setEnabled(not self._active)
+        if isinstance(focus, QAbstractButton) and not focus.isEnabled() \
+                and self.isAncestorOf(focus):
+            # Qt would hand the focus to the next control (Capture's to Skip: a second
+            # Space would skip); it goes to the tab, where Space captures
+            self.setFocus(Qt.FocusReason.OtherFocusReason)
 
     can_start = False  # the window says whether the set-up is valid
 

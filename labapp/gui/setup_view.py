@@ -24,7 +24,7 @@ from typing import Any, Union, get_args, get_origin
 import numpy as np
 import pyqtgraph as pg
 import tomli_w
-from pyqtgraph.parametertree import Parameter, ParameterTree, registerParameterType
+from pyqtgraph.parametertree import Parameter, registerParameterType
 from pyqtgraph.parametertree.parameterTypes import SimpleParameter, StrParameterItem
 from PySide6.QtCore import QSettings, Signal
 from PySide6.QtGui import QBrush, QColor
@@ -44,6 +44,7 @@ from labapp.defaults import DEFAULT_CONFIG
 from labapp.errors import UserError
 from labapp.geometry import true_distances
 from labapp.gui import theme
+from labapp.gui.keys import LeavingParameterTree
 from labapp.schema import choices, default, describe, hints
 from labapp.setup import SessionSetup, SetupFile, setup_from_dict
 from labapp.waveforms import coverage
@@ -284,7 +285,7 @@ class SetupView(QWidget):
         for param in self.params.values():
             param.sigValueChanging.connect(self._typed)
             param.sigValueChanged.connect(self._typed)
-        self.tree = ParameterTree(showHeader=True)
+        self.tree = LeavingParameterTree(showHeader=True)
         self.tree.setParameters(self.root, showTop=False)
         self.tree.setHeaderLabels(["field", "value"])
         header = self.tree.header()
