@@ -289,6 +289,7 @@ def cmd_gui(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    from labapp.session.points import point_states, states_summary, stored_windows_per_point
     from labapp.session.provenance import provenance
 
     with SessionStore.open(args.session) as store:
@@ -296,13 +297,19 @@ def cmd_info(args: argparse.Namespace) -> int:
         status = store.status()
         meta = store.all_meta()
         points = store.points()
+        states = point_states(store, stored_windows_per_point(meta.get("setup") or {}))
+        logs = {kind: store.logs(kind) for kind in ("rt60", "power")}
         info = {"session": str(args.session), "status": status.status,
                 "reason": status.reason, "captures": store.count(),
                 "superseded": store.count(include_superseded=True) - store.count(),
                 "points": len(points),
                 "repetitions": meta.get("setup", {}).get("session", {}).get("repetitions"),
                 "events": len(store.events()), "software": meta.get("software"),
-                "recorded_with": provenance(meta).as_meta(), "setup": meta.get("setup")}
+                "recorded_with": provenance(meta).as_meta(), "setup": meta.get("setup"),
+                "point_states": [{"point": st.index + 1, "state": st.state,
+                                  "windows": st.windows, "skips": st.skips,
+                                  "redos": st.redos} for st in states],
+                "logs": logs}
     if args.json:
         print(json.dumps(info, indent=1))
         return 0
@@ -311,6 +318,9 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"  {provenance(meta).label}")
     print(f"  {info['captures']} captures at {info['points']} points, "
           f"{info['repetitions']} repetition(s) each; {info['superseded']} superseded")
+    print(f"  points (numbered from 1): {states_summary(states)}")
+    print(f"  logged: {len(logs['rt60'])} RT60 record(s), {len(logs['power'])} power "
+          "budget(s)")
     setup = info["setup"] or {}
     r = setup.get("ranging", {})
     print(f"  chirp {r.get('chirp')}\n  timing {r.get('timing')}\n  acquisition "

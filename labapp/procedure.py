@@ -43,11 +43,13 @@ class CaptureDone:
     true_distance_m: float
     captured: int
     total: int
+    speaker: int = 0  # which speaker played (their order in the set-up), with several
 
 
 @dataclass(frozen=True)
 class PointDone:
     point: Point
+    skipped: bool = False  # the operator skipped it, or the rest of its windows
 
 
 @dataclass(frozen=True)
@@ -190,15 +192,18 @@ class GridProcedure:
         if answer != "capture":
             if answer == "skip":
                 self.store.log_event("skip", str(point.index))
+                self.on_event(PointDone(point, skipped=True))
             return answer
         self._skip = False  # a skip that came after the previous point's last window ended it
         captured = self.store.count()  # once per point: a count scans the whole table
+        skipped = False
         for rep, speaker in todo:
             if not self._safe_point():
                 return "abort"
             if self._skip:
                 self._skip = False
                 self.store.log_event("skip", str(point.index))
+                skipped = True
                 break
             if self.select_speaker is not None:
                 self.select_speaker(speaker)
@@ -207,8 +212,8 @@ class GridProcedure:
             captured += 1  # this process holds the recorder lock: no one else adds any
             self.on_event(CaptureDone(point, rep, record, self._estimate(record),
                                       self._truth(point.index, speaker), captured,
-                                      self.total()))
-        self.on_event(PointDone(point))
+                                      self.total(), speaker))
+        self.on_event(PointDone(point, skipped))
         return "capture"
 
     def _safe_point(self) -> bool:

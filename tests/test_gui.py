@@ -68,7 +68,8 @@ def test_invalid_setup_blocks_start_and_marks_the_field(qtbot, window):
     assert not window.start_button.isEnabled()
     assert not window.run_view.start_button.isEnabled()
     message = view.error.text()
-    assert "chirp.f_start_hz = 120000.0 is not allowed" in message and "Nyquist" in message
+    assert "Signal > Chirp > Start frequency (Hz) = 120000.0 is not allowed" in message
+    assert "Nyquist" in message and "f_start_hz" not in message  # the tree's words
     assert view.marked() == ["ranging.chirp.f_start_hz"]
     assert "the last valid set-up" in view.timing_plot.getPlotItem().titleLabel.text
     item = next(iter(view.params["ranging.chirp.f_start_hz"].items))
@@ -81,8 +82,8 @@ def test_invalid_setup_blocks_start_and_marks_the_field(qtbot, window):
 
 def test_a_wrong_type_marks_its_field_from_the_error_attributes(qtbot, window):
     window.setup_view.set_value("ranging.acquisition.ai_rate_hz", "fast")
-    assert "ranging.acquisition.ai_rate_hz = 'fast' is not allowed: it must be a number" in (
-        window.setup_view.error.text())
+    assert "Signal > Acquisition > AI rate (Hz) = 'fast' is not allowed: it must be a number" \
+        in window.setup_view.error.text()
     assert window.setup_view.marked() == ["ranging.acquisition.ai_rate_hz"]
     assert not window.start_button.isEnabled()
 
@@ -258,7 +259,11 @@ def test_power_tab_computes_the_paper_budget_and_flags_bad_input(qtbot, window):
     assert "total 9015.0 nW" in view.result.text() and "8.54 years" in view.result.text()
     view.fields["period_s"].setText("0.0001")
     view.update()
-    assert "must be longer than the awake time" in view.error.text()
+    assert view.error.text().startswith("Period (s) = 0.0001 is not allowed: the measurement "
+                                        "period must be longer than the awake time")
+    view.fields["awake_s"].setText("x")
+    view.update()
+    assert view.error.text() == "Awake (s) = 'x' is not allowed: give a number."
 
 
 def test_power_tab_imports_measured_currents_and_keeps_its_table_on_a_bad_file(qtbot, window,

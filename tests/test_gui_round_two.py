@@ -51,3 +51,126 @@ def test_a_refused_start_says_why_on_both_tabs_until_the_name_is_edited(qtbot, w
     from PySide6.QtTest import QTest
     QTest.keyClicks(window.out, "2")  # the operator edits the name
     assert window.notice.text() == "" and window.run_view.message.text() == ""
+
+
+EXTRA = ("[[extra_speakers]]\nposition_m = [0.5, 0.5, 1.5]\n"
+         "[[extra_speakers]]\nposition_m = [5.5, 0.6, 1.2]\n")
+
+
+def test_several_speakers_count_every_window_and_show_every_speaker(qtbot, small_setup,
+                                                                    tmp_path):
+    w = MainWindow(mock=True)
+    qtbot.addWidget(w)
+    w.setup_view.load_file(small_setup(repetitions=1, extra=EXTRA))
+    summary = w.setup_view.summary.text()
+    assert "6 points x 1 repetition x 3 speakers = 18 captures" in summary
+    view = w.run_view
+    assert [label.toPlainText() for label in view._speaker_labels] == ["S1", "S2", "S3"]
+    assert len(view._speaker.getData()[0]) == 3
+    w.out.setText(str(tmp_path / "three.labapp"))
+    run_to_end(qtbot, w)
+    assert view.progress.maximum() == 18 and view.progress.value() == 18
+    assert view.eta.text() == "18 of 18 captured; session completed"
+    assert view._raw_title == "Receive window: S3 played"  # the last window's speaker
+    assert set(view.point_list()) == {f"{n}: captured 3/3" for n in range(1, 7)}
+
+
+def test_the_point_list_shows_captured_skipped_and_redone_points(qtbot, window, small_setup,
+                                                                 tmp_path):
+    from labapp.cli import main
+    from labapp.setup import load_setup
+
+    visit = [p.index for p in load_setup(small_setup(repetitions=1)).grid.visiting_order()]
+    view = window.run_view
+    view.manual.setChecked(True)
+    out = tmp_path / "list.labapp"
+    window.out.setText(str(out))
+    window.start()
+
+    def at(index, captured):
+        qtbot.waitUntil(lambda: view.waiting_at() == index
+                        and view.progress.value() == captured, timeout=30_000)
+        qtbot.wait(150)  # the list follows at most ten times a second
+    at(visit[0], 0)
+    view.capture()
+    at(visit[1], 1)
+    view.skip()
+    at(visit[2], 1)
+    view.capture()
+    at(visit[3], 2)
+    view.redo()  # visit[2] again after visit[3]
+    view.capture()
+    at(visit[2], 3)
+    shown = dict(row.split(": ") for row in view.point_list())
+    n = [str(i + 1) for i in visit]
+    assert shown[n[0]] == "captured 1/1" and shown[n[1]] == "skipped 0/1"
+    assert shown[n[2]] == "pending 0/1, redone 1x" and shown[n[3]] == "captured 1/1"
+    assert shown[n[4]] == "pending 0/1"
+    view.abort()
+    qtbot.waitUntil(lambda: not view.is_running(), timeout=30_000)
+    assert main(["info", str(out)]) == 0
+
+
+def test_info_lists_the_points_as_the_run_tab_numbers_them(small_setup, tmp_path, capsys):
+    from labapp.cli import main
+    from labapp.session.store import SessionStore
+
+    out = tmp_path / "info.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup(repetitions=1)), "--out",
+                 str(out)]) == 0
+    with SessionStore.open(out, writable=True) as store:
+        store.supersede(2)
+        store.log_event("skip", "2")
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    assert "  points (numbered from 1): captured 1-2, 4-6; skipped 3; redone 3 (1x)" in \
+        capsys.readouterr().out
+
+
+def test_values_read_plainly_and_the_banner_does_not_move_the_tabs(qtbot, window):
+    assert theme.plain(-0.00003, signed=True) == "+0.0000" and theme.plain(-0.00003) == "0.0000"
+    assert theme.plain(-0.00006, signed=True) == "-0.0001" and theme.plain(2.5) == "2.5000"
+    window.show()
+    qtbot.waitExposed(window)
+    top = window.tabs.geometry().top()
+    window.setup_view.set_value("device.kind", "nidaq")
+    qtbot.wait(50)
+    assert window.mock_banner.isHidden() and window.tabs.geometry().top() == top
+
+
+def record_small(small_setup, out):
+    from labapp.cli import main
+
+    assert main(["record", "--mock", "--config", str(small_setup(repetitions=1)), "--out",
+                 str(out)]) == 0
+    return out
+
+
+def test_logging_asks_which_session_starting_at_the_one_shown_and_never_twice(
+        qtbot, window, small_setup, tmp_path, monkeypatch, capsys):
+    from PySide6.QtWidgets import QFileDialog
+
+    from labapp.cli import main
+
+    shown = record_small(small_setup, tmp_path / "shown.labapp")
+    window.analysis.open_session(shown)
+    qtbot.waitUntil(lambda: window.analysis.shown_path() == shown, timeout=60_000)
+    asked = []
+
+    def choose(parent, title, start, filter_):
+        asked.append((title, start))
+        return str(shown), filter_
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", choose)
+    view = window.rt60_view
+    view.table.item(3, 1).setText("0.41 0.43")
+    view.log_button.click()
+    assert asked == [("Log the RT60 values in which session?", str(shown))]
+    assert view.error.text() == f"Logged the RT60 values in {shown}."
+    assert theme.ERROR not in view.error.styleSheet()  # success is not in the error red
+    view.log_button.click()
+    assert view.error.text() == ("Not logged: shown.labapp already holds these RT60 "
+                                 "values.")
+    window.power_view.log_button.click()
+    capsys.readouterr()
+    assert main(["info", str(shown)]) == 0
+    assert "  logged: 1 RT60 record(s), 1 power budget(s)" in capsys.readouterr().out

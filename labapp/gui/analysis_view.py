@@ -245,6 +245,11 @@ class AnalysisView(QWidget, JobView):
 
     # --- sessions ----------------------------------------------------------------------
 
+    def shown_path(self) -> Path | None:
+        """The file of the session shown (None before one is)."""
+        shown = self.sessions.get(self.current or "")
+        return None if shown is None else shown[0].path
+
     def open_session(self, path: Path) -> None:
         """Replay the session on a worker thread (progress bar, Stop), then show it."""
         if self._says_busy(f"open {path}"):

@@ -97,13 +97,16 @@ class MainWindow(QMainWindow):
         resume.clicked.connect(self._resume_dialog)
         self.notice = QLabel()
         self.notice.setWordWrap(True)
-        self.notice.setStyleSheet("color: #b00020; font-weight: bold")
+        self.notice.setStyleSheet(theme.ERROR_TEXT)
         self.devices = QLabel("Devices: Mock DAQ (simulated room); looking for NI devices...")
         self.devices.setWordWrap(True)
         self.mock_banner = QLabel(MOCK_BANNER)  # shown while the set-up's device is the mock
         self.mock_banner.setWordWrap(True)
         self.mock_banner.setStyleSheet(f"background: {theme.WARNING_FILL}; color: black; "
                                        "font-weight: bold; padding: 5px")
+        keep = self.mock_banner.sizePolicy()  # hidden, it keeps its room: the tabs never
+        keep.setRetainSizeWhenHidden(True)    # jump when the device kind changes
+        self.mock_banner.setSizePolicy(keep)
 
         setup_page = QWidget()
         sp = QVBoxLayout(setup_page)
@@ -126,6 +129,7 @@ class MainWindow(QMainWindow):
         self.rt60_view, self.power_view = RT60View(), PowerView()
         self.tabs.addTab(self.rt60_view, "RT60")
         self.tabs.addTab(self.power_view, "Power")
+        self.rt60_view.shown_session = self.power_view.shown_session = self.analysis.shown_path
         central = QWidget()
         cl = QVBoxLayout(central)
         cl.setContentsMargins(4, 4, 4, 4)
@@ -152,7 +156,6 @@ class MainWindow(QMainWindow):
         gc.freeze()
         if session is not None:
             self.analysis.open_session(session)
-            self.rt60_view.session = self.power_view.session = session
             self.tabs.setCurrentWidget(self.analysis)
 
     def _devices_listed(self) -> None:
@@ -246,7 +249,6 @@ class MainWindow(QMainWindow):
             return
         if Path(self.out.text()) == Path(path):  # the next Start records a new session
             self.out.setText(str(fresh_session_path(Path(path).parent)))
-        self.rt60_view.session = self.power_view.session = Path(path)
         self.analysis.open_session(Path(path))
         from labapp.session.store import RunStatus
 

@@ -47,11 +47,13 @@ class LeavingParameterTree(ParameterTree):
     def _leave(self, forward: bool) -> None:
         """The focus to the window's next control outside the tree (its rows' editors are
         in Qt's focus chain after the tree itself)."""
-        widget: QWidget = self
+        widget: QWidget | None = self
         for _ in range(1000):  # the chain is a ring: at most once round
+            if widget is None:
+                return
             widget = widget.nextInFocusChain() if forward else widget.previousInFocusChain()
-            if widget is self:
-                break
+            if widget is None or widget is self:
+                return
             if (not self.isAncestorOf(widget) and widget.isVisible() and widget.isEnabled()
                     and widget.focusPolicy() & Qt.FocusPolicy.TabFocus):
                 widget.setFocus(Qt.FocusReason.TabFocusReason if forward

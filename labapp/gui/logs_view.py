@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from PySide6.QtWidgets import (
     QHeaderView,
     QLabel,
     QLineEdit,
+    QMessageBox,
     QPushButton,
     QTableWidget,
     QTableWidgetItem,
@@ -22,9 +24,10 @@ from PySide6.QtWidgets import (
 
 from labapp.acoustics import rt60
 from labapp.errors import UserError
+from labapp.gui import theme
 from labapp.gui.figure_view import FigureView
 from labapp.gui.render import Plot
-from labapp.gui.setup_view import label_of
+from labapp.gui.setup_view import in_words, label_of
 from labapp.power import (
     PAPER_COMPONENTS,
     Component,
@@ -41,21 +44,65 @@ def cell_text(table: QTableWidget, row: int, column: int) -> str:
     return item.text() if item is not None else ""
 
 
-def log_to_session(session: Path | None, kind: str, data: dict | None) -> str:
-    """Append an RT60 or power record to the session; returns what to tell the operator."""
+def log_to_session(session: Path, kind: str, data: dict) -> tuple[str, bool]:
+    """Append an RT60 or power record to the session, unless it holds the same record
+    already; returns what to tell the operator and whether it was logged."""
+    import json
+
     from labapp.session.store import SessionStore
 
-    if session is None or data is None:
-        return "nothing to log: record or open a session and enter values first."
-    with SessionStore.open(session, writable=True) as store:
-        store.log(kind, data)
-    return f"logged in {session}"
+    try:
+        with SessionStore.open(session, writable=True) as store:
+            if json.loads(json.dumps(data)) in store.logs(kind):  # as stored: JSON
+                return (f"Not logged: {session.name} already holds these {LOGS[kind]}.",
+                        False)
+            store.log(kind, data)
+    except UserError as exc:
+        return str(exc), False
+    return f"Logged the {LOGS[kind]} in {session}.", True
+
+
+LOGS = {"rt60": "RT60 values", "power": "power budget"}
+
+
+class LogButton(QPushButton):
+    """Log in session...: the operator picks the session (the one open in the Analysis tab
+    first) and confirms, each time; nothing is logged into a session left implicit."""
+
+    def __init__(self, kind: str, data: Callable[[], dict | None], message: QLabel,
+                 shown: Callable[[], Path | None]) -> None:
+        super().__init__("Log in session...")
+        self.kind, self.data, self.message, self.shown = kind, data, message, shown
+        self.setToolTip(f"Append the {LOGS[kind]} to a session you choose ('labapp info' "
+                        "counts them)")
+        self.clicked.connect(self.log)
+
+    def log(self) -> None:
+        data = self.data()
+        if data is None:
+            theme.say(self.message, f"Nothing to log: enter valid {LOGS[self.kind]} first.",
+                      error=True)
+            return
+        start = self.shown()
+        path, _ = QFileDialog.getOpenFileName(
+            self, f"Log the {LOGS[self.kind]} in which session?",
+            str(start) if start is not None else "sessions", "Sessions (*.labapp)")
+        if not path:
+            return
+        answer = QMessageBox.question(
+            self, "Log in session", f"Log the {LOGS[self.kind]} in {path}?",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.Yes)
+        if answer != QMessageBox.StandardButton.Yes:
+            return
+        text, logged = log_to_session(Path(path), self.kind, data)
+        theme.say(self.message, text, error=not logged)
 
 
 def _error_label() -> QLabel:
     label = QLabel()
     label.setWordWrap(True)
-    label.setStyleSheet("color: #b00020; font-weight: bold")
+    label.setStyleSheet(theme.ERROR_TEXT)
     return label
 
 
@@ -72,7 +119,7 @@ class RT60View(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.room_size_m: tuple[float, float, float] | None = None
-        self.session: Path | None = None
+        self.shown_session: Callable[[], Path | None] = lambda: None  # the Analysis tab's
         self.table = QTableWidget(len(rt60.OCTAVES_HZ), 2)
         self.table.setHorizontalHeaderLabels(["band (Hz)", "RT60 measurements (s)"])
         for row, band in enumerate(rt60.OCTAVES_HZ):
@@ -91,11 +138,13 @@ class RT60View(QWidget):
         self._fill_summary(None)
         self.error = _error_label()
         buttons = QHBoxLayout()
-        for text, handler in (("Import CSV...", self._import), ("Compute from WAV...", self._wav),
-                              ("Log in session", self.log_in_session)):
+        for text, handler in (("Import CSV...", self._import), ("Compute from WAV...", self._wav)):
             b = QPushButton(text)
             b.clicked.connect(handler)
             buttons.addWidget(b)
+        self.log_button = LogButton("rt60", self.log_data, self.error,
+                                    lambda: self.shown_session())
+        buttons.addWidget(self.log_button)
         buttons.addStretch(1)
         layout = QVBoxLayout(self)
         layout.addWidget(QLabel("RT60 per octave band: type repeated measurements, import a "
@@ -181,12 +230,12 @@ class RT60View(QWidget):
         except UserError as exc:
             self.error.setText(str(exc))
 
-    def log_in_session(self) -> None:
+    def log_data(self) -> dict | None:
+        """The record Log in session... appends: measurements and summary."""
         table = self.update_summary()
-        data = None if table is None else {
+        return None if table is None else {
             "measurements": self.measurements().to_dict("records"),
             "summary": table.reset_index().to_dict("records")}
-        self.error.setText(log_to_session(self.session, "rt60", data))
 
 
 class PowerView(QWidget):
@@ -194,7 +243,7 @@ class PowerView(QWidget):
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
-        self.session: Path | None = None
+        self.shown_session: Callable[[], Path | None] = lambda: None  # the Analysis tab's
         self.table = QTableWidget(0, 3)
         self.table.setHorizontalHeaderLabels(["component", "active (uA)", "passive (uA)"])
         for c in PAPER_COMPONENTS:
@@ -207,7 +256,7 @@ class PowerView(QWidget):
         form = QFormLayout()
         for name, line in self.fields.items():
             line.textEdited.connect(self.update)
-            line.setToolTip(name)
+            line.setToolTip(f"{name}: a number")
             form.addRow(label_of(name), line)
         add = QPushButton("Add component")
         add.clicked.connect(lambda: self._add_row("component", 0.0, 0.0))
@@ -216,11 +265,11 @@ class PowerView(QWidget):
         table_buttons = QHBoxLayout()
         table_buttons.addWidget(add)
         table_buttons.addWidget(load)
-        log = QPushButton("Log in session")
-        log.clicked.connect(self.log_in_session)
-        self.result = QLabel()
+        self.result = QLabel()  # before the log button that writes into it
         self.result.setWordWrap(True)
         self.error = _error_label()
+        log = self.log_button = LogButton("power", self.log_data, self.error,
+                                          lambda: self.shown_session())
         self.figure = FigureView()
         left = QVBoxLayout()
         left.addWidget(self.table, 1)
@@ -282,8 +331,9 @@ class PowerView(QWidget):
     def update(self) -> PowerBudget | None:  # type: ignore[override]
         try:
             b = self.budget()
-        except UserError as exc:
-            self.error.setText(str(exc))
+        except UserError as exc:  # in the form's words: "Period (s)", not period_s
+            theme.say(self.error, in_words(str(exc), {n: label_of(n) for n in self.fields}),
+                      error=True)
             return None
         self.error.setText("")
         self.result.setText(
@@ -295,7 +345,7 @@ class PowerView(QWidget):
             grid.rates_hz, grid.years(b), "Battery life against measurement rate")))
         return b
 
-    def log_in_session(self) -> None:
+    def log_data(self) -> dict | None:
+        """The record Log in session... appends: the budget's summary."""
         b = self.update()
-        self.error.setText(log_to_session(self.session, "power",
-                                          None if b is None else b.summary()))
+        return None if b is None else b.summary()

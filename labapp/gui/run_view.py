@@ -2,7 +2,8 @@
 
 The procedure (labapp.procedure) runs off the GUI thread; its events come back as a Qt signal
 together with the capture's distance profile, computed on the worker too, so the GUI only
-draws. The time from a window's arrival to its plots on screen is measured for every capture.
+draws. The time from a window's arrival to its plots on screen is measured for every capture
+(latencies_ms: for the tests and the stall meter, not the operator).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from labapp.errors import UserError
 from labapp.gui import live, theme
 from labapp.gui.points_view import point_number
 from labapp.gui.review import Review
+from labapp.gui.setup_view import draw_speakers
 from labapp.gui.threads import start_worker, wait_for
 from labapp.positioner import Confirm, ManualPositioner
 from labapp.procedure import (
@@ -51,6 +53,7 @@ from labapp.procedure import (
     Finished,
     GridProcedure,
     Paused,
+    PointDone,
     PointStarted,
     Resumed,
     instruction,
@@ -58,11 +61,13 @@ from labapp.procedure import (
 from labapp.ranging import default_runs, estimate_distances
 from labapp.ranging.estimators import paper_highlights
 from labapp.record import procedure_for, resume_session
+from labapp.session.points import PointState, point_states
 from labapp.session.session import create_session
 from labapp.session.store import RunStatus, SessionError, SessionStore
 from labapp.setup import SessionSetup
 
 PAUSED = "Paused: press Resume (P) to go on, Abort (A) to stop."
+RAW_TITLE = "Receive window"
 KEYS = {"Capture": "Space", "Skip": "S", "Redo": "R", "Pause": "P", "Resume": "P",
         "Abort": "A"}  # each control's key, shown on it
 SHOWN_PICKS = (default_runs()[0].label, *paper_highlights())  # the recommended one first
@@ -78,13 +83,18 @@ class Update:
     profile: Any = None
 
 
+def windows_per_point(setup: SessionSetup) -> int:
+    """Repetitions x speakers: the windows a point is complete with."""
+    return setup.repetitions * len(setup.played)
+
+
 class Worker(QObject):
     """Builds the driver and the procedure on its thread (a mock room takes seconds to set
     up), runs it, and forwards every event; a capture comes with its estimates and distance
     profile, computed in the live-estimates process (labapp.gui.live)."""
 
     happened = Signal(object)  # not "event": that would shadow QObject.event()
-    ready = Signal(object)  # the procedure, once it exists
+    ready = Signal(object)  # (the procedure, its points' states), once it exists
     done = Signal(str)
 
     def __init__(self, setup: SessionSetup, open_store: Callable[[], SessionStore],
@@ -128,7 +138,8 @@ class Worker(QObject):
                 return
             if self.manual:  # step through the mock's points by hand
                 procedure.positioner = ManualPositioner(self.confirm, driver.receiver_motion())
-            self.ready.emit(procedure)
+            states = point_states(store, windows_per_point(self.setup))
+            self.ready.emit((procedure, states))
             if self.abort_early.is_set():
                 procedure.abort()
             state = procedure.run()
@@ -225,11 +236,11 @@ class RunView(QWidget):
         bar.addStretch(1)
 
         self.map_plot = pg.PlotWidget()
-        theme.style_plot(self.map_plot, "Grid: current point in red, speaker as a star",
+        theme.style_plot(self.map_plot, "Grid: current point in red, speakers as stars",
                          ("x", "m"), ("y", "m"), grid=False)
         self.map_plot.setAspectLocked(True)
         self.raw_plot = pg.PlotWidget()
-        theme.style_plot(self.raw_plot, "Receive window", ("time after wake-up", "s"),
+        theme.style_plot(self.raw_plot, RAW_TITLE, ("time after wake-up", "s"),
                          ("microphone", "V"), grid=False)
         self.corr_plot = pg.PlotWidget()
         theme.style_plot(self.corr_plot, "Correlation over distance: |R|, envelope, picks, "
@@ -243,6 +254,7 @@ class RunView(QWidget):
                                         symbolBrush=theme.POINTS, symbolPen=None)
         self._speaker = self.map_plot.plot(pen=None, symbol="star", symbolSize=16,
                                            symbolBrush=theme.SPEAKER, symbolPen=theme.TEXT)
+        self._speaker_labels: list[pg.TextItem] = []  # S1, S2, ...
         self._here = self.map_plot.plot(pen=None, symbol="o", symbolSize=14,
                                         symbolBrush=theme.CURRENT, symbolPen=theme.TEXT)
         self._raw = self.raw_plot.plot(pen=theme.pen(theme.COLOURS[0], 1.2), antialias=False)
@@ -267,12 +279,23 @@ class RunView(QWidget):
         self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table.setHorizontalHeaderLabels(["estimator", "estimate (m)", "error (m)"])
         self.table.horizontalHeader().setStretchLastSection(True)
+        # every point: captured, skipped, redone or still to take
+        self.points_table = QTableWidget(0, 3)
+        self.points_table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.points_table.setHorizontalHeaderLabels(["point", "x, y (m)", "windows"])
+        self.points_table.verticalHeader().setVisible(False)
+        self.points_table.horizontalHeader().setStretchLastSection(True)
+        self._states: dict[int, PointState] = {}
+        self._rows: dict[int, int] = {}  # point index -> its row
+        self._changed_rows: set[int] = set()  # rows to draw again
+        self._to_redo: set[int] = set()  # Redo pressed, the point not yet taken again
 
         plots = QGridLayout()
         plots.addWidget(self.map_plot, 0, 0)
         plots.addWidget(self.raw_plot, 0, 1)
         plots.addWidget(self.corr_plot, 1, 0, 1, 2)
-        plots.addWidget(self.table, 0, 2, 2, 1)
+        plots.addWidget(self.table, 0, 2)
+        plots.addWidget(self.points_table, 1, 2)
         plots.setColumnStretch(0, 2)
         plots.setColumnStretch(1, 2)
         plots.setColumnStretch(2, 2)
@@ -326,8 +349,11 @@ class RunView(QWidget):
         self.procedure = None  # until the worker has built it (ready)
         self._ranges = ()
         self._first_count = stored
-        self._draw_grid(None)
-        self.progress.setMaximum(len(setup.grid.points) * setup.repetitions)
+        self._to_redo = set()
+        expected = windows_per_point(setup)
+        self._show_states([PointState(p.index, 0, expected) for p in setup.grid.points])
+        self._draw_grid()
+        self.progress.setMaximum(len(setup.grid.points) * windows_per_point(setup))
         self.progress.setValue(self._first_count)
         self.instruction.setText("Starting: setting up the device...")
         worker = Worker(setup, open_store, self._confirm, self.manual.isChecked(), make_driver)
@@ -348,8 +374,10 @@ class RunView(QWidget):
 
     _worker: Worker | None = None
 
-    def _on_ready(self, procedure: GridProcedure) -> None:
+    def _on_ready(self, ready: tuple[GridProcedure, list[PointState]]) -> None:
+        procedure, states = ready
         self.procedure = procedure
+        self._show_states(states)  # a resumed session's points as stored
         self._started = time.monotonic()  # the pace of the captures, not of the set-up
         self._refresh_controls()
 
@@ -417,16 +445,15 @@ class RunView(QWidget):
             index = self._captured_point.index
             self.procedure.redo(index)
             self._redoing = index
+            self._to_redo.add(index)
             self.say(f"Point {point_number(index)} will be taken again after the current "
                      "one; its earlier windows are kept, marked superseded.")
 
     _redoing: int | None = None  # the point a Redo's message is about, until it is taken
 
     def say(self, text: str, error: bool = False) -> None:
-        """The message line: an error in red, anything else in the text's colour."""
-        self.message.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold" if error
-                                   else f"color: {theme.TEXT}")
-        self.message.setText(text)
+        """The message line (theme.say)."""
+        theme.say(self.message, text, error)
 
     def pause(self) -> None:
         if self.procedure is None or self._paused:
@@ -485,6 +512,9 @@ class RunView(QWidget):
             if event.point.index == self._redoing:  # the redo is under way: said
                 self._redoing = None
                 self.say("")
+            if event.point.index in self._to_redo:  # its earlier windows: superseded
+                self._to_redo.discard(event.point.index)
+                self._update_state(event.point.index, PointState.redone)
             number = point_number(event.point.index)
             text = f"Point {number}: {instruction(event.point)}" if self._manual() else (
                 f"Point {number} (visit {event.position} of {event.total}): " + (
@@ -492,9 +522,10 @@ class RunView(QWidget):
                     f"the virtual microphone moves to {where}"))
             if not self._paused:
                 self.instruction.setText(text)
-            self._draw_grid(event.point)
+            self._here.setData([event.point.x], [event.point.y])
         elif isinstance(event, CaptureDone):
             self._captured_point = event.point
+            self._update_state(event.point.index, PointState.captured)
             self.progress.setValue(event.captured)
             self.eta.setText(self._eta_text(event.captured, event.total))
             # the plots and the table follow at most ten times a second: captures may come
@@ -502,6 +533,8 @@ class RunView(QWidget):
             self._latest = (event, profile)
             if not self._redraw.isActive():
                 self._redraw.start()
+        elif isinstance(event, PointDone) and event.skipped:
+            self._update_state(event.point.index, PointState.skipped)
         elif isinstance(event, Paused):
             self._paused = True
             self.instruction.setText(PAUSED)
@@ -521,7 +554,43 @@ class RunView(QWidget):
     def _manual(self) -> bool:
         return self.procedure is not None and self.procedure.positioner.manual
 
+    def _show_states(self, states: list[PointState]) -> None:
+        """The point list, one row per grid point."""
+        self._states = {st.index: st for st in states}
+        self._rows = {st.index: row for row, st in enumerate(states)}
+        self._changed_rows = set(self._rows.values())
+        self.points_table.setRowCount(len(states))
+        xyz = {p.index: p for p in self.setup.grid.points} if self.setup is not None else {}
+        for row, st in enumerate(states):
+            p = xyz.get(st.index)
+            where = "" if p is None else f"{p.x:.2f}, {p.y:.2f}"
+            self.points_table.setItem(row, 0, QTableWidgetItem(str(point_number(st.index))))
+            self.points_table.setItem(row, 1, QTableWidgetItem(where))
+        self._fill_states()
+
+    def _update_state(self, index: int, change: Callable[[PointState], PointState]) -> None:
+        if index in self._states:
+            self._states[index] = change(self._states[index])
+            self._changed_rows.add(self._rows[index])
+            if not self._redraw.isActive():
+                self._redraw.start()
+
+    def _fill_states(self) -> None:
+        """The rows whose point changed since last drawn (at most ten times a second)."""
+        for index, row in self._rows.items():
+            if row in self._changed_rows:
+                self.points_table.setItem(row, 2, QTableWidgetItem(self._states[index].text()))
+        self._changed_rows = set()
+
+    def point_list(self) -> list[str]:
+        """The point list as shown: 'number: state' per row."""
+        def cell(row: int, column: int) -> str:
+            item = self.points_table.item(row, column)
+            return "" if item is None else item.text()
+        return [f"{cell(r, 0)}: {cell(r, 2)}" for r in range(self.points_table.rowCount())]
+
     def _draw_latest(self) -> None:
+        self._fill_states()
         if self._latest is not None:
             event, profile = self._latest
             self._latest = None
@@ -529,6 +598,10 @@ class RunView(QWidget):
             self.latencies_ms.append(1e3 * (time.time() - event.record.finished_at))
 
     def _show_capture(self, event: CaptureDone, profile: Any) -> None:
+        title = self.window_title(event)
+        if title != self._raw_title:
+            self._raw_title = title
+            self.raw_plot.setTitle(title, color=theme.TEXT, size=f"{theme.TITLE_PT}pt")
         samples = event.record.samples_v
         t = np.arange(samples.size) / event.record.ai_rate_hz
         self._raw.setData(t, samples)
@@ -551,21 +624,30 @@ class RunView(QWidget):
             item.setData([value], [height]) if np.isfinite(value) else item.setData([], [])
         self.table.setRowCount(len(event.estimates_m))
         for row, (label, value) in enumerate(event.estimates_m.items()):
-            for col, text in enumerate((label, f"{value:.4f}", f"{value - truth:+.4f}")):
+            for col, text in enumerate((label, theme.plain(value),
+                                        theme.plain(value - truth, signed=True))):
                 self.table.setItem(row, col, QTableWidgetItem(text))
         self.table.resizeColumnsToContents()
 
-    def _draw_grid(self, current: Any) -> None:
+    _raw_title = RAW_TITLE
+
+    def window_title(self, event: CaptureDone) -> str:
+        """The receive window's title: with several speakers, which one played."""
+        if self.setup is None or len(self.setup.played) < 2:
+            return RAW_TITLE
+        return f"{RAW_TITLE}: S{event.speaker + 1} played"
+
+    def _draw_grid(self) -> None:
+        """The room, the grid and every speaker (the current point follows each visit)."""
         if self.setup is None:
             return
         lx, ly, _ = self.setup.room.size_m
         self._room.setData([0, lx, lx, 0, 0], [0, 0, ly, ly, 0])
         xyz = self.setup.grid.xyz()
         self._grid.setData(xyz[:, 0], xyz[:, 1])
-        sx, sy, _ = self.setup.speaker.position_m
-        self._speaker.setData([sx], [sy])
-        if current is not None:
-            self._here.setData([current.x], [current.y])
+        self._speaker_labels = draw_speakers(self.map_plot, self._speaker,
+                                             self._speaker_labels, self.setup)
+        self._here.setData([], [])
 
     def _eta_text(self, captured: int, total: int) -> str:
         """n of N captured and, in an automatic run, the time left at this run's own pace
@@ -587,10 +669,6 @@ class RunView(QWidget):
             self.say("")
         total = self.procedure.total() if self.procedure is not None else 0
         text = f"{self.progress.value()} of {total} captured; session {state}"
-        if self.latencies_ms:
-            lat = np.array(self.latencies_ms)
-            text += (f"  |  window to plot: median {np.median(lat):.1f} ms, "
-                     f"max {lat.max():.1f} ms")
         self.eta.setText(text)
         self._refresh_controls()
         if self.review is not None:  # its scratch copy goes; the recording stays as it was
@@ -633,5 +711,4 @@ class RunView(QWidget):
         """Before a run, the grid map shows the set-up that Start would record."""
         if not self._active:
             self.setup = setup
-            self._here.setData([], [])
-            self._draw_grid(None)
+            self._draw_grid()

@@ -123,6 +123,22 @@ def label_of(name: str) -> str:
     return f"{text} ({unit})" if unit else text
 
 
+def in_words(message: str, shown: dict[str, str]) -> str:
+    """A message with each key of `shown` it names (a whole key, the longest first)
+    replaced by what the screen calls it."""
+    for key in sorted(shown, key=len, reverse=True):
+        if key in message:
+            message = re.sub(rf"(?<![\w.]){re.escape(key)}(?!\w)", shown[key], message)
+    return message
+
+
+def breadcrumb(path: str) -> str:
+    """A field's place in the tree: 'Signal > Acquisition > AI rate (Hz)'."""
+    parts = path.split(".")
+    sections = [section_title(".".join(parts[:k + 1])) for k in range(len(parts) - 1)]
+    return " > ".join([*sections, label_of(parts[-1])])
+
+
 def section_title(path: str) -> str:
     last = path.rsplit(".", 1)[-1]
     return SECTION_TITLES.get(path, last[0].upper() + last[1:])
@@ -194,6 +210,15 @@ def documented(text: str) -> dict[str, str]:
     return {k: re.sub(r"\s+", " ", " ".join(v)).strip() for k, v in notes.items() if v}
 
 
+def captures_text(setup: SessionSetup) -> str:
+    """'63 points x 3 repetitions x 3 speakers = 567 captures' (no speakers with one)."""
+    n, reps, speakers = len(setup.grid.points), setup.repetitions, len(setup.played)
+    text = f"{n} points x {reps} repetition{'s' if reps > 1 else ''}"
+    if speakers > 1:
+        text += f" x {speakers} speakers"
+    return f"{text} = {n * reps * speakers} captures"
+
+
 # --- values in and out -----------------------------------------------------------------------
 
 def _get(data: dict[str, Any], path: str) -> Any:
@@ -231,6 +256,22 @@ def _show(value: Any) -> str:
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_show(v) for v in value) + "]"
     return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+
+
+def draw_speakers(plot: pg.PlotWidget, stars: pg.PlotDataItem, labels: list[pg.TextItem],
+                  setup: SessionSetup) -> list[pg.TextItem]:
+    """Every speaker of the set-up as a star, numbered S1, S2, ... in playing order, on a
+    top view; returns the new labels (the old ones are removed)."""
+    xy = np.array([s.position_m[:2] for s in setup.played])
+    stars.setData(xy[:, 0], xy[:, 1])
+    for label in labels:
+        plot.removeItem(label)
+    labels = [pg.TextItem(f"S{k + 1}", color=theme.TEXT, anchor=(-0.2, 1.0))
+              for k in range(len(xy))]
+    for label, (x, y) in zip(labels, xy, strict=True):
+        label.setPos(x, y)
+        plot.addItem(label)
+    return labels
 
 
 class TypedItem(StrParameterItem):
@@ -473,7 +514,7 @@ class SetupView(QWidget):
             setup = setup_from_dict(self.form_dict())
         except UserError as exc:
             self.setup = None
-            message = str(exc)
+            message = self.on_screen(str(exc))
             self.error.setText(message)
             self._mark(self._fields_of(exc), message)
             self.summary.setText("")
@@ -487,6 +528,12 @@ class SetupView(QWidget):
         _settings().setValue(SETTINGS_KEY, self.toml_text())
         self.changed.emit(setup)
         return setup
+
+    def on_screen(self, message: str) -> str:
+        """A set-up error in the tree's words: each TOML key it names becomes the row's
+        place and label, 'Signal > Acquisition > AI rate (Hz)' for
+        ranging.acquisition.ai_rate_hz."""
+        return in_words(message, {path: breadcrumb(path) for path in self.fields})
 
     def _mark(self, paths: list[str], message: str) -> None:
         """Rows with the error: red, the message as their tooltip (others as documented)."""
@@ -533,9 +580,8 @@ class SetupView(QWidget):
         self.summary.setText(
             f"Sound speed {c:.1f} m/s. Coverage {cov.min_m:.2f} .. {cov.max_m:.2f} m "
             f"(wake-up at {1e3 * r.wake_delay_s:.2f} ms, {r.window_samples}-sample window). "
-            f"{len(setup.grid.points)} points x {setup.repetitions} = "
-            f"{len(setup.grid.points) * setup.repetitions} captures, "
-            f"{d.min():.2f} .. {d.max():.2f} m from the speaker.")
+            f"{captures_text(setup)}, {d.min():.2f} .. {d.max():.2f} m from the speaker"
+            f"{' S1' if len(setup.played) > 1 else ''}.")
         self._draw_timing(setup)
         self._draw_map(setup)
 
@@ -553,15 +599,8 @@ class SetupView(QWidget):
         self._room.setData([0, lx, lx, 0, 0], [0, 0, ly, ly, 0])
         xyz = setup.grid.xyz()
         self._points.setData(xyz[:, 0], xyz[:, 1])
-        xy = np.array([s.position_m[:2] for s in setup.played])
-        self._speaker.setData(xy[:, 0], xy[:, 1])
-        for label in self.speaker_labels:
-            self.map_plot.removeItem(label)
-        self.speaker_labels = [pg.TextItem(f"S{k + 1}", color=theme.TEXT, anchor=(-0.2, 1.0))
-                               for k in range(len(xy))]
-        for label, (x, y) in zip(self.speaker_labels, xy, strict=True):
-            label.setPos(x, y)
-            self.map_plot.addItem(label)
+        self.speaker_labels = draw_speakers(self.map_plot, self._speaker, self.speaker_labels,
+                                            setup)
 
     # --- files -------------------------------------------------------------------------
 

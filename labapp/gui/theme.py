@@ -106,6 +106,22 @@ def run_dashes(labels: list[str], label: str) -> str:
     return ("-", "--", ":")[k // len(COLOURS) % 3]
 
 
+ERROR_TEXT = f"color: {ERROR}; font-weight: bold"
+INFO_TEXT = f"color: {TEXT}"
+
+
+def say(label: Any, text: str, error: bool = False) -> None:
+    """A message line: an error in bold red, information and success in the text colour."""
+    label.setStyleSheet(ERROR_TEXT if error else INFO_TEXT)
+    label.setText(text)
+
+
+def plain(value: float, signed: bool = False) -> str:
+    """A value in metres to 0.1 mm, never '-0.0000' (a tiny negative rounds to zero)."""
+    value = round(float(value), 4) or 0.0  # -0.0 is falsy: plain zero
+    return f"{value:+.4f}" if signed else f"{value:.4f}"
+
+
 def style_plot(plot: Any, title: str, x: tuple[str, str | None],
                y: tuple[str, str | None], grid: bool = True) -> None:
     """A pyqtgraph PlotWidget in the theme: title, both axes labelled with their units; no
