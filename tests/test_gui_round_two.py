@@ -174,3 +174,39 @@ def test_logging_asks_which_session_starting_at_the_one_shown_and_never_twice(
     capsys.readouterr()
     assert main(["info", str(shown)]) == 0
     assert "  logged: 1 RT60 record(s), 1 power budget(s)" in capsys.readouterr().out
+
+
+def test_an_ni_set_up_without_runtime_or_device_is_refused_before_any_file(
+        qtbot, window, tmp_path, monkeypatch):
+    import drivers.nidaq
+
+    out = tmp_path / "ni.labapp"
+    window.out.setText(str(out))
+    window.setup_view.set_value("device.kind", "nidaq")
+    monkeypatch.setattr(drivers.nidaq, "load_nidaqmx", lambda: (_ for _ in ()).throw(
+        drivers.nidaq.DriverNotInstalledError(drivers.nidaq.NOT_INSTALLED + ".")))
+    window.run_view.start_button.click()
+    assert not window.run_view.is_running() and not out.exists()
+    assert window.run_view.message.text() == (
+        "Not started: the NI-DAQmx runtime is not installed on this computer: install it "
+        "from NI (nidaqmx-python alone cannot talk to a device).")
+    monkeypatch.setattr(drivers.nidaq, "list_devices", lambda nidaqmx=None: [
+        ("Dev1", "USB-6212")])
+    window.setup_view.set_value("device.name", "Dve1")
+    window.run_view.start_button.click()
+    assert not out.exists() and window.run_view.message.text() == (
+        "Not started: device 'Dve1' was not found: NI devices present are Dev1 (see NI MAX "
+        "for names).")
+    assert window.run_view.instruction.text() != "Starting: setting up the device..."
+
+
+def test_every_row_of_the_set_up_tree_has_its_tooltip_on_hover(window):
+    view = window.setup_view
+    for path, param in view.params.items():
+        item = next(iter(param.items))
+        tip = param.opts["tip"]
+        assert item.toolTip(0) == item.toolTip(1) == tip, path  # the label and the value
+        label = getattr(item, "displayLabel", None)
+        assert label is None or label.toolTip() == tip, path
+    assert "the chirp starts high" in next(iter(
+        view.params["ranging.chirp.f_start_hz"].items)).toolTip(0)

@@ -37,7 +37,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from drivers.base import BaseDriver
+from drivers.base import BaseDriver, DaqError
 from labapp.acquisition import compressor_for
 from labapp.errors import UserError
 from labapp.gui import live, theme
@@ -81,6 +81,21 @@ class Update:
 
     event: Event
     profile: Any = None
+
+
+def check_devices(setup: SessionSetup) -> None:
+    """An NI set-up starts only with the NI-DAQmx runtime installed and every device it
+    names present (what the driver checks when the run configures it, before a session
+    file is made); the mock needs nothing."""
+    if setup.device.kind != "nidaq":
+        return
+    from drivers.nidaq import require_devices
+
+    names = sorted(set(filter(None, (setup.device.name, setup.device.rx_name))))
+    try:
+        require_devices(names)
+    except DaqError as exc:
+        raise UserError(f"Not started: {exc}") from None
 
 
 def windows_per_point(setup: SessionSetup) -> int:
@@ -318,6 +333,7 @@ class RunView(QWidget):
             raise SessionError(f"session {out} already exists: type another file name for "
                                "the new session, or press Resume session... to continue "
                                "recording into that one.")
+        check_devices(setup)  # before any file is made
         self._launch(setup, Path(out), lambda: create_session(setup, out), 0)
 
     def resume_session(self, path: Path) -> None:
@@ -542,6 +558,7 @@ class RunView(QWidget):
             if not self._paused:
                 self.instruction.setText("Running.")
         elif isinstance(event, Failed):
+            self.instruction.setText("Stopped.")
             self.say(f"Stopped: {event.reason} The session is kept and can be resumed.",
                      error=True)
         elif isinstance(event, Finished):

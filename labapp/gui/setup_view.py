@@ -328,6 +328,8 @@ class SetupView(QWidget):
             param.sigValueChanged.connect(self._typed)
         self.tree = LeavingParameterTree(showHeader=True)
         self.tree.setParameters(self.root, showTop=False)
+        for path in self.params:  # hovering any part of a row shows what it is
+            self._show_tip(path, self._tip(self.fields[path]))
         self.tree.setHeaderLabels(["field", "value"])
         header = self.tree.header()
         header.setSectionResizeMode(0, QHeaderView.ResizeMode.ResizeToContents)
@@ -540,16 +542,26 @@ class SetupView(QWidget):
         for path in set(self._marked) | set(paths):
             bad = path in paths
             param = self.params[path]
+            self._show_tip(path, message if bad else self._tip(self.fields[path]))
             for item in list(param.items):
                 brush = QBrush(QColor(theme.ERROR_FILL)) if bad else QBrush()
                 for column in (0, 1):
                     item.setBackground(column, brush)
-                    item.setToolTip(column, message if bad else self._tip(self.fields[path]))
                 widget = getattr(item, "widget", None)
                 if widget is not None and self.fields[path].kind == "str":
                     widget.setStyleSheet(f"border: 0px; background: {theme.ERROR_FILL}"
                                          if bad else "border: 0px")
         self._marked = list(paths)
+
+    def _show_tip(self, path: str, tip: str) -> None:
+        """The row's tooltip on its label, its shown value and its editor alike."""
+        for item in list(self.params[path].items):
+            for column in (0, 1):
+                item.setToolTip(column, tip)
+            for part in ("displayLabel", "widget"):
+                widget = getattr(item, part, None)
+                if widget is not None:
+                    widget.setToolTip(tip)
 
     def _fields_of(self, exc: UserError) -> list[str]:
         """The rows an error is about, from its `field` (a dotted TOML path; a grid point's
