@@ -146,7 +146,7 @@ def test_the_cdf_shows_the_picked_estimators(qtbot, window):
     assert defaults[0] == "adaptive" and "maximum" in defaults and "multipath" in defaults
     assert not any(label.startswith("window-linear") for label in defaults)
     view.show_in_cdf(["maximum"])
-    assert view.cdf_shown() == [view.labels[0], "maximum"]  # the heatmap's estimator too
+    assert view.cdf_shown() == ["maximum"]  # not the heatmap's estimator, unticked
 
 
 def test_the_heatmap_fills_its_panel_with_a_full_height_colour_bar_and_the_speaker(demo):

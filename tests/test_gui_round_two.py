@@ -138,11 +138,11 @@ def test_values_read_plainly_and_the_banner_does_not_move_the_tabs(qtbot, window
     assert window.mock_banner.isHidden() and window.tabs.geometry().top() == top
 
 
-def record_small(small_setup, out):
+def record_small(small_setup, out, repetitions=1):
     from labapp.cli import main
 
-    assert main(["record", "--mock", "--config", str(small_setup(repetitions=1)), "--out",
-                 str(out)]) == 0
+    assert main(["record", "--mock", "--config", str(small_setup(repetitions=repetitions)),
+                 "--out", str(out)]) == 0
     return out
 
 
@@ -210,3 +210,63 @@ def test_every_row_of_the_set_up_tree_has_its_tooltip_on_hover(window):
         assert label is None or label.toolTip() == tip, path
     assert "the chirp starts high" in next(iter(
         view.params["ranging.chirp.f_start_hz"].items)).toolTip(0)
+
+
+def test_the_analysis_cdf_heatmap_and_drill_down_keep_to_what_was_asked(
+        qtbot, window, small_setup, tmp_path):
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from labapp.gui import plots
+
+    view = window.analysis
+    window.resize(1000, 800)  # a laptop's screen
+    window.show()
+    qtbot.waitExposed(window)
+    window.tabs.setCurrentWidget(view)
+    view.open_session(record_small(small_setup, tmp_path / "a.labapp", repetitions=3))
+    qtbot.waitUntil(lambda: view.shown_path() is not None and not view.is_busy(),
+                    timeout=60_000)
+    view.show_in_cdf(["maximum"])
+    assert view.estimator_box.currentText() not in view.cdf_shown()  # unticked: not drawn
+    qtbot.wait(300)
+    before, least = view.split.sizes()[0], view.inner_tabs.minimumSizeHint().width()
+    point = int(view._points.index[0])
+    view.drill_down(point)
+    view.inner_tabs.setCurrentIndex(2)
+    qtbot.wait(300)
+    # the drill-down's long lines no longer widen its panel (it took the heatmap's room)
+    assert view.inner_tabs.minimumSizeHint().width() == least
+    assert view.split.sizes()[0] == before
+    # many curves: the legend beside the axes, not over the curves; no two share a look
+    labels = view.labels
+    errors = {k: np.abs(np.random.default_rng(1).normal(0, 0.01, 50)) for k in labels}
+    fig = plots.cdf_figure(errors, "all", "linear", labels)
+    FigureCanvasAgg(fig).draw()
+    assert not fig.axes[0].get_legend() and fig.legends
+    looks = {(line.get_color(), line.get_linestyle()) for line in fig.axes[0].lines}
+    assert len(looks) == len(labels) and len({line.get_color() for line in
+                                              fig.axes[0].lines}) == min(len(labels), 20)
+    few = plots.cdf_figure({k: errors[k] for k in labels[:3]}, "few", "linear", labels)
+    assert few.axes[0].get_legend()._loc == 4  # lower right: the linear curves rise at once
+
+
+@pytest.mark.parametrize("size_in", [(9.0, 3.0), (3.0, 9.0), (5.0, 5.0)])
+def test_the_heatmap_never_runs_past_the_room_s_walls(size_in):
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from labapp.gui import plots
+
+    xy = np.array([[x, y] for x in (2.66, 2.04, 1.42) for y in (2.13, 1.52)])
+    room = (6.0, 4.27)
+    fig = plots.heatmap_figure(np.full(len(xy), 0.01), xy, "t", "adaptive", (3.05, 2.2), room)
+    fig.set_size_inches(*size_in)
+    FigureCanvasAgg(fig).draw()
+    ax = fig.axes[0]
+    for (lo, hi), size in ((ax.get_xlim(), room[0]), (ax.get_ylim(), room[1])):
+        assert lo >= -0.05 * size - 1e-9  # it ran to -1 m
+        assert hi <= 1.05 * size + 1e-9 or lo == pytest.approx(-0.05 * size)
+    plot = ax.get_window_extent()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert plot.width / (x1 - x0) == pytest.approx(plot.height / (y1 - y0), rel=0.01)

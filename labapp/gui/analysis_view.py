@@ -28,6 +28,7 @@ from PySide6.QtWidgets import (
     QListWidgetItem,
     QProgressBar,
     QPushButton,
+    QSizePolicy,
     QSplitter,
     QTableWidget,
     QTableWidgetItem,
@@ -115,7 +116,7 @@ class AnalysisView(QWidget, JobView):
         self.estimator_box.addItems(self.labels)
         self.estimator_box.setCurrentText(self.labels[0])  # the recommended estimator
         self.estimator_box.currentTextChanged.connect(self._draw)
-        self.estimator_box.setToolTip("The estimator the heatmap shows (its CDF is drawn too)")
+        self.estimator_box.setToolTip("The estimator the heatmap shows")
         self.heatmap_of = QComboBox()
         self.heatmap_of.addItems(["per capture", "fused per point"])
         self.heatmap_of.setToolTip("per capture: the mean |error| of a point's windows; fused "
@@ -222,6 +223,9 @@ class AnalysisView(QWidget, JobView):
         dl = QVBoxLayout(drill)
         self.drill_label = QLabel("Click a cell of the heatmap.")
         self.drill_label.setStyleSheet("font-weight: bold")
+        self.drill_label.setWordWrap(True)  # a long line of windows would widen the panel
+        self.drill_label.setSizePolicy(QSizePolicy.Policy.Ignored,
+                                       QSizePolicy.Policy.Preferred)
         dl.addWidget(self.drill_label)
         dl.addWidget(self.drill_windows)
         dl.addWidget(self.drill_corr)
@@ -233,7 +237,7 @@ class AnalysisView(QWidget, JobView):
         tabs.addTab(self.statistics_panel, "Statistics")
         tabs.addTab(drill, "Point drill-down")
         tabs.addTab(self.compare, "Compare sessions")
-        split = QSplitter()
+        split = self.split = QSplitter()
         split.addWidget(self.heatmap)
         split.addWidget(tabs)
         split.setSizes([600, 800])
@@ -397,10 +401,10 @@ class AnalysisView(QWidget, JobView):
         self.estimator_box.blockSignals(False)
 
     def cdf_shown(self) -> list[str]:
-        """The ticked estimators, and the heatmap's."""
+        """The ticked estimators (the heatmap's only if its box is ticked)."""
         ticked = {self.cdf_runs.item(k).text() for k in range(self.cdf_runs.count())
                   if self.cdf_runs.item(k).checkState() == Qt.CheckState.Checked}
-        return [k for k in self.labels if k in ticked or k == self.estimator_box.currentText()]
+        return [k for k in self.labels if k in ticked]
 
     def show_in_cdf(self, labels: list[str]) -> None:
         self.cdf_runs.blockSignals(True)
@@ -419,6 +423,9 @@ class AnalysisView(QWidget, JobView):
             return
         errors = {k: absolute_errors(frame[k], frame["true_distance_m"])
                   for k in self.cdf_shown()}
+        if not errors:  # nothing ticked: an empty panel, not a stale figure
+            self.cdf.clear()
+            return
         if self.cdf_fused.isChecked():
             errors |= points_view.fused_errors(self.replays[self.current].points, list(errors))
         scale: plots.Scale = "linear" if self.scale_box.currentText() == "linear" else "log"

@@ -12,7 +12,7 @@ estimate is below the axis start, and failed estimates are counted in the legend
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from matplotlib.colors import LogNorm
@@ -24,6 +24,7 @@ from labapp.ranging.stats import cdf_points
 from labapp.report.figures import ERROR_NORM, cell_edges, log_error_range, on_grid
 
 Scale = Literal["log", "linear"]
+LEGEND_INSIDE = 6  # curves whose legend fits in a corner of the CDF
 FUSED = " (fused)"  # after a run's label: the CDF of its fused estimates, one per point
 
 
@@ -49,6 +50,8 @@ def heatmap_figure(values: np.ndarray, points_xy: np.ndarray, title: str, label:
         # the panel has room for, so the map fills the panel whatever its shape
         ax.margins(0.05)
         ax.set_aspect("equal", adjustable="datalim")
+        if room_xy is not None:
+            _keep_in_room(ax, room_xy)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_title(f"{label} (\u2605 speaker): click a cell for its windows",
@@ -62,6 +65,28 @@ def heatmap_figure(values: np.ndarray, points_xy: np.ndarray, title: str, label:
                      label="mean |error| per point (m)", extend=extend)
         fig.suptitle(title)
     return fig
+
+
+def _keep_in_room(ax: Any, room_xy: Sequence[float], margin: float = 0.05) -> None:
+    """Once the equal aspect has widened the view (around its centre), slide it back over
+    the room: no axis runs to negative metres beyond the walls (it ran to -1 m); a view
+    wider than the room starts at its wall."""
+    widen = ax.apply_aspect
+
+    def apply_aspect(position: Any = None) -> None:
+        widen(position)
+        for get, put, size in ((ax.get_xlim, ax.set_xlim, room_xy[0]),
+                               (ax.get_ylim, ax.set_ylim, room_xy[1])):
+            lo, hi = get()
+            wall_lo, wall_hi = -margin * size, (1 + margin) * size
+            span = hi - lo
+            if span >= wall_hi - wall_lo or lo < wall_lo:
+                lo = wall_lo
+            elif hi > wall_hi:
+                lo = wall_hi - span
+            put(lo, lo + span, auto=None)  # still autoscaled: redrawn, it is placed again
+
+    ax.apply_aspect = apply_aspect
 
 
 def mark_cell(fig: Figure, x: float, y: float, points_xy: np.ndarray) -> None:
@@ -130,6 +155,9 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str, scale: Scale = "log
                                        ", axis to the largest 95th percentile"))
         ax.set_ylabel("fraction of estimates")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(loc="upper left")  # the corner a CDF leaves empty
+        if len(errors) <= LEGEND_INSIDE:  # the corner the curves leave empty: top left
+            ax.legend(loc="upper left" if scale == "log" else "lower right")  # on a log
+        else:  # axis, bottom right on a linear one (they rise at once); many: beside it
+            fig.legend(loc="outside right upper")
         ax.set_title(title)
     return fig

@@ -26,6 +26,10 @@ TITLE_PT = 10
 # matplotlib's tab10, the colours the replay's own figures use: curve k has colour k everywhere
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
            "#7f7f7f", "#bcbd22", "#17becf")
+# an estimator run's colour: tab10, then ten more as distinct (tab20b's darkest and tab20c's
+# deepest), so twenty runs shown together never share one
+RUN_COLOURS = (*COLOURS, "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd",
+               "#e6550d", "#31a354", "#756bb1", "#636363")
 ROOM = "#5f6368"     # walls in the maps
 POINTS = COLOURS[0]  # grid points
 SPEAKER = COLOURS[1]
@@ -95,15 +99,15 @@ def figure_style() -> Iterator[None]:
 
 def run_colour(labels: list[str], label: str) -> str:
     """An estimator run's colour everywhere in the application: its place among the
-    registry's runs (the order of the replay's own CDF), ten colours round."""
+    registry's runs (the order of the replay's own CDF), twenty colours round."""
     k = labels.index(label) if label in labels else 0
-    return COLOURS[k % len(COLOURS)]
+    return RUN_COLOURS[k % len(RUN_COLOURS)]
 
 
 def run_dashes(labels: list[str], label: str) -> str:
-    """Its line style: solid for the first ten runs, then dashed, then dotted."""
+    """Its line style: solid for the first twenty runs, then dashed, then dotted."""
     k = labels.index(label) if label in labels else 0
-    return ("-", "--", ":")[k // len(COLOURS) % 3]
+    return ("-", "--", ":")[k // len(RUN_COLOURS) % 3]
 
 
 ERROR_TEXT = f"color: {ERROR}; font-weight: bold"
