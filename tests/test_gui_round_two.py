@@ -53,7 +53,7 @@ def test_a_refused_start_says_why_on_both_tabs_until_the_name_is_edited(qtbot, w
     assert window.notice.text() == "" and window.run_view.message.text() == ""
 
 
-EXTRA = ("[[extra_speakers]]\nposition_m = [0.5, 0.5, 1.5]\n"
+EXTRA_SPEAKERS = ("[[extra_speakers]]\nposition_m = [0.5, 0.5, 1.5]\n"
          "[[extra_speakers]]\nposition_m = [5.5, 0.6, 1.2]\n")
 
 
@@ -61,7 +61,7 @@ def test_several_speakers_count_every_window_and_show_every_speaker(qtbot, small
                                                                     tmp_path):
     w = MainWindow(mock=True)
     qtbot.addWidget(w)
-    w.setup_view.load_file(small_setup(repetitions=1, extra=EXTRA))
+    w.setup_view.load_file(small_setup(repetitions=1, extra=EXTRA_SPEAKERS))
     summary = w.setup_view.summary.text()
     assert "6 points x 1 repetition x 3 speakers = 18 captures" in summary
     view = w.run_view
@@ -270,3 +270,23 @@ def test_the_heatmap_never_runs_past_the_room_s_walls(size_in):
     plot = ax.get_window_extent()
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     assert plot.width / (x1 - x0) == pytest.approx(plot.height / (y1 - y0), rel=0.01)
+
+
+def test_the_extra_speakers_are_a_row_of_the_set_up_tree(qtbot, small_setup):
+    from labapp.gui.setup_view import EXTRA, SetupView
+
+    view = SetupView()
+    qtbot.addWidget(view)
+    view.load_file(small_setup(repetitions=1, extra=EXTRA_SPEAKERS + 'directivity = "omni"\n'))
+    assert view.value(EXTRA) == "[[0.5, 0.5, 1.5], [5.5, 0.6, 1.2]]"
+    assert view.params[EXTRA].parent().title() == "Extra speakers"
+    view.set_value(EXTRA, "[[0.5, 0.5, 1.5], [5.5, 0.6, 1.2], [0.6, 3.7, 2.0]]")
+    assert len(view.setup.played) == 4
+    assert view.form_dict()["extra_speakers"][1] == {"position_m": [5.5, 0.6, 1.2],
+                                                     "directivity": "omni"}  # kept
+    view.set_value(EXTRA, "[[0.5, 0.5]]")
+    assert view.setup is None and view.marked() == [EXTRA]
+    assert view.error.text().startswith("Extra speakers > Position (m) of S2 = [0.5, 0.5] "
+                                        "is not allowed")
+    view.set_value(EXTRA, "")
+    assert len(view.setup.played) == 1 and "extra_speakers" not in view.form_dict()

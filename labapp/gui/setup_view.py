@@ -58,7 +58,8 @@ def _settings() -> QSettings:
 
 
 SETTINGS_KEY = "setup/last_toml"
-SECTION_ORDER = ("device", "ranging", "room", "speaker", "grid", "session", "mock")
+SECTION_ORDER = ("device", "ranging", "room", "speaker", "extra_speakers", "grid", "session",
+                 "mock")
 UNITS = {"hz": "Hz", "s": "s", "m": "m", "v": "V", "c": "°C", "pct": "%", "kpa": "kPa",
          "mps": "m/s", "ah": "Ah"}
 # words of field names as an operator says them (a vocabulary, not per-field text)
@@ -66,7 +67,9 @@ WORDS = {"ai": "AI", "ao": "AO", "adc": "ADC", "rx": "RX", "pfi": "PFI", "tau": 
          "csv": "CSV", "min": "minimum", "max": "maximum"}
 TIMING_TITLE = "Timing: chirp frequency, wake-up (red), window (green)"
 MAP_TITLE = "Top view: room, speakers (stars, numbered in playing order), grid"
-SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)"}
+SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)",
+                  "extra_speakers": "Extra speakers"}
+EXTRA = "extra_speakers.position_m"  # one row for the [[extra_speakers]] tables' positions
 
 
 # --- the schema as a tree ------------------------------------------------------------------
@@ -86,6 +89,10 @@ class Field:
         return unit_of(self.name)
 
     @property
+    def title(self) -> str:
+        return label_of(self.name)
+
+    @property
     def kind(self) -> str:
         """The parameter type: a drop-down (choices), a check box (bool), else typed text."""
         if choices(SetupFile, self.path) is not None:
@@ -96,6 +103,24 @@ class Field:
     def takes_text(self) -> bool:
         """A text field (the typed text is the value; no TOML quoting needed)."""
         return all(h in (str, type(None)) for h in _alternatives(self.hint))
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionsField(Field):
+    """[[extra_speakers]] as one typed row: their positions, [[x, y, z], ...] in playing
+    order after [speaker]; each table's other keys (aim, directivity) stay as in the file."""
+
+    @property
+    def title(self) -> str:
+        return "Positions (m): S2, S3, ..."
+
+    @property
+    def kind(self) -> str:
+        return "str"
+
+    @property
+    def takes_text(self) -> bool:
+        return False
 
 
 def _alternatives(hint: Any) -> tuple[Any, ...]:
@@ -314,13 +339,17 @@ class SetupView(QWidget):
         self.base: dict[str, Any] = {}
         self.setup: SessionSetup | None = None
         self.notes = documented(Path(DEFAULT_CONFIG).read_text())
+        self.notes.setdefault(EXTRA, "[[x, y, z], ...]: the speakers played after [speaker], "
+                                     "in turn (the mock only); empty: one speaker.")
         self.error = QLabel()
         self.error.setWordWrap(True)
         self.error.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold")
         self.summary = QLabel()
         self.summary.setWordWrap(True)
 
-        top = sorted(schema_tree(), key=_section_rank)
+        extra = ("extra_speakers", [PositionsField(EXTRA, tuple[tuple[float, float, float], ...],
+                                                   None)])
+        top = sorted([*schema_tree(), extra], key=_section_rank)
         self.root = Parameter.create(name="setup", type="group",
                                      children=[self._spec(item) for item in top])
         for param in self.params.values():
@@ -396,7 +425,7 @@ class SetupView(QWidget):
                     "type": "group", "children": [self._spec(c) for c in children]}
         f: Field = item
         self.fields[f.path] = f
-        spec: dict[str, Any] = {"name": f.name, "title": label_of(f.name), "type": f.kind,
+        spec: dict[str, Any] = {"name": f.name, "title": f.title, "type": f.kind,
                                 "tip": self._tip(f), "default": None}  # no reset buttons
         if f.kind == "list":
             spec["limits"] = choices(SetupFile, f.path)
@@ -463,7 +492,8 @@ class SetupView(QWidget):
         self._loading = True
         try:
             for path, param in self.params.items():
-                value = _get(data, path)
+                value = _get(data, path) if path != EXTRA else [
+                    table.get("position_m") for table in data.get("extra_speakers", ())]
                 kind = self.fields[path].kind
                 shown: Any
                 if kind == "list":
@@ -490,6 +520,9 @@ class SetupView(QWidget):
                 grid.pop(key, None)
         for path, f in self.fields.items():
             text = self._texts[path]
+            if path == EXTRA:
+                self._put_extra(data, _parse(str(text)))
+                continue
             if f.kind == "bool":
                 value: Any = bool(text)
             elif f.takes_text:
@@ -504,6 +537,21 @@ class SetupView(QWidget):
             else:
                 _put(data, path, value)
         return data
+
+    @staticmethod
+    def _put_extra(data: dict[str, Any], positions: Any) -> None:
+        """The positions row into [[extra_speakers]] tables, each keeping its other keys;
+        anything but a list of positions goes to the validator as typed, for its sentence."""
+        if positions is None or positions == []:
+            data.pop("extra_speakers", None)
+            return
+        if not isinstance(positions, list):
+            data["extra_speakers"] = positions
+            return
+        tables = list(data.get("extra_speakers") or [])
+        data["extra_speakers"] = [
+            {**(tables[k] if k < len(tables) and isinstance(tables[k], dict) else {}),
+             "position_m": p} for k, p in enumerate(positions)]
 
     def toml_text(self) -> str:
         return tomli_w.dumps(self.form_dict())
@@ -535,6 +583,9 @@ class SetupView(QWidget):
         """A set-up error in the tree's words: each TOML key it names becomes the row's
         place and label, 'Signal > Acquisition > AI rate (Hz)' for
         ranging.acquisition.ai_rate_hz."""
+        message = re.sub(r"(?<![\w.])extra_speakers\[(\d+)\]\.(\w+)",
+                         lambda m: f"Extra speakers > {label_of(m[2])} of S{int(m[1]) + 2}",
+                         message)
         return in_words(message, {path: breadcrumb(path) for path in self.fields})
 
     def _mark(self, paths: list[str], message: str) -> None:
