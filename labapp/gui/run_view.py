@@ -11,8 +11,8 @@ from __future__ import annotations
 import shutil
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -38,7 +38,6 @@ from PySide6.QtWidgets import (
 )
 
 from drivers.base import BaseDriver, DaqError
-from labapp.acquisition import compressor_for
 from labapp.errors import UserError
 from labapp.gui import live, theme
 from labapp.gui.points_view import point_number
@@ -58,7 +57,7 @@ from labapp.procedure import (
     Resumed,
     instruction,
 )
-from labapp.ranging import default_runs, estimate_distances
+from labapp.ranging import default_runs
 from labapp.ranging.estimators import paper_highlights
 from labapp.record import procedure_for, resume_session
 from labapp.session.points import PointState, point_states
@@ -76,12 +75,15 @@ RUN_LABELS = [r.label for r in default_runs()]  # an estimator's colour: its pla
 
 @dataclass(frozen=True)
 class Update:
-    """One event and, for a capture, its distance profile (one object per signal: PySide6
-    mishandles a bare None passed through a queued Signal(object))."""
+    """One event of the run; a capture's estimates come as a second Update with its
+    distance profile (`estimated`)."""
 
     event: Event
     profile: Any = None
+    estimated: bool = False
 
+
+DRAIN_MS = 50  # how often the Run tab takes the worker's updates
 
 def check_devices(setup: SessionSetup) -> None:
     """An NI set-up starts only with the NI-DAQmx runtime installed and every device it
@@ -105,10 +107,12 @@ def windows_per_point(setup: SessionSetup) -> int:
 
 class Worker(QObject):
     """Builds the driver and the procedure on its thread (a mock room takes seconds to set
-    up), runs it, and forwards every event; a capture comes with its estimates and distance
-    profile, computed in the live-estimates process (labapp.gui.live)."""
-
-    happened = Signal(object)  # not "event": that would shadow QObject.event()
+    up), runs it, and queues every event in `updates`; the newest capture's estimates and
+    distance profile follow there, from the live-estimates process (labapp.gui.live: the
+    recording does not wait for them). The GUI takes the queue every DRAIN_MS: a queued
+    signal per capture woke the GUI thread each time, and each wake-up made the recording
+    thread wait up to the interpreter's 5 ms switch interval for its lock (the run went at
+    half its pace with nothing drawn)."""
     ready = Signal(object)  # (the procedure, its points' states), once it exists
     done = Signal(str)
 
@@ -121,21 +125,17 @@ class Worker(QObject):
         self.store: SessionStore | None = None
         self.make_driver = make_driver
         self.abort_early = threading.Event()  # Abort pressed before the procedure existed
-        self.runs = default_runs()
+        self.estimates = live.LatestEstimates(setup.ranging, default_runs(), self._estimated)
+        self.updates: deque[Update] = deque()  # appended here, taken by the GUI thread
 
     def _forward(self, event: Event) -> None:
-        profile = None
+        self.updates.append(Update(event))
         if isinstance(event, CaptureDone):
-            try:
-                estimates, profile = live.live_estimates(self.setup.ranging, event.record,
-                                                         self.runs)
-            except (BrokenProcessPool, OSError):  # no child process: here, as before
-                comp = compressor_for(self.setup.ranging, event.record)
-                profile = comp.profile(event.record.samples_v)
-                estimates = {k: float(np.asarray(v)[0]) for k, v in estimate_distances(
-                    comp, event.record.samples_v, self.runs).items()}
-            event = replace(event, estimates_m=estimates)
-        self.happened.emit(Update(event, profile))
+            self.estimates.offer(event, event.record)
+
+    def _estimated(self, event: CaptureDone, estimates: dict[str, float], profile: Any
+                   ) -> None:
+        self.updates.append(Update(replace(event, estimates_m=estimates), profile, True))
 
     def run(self) -> None:
         state = RunStatus.FAILED
@@ -149,7 +149,7 @@ class Worker(QObject):
             except UserError as exc:  # a session or a driver that cannot start: one sentence
                 if self.store is not None:
                     self.store.set_status(RunStatus.FAILED, str(exc))
-                self.happened.emit(Update(Failed(str(exc))))
+                self.updates.append(Update(Failed(str(exc))))
                 return
             if self.manual:  # step through the mock's points by hand
                 procedure.positioner = ManualPositioner(self.confirm, driver.receiver_motion())
@@ -159,11 +159,12 @@ class Worker(QObject):
                 procedure.abort()
             state = procedure.run()
         except Exception as exc:  # an unexpected bug: report it, the session says 'failed'
-            self.happened.emit(Update(Failed(f"{type(exc).__name__}: {exc}")))
+            self.updates.append(Update(Failed(f"{type(exc).__name__}: {exc}")))
             state = RunStatus.FAILED
         finally:
             if self.store is not None:
                 self.store.close()
+            self.estimates.wait()  # the last capture's estimates are shown before the end
             self.done.emit(state)
 
 
@@ -194,6 +195,10 @@ class RunView(QWidget):
         self._redraw.setSingleShot(True)
         self._redraw.setInterval(100)
         self._redraw.timeout.connect(self._draw_latest)
+        self._updates: deque[Update] = deque()  # the running worker's
+        self._drain = QTimer(self)
+        self._drain.setInterval(DRAIN_MS)
+        self._drain.timeout.connect(self._take_updates)
 
         self.instruction = QLabel("Check the set-up, then press Start.")
         self.instruction.setStyleSheet("font-size: 15px; font-weight: bold")
@@ -373,7 +378,8 @@ class RunView(QWidget):
         self.progress.setValue(self._first_count)
         self.instruction.setText("Starting: setting up the device...")
         worker = Worker(setup, open_store, self._confirm, self.manual.isChecked(), make_driver)
-        worker.happened.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
+        self._updates = worker.updates
+        self._drain.start()
         worker.ready.connect(self._on_ready, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._on_done, Qt.ConnectionType.QueuedConnection)
         self._worker = worker
@@ -521,7 +527,7 @@ class RunView(QWidget):
     _current: Any = None
 
     def _on_event(self, update: Update) -> None:
-        event, profile = update.event, update.profile
+        event = update.event
         if isinstance(event, PointStarted):
             self._current = event.point
             where = f"({event.point.x:.2f}, {event.point.y:.2f}, {event.point.z:.2f}) m"
@@ -544,11 +550,6 @@ class RunView(QWidget):
             self._update_state(event.point.index, PointState.captured)
             self.progress.setValue(event.captured)
             self.eta.setText(self._eta_text(event.captured, event.total))
-            # the plots and the table follow at most ten times a second: captures may come
-            # faster than anyone reads them, and drawing each would keep the GUI busy
-            self._latest = (event, profile)
-            if not self._redraw.isActive():
-                self._redraw.start()
         elif isinstance(event, PointDone) and event.skipped:
             self._update_state(event.point.index, PointState.skipped)
         elif isinstance(event, Paused):
@@ -564,6 +565,21 @@ class RunView(QWidget):
         elif isinstance(event, Finished):
             self.instruction.setText(f"Session {event.status}: {event.captured} captures.")
         self._refresh_controls()
+
+    def _take_updates(self) -> None:
+        """Every update the worker has queued since the last time, in order."""
+        updates = self._updates
+        while updates:
+            update = updates.popleft()
+            self._on_estimated(update) if update.estimated else self._on_event(update)
+
+    def _on_estimated(self, update: Update) -> None:
+        """A capture's estimates: the plots and the table follow at most ten times a
+        second (captures come faster than anyone reads them; drawing each would keep the
+        GUI busy)."""
+        self._latest = (update.event, update.profile)  # type: ignore[assignment]
+        if not self._redraw.isActive():
+            self._redraw.start()
 
     def _on_awaiting(self) -> None:
         self._refresh_controls()
@@ -677,6 +693,8 @@ class RunView(QWidget):
         return f"{text}, about {(total - captured) / rate:.0f} s left"
 
     def _on_done(self, state: str) -> None:
+        self._drain.stop()
+        self._take_updates()  # the worker's last words, then its end
         self._redraw.stop()
         self._draw_latest()  # the last capture is on screen at the end
         self._active = self._paused = False
