@@ -76,6 +76,7 @@ class MainWindow(QMainWindow):
         from labapp.gui import keys, theme
         from labapp.gui.analysis_view import AnalysisView
         from labapp.gui.logs_view import PowerView, RT60View
+        from labapp.gui.menus import Menus
         from labapp.gui.positioning_view import PositioningView
         from labapp.gui.run_view import RunView
         from labapp.gui.setup_view import SetupView
@@ -140,6 +141,12 @@ class MainWindow(QMainWindow):
         self.run_view.finished.connect(self._run_finished)
         self.run_view.start_requested.connect(self.start)
         self.run_view.review_requested.connect(self._review_dialog)
+        self.said = QLabel()  # the menus' tasks: what they did, or why not
+        self.said.setWordWrap(True)
+        self.statusBar().addWidget(self.said, 1)
+        self.menus = Menus(self, self.analysis.shown_path,
+                           lambda text, error: theme.say(self.said, text, error),
+                           self._open_for_analysis, self.analysis.set_calibration)
         keys.install(self, self.tabs)
         self.setup_view.restore_last(DEFAULT_CONFIG)
         if mock:
@@ -157,6 +164,10 @@ class MainWindow(QMainWindow):
         if session is not None:
             self.analysis.open_session(session)
             self.tabs.setCurrentWidget(self.analysis)
+
+    def _open_for_analysis(self, path: Path) -> None:
+        self.analysis.open_session(path)
+        self.tabs.setCurrentWidget(self.analysis)
 
     def _devices_listed(self) -> None:
         if self._devices_answer.done():

@@ -1,0 +1,94 @@
+"""The window's menus do what the command line does: import, export, make a calibration,
+and open the documentation."""
+
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("PySide6")
+
+from PySide6.QtGui import QDesktopServices
+
+from labapp.cli import main
+from labapp.gui import menus, theme
+from labapp.gui.app import MainWindow
+from labapp.session.store import SessionStore
+
+
+@pytest.fixture
+def window(qtbot):
+    w = MainWindow(mock=True)
+    qtbot.addWidget(w)
+    return w
+
+
+@pytest.fixture
+def recorded(small_setup, tmp_path):
+    out = tmp_path / "rec.labapp"
+    assert main(["record", "--mock", "--config", str(small_setup(repetitions=2)), "--out",
+                 str(out)]) == 0
+    return out
+
+
+def shown(qtbot, window, path):
+    window.analysis.open_session(path)
+    qtbot.waitUntil(lambda: window.analysis.shown_path() == path
+                    and not window.analysis.is_busy(), timeout=60_000)
+
+
+def finished(qtbot, window):
+    qtbot.waitUntil(lambda: window.menus.task is not None
+                    and not window.menus.task.timer.isActive(), timeout=60_000)
+
+
+def test_export_and_import_are_the_commands(qtbot, window, recorded, tmp_path, capsys):
+    shown(qtbot, window, recorded)
+    for name, suffix in (("HDF5", ".h5"), ("CSV", ".csv"), ("NPZ bundle", ".npz")):
+        out = tmp_path / f"gui{suffix}"
+        window.menus.export_session(window.analysis.shown_path(), name, out)
+        finished(qtbot, window)
+        assert window.said.text() == f"Wrote {out}." and out.stat().st_size > 0
+    cli = tmp_path / "cli.csv"
+    assert main(["export", str(recorded), "--format", "csv", "--out", str(cli)]) == 0
+    assert cli.read_bytes() == (tmp_path / "gui.csv").read_bytes()
+    back = tmp_path / "back.labapp"
+    window.menus.import_session(tmp_path / "gui.npz", back)
+    finished(qtbot, window)
+    assert window.said.text() == f"Imported 12 captures into {back}."
+    with SessionStore.open(back) as store:
+        assert store.count() == 12
+    qtbot.waitUntil(lambda: window.analysis.shown_path() == back, timeout=60_000)
+    window.menus.import_session(tmp_path / "gui.npz", back)  # the session exists now
+    finished(qtbot, window)
+    assert "already exists" in window.said.text() and theme.ERROR in window.said.styleSheet()
+
+
+def test_a_calibration_is_made_and_then_used(qtbot, window, recorded, tmp_path):
+    shown(qtbot, window, recorded)
+    out = tmp_path / "made.cal.json"
+    window.menus.make_calibration(recorded, [0, 1], out)
+    finished(qtbot, window)
+    assert window.said.text().startswith(f"Wrote the calibration {out}")
+    assert window.analysis.calibration.path == out
+    qtbot.waitUntil(lambda: not window.analysis.is_busy(), timeout=60_000)
+    assert window.analysis.calibration.excluded.text().startswith("points 1, 2 made the "
+                                                                  "calibration")
+    cli = tmp_path / "cli.cal.json"
+    assert main(["calibrate", str(recorded), "--points", "0", "1", "--out", str(cli)]) == 0
+    import json
+    made, wanted = json.loads(out.read_text()), json.loads(cli.read_text())
+    made.pop("created", None), wanted.pop("created", None)
+    assert made["samples"] == wanted["samples"]
+
+
+def test_help_opens_the_docs_and_says_when_they_are_missing(qtbot, window, monkeypatch):
+    opened = []
+    monkeypatch.setattr(QDesktopServices, "openUrl", lambda url: opened.append(url) or True)
+    titles = [a.text() for a in window.menuBar().actions()]
+    assert titles == ["&File", "&Help"]
+    assert window.menus.open_doc("README.md")
+    assert Path(opened[0].toLocalFile()) == menus.ROOT / "README.md"
+    assert not window.menus.open_doc("docs/none.md")
+    assert window.said.text().startswith("docs/none.md is not installed with this copy")
+    assert all((menus.ROOT / doc).exists() for doc in menus.DOCS.values())
+    assert "S: Skip" in menus.KEYS_TEXT and "Ctrl+Tab" in menus.KEYS_TEXT
