@@ -92,3 +92,35 @@ def test_help_opens_the_docs_and_says_when_they_are_missing(qtbot, window, monke
     assert window.said.text().startswith("docs/none.md is not installed with this copy")
     assert all((menus.ROOT / doc).exists() for doc in menus.DOCS.values())
     assert "S: Skip" in menus.KEYS_TEXT and "Ctrl+Tab" in menus.KEYS_TEXT
+
+
+def test_rt60_writes_the_sweep_and_measures_a_recording_of_it(qtbot, window, tmp_path,
+                                                              capsys):
+    import json
+
+    import numpy as np
+    from scipy.io import wavfile
+    from scipy.signal import fftconvolve
+
+    view = window.rt60_view
+    sweep_wav = tmp_path / "sweep.wav"
+    view.write_sweep(sweep_wav)
+    assert view.error.text().startswith(f"Wrote {sweep_wav}: 5 s")
+    fs, sweep = wavfile.read(sweep_wav)
+    rng = np.random.default_rng(3)
+    t = np.arange(int(1.5 * fs)) / fs
+    ir = rng.standard_normal(t.size) * np.exp(-6.9078 * t / 0.5)  # T60 0.5 s, every band
+    recording = fftconvolve(sweep, ir)[: sweep.size + ir.size]
+    wavfile.write(tmp_path / "rec.wav", fs, (recording / np.abs(recording).max()).astype(
+        np.float32))
+    view.compute_from_wav(tmp_path / "rec.wav", sweep_wav)
+    assert "1000 Hz EDT" in view.bands.text() and "T20" in view.bands.text()
+    typed = float(view.table.item(2, 1).text())  # the 1000 Hz band's T30
+    assert typed == pytest.approx(0.5, rel=0.1)
+    capsys.readouterr()
+    assert main(["rt60", str(tmp_path / "rec.wav"), "--sweep", str(sweep_wav), "--json"]) == 0
+    cli = {b["band_hz"]: b for b in json.loads(capsys.readouterr().out)["bands"]}
+    assert f"{cli[1000.0]['t30_s']:.3f}" == view.table.item(2, 1).text()
+    view.write_sweep(sweep_wav)  # it exists now: the command's sentence, in red
+    assert view.error.text() == f"{sweep_wav} already exists: choose another file."
+    assert theme.ERROR in view.error.styleSheet()

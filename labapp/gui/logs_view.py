@@ -138,7 +138,10 @@ class RT60View(QWidget):
         self._fill_summary(None)
         self.error = _error_label()
         buttons = QHBoxLayout()
-        for text, handler in (("Import CSV...", self._import), ("Compute from WAV...", self._wav)):
+        for text, handler in (("Import CSV...", self._import),
+                              ("Compute from WAV...", self._wav),
+                              ("Write sweep WAV...", self._sweep_dialog),
+                              ("From sweep recording...", self._recording_dialog)):
             b = QPushButton(text)
             b.clicked.connect(handler)
             buttons.addWidget(b)
@@ -153,6 +156,9 @@ class RT60View(QWidget):
         layout.addLayout(buttons)
         layout.addWidget(self.table, 1)
         layout.addWidget(self.error)
+        self.bands = QLabel()  # EDT, T20 and T30 of the last WAV or sweep recording
+        self.bands.setWordWrap(True)
+        layout.addWidget(self.bands)
         layout.addWidget(self.summary, 1)
 
     def measurements(self) -> pd.DataFrame:
@@ -220,15 +226,62 @@ class RT60View(QWidget):
         if path:
             self.compute_from_wav(Path(path))
 
-    def compute_from_wav(self, path: Path) -> None:
+    def compute_from_wav(self, path: Path, sweep: Path | None = None) -> None:
+        """T30 per band into the table (as labapp rt60 [--sweep] computes it); EDT, T20 and
+        T30 of every band below it."""
         try:
             data, fs = rt60.read_wav(path)
-            for result in rt60.rt60_from_ir(data, fs):
-                self.add(result.band_hz, result.t30_s)
-                if result.warning:
-                    self.error.setText(f"{result.band_hz:g} Hz: {result.warning}")
+            if sweep is not None:
+                played, fs_played = rt60.read_wav(sweep)
+                if fs_played != fs:
+                    raise rt60.RT60Error(f"sweep sample rate = {fs_played:g} Hz is not "
+                                         f"allowed: it must match the recording's {fs:g} Hz.")
+                data = rt60.impulse_response_from_sweep(data, played, fs)
+            results = rt60.rt60_from_ir(data, fs)
         except UserError as exc:
-            self.error.setText(str(exc))
+            theme.say(self.error, str(exc), error=True)
+            return
+        for result in results:
+            self.add(result.band_hz, result.t30_s)
+            if result.warning:
+                theme.say(self.error, f"{result.band_hz:g} Hz: {result.warning}", error=True)
+        self.bands.setText(f"{path.name}: " + "; ".join(
+            f"{r.band_hz:g} Hz EDT {r.edt_s:.3f} s, T20 {r.t20_s:.3f} s, T30 {r.t30_s:.3f} s"
+            for r in results))
+
+    def _sweep_dialog(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(self, "Sweep to play", "sweep.wav", "WAV (*.wav)")
+        if path:
+            self.write_sweep(Path(path))
+
+    def write_sweep(self, out: Path) -> None:
+        """labapp sweep OUT (its defaults: 48 kHz, 5 s, 100 .. 16000 Hz)."""
+        import argparse
+        import contextlib
+        import io
+
+        from labapp.logs_cli import cmd_sweep
+
+        args = argparse.Namespace(out=out, fs=48_000.0, duration=5.0, f_start=100.0,
+                                  f_stop=16_000.0)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # its sentence is the terminal's
+                cmd_sweep(args)
+        except UserError as exc:
+            theme.say(self.error, str(exc), error=True)
+            return
+        theme.say(self.error, f"Wrote {out}: 5 s, 100 .. 16000 Hz at 48 kHz. Play it, record "
+                  "the room, then press From sweep recording...")
+
+    def _recording_dialog(self) -> None:
+        recording, _ = QFileDialog.getOpenFileName(self, "Recording of the sweep", "",
+                                                   "WAV (*.wav)")
+        if not recording:
+            return
+        sweep, _ = QFileDialog.getOpenFileName(self, "The sweep that was played", "",
+                                               "WAV (*.wav)")
+        if sweep:
+            self.compute_from_wav(Path(recording), Path(sweep))
 
     def log_data(self) -> dict | None:
         """The record Log in session... appends: measurements and summary."""
