@@ -124,3 +124,33 @@ def test_rt60_writes_the_sweep_and_measures_a_recording_of_it(qtbot, window, tmp
     view.write_sweep(sweep_wav)  # it exists now: the command's sentence, in red
     assert view.error.text() == f"{sweep_wav} already exists: choose another file."
     assert theme.ERROR in view.error.styleSheet()
+
+
+def test_a_saved_set_up_keeps_the_comments_of_its_file(qtbot, window, tmp_path, monkeypatch):
+    import tomllib
+
+    from PySide6.QtWidgets import QFileDialog
+
+    from labapp.defaults import DEFAULT_CONFIG
+    from labapp.gui.keep_comments import rewrite
+    from labapp.gui.setup_view import EXTRA
+
+    view = window.setup_view
+    view.load_file(DEFAULT_CONFIG)
+    original = DEFAULT_CONFIG.read_text()
+    assert view.saved_text() == original  # nothing changed: the very file
+    view.set_value("ranging.chirp.f_start_hz", "44000.0")
+    view.set_value("ranging.timing.wake_delay_s", "0.028")  # commented out in the file
+    view.set_value("device.pfi", "")  # left out now
+    view.set_value(EXTRA, "[[0.5, 0.5, 1.5]]")
+    out = tmp_path / "saved.toml"
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (str(out), ""))
+    view._save_dialog()
+    text = out.read_text()
+    assert tomllib.loads(text) == view.form_dict()  # the values are the form's
+    assert "f_start_hz = 44000.0     # the chirp starts high ..." in text
+    assert "wake_delay_s = 0.028   # T_A - T0; left out = the standard scenario" in text
+    assert '# pfi = "PFI0"' in text and "[[extra_speakers]]\nposition_m = [0.5, 0.5, 1.5]" in text
+    kept = [line for line in original.splitlines() if line.lstrip().startswith("#")]
+    assert sum(line in text.splitlines() for line in kept) >= len(kept) - 1  # pfi's is new
+    assert rewrite("not = [toml", {"a": {"b": 1}}) == "[a]\nb = 1\n"  # else: plain values

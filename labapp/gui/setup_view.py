@@ -44,6 +44,7 @@ from labapp.defaults import DEFAULT_CONFIG
 from labapp.errors import UserError
 from labapp.geometry import true_distances
 from labapp.gui import theme
+from labapp.gui.keep_comments import rewrite
 from labapp.gui.keys import LeavingParameterTree
 from labapp.schema import choices, default, describe, hints
 from labapp.setup import SessionSetup, SetupFile, setup_from_dict
@@ -509,7 +510,16 @@ class SetupView(QWidget):
         self.validate()
 
     def load_file(self, path: Path) -> None:
-        self.load_dict(tomllib.loads(Path(path).read_text()))
+        text = Path(path).read_text()
+        self.load_dict(tomllib.loads(text))
+        self.template = text  # Save keeps its comments
+
+    template = DEFAULT_CONFIG.read_text()  # the layout and comments a saved set-up keeps
+
+    def saved_text(self) -> str:
+        """The set-up as Save set-up... writes it: laid out as the file it was loaded from
+        (else the documented default), its comments kept (labapp.gui.keep_comments)."""
+        return rewrite(self.template, self.form_dict())
 
     def form_dict(self) -> dict[str, Any]:
         data = copy.deepcopy(self.base)
@@ -676,7 +686,7 @@ class SetupView(QWidget):
         path, _ = QFileDialog.getSaveFileName(self, "Save set-up", "setup.toml",
                                               "Set-up (*.toml)")
         if path:
-            Path(path).write_text(self.toml_text())
+            Path(path).write_text(self.saved_text())
 
     def restore_last(self, default: Path) -> None:
         """The last valid set-up of a previous run, else the default TOML."""
