@@ -154,3 +154,32 @@ def test_a_saved_set_up_keeps_the_comments_of_its_file(qtbot, window, tmp_path, 
     kept = [line for line in original.splitlines() if line.lstrip().startswith("#")]
     assert sum(line in text.splitlines() for line in kept) >= len(kept) - 1  # pfi's is new
     assert rewrite("not = [toml", {"a": {"b": 1}}) == "[a]\nb = 1\n"  # else: plain values
+
+
+def test_the_replay_options_are_the_command_s(qtbot, window, recorded):
+    import numpy as np
+
+    from labapp import replay
+    from labapp.session.session import Session
+
+    view = window.analysis
+    shown(qtbot, window, recorded)
+    view.adc_bits.setText("30")
+    view._options_changed()  # what leaving the field does
+    assert view.error.text() == ("ADC bits = '30' is not allowed: give a whole number of "
+                                 "bits from 1 to 24.") and not view.error.isHidden()
+    view.adc_bits.setText("8")
+    view.sound_speed.setText("340")
+    view.refine.setChecked(True)  # replays again with all three
+    view._options_changed()
+    qtbot.waitUntil(lambda: not view.is_busy(), timeout=60_000)
+    assert view.options_text.text() == "replayed with picks refined, 8-bit ADC, c = 340 m/s"
+    headless = replay.replay_session(Session.load(recorded, windows=False), view.runs, None,
+                                     8, 340.0, True)
+    labels = headless.labels
+    want = replay.statistics(headless.frame, labels)
+    np.testing.assert_allclose(view.stats("rec")[["p50", "p95"]].to_numpy(),
+                               want[["p50", "p95"]].to_numpy())
+    plain = replay.statistics(replay.replay_session(Session.load(recorded, windows=False),
+                                                    view.runs).frame, labels)
+    assert not np.allclose(plain[["p50", "p95"]].to_numpy(), want[["p50", "p95"]].to_numpy())

@@ -13,6 +13,7 @@ as `labapp replay` does.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -24,6 +25,7 @@ from PySide6.QtWidgets import (
     QFileDialog,
     QHBoxLayout,
     QLabel,
+    QLineEdit,
     QListWidget,
     QListWidgetItem,
     QProgressBar,
@@ -71,14 +73,16 @@ class ReplayJob(QObject):
     stopped = Signal(str)  # by the operator: not an error
 
     def __init__(self, path: Path, runs: tuple[EstimatorRun, ...],
-                 cal: Calibration | None = None) -> None:
+                 cal: Calibration | None = None,
+                 options: points_view.ReplayOptions = points_view.AS_RECORDED) -> None:
         super().__init__()
         self.path, self.runs, self.cal, self.cancel = path, runs, cal, CancelToken()
+        self.options = options
 
     def run(self) -> None:
         try:
             result = points_view.replay_session(self.path, self.runs, self.cal,
-                                                self._advance, self.cancel)
+                                                self._advance, self.cancel, self.options)
         except Cancelled:
             self.stopped.emit(f"{self.path.name}: replay stopped; press Refresh or open it "
                               "again.")
@@ -137,6 +141,23 @@ class AnalysisView(QWidget, JobView):
                                    "several times the export's time")
         refresh = QPushButton("Refresh")
         refresh.clicked.connect(self.refresh)
+        # labapp replay's options: the session is replayed again when one changes
+        self.options = points_view.AS_RECORDED
+        self.refine = QCheckBox("refine")
+        self.refine.setToolTip("Sub-sample refinement of each pick (labapp replay --refine)")
+        self.adc_bits = QLineEdit()
+        self.adc_bits.setPlaceholderText("ADC bits: off")
+        self.adc_bits.setToolTip("Emulate a node ADC of this resolution, 1 to 24 bits "
+                                 "(labapp replay --adc-bits); empty: the windows as recorded")
+        self.sound_speed = QLineEdit()
+        self.sound_speed.setPlaceholderText("c: set-up's")
+        self.sound_speed.setToolTip("Override the speed of sound, 250 to 400 m/s (labapp "
+                                    "replay --sound-speed); empty: the set-up's")
+        for edit in (self.adc_bits, self.sound_speed):
+            edit.setMaximumWidth(110)
+            edit.editingFinished.connect(self._options_changed)
+        self.refine.toggled.connect(self._options_changed)
+        self.options_text = QLabel()
         self.status = QLabel()
         self.status.setWordWrap(True)  # a long sentence wraps rather than losing its end
         self.status.setMinimumHeight(2 * self.status.fontMetrics().lineSpacing() + 4)
@@ -155,14 +176,15 @@ class AnalysisView(QWidget, JobView):
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
                   self.heatmap_of, self.speaker_box, open_button, refresh, export_button,
-                  self.export_svg,
-                  self.calibration):
+                  self.export_svg, self.calibration, self.refine, self.adc_bits,
+                  self.sound_speed):
             top.addWidget(w)
         top.addStretch(1)
         status_row = QHBoxLayout()
         status_row.addWidget(self.title)
         status_row.addWidget(self.provenance)
         status_row.addWidget(self.calibration.excluded)
+        status_row.addWidget(self.options_text)
         status_row.addWidget(self.status, 1)
         status_row.addWidget(self.progress)
         status_row.addWidget(self.stop_button)
@@ -258,7 +280,7 @@ class AnalysisView(QWidget, JobView):
         """Replay the session on a worker thread (progress bar, Stop), then show it."""
         if self._says_busy(f"open {path}"):
             return
-        job = ReplayJob(Path(path), self.runs, self.calibration.calibration)
+        job = ReplayJob(Path(path), self.runs, self.calibration.calibration, self.options)
         job.replayed.connect(self._replayed, Qt.ConnectionType.QueuedConnection)
         self._begin(job, job.replayed, f"replaying {Path(path).name} with {len(self.runs)} "
                     "estimator runs...")
@@ -287,6 +309,31 @@ class AnalysisView(QWidget, JobView):
         self.session_box.setCurrentText(session.name)
         self._select_session(session.name)
         self._fill_compare()
+
+    def _options_changed(self) -> None:
+        """The replay options as typed: checked as labapp replay checks them; a change
+        replays the session shown again."""
+        from argparse import ArgumentTypeError
+
+        from labapp.argtypes import adc_bits, sound_speed
+
+        values: dict[str, Any] = {}
+        for name, edit, check in (("ADC bits", self.adc_bits, adc_bits),
+                                  ("Sound speed (m/s)", self.sound_speed, sound_speed)):
+            text = edit.text().strip()
+            try:
+                values[name] = check(text) if text else None
+            except ArgumentTypeError as exc:
+                self._failed(f"{name} = {exc}.")
+                return
+        options = points_view.ReplayOptions(self.refine.isChecked(), values["ADC bits"],
+                                            values["Sound speed (m/s)"])
+        if options == self.options:
+            return
+        self.options = options
+        self.options_text.setText(options.text())
+        self.error.hide()
+        self.refresh()
 
     def refresh(self) -> None:
         if self.current is not None:

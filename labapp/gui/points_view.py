@@ -12,6 +12,7 @@ fused estimate in its drill-down.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -46,9 +47,29 @@ def point_number(index: int) -> int:
     return index + 1
 
 
+@dataclass(frozen=True)
+class ReplayOptions:
+    """labapp replay's --refine, --adc-bits and --sound-speed."""
+
+    refine: bool = False
+    adc_bits: int | None = None
+    sound_speed_mps: float | None = None
+
+    def text(self) -> str:
+        """What the replay shown used, beside the session's name ('' for the defaults)."""
+        parts = (["picks refined"] if self.refine else []) + (
+            [f"{self.adc_bits}-bit ADC"] if self.adc_bits is not None else []) + (
+            [f"c = {self.sound_speed_mps:g} m/s"] if self.sound_speed_mps is not None else [])
+        return "replayed with " + ", ".join(parts) if parts else ""
+
+
+AS_RECORDED = ReplayOptions()  # no option: the windows as recorded, the set-up's sound speed
+
+
 def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration | None,
-                   on_advance: Callable[[int, int], None], cancel: CancelToken) -> Replayed:
-    """What `labapp replay [--calibration CAL]` computes for one session (replay_session);
+                   on_advance: Callable[[int, int], None], cancel: CancelToken,
+                   options: ReplayOptions = AS_RECORDED) -> Replayed:
+    """What `labapp replay [--calibration CAL] [options]` computes for one session;
     progress counts the per-capture replay as the first half, the points' alignment as the
     next three eighths and their fused estimates as the last."""
     # the windows stream from the file (bounded memory for a session of any size), shared
@@ -63,8 +84,9 @@ def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration 
         unit = total // 8
         on_advance(start * unit + done * width * unit // max(jobs, 1), total)
 
-    replayed = replay.replay_session(session, runs, cal, workers=None, cancel=cancel,
-                                     on_advance=advance)
+    replayed = replay.replay_session(session, runs, cal, options.adc_bits,
+                                     options.sound_speed_mps, options.refine, workers=None,
+                                     cancel=cancel, on_advance=advance)
     on_advance(total, total)  # all median fallbacks: no fused job reported its end
     return replayed
 
