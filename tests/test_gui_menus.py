@@ -183,3 +183,22 @@ def test_the_replay_options_are_the_command_s(qtbot, window, recorded):
     plain = replay.statistics(replay.replay_session(Session.load(recorded, windows=False),
                                                     view.runs).frame, labels)
     assert not np.allclose(plain[["p50", "p95"]].to_numpy(), want[["p50", "p95"]].to_numpy())
+
+
+def test_a_predicted_room_is_compared_beside_the_session(qtbot, window, recorded):
+    from labapp import replay
+    from labapp.session.session import Session
+
+    view = window.analysis
+    shown(qtbot, window, recorded)
+    view.predict.setText("0.3")
+    view._options_changed()
+    qtbot.waitUntil(lambda: not view.is_busy() and "rec" in view.predictions, timeout=120_000)
+    sessions = {view.compare.item(r, 0).text() for r in range(view.compare.rowCount())}
+    assert sessions == {"rec", "rec (predicted room, alpha 0.3)"}
+    want = replay.statistics(replay.predicted_frame(Session.load(recorded, windows=False), 0.3,
+                                                    view.runs), view.labels)
+    assert view.predictions["rec"]["p50"].to_numpy() == pytest.approx(want["p50"].to_numpy())
+    view.predict.setText("1.5")
+    view._options_changed()
+    assert view.error.text().startswith("Predicted room's absorption = '1.5' is not allowed")

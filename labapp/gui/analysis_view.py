@@ -54,6 +54,7 @@ from labapp.replay import (
     Replayed,
     heatmap_speakers,
     point_errors,
+    predicted_frame,
     replay_runs,
     statistics,
     writable_folder,
@@ -78,11 +79,15 @@ class ReplayJob(QObject):
         super().__init__()
         self.path, self.runs, self.cal, self.cancel = path, runs, cal, CancelToken()
         self.options = options
+        self.predicted: pd.DataFrame | None = None  # --predict-alpha's simulated room
 
     def run(self) -> None:
         try:
             result = points_view.replay_session(self.path, self.runs, self.cal,
                                                 self._advance, self.cancel, self.options)
+            if self.options.predict_alpha is not None:
+                self.predicted = predicted_frame(result.session, self.options.predict_alpha,
+                                                 self.runs)
         except Cancelled:
             self.stopped.emit(f"{self.path.name}: replay stopped; press Refresh or open it "
                               "again.")
@@ -153,7 +158,13 @@ class AnalysisView(QWidget, JobView):
         self.sound_speed.setPlaceholderText("c: set-up's")
         self.sound_speed.setToolTip("Override the speed of sound, 250 to 400 m/s (labapp "
                                     "replay --sound-speed); empty: the set-up's")
-        for edit in (self.adc_bits, self.sound_speed):
+        self.predict = QLineEdit()
+        self.predict.setPlaceholderText("predict: off")
+        self.predict.setToolTip("Also simulate the grid in the room with this uniform "
+                                "absorption, 0 to below 1 (e.g. Sabine's, from the RT60 tab; "
+                                "labapp replay --predict-alpha): Compare sessions shows it")
+        self.predictions: dict[str, pd.DataFrame] = {}  # statistics of the predicted rooms
+        for edit in (self.adc_bits, self.sound_speed, self.predict):
             edit.setMaximumWidth(110)
             edit.editingFinished.connect(self._options_changed)
         self.refine.toggled.connect(self._options_changed)
@@ -177,7 +188,7 @@ class AnalysisView(QWidget, JobView):
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
                   self.heatmap_of, self.speaker_box, open_button, refresh, export_button,
                   self.export_svg, self.calibration, self.refine, self.adc_bits,
-                  self.sound_speed):
+                  self.sound_speed, self.predict):
             top.addWidget(w)
         top.addStretch(1)
         status_row = QHBoxLayout()
@@ -299,10 +310,15 @@ class AnalysisView(QWidget, JobView):
         self.progress.setValue(done)
 
     def _replayed(self, result: Replayed) -> None:
+        predicted = self._job.predicted if self._job is not None else None
         self._show_busy(False)
         session, frame = result.session, result.frame
         stats = statistics(frame, result.labels)
         self.sessions[session.name] = (session, frame, stats)
+        self.predictions.pop(session.name, None)
+        if predicted is not None:  # Compare sessions shows it beside the measured one
+            self.predictions[session.name] = statistics(predicted, [r.label for r in
+                                                                    self.runs])
         self.replays[session.name] = result
         if self.session_box.findText(session.name) < 0:
             self.session_box.addItem(session.name)
@@ -315,11 +331,12 @@ class AnalysisView(QWidget, JobView):
         replays the session shown again."""
         from argparse import ArgumentTypeError
 
-        from labapp.argtypes import adc_bits, sound_speed
+        from labapp.argtypes import absorption, adc_bits, sound_speed
 
         values: dict[str, Any] = {}
         for name, edit, check in (("ADC bits", self.adc_bits, adc_bits),
-                                  ("Sound speed (m/s)", self.sound_speed, sound_speed)):
+                                  ("Sound speed (m/s)", self.sound_speed, sound_speed),
+                                  ("Predicted room's absorption", self.predict, absorption)):
             text = edit.text().strip()
             try:
                 values[name] = check(text) if text else None
@@ -327,7 +344,8 @@ class AnalysisView(QWidget, JobView):
                 self._failed(f"{name} = {exc}.")
                 return
         options = points_view.ReplayOptions(self.refine.isChecked(), values["ADC bits"],
-                                            values["Sound speed (m/s)"])
+                                            values["Sound speed (m/s)"],
+                                            values["Predicted room's absorption"])
         if options == self.options:
             return
         self.options = options
@@ -492,6 +510,9 @@ class AnalysisView(QWidget, JobView):
     def _fill_compare(self) -> None:
         rows = [stats.assign(session=name).reset_index()
                 for name, (_, _, stats) in self.sessions.items()]
+        rows += [stats.assign(session=f"{name} (predicted room, alpha "
+                              f"{self.options.predict_alpha:g})").reset_index()
+                 for name, stats in self.predictions.items()]
         table = pd.concat(rows)[["session", "estimator", *STAT_COLUMNS]]
         self._fill_table(self.compare, table)
 

@@ -49,17 +49,20 @@ def point_number(index: int) -> int:
 
 @dataclass(frozen=True)
 class ReplayOptions:
-    """labapp replay's --refine, --adc-bits and --sound-speed."""
+    """labapp replay's --refine, --adc-bits, --sound-speed and --predict-alpha."""
 
     refine: bool = False
     adc_bits: int | None = None
     sound_speed_mps: float | None = None
+    predict_alpha: float | None = None  # the room predicted beside, in the comparison
 
     def text(self) -> str:
         """What the replay shown used, beside the session's name ('' for the defaults)."""
         parts = (["picks refined"] if self.refine else []) + (
             [f"{self.adc_bits}-bit ADC"] if self.adc_bits is not None else []) + (
-            [f"c = {self.sound_speed_mps:g} m/s"] if self.sound_speed_mps is not None else [])
+            [f"c = {self.sound_speed_mps:g} m/s"] if self.sound_speed_mps is not None else []) + (
+            [f"the room predicted at alpha {self.predict_alpha:g}"]
+            if self.predict_alpha is not None else [])
         return "replayed with " + ", ".join(parts) if parts else ""
 
 
