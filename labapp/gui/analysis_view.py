@@ -148,18 +148,18 @@ class AnalysisView(QWidget, JobView):
         refresh.clicked.connect(self.refresh)
         # labapp replay's options: the session is replayed again when one changes
         self.options = points_view.AS_RECORDED
-        self.refine = QCheckBox("refine")
+        self.refine = QCheckBox("refined picks")
         self.refine.setToolTip("Sub-sample refinement of each pick (labapp replay --refine)")
         self.adc_bits = QLineEdit()
-        self.adc_bits.setPlaceholderText("ADC bits: off")
+        self.adc_bits.setPlaceholderText("as recorded")
         self.adc_bits.setToolTip("Emulate a node ADC of this resolution, 1 to 24 bits "
                                  "(labapp replay --adc-bits); empty: the windows as recorded")
         self.sound_speed = QLineEdit()
-        self.sound_speed.setPlaceholderText("c: set-up's")
+        self.sound_speed.setPlaceholderText("the set-up's")
         self.sound_speed.setToolTip("Override the speed of sound, 250 to 400 m/s (labapp "
                                     "replay --sound-speed); empty: the set-up's")
         self.predict = QLineEdit()
-        self.predict.setPlaceholderText("predict: off")
+        self.predict.setPlaceholderText("none")
         self.predict.setToolTip("Also simulate the grid in the room with this uniform "
                                 "absorption, 0 to below 1 (e.g. Sabine's, from the RT60 tab; "
                                 "labapp replay --predict-alpha): Compare sessions shows it")
@@ -187,10 +187,15 @@ class AnalysisView(QWidget, JobView):
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
                   self.heatmap_of, self.speaker_box, open_button, refresh, export_button,
-                  self.export_svg, self.calibration, self.refine, self.adc_bits,
-                  self.sound_speed, self.predict):
+                  self.export_svg, self.calibration):
             top.addWidget(w)
         top.addStretch(1)
+        options_row = QHBoxLayout()  # labapp replay's options
+        for w in (QLabel("Replay with"), self.refine, QLabel("ADC bits"), self.adc_bits,
+                  QLabel("sound speed (m/s)"), self.sound_speed,
+                  QLabel("predicted room's absorption"), self.predict):
+            options_row.addWidget(w)
+        options_row.addStretch(1)
         status_row = QHBoxLayout()
         status_row.addWidget(self.title)
         status_row.addWidget(self.provenance)
@@ -276,6 +281,7 @@ class AnalysisView(QWidget, JobView):
         split.setSizes([600, 800])
         layout = QVBoxLayout(self)
         layout.addLayout(top)
+        layout.addLayout(options_row)
         layout.addLayout(status_row)
         layout.addWidget(self.error)
         layout.addWidget(split, 1)

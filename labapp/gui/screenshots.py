@@ -75,7 +75,8 @@ def main(out: Path) -> list[Path]:
         while window.run_view.is_running() and time.monotonic() < deadline:
             app.processEvents()
             time.sleep(0.005)
-            if not shot_run and window.run_view.progress.value() >= 40:
+            if (not shot_run and window.run_view.progress.value() >= 40
+                    and window.run_view.table.rowCount()):  # a window's estimates drawn
                 shoot("run")
                 shot_run = True
         settle(0.5)  # the run's end opens the session in Analysis, replayed on a thread
