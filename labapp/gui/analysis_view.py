@@ -191,10 +191,10 @@ class AnalysisView(QWidget, JobView):
             top.addWidget(w)
         top.addStretch(1)
         options_row = QHBoxLayout()  # labapp replay's options
-        for w in (QLabel("Replay with"), self.refine, QLabel("ADC bits"), self.adc_bits,
-                  QLabel("sound speed (m/s)"), self.sound_speed,
-                  QLabel("predicted room's absorption"), self.predict):
-            options_row.addWidget(w)
+        for option in (QLabel("Replay with"), self.refine, QLabel("ADC bits"), self.adc_bits,
+                       QLabel("sound speed (m/s)"), self.sound_speed,
+                       QLabel("predicted room's absorption"), self.predict):
+            options_row.addWidget(option)
         options_row.addStretch(1)
         status_row = QHBoxLayout()
         status_row.addWidget(self.title)

@@ -374,7 +374,7 @@ class RunView(QWidget):
         expected = windows_per_point(setup)
         self._show_states([PointState(p.index, 0, expected) for p in setup.grid.points])
         self._draw_grid()
-        self.progress.setMaximum(len(setup.grid.points) * windows_per_point(setup))
+        self.progress.setMaximum(len(setup.grid.points) * expected)
         self.progress.setValue(self._first_count)
         self.instruction.setText("Starting: setting up the device...")
         worker = Worker(setup, open_store, self._confirm, self.manual.isChecked(), make_driver)
@@ -447,7 +447,10 @@ class RunView(QWidget):
         self.capture()
 
     def _pause_or_resume(self) -> None:
-        self.resume() if self._paused else self.pause()
+        if self._paused:
+            self.resume()
+        else:
+            self.pause()
 
     def capture(self) -> None:
         if self._active and not self._paused:
@@ -571,7 +574,10 @@ class RunView(QWidget):
         updates = self._updates
         while updates:
             update = updates.popleft()
-            self._on_estimated(update) if update.estimated else self._on_event(update)
+            if update.estimated:
+                self._on_estimated(update)
+            else:
+                self._on_event(update)
 
     def _on_estimated(self, update: Update) -> None:
         """A capture's estimates: the plots and the table follow at most ten times a
