@@ -117,6 +117,13 @@ def test_rt60_writes_the_sweep_and_measures_a_recording_of_it(qtbot, window, tmp
     assert "1000 Hz EDT" in view.bands.text() and "T20" in view.bands.text()
     typed = float(view.table.item(2, 1).text())  # the 1000 Hz band's T30
     assert typed == pytest.approx(0.5, rel=0.1)
+    curves, title = view.decay.plot.args  # the decay plot: every band's decay curve
+    assert sorted(curves) == [250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0]
+    t, db = curves[1000.0]
+    k = np.flatnonzero(db < -30.0)[0]  # a T60 of 0.5 s falls 30 dB in about 0.25 s
+    assert t[k] == pytest.approx(0.25, rel=0.15) and title == "Energy decay: rec.wav"
+    qtbot.waitUntil(view.decay.is_current, timeout=30_000)
+    assert view.decay.axes[0].ylim == (-70.0, 3.0)
     capsys.readouterr()
     assert main(["rt60", str(tmp_path / "rec.wav"), "--sweep", str(sweep_wav), "--json"]) == 0
     cli = {b["band_hz"]: b for b in json.loads(capsys.readouterr().out)["bands"]}

@@ -130,9 +130,11 @@ def _check_bands(bands: Sequence[float], fs_hz: float, n: int,
                             "is too short to hold a decay in that band.")
 
 
-def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_HZ
+def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_HZ,
+                 on_decay: Callable[[float, np.ndarray, np.ndarray], None] | None = None
                  ) -> list[BandResult]:
-    """EDT, T20 and T30 in each octave band of an impulse response."""
+    """EDT, T20 and T30 in each octave band of an impulse response; on_decay(band, time_s,
+    decay_db) receives each band's energy decay curve (the GUI's decay plot)."""
     import pyfar as pf
     import pyrato.edc
     import pyrato.parameters
@@ -172,6 +174,9 @@ def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_
                 values = {t: float(np.ravel(
                     pyrato.parameters.reverberation_time_linear_regression(edc, T=t))[0])
                     for t in ("EDT", "T20", "T30")}
+                if on_decay is not None:
+                    on_decay(band, np.asarray(edc.times), 10 * np.log10(np.maximum(
+                        np.asarray(edc.time[0]), 1e-30)))
             except (ValueError, IndexError, ZeroDivisionError) as exc:
                 raise RT60Error(f"band {band:g} Hz has no measurable decay ({exc}): check "
                                 "that the file holds an impulse response or a sweep "

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 from PySide6.QtWidgets import (
@@ -24,7 +25,7 @@ from PySide6.QtWidgets import (
 
 from labapp.acoustics import rt60
 from labapp.errors import UserError
-from labapp.gui import theme
+from labapp.gui import plots, theme
 from labapp.gui.figure_view import FigureView
 from labapp.gui.render import Plot
 from labapp.gui.setup_view import in_words, label_of
@@ -149,17 +150,23 @@ class RT60View(QWidget):
                                     lambda: self.shown_session())
         buttons.addWidget(self.log_button)
         buttons.addStretch(1)
-        layout = QVBoxLayout(self)
-        layout.addWidget(QLabel("RT60 per octave band: type repeated measurements, import a "
-                                "CSV (band_hz, rt60_s) or compute them from an impulse "
-                                "response WAV (T30 by pyfar and pyrato)."))
-        layout.addLayout(buttons)
+        page = QVBoxLayout(self)
+        page.addWidget(QLabel("RT60 per octave band: type repeated measurements, import a "
+                              "CSV (band_hz, rt60_s) or compute them from an impulse "
+                              "response WAV or a sweep recording (T30 by pyfar and pyrato)."))
+        page.addLayout(buttons)
+        columns = QHBoxLayout()
+        page.addLayout(columns, 1)
+        layout = QVBoxLayout()
+        columns.addLayout(layout, 3)
         layout.addWidget(self.table, 1)
         layout.addWidget(self.error)
         self.bands = QLabel()  # EDT, T20 and T30 of the last WAV or sweep recording
         self.bands.setWordWrap(True)
         layout.addWidget(self.bands)
         layout.addWidget(self.summary, 1)
+        self.decay = FigureView()  # the last WAV's decay per band
+        columns.addWidget(self.decay, 2)
 
     def measurements(self) -> pd.DataFrame:
         rows = []
@@ -237,10 +244,13 @@ class RT60View(QWidget):
                     raise rt60.RT60Error(f"sweep sample rate = {fs_played:g} Hz is not "
                                          f"allowed: it must match the recording's {fs:g} Hz.")
                 data = rt60.impulse_response_from_sweep(data, played, fs)
-            results = rt60.rt60_from_ir(data, fs)
+            curves: dict[float, tuple[Any, Any]] = {}
+            results = rt60.rt60_from_ir(data, fs, on_decay=lambda band, t, db: curves.update(
+                {band: (t, db)}))
         except UserError as exc:
             theme.say(self.error, str(exc), error=True)
             return
+        self.decay.show_plot(Plot(plots.decay_figure, (curves, f"Energy decay: {path.name}")))
         for result in results:
             self.add(result.band_hz, result.t30_s)
             if result.warning:

@@ -89,6 +89,27 @@ def _keep_in_room(ax: Any, room_xy: Sequence[float], margin: float = 0.05) -> No
     ax.apply_aspect = apply_aspect
 
 
+def decay_figure(curves: Mapping[float, tuple[np.ndarray, np.ndarray]], title: str
+                 ) -> Figure:
+    """Each octave band's energy decay curve (dB against time), T30's -5 .. -35 dB range
+    shaded: where the reverberation time is read."""
+    with theme.figure_style():
+        fig = Figure(layout="constrained")
+        ax = fig.subplots()
+        for k, (band, (t, db)) in enumerate(sorted(curves.items())):
+            ax.plot(t, db, color=theme.COLOURS[k % len(theme.COLOURS)], linewidth=1.4,
+                    label=f"{band:g} Hz")
+        ax.axhspan(-35.0, -5.0, color=theme.GRID, alpha=0.35, linewidth=0)
+        ax.set_ylim(-70.0, 3.0)
+        ax.set_xlabel("time after the peak (s)")
+        ax.set_ylabel("energy decay (dB)")
+        ax.grid(True, alpha=0.3)
+        if curves:
+            ax.legend(loc="upper right")
+        ax.set_title(title)
+    return fig
+
+
 def mark_cell(fig: Figure, x: float, y: float, points_xy: np.ndarray) -> None:
     """Outline the cell of the point at (x, y) (the one the drill-down shows)."""
     if not fig.axes:

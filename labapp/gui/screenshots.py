@@ -4,9 +4,10 @@ python -m labapp.gui.screenshots docs/screenshots
 
 Set-up (the paper's set-up), Run in the middle of a mock run, Analysis after the operator
 changed the heatmap's estimator, the drill-down after a click on a heatmap cell, RT60 with
-typed measurements and Power with the paper's budget: each reached through the widgets, as
-an operator would. Positioning: the paper's set-up with three more speakers (one session whose
-four speakers play in turn), recorded on the Run tab and located on the Positioning tab.
+typed measurements (and an example impulse response's decays) and Power with the paper's
+budget: each reached through the widgets, as an operator would. Positioning: the paper's
+set-up with three more speakers (one session whose four speakers play in turn), recorded on
+the Run tab and located on the Positioning tab.
 """
 
 from __future__ import annotations
@@ -113,13 +114,29 @@ def main(out: Path) -> list[Path]:
     for row in range(rt60.table.rowCount()):
         band = float(cell_text(rt60.table, row, 0))
         rt60.table.setItem(row, 1, QTableWidgetItem(RT60_EXAMPLE[band]))
+    with tempfile.TemporaryDirectory() as tmp:  # and an impulse response, for its decays
+        rt60.compute_from_wav(example_impulse_response(Path(tmp) / "room-ir.wav"))
     window.tabs.setCurrentWidget(rt60)
+    wait(rt60.decay.is_current)
     shoot("rt60")
     window.tabs.setCurrentWidget(window.power_view)
     wait(window.power_view.figure.is_current)
     shoot("power")
     window.close()
     return shots
+
+
+def example_impulse_response(path: Path, t60_s: float = 0.6, fs: int = 48_000) -> Path:
+    """A WAV of noise decaying 60 dB in t60_s (every band alike) on a -70 dB floor."""
+    import numpy as np
+    from scipy.io import wavfile
+
+    rng = np.random.default_rng(0)
+    t = np.arange(int(1.5 * fs)) / fs
+    ir = rng.standard_normal(t.size) * np.exp(-6.9078 * t / t60_s)
+    ir += 10 ** (-70 / 20) * rng.standard_normal(t.size)
+    wavfile.write(path, fs, (ir / np.abs(ir).max()).astype(np.float32))
+    return path
 
 
 if __name__ == "__main__":
