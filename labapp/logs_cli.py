@@ -11,14 +11,11 @@ from pathlib import Path
 from typing import Any
 
 from labapp.argtypes import positive_float
-from labapp.outfiles import new_file, written
 from labapp.power import LifeGrid, PowerBudget, components_from_csv
 
 # labapp.acoustics (scipy.signal, pandas) and the figures (matplotlib) are imported by the
 # command that runs, so building these parsers stays instant (labapp.cli's start-up).
 
-SWEEP_FS_HZ = (8_000.0, 384_000.0)  # the rates sound cards play
-SWEEP_S = (0.1, 600.0)  # 0.1 s holds pyfar's fade-out at any rate; 10 min is plenty
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -41,9 +38,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="write the exponential sine sweep to play for RT60")
     p.add_argument("out", type=Path, help="WAV file to write (its folder is made if missing)")
     p.add_argument("--fs", type=positive_float, default=48_000.0,
-                   help=f"sample rate ({SWEEP_FS_HZ[0]:g} to {SWEEP_FS_HZ[1]:g} Hz)")
+                   help="sample rate (Hz; a sound card's: 8000 to 384000)")
     p.add_argument("--duration", type=positive_float, default=5.0,
-                   help=f"sweep length ({SWEEP_S[0]:g} to {SWEEP_S[1]:g} s)")
+                   help="sweep length (s, 0.1 to 600)")
     p.add_argument("--f-start", type=positive_float, default=100.0, help="(Hz)")
     p.add_argument("--f-stop", type=positive_float, default=16_000.0,
                    help="(Hz, below half the sample rate)")
@@ -105,22 +102,9 @@ def cmd_rt60(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from scipy.io import wavfile
-
     from labapp.acoustics import rt60
 
-    for option, value, (low, high), unit in (("--fs", args.fs, SWEEP_FS_HZ, "Hz"),
-                                              ("--duration", args.duration, SWEEP_S, "s")):
-        if not low <= value <= high:
-            raise rt60.RT60Error(f"{option} {value:g} is not allowed: it must be from {low:g} "
-                                 f"to {high:g} {unit}.")
-    if not (0 < args.f_start < args.f_stop < args.fs / 2):
-        raise rt60.RT60Error(f"sweep {args.f_start:g} .. {args.f_stop:g} Hz is not allowed: it "
-                             f"must rise and stay below the Nyquist frequency ({args.fs / 2:g} "
-                             "Hz).")
-    sweep = rt60.exponential_sweep(args.f_start, args.f_stop, args.duration, args.fs)
-    with written(new_file(args.out, "file"), "file", new=True) as partial:
-        wavfile.write(partial, int(args.fs), sweep.astype("float32"))
+    rt60.write_sweep(args.out, args.fs, args.duration, args.f_start, args.f_stop)
     print(f"wrote {args.out}: {args.duration:g} s, {args.f_start:g} .. {args.f_stop:g} Hz; play "
           "it, record the room, then: labapp rt60 RECORDING.wav --sweep "
           f"{args.out}")

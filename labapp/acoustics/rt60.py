@@ -78,6 +78,31 @@ def read_wav(path: Path, on_note: Callable[[str], None] | None = None
     return data, float(fs)
 
 
+SWEEP_FS_HZ = (8_000.0, 384_000.0)  # the rates sound cards play
+SWEEP_S = (0.1, 600.0)  # 0.1 s holds pyfar's fade-out at any rate; 10 min is plenty
+
+
+def write_sweep(out: Path, fs_hz: float, duration_s: float, f_start_hz: float,
+                f_stop_hz: float) -> None:
+    """The sweep to play for an RT60 measurement, written whole to a WAV file or not at all
+    (labapp sweep and the GUI's RT60 tab); a value out of range is one sentence."""
+    from scipy.io import wavfile
+
+    from labapp.outfiles import new_file, written
+
+    for option, value, (low, high), unit in (("--fs", fs_hz, SWEEP_FS_HZ, "Hz"),
+                                              ("--duration", duration_s, SWEEP_S, "s")):
+        if not low <= value <= high:
+            raise RT60Error(f"{option} {value:g} is not allowed: it must be from {low:g} "
+                            f"to {high:g} {unit}.")
+    if not (0 < f_start_hz < f_stop_hz < fs_hz / 2):
+        raise RT60Error(f"sweep {f_start_hz:g} .. {f_stop_hz:g} Hz is not allowed: it must "
+                        f"rise and stay below the Nyquist frequency ({fs_hz / 2:g} Hz).")
+    sweep = exponential_sweep(f_start_hz, f_stop_hz, duration_s, fs_hz)
+    with written(new_file(out, "file"), "file", new=True) as partial:
+        wavfile.write(partial, int(fs_hz), sweep.astype("float32"))
+
+
 def exponential_sweep(f_start_hz: float, f_stop_hz: float, duration_s: float,
                       fs_hz: float) -> np.ndarray:
     """The exponential sine sweep (Farina) to play for an RT60 measurement."""
@@ -130,9 +155,11 @@ def _check_bands(bands: Sequence[float], fs_hz: float, n: int,
                             "is too short to hold a decay in that band.")
 
 
-def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_HZ
+def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_HZ,
+                 on_decay: Callable[[float, np.ndarray, np.ndarray], None] | None = None
                  ) -> list[BandResult]:
-    """EDT, T20 and T30 in each octave band of an impulse response."""
+    """EDT, T20 and T30 in each octave band of an impulse response; on_decay(band, time_s,
+    decay_db) receives each band's energy decay curve (the GUI's decay plot)."""
     import pyfar as pf
     import pyrato.edc
     import pyrato.parameters
@@ -172,6 +199,9 @@ def rt60_from_ir(ir: np.ndarray, fs_hz: float, bands: Sequence[float] = OCTAVES_
                 values = {t: float(np.ravel(
                     pyrato.parameters.reverberation_time_linear_regression(edc, T=t))[0])
                     for t in ("EDT", "T20", "T30")}
+                if on_decay is not None:
+                    on_decay(band, np.asarray(edc.times), 10 * np.log10(np.maximum(
+                        np.asarray(edc.time[0]), 1e-30)))
             except (ValueError, IndexError, ZeroDivisionError) as exc:
                 raise RT60Error(f"band {band:g} Hz has no measurable decay ({exc}): check "
                                 "that the file holds an impulse response or a sweep "

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -25,10 +26,12 @@ from PySide6.QtWidgets import (
     QFileDialog,
     QHBoxLayout,
     QLabel,
+    QLineEdit,
     QListWidget,
     QListWidgetItem,
     QProgressBar,
     QPushButton,
+    QSizePolicy,
     QSplitter,
     QTableWidget,
     QTableWidgetItem,
@@ -52,6 +55,7 @@ from labapp.replay import (
     Replayed,
     heatmap_speakers,
     point_errors,
+    predicted_frame,
     replay_runs,
     statistics,
     writable_folder,
@@ -71,14 +75,20 @@ class ReplayJob(QObject):
     stopped = Signal(str)  # by the operator: not an error
 
     def __init__(self, path: Path, runs: tuple[EstimatorRun, ...],
-                 cal: Calibration | None = None) -> None:
+                 cal: Calibration | None = None,
+                 options: points_view.ReplayOptions = points_view.AS_RECORDED) -> None:
         super().__init__()
         self.path, self.runs, self.cal, self.cancel = path, runs, cal, CancelToken()
+        self.options = options
+        self.predicted: pd.DataFrame | None = None  # --predict-alpha's simulated room
 
     def run(self) -> None:
         try:
             result = points_view.replay_session(self.path, self.runs, self.cal,
-                                                self._advance, self.cancel)
+                                                self._advance, self.cancel, self.options)
+            if self.options.predict_alpha is not None:
+                self.predicted = predicted_frame(result.session, self.options.predict_alpha,
+                                                 self.runs)
         except Cancelled:
             self.stopped.emit(f"{self.path.name}: replay stopped; press Refresh or open it "
                               "again.")
@@ -117,7 +127,7 @@ class AnalysisView(QWidget, JobView):
         self.estimator_box.addItems(self.labels)
         self.estimator_box.setCurrentText(self.labels[0])  # the recommended estimator
         self.estimator_box.currentTextChanged.connect(self._draw)
-        self.estimator_box.setToolTip("The estimator the heatmap shows (its CDF is drawn too)")
+        self.estimator_box.setToolTip("The estimator the heatmap shows")
         self.heatmap_of = QComboBox()
         self.heatmap_of.addItems(["per capture", "fused per point"])
         self.heatmap_of.setToolTip("per capture: the mean |error| of a point's windows; fused "
@@ -138,6 +148,29 @@ class AnalysisView(QWidget, JobView):
                                    "several times the export's time")
         refresh = QPushButton("Refresh")
         refresh.clicked.connect(self.refresh)
+        # labapp replay's options: the session is replayed again when one changes
+        self.options = points_view.AS_RECORDED
+        self.refine = QCheckBox("refined picks")
+        self.refine.setToolTip("Sub-sample refinement of each pick (labapp replay --refine)")
+        self.adc_bits = QLineEdit()
+        self.adc_bits.setPlaceholderText("as recorded")
+        self.adc_bits.setToolTip("Emulate a node ADC of this resolution, 1 to 24 bits "
+                                 "(labapp replay --adc-bits); empty: the windows as recorded")
+        self.sound_speed = QLineEdit()
+        self.sound_speed.setPlaceholderText("the set-up's")
+        self.sound_speed.setToolTip("Override the speed of sound, 250 to 400 m/s (labapp "
+                                    "replay --sound-speed); empty: the set-up's")
+        self.predict = QLineEdit()
+        self.predict.setPlaceholderText("none")
+        self.predict.setToolTip("Also simulate the grid in the room with this uniform "
+                                "absorption, 0 to below 1 (e.g. Sabine's, from the RT60 tab; "
+                                "labapp replay --predict-alpha): Compare sessions shows it")
+        self.predictions: dict[str, pd.DataFrame] = {}  # statistics of the predicted rooms
+        for edit in (self.adc_bits, self.sound_speed, self.predict):
+            edit.setMaximumWidth(110)
+            edit.editingFinished.connect(self._options_changed)
+        self.refine.toggled.connect(self._options_changed)
+        self.options_text = QLabel()
         self.status = QLabel()
         self.status.setWordWrap(True)  # a long sentence wraps rather than losing its end
         self.status.setMinimumHeight(2 * self.status.fontMetrics().lineSpacing() + 4)
@@ -156,14 +189,20 @@ class AnalysisView(QWidget, JobView):
         top = QHBoxLayout()
         for w in (QLabel("Session"), self.session_box, QLabel("Heatmap of"), self.estimator_box,
                   self.heatmap_of, self.speaker_box, open_button, refresh, export_button,
-                  self.export_svg,
-                  self.calibration):
+                  self.export_svg, self.calibration):
             top.addWidget(w)
         top.addStretch(1)
+        options_row = QHBoxLayout()  # labapp replay's options
+        for option in (QLabel("Replay with"), self.refine, QLabel("ADC bits"), self.adc_bits,
+                       QLabel("sound speed (m/s)"), self.sound_speed,
+                       QLabel("predicted room's absorption"), self.predict):
+            options_row.addWidget(option)
+        options_row.addStretch(1)
         status_row = QHBoxLayout()
         status_row.addWidget(self.title)
         status_row.addWidget(self.provenance)
         status_row.addWidget(self.calibration.excluded)
+        status_row.addWidget(self.options_text)
         status_row.addWidget(self.status, 1)
         status_row.addWidget(self.progress)
         status_row.addWidget(self.stop_button)
@@ -224,6 +263,9 @@ class AnalysisView(QWidget, JobView):
         dl = QVBoxLayout(drill)
         self.drill_label = QLabel("Click a cell of the heatmap.")
         self.drill_label.setStyleSheet("font-weight: bold")
+        self.drill_label.setWordWrap(True)  # a long line of windows would widen the panel
+        self.drill_label.setSizePolicy(QSizePolicy.Policy.Ignored,
+                                       QSizePolicy.Policy.Preferred)
         dl.addWidget(self.drill_label)
         dl.addWidget(self.drill_windows)
         dl.addWidget(self.drill_corr)
@@ -235,23 +277,29 @@ class AnalysisView(QWidget, JobView):
         tabs.addTab(self.statistics_panel, "Statistics")
         tabs.addTab(drill, "Point drill-down")
         tabs.addTab(self.compare, "Compare sessions")
-        split = QSplitter()
+        split = self.split = QSplitter()
         split.addWidget(self.heatmap)
         split.addWidget(tabs)
         split.setSizes([600, 800])
         layout = QVBoxLayout(self)
         layout.addLayout(top)
+        layout.addLayout(options_row)
         layout.addLayout(status_row)
         layout.addWidget(self.error)
         layout.addWidget(split, 1)
 
     # --- sessions ----------------------------------------------------------------------
 
+    def shown_path(self) -> Path | None:
+        """The file of the session shown (None before one is)."""
+        shown = self.sessions.get(self.current or "")
+        return None if shown is None else shown[0].path
+
     def open_session(self, path: Path) -> None:
         """Replay the session on a worker thread (progress bar, Stop), then show it."""
         if self._says_busy(f"open {path}"):
             return
-        job = ReplayJob(Path(path), self.runs, self.calibration.calibration)
+        job = ReplayJob(Path(path), self.runs, self.calibration.calibration, self.options)
         job.replayed.connect(self._replayed, Qt.ConnectionType.QueuedConnection)
         self._begin(job, job.replayed, f"replaying {Path(path).name} with {len(self.runs)} "
                     "estimator runs...")
@@ -270,16 +318,48 @@ class AnalysisView(QWidget, JobView):
         self.progress.setValue(done)
 
     def _replayed(self, result: Replayed) -> None:
+        predicted = self._job.predicted if self._job is not None else None
         self._show_busy(False)
         session, frame = result.session, result.frame
         stats = statistics(frame, result.labels)
         self.sessions[session.name] = (session, frame, stats)
+        self.predictions.pop(session.name, None)
+        if predicted is not None:  # Compare sessions shows it beside the measured one
+            self.predictions[session.name] = statistics(predicted, [r.label for r in
+                                                                    self.runs])
         self.replays[session.name] = result
         if self.session_box.findText(session.name) < 0:
             self.session_box.addItem(session.name)
         self.session_box.setCurrentText(session.name)
         self._select_session(session.name)
         self._fill_compare()
+
+    def _options_changed(self) -> None:
+        """The replay options as typed: checked as labapp replay checks them; a change
+        replays the session shown again."""
+        from argparse import ArgumentTypeError
+
+        from labapp.argtypes import absorption, adc_bits, sound_speed
+
+        values: dict[str, Any] = {}
+        for name, edit, check in (("ADC bits", self.adc_bits, adc_bits),
+                                  ("Sound speed (m/s)", self.sound_speed, sound_speed),
+                                  ("Predicted room's absorption", self.predict, absorption)):
+            text = edit.text().strip()
+            try:
+                values[name] = check(text) if text else None
+            except ArgumentTypeError as exc:
+                self._failed(f"{name} = {exc}.")
+                return
+        options = points_view.ReplayOptions(self.refine.isChecked(), values["ADC bits"],
+                                            values["Sound speed (m/s)"],
+                                            values["Predicted room's absorption"])
+        if options == self.options:
+            return
+        self.options = options
+        self.options_text.setText(options.text())
+        self.error.hide()
+        self.refresh()
 
     def refresh(self) -> None:
         if self.current is not None:
@@ -394,10 +474,10 @@ class AnalysisView(QWidget, JobView):
         self.estimator_box.blockSignals(False)
 
     def cdf_shown(self) -> list[str]:
-        """The ticked estimators, and the heatmap's."""
+        """The ticked estimators (the heatmap's only if its box is ticked)."""
         ticked = {self.cdf_runs.item(k).text() for k in range(self.cdf_runs.count())
                   if self.cdf_runs.item(k).checkState() == Qt.CheckState.Checked}
-        return [k for k in self.labels if k in ticked or k == self.estimator_box.currentText()]
+        return [k for k in self.labels if k in ticked]
 
     def show_in_cdf(self, labels: list[str]) -> None:
         self.cdf_runs.blockSignals(True)
@@ -416,6 +496,9 @@ class AnalysisView(QWidget, JobView):
             return
         errors = {k: absolute_errors(frame[k], frame["true_distance_m"])
                   for k in self.cdf_shown()}
+        if not errors:  # nothing ticked: an empty panel, not a stale figure
+            self.cdf.clear()
+            return
         if self.cdf_fused.isChecked():
             errors |= points_view.fused_errors(self.replays[self.current].points, list(errors))
         scale: plots.Scale = "linear" if self.scale_box.currentText() == "linear" else "log"
@@ -435,6 +518,9 @@ class AnalysisView(QWidget, JobView):
     def _fill_compare(self) -> None:
         rows = [stats.assign(session=name).reset_index()
                 for name, (_, _, stats) in self.sessions.items()]
+        rows += [stats.assign(session=f"{name} (predicted room, alpha "
+                              f"{self.options.predict_alpha:g})").reset_index()
+                 for name, stats in self.predictions.items()]
         table = pd.concat(rows)[["session", "estimator", *STAT_COLUMNS]]
         self._fill_table(self.compare, table)
 
@@ -470,7 +556,8 @@ class AnalysisView(QWidget, JobView):
         fused = points_view.drill_text(self.replays[self.current],  # type: ignore[index]
                                        point, self.estimator_box.currentText(), speaker)
         self.drill_label.setText(
-            f"Point {point} at ({where['x']:.2f}, {where['y']:.2f}, {where['z']:.2f}) m: "
+            f"Point {points_view.point_number(point)} at ({where['x']:.2f}, "
+            f"{where['y']:.2f}, {where['z']:.2f}) m: "
             f"{len(rows)} window(s){heard}, true distance {truth:.3f} m\n{fused}")
         for plot in (self.drill_windows, self.drill_corr):  # our own items only:
             legend = plot.getPlotItem().legend            # PlotItem.clear() crashes

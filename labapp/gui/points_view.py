@@ -12,6 +12,7 @@ fused estimate in its drill-down.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,9 +41,38 @@ from labapp.session.session import Session
 POINT_COLUMNS = ["p50", "p95", "n"]
 
 
+def point_number(index: int) -> int:
+    """The number the GUI shows for a grid point: 1 for the grid's first (the session and
+    its tables keep the 0-based index)."""
+    return index + 1
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """labapp replay's --refine, --adc-bits, --sound-speed and --predict-alpha."""
+
+    refine: bool = False
+    adc_bits: int | None = None
+    sound_speed_mps: float | None = None
+    predict_alpha: float | None = None  # the room predicted beside, in the comparison
+
+    def text(self) -> str:
+        """What the replay shown used, beside the session's name ('' for the defaults)."""
+        parts = (["picks refined"] if self.refine else []) + (
+            [f"{self.adc_bits}-bit ADC"] if self.adc_bits is not None else []) + (
+            [f"c = {self.sound_speed_mps:g} m/s"] if self.sound_speed_mps is not None else []) + (
+            [f"the room predicted at alpha {self.predict_alpha:g}"]
+            if self.predict_alpha is not None else [])
+        return "replayed with " + ", ".join(parts) if parts else ""
+
+
+AS_RECORDED = ReplayOptions()  # no option: the windows as recorded, the set-up's sound speed
+
+
 def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration | None,
-                   on_advance: Callable[[int, int], None], cancel: CancelToken) -> Replayed:
-    """What `labapp replay [--calibration CAL]` computes for one session (replay_session);
+                   on_advance: Callable[[int, int], None], cancel: CancelToken,
+                   options: ReplayOptions = AS_RECORDED) -> Replayed:
+    """What `labapp replay [--calibration CAL] [options]` computes for one session;
     progress counts the per-capture replay as the first half, the points' alignment as the
     next three eighths and their fused estimates as the last."""
     # the windows stream from the file (bounded memory for a session of any size), shared
@@ -57,8 +87,9 @@ def replay_session(path: Path, runs: tuple[EstimatorRun, ...], cal: Calibration 
         unit = total // 8
         on_advance(start * unit + done * width * unit // max(jobs, 1), total)
 
-    replayed = replay.replay_session(session, runs, cal, workers=None, cancel=cancel,
-                                     on_advance=advance)
+    replayed = replay.replay_session(session, runs, cal, options.adc_bits,
+                                     options.sound_speed_mps, options.refine, workers=None,
+                                     cancel=cancel, on_advance=advance)
     on_advance(total, total)  # all median fallbacks: no fused job reported its end
     return replayed
 
@@ -75,8 +106,9 @@ def fusion_text(points: pd.DataFrame) -> str:
 def excluded_text(excluded: tuple[int, ...]) -> str:
     if not excluded:
         return ""
-    return (f"points {', '.join(map(str, excluded))} made the calibration and are left out "
-            "of the statistics and figures")
+    numbers = ", ".join(str(point_number(p)) for p in excluded)
+    return (f"points {numbers} made the calibration and are left out of the statistics "
+            "and figures")
 
 
 def with_fused(stats: pd.DataFrame, points: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
@@ -91,7 +123,7 @@ def drill_text(replayed: Replayed, point: int, label: str, speaker: int | None =
     """The point's fused estimate of `label` next to its windows' ones, and how it fused;
     with several speakers, each speaker's (S1, S2, ...), or only `speaker`'s."""
     if point in replayed.excluded:
-        return f"{label}: point {point} made the calibration and is left out."
+        return f"{label}: point {point_number(point)} made the calibration and is left out."
     lines = []
     windows = replayed.frame[replayed.frame["point"] == point]
     fused = replayed.points[replayed.points["point"] == point]

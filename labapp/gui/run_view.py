@@ -2,7 +2,8 @@
 
 The procedure (labapp.procedure) runs off the GUI thread; its events come back as a Qt signal
 together with the capture's distance profile, computed on the worker too, so the GUI only
-draws. The time from a window's arrival to its plots on screen is measured for every capture.
+draws. The time from a window's arrival to its plots on screen is measured for every capture
+(latencies_ms: for the tests and the stall meter, not the operator).
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ import logging
 import shutil
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -22,10 +23,13 @@ import pyqtgraph as pg
 from PySide6.QtCore import QCoreApplication, QObject, Qt, QThread, QTimer, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
+    QAbstractButton,
+    QApplication,
     QCheckBox,
     QGridLayout,
     QHBoxLayout,
     QLabel,
+    QMessageBox,
     QProgressBar,
     QPushButton,
     QTableWidget,
@@ -34,11 +38,12 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from drivers.base import BaseDriver
-from labapp.acquisition import compressor_for
+from drivers.base import BaseDriver, DaqError
 from labapp.errors import UserError
 from labapp.gui import live, theme
+from labapp.gui.points_view import point_number
 from labapp.gui.review import Review
+from labapp.gui.setup_view import draw_speakers
 from labapp.gui.threads import start_worker, wait_for
 from labapp.positioner import Confirm, ManualPositioner
 from labapp.procedure import (
@@ -48,38 +53,68 @@ from labapp.procedure import (
     Finished,
     GridProcedure,
     Paused,
+    PointDone,
     PointStarted,
     Resumed,
     instruction,
 )
-from labapp.ranging import default_runs, estimate_distances
+from labapp.ranging import default_runs
 from labapp.ranging.estimators import paper_highlights
 from labapp.record import procedure_for, resume_session
+from labapp.session.points import PointState, point_states
 from labapp.session.session import create_session
 from labapp.session.store import RunStatus, SessionError, SessionStore
 from labapp.setup import SessionSetup
 
-PAUSED = "Paused: press Resume to go on, Abort to stop."
+PAUSED = "Paused: press Resume (P) to go on, Abort (A) to stop."
+RAW_TITLE = "Receive window"
+KEYS = {"Capture": "Space", "Skip": "S", "Redo": "R", "Pause": "P", "Resume": "P",
+        "Abort": "A"}  # each control's key, shown on it
 SHOWN_PICKS = (default_runs()[0].label, *paper_highlights())  # the recommended one first
 RUN_LABELS = [r.label for r in default_runs()]  # an estimator's colour: its place here
 
 
 @dataclass(frozen=True)
 class Update:
-    """One event and, for a capture, its distance profile (one object per signal: PySide6
-    mishandles a bare None passed through a queued Signal(object))."""
+    """One event of the run; a capture's estimates come as a second Update with its
+    distance profile (`estimated`)."""
 
     event: Event
     profile: Any = None
+    estimated: bool = False
+
+
+DRAIN_MS = 50  # how often the Run tab takes the worker's updates
+
+def check_devices(setup: SessionSetup) -> None:
+    """An NI set-up starts only with the NI-DAQmx runtime installed and every device it
+    names present (what the driver checks when the run configures it, before a session
+    file is made); the mock needs nothing."""
+    if setup.device.kind != "nidaq":
+        return
+    from drivers.nidaq import require_devices
+
+    names = sorted(set(filter(None, (setup.device.name, setup.device.rx_name))))
+    try:
+        require_devices(names)
+    except DaqError as exc:
+        raise UserError(f"Not started: {exc}") from None
+
+
+def windows_per_point(setup: SessionSetup) -> int:
+    """Repetitions x speakers: the windows a point is complete with."""
+    return setup.repetitions * len(setup.played)
 
 
 class Worker(QObject):
     """Builds the driver and the procedure on its thread (a mock room takes seconds to set
-    up), runs it, and forwards every event; a capture comes with its estimates and distance
-    profile, computed in the live-estimates process (labapp.gui.live)."""
-
-    happened = Signal(object)  # not "event": that would shadow QObject.event()
-    ready = Signal(object)  # the procedure, once it exists
+    up), runs it, and queues every event in `updates`; the newest capture's estimates and
+    distance profile follow there, from the live-estimates process (labapp.gui.live: the
+    recording does not wait for them). The GUI takes the queue every DRAIN_MS: a queued
+    signal per capture woke the GUI thread each time, and each wake-up made the recording
+    thread wait up to the interpreter's 5 ms switch interval for its lock (the run went at
+    half its pace with nothing drawn)."""
+    ready = Signal(object)  # (the procedure, its points' states), once it exists
     done = Signal(str)
 
     def __init__(self, setup: SessionSetup, open_store: Callable[[], SessionStore],
@@ -91,21 +126,17 @@ class Worker(QObject):
         self.store: SessionStore | None = None
         self.make_driver = make_driver
         self.abort_early = threading.Event()  # Abort pressed before the procedure existed
-        self.runs = default_runs()
+        self.estimates = live.LatestEstimates(setup.ranging, default_runs(), self._estimated)
+        self.updates: deque[Update] = deque()  # appended here, taken by the GUI thread
 
     def _forward(self, event: Event) -> None:
-        profile = None
+        self.updates.append(Update(event))
         if isinstance(event, CaptureDone):
-            try:
-                estimates, profile = live.live_estimates(self.setup.ranging, event.record,
-                                                         self.runs)
-            except (BrokenProcessPool, OSError):  # no child process: here, as before
-                comp = compressor_for(self.setup.ranging, event.record)
-                profile = comp.profile(event.record.samples_v)
-                estimates = {k: float(np.asarray(v)[0]) for k, v in estimate_distances(
-                    comp, event.record.samples_v, self.runs).items()}
-            event = replace(event, estimates_m=estimates)
-        self.happened.emit(Update(event, profile))
+            self.estimates.offer(event, event.record)
+
+    def _estimated(self, event: CaptureDone, estimates: dict[str, float], profile: Any
+                   ) -> None:
+        self.updates.append(Update(replace(event, estimates_m=estimates), profile, True))
 
     def run(self) -> None:
         state = RunStatus.FAILED
@@ -119,21 +150,23 @@ class Worker(QObject):
             except UserError as exc:  # a session or a driver that cannot start: one sentence
                 if self.store is not None:
                     self.store.set_status(RunStatus.FAILED, str(exc))
-                self.happened.emit(Update(Failed(str(exc))))
+                self.updates.append(Update(Failed(str(exc))))
                 return
             if self.manual:  # step through the mock's points by hand
                 procedure.positioner = ManualPositioner(self.confirm, driver.receiver_motion())
-            self.ready.emit(procedure)
+            states = point_states(store, windows_per_point(self.setup))
+            self.ready.emit((procedure, states))
             if self.abort_early.is_set():
                 procedure.abort()
             state = procedure.run()
         except Exception as exc:  # an unexpected bug: report it, the session says 'failed'
             logging.getLogger(__name__).exception("the run failed")
-            self.happened.emit(Update(Failed(f"{type(exc).__name__}: {exc}")))
+            self.updates.append(Update(Failed(f"{type(exc).__name__}: {exc}")))
             state = RunStatus.FAILED
         finally:
             if self.store is not None:
                 self.store.close()
+            self.estimates.wait()  # the last capture's estimates are shown before the end
             self.done.emit(state)
 
 
@@ -164,13 +197,16 @@ class RunView(QWidget):
         self._redraw.setSingleShot(True)
         self._redraw.setInterval(100)
         self._redraw.timeout.connect(self._draw_latest)
+        self._updates: deque[Update] = deque()  # the running worker's
+        self._drain = QTimer(self)
+        self._drain.setInterval(DRAIN_MS)
+        self._drain.timeout.connect(self._take_updates)
 
         self.instruction = QLabel("Check the set-up, then press Start.")
         self.instruction.setStyleSheet("font-size: 15px; font-weight: bold")
         self.instruction.setWordWrap(True)
         self.message = QLabel()
         self.message.setWordWrap(True)
-        self.message.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold")
         self.progress = QProgressBar()
         self.eta = QLabel()
         self.start_button = QPushButton("Start")
@@ -190,26 +226,27 @@ class RunView(QWidget):
                                   "font-weight: bold; padding: 5px")
         self.banner.hide()
         self.manual = QCheckBox("Step through points (press Capture or Space at each)")
-        self.buttons = {name: QPushButton(name) for name in
-                        ("Capture", "Skip", "Redo", "Pause", "Resume", "Abort")}
-        for name, tip in (("Capture", "Take this point's windows (Space)"),
+        self.buttons = {name: QPushButton(f"{name} ({KEYS[name]})") for name in KEYS}
+        for name, tip in (("Capture", "Take this point's windows"),
                           ("Skip", "Skip the point waiting, or the rest of this point's "
                                    "windows"),
                           ("Redo", "Take the last captured point again after this one"),
                           ("Pause", "Stop after the window being taken"),
                           ("Resume", "Go on from a pause"),
-                          ("Abort", "Stop; every window so far is kept, the session can be "
-                                    "resumed")):
-            self.buttons[name].setToolTip(tip)
+                          ("Abort", "Stop, once confirmed; every window so far is kept, the "
+                                    "session can be resumed")):
+            self.buttons[name].setToolTip(f"{tip} (key: {KEYS[name]})")
         for name, handler in (("Capture", self.capture), ("Skip", self.skip),
                               ("Redo", self.redo), ("Pause", self.pause),
-                              ("Resume", self.resume), ("Abort", self.abort)):
+                              ("Resume", self.resume), ("Abort", self.confirm_abort)):
             self.buttons[name].clicked.connect(handler)
-        # Space captures wherever the focus is in the window, while this tab is shown (with
-        # a widget-and-children context it did nothing until the operator clicked in here)
-        space = QShortcut(QKeySequence(Qt.Key.Key_Space), self)
-        space.setContext(Qt.ShortcutContext.WindowShortcut)
-        space.activated.connect(self._space)
+        # the keys work wherever the focus is while this tab is shown (a shortcut of a
+        # hidden widget does not fire), but Space presses a focused button or box first
+        for key, handler in (("Space", self._space), ("S", self.skip), ("R", self.redo),
+                             ("P", self._pause_or_resume), ("A", self.confirm_abort)):
+            shortcut = QShortcut(QKeySequence(key), self)
+            shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
+            shortcut.activated.connect(handler)
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         bar = QHBoxLayout()
         bar.addWidget(self.start_button)
@@ -221,11 +258,11 @@ class RunView(QWidget):
         bar.addStretch(1)
 
         self.map_plot = pg.PlotWidget()
-        theme.style_plot(self.map_plot, "Grid: current point in red, speaker as a star",
+        theme.style_plot(self.map_plot, "Grid: current point in red, speakers as stars",
                          ("x", "m"), ("y", "m"), grid=False)
         self.map_plot.setAspectLocked(True)
         self.raw_plot = pg.PlotWidget()
-        theme.style_plot(self.raw_plot, "Receive window", ("time after wake-up", "s"),
+        theme.style_plot(self.raw_plot, RAW_TITLE, ("time after wake-up", "s"),
                          ("microphone", "V"), grid=False)
         self.corr_plot = pg.PlotWidget()
         theme.style_plot(self.corr_plot, "Correlation over distance: |R|, envelope, picks, "
@@ -239,6 +276,7 @@ class RunView(QWidget):
                                         symbolBrush=theme.POINTS, symbolPen=None)
         self._speaker = self.map_plot.plot(pen=None, symbol="star", symbolSize=16,
                                            symbolBrush=theme.SPEAKER, symbolPen=theme.TEXT)
+        self._speaker_labels: list[pg.TextItem] = []  # S1, S2, ...
         self._here = self.map_plot.plot(pen=None, symbol="o", symbolSize=14,
                                         symbolBrush=theme.CURRENT, symbolPen=theme.TEXT)
         self._raw = self.raw_plot.plot(pen=theme.pen(theme.COLOURS[0], 1.2), antialias=False)
@@ -263,12 +301,23 @@ class RunView(QWidget):
         self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table.setHorizontalHeaderLabels(["estimator", "estimate (m)", "error (m)"])
         self.table.horizontalHeader().setStretchLastSection(True)
+        # every point: captured, skipped, redone or still to take
+        self.points_table = QTableWidget(0, 3)
+        self.points_table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.points_table.setHorizontalHeaderLabels(["point", "x, y (m)", "windows"])
+        self.points_table.verticalHeader().setVisible(False)
+        self.points_table.horizontalHeader().setStretchLastSection(True)
+        self._states: dict[int, PointState] = {}
+        self._rows: dict[int, int] = {}  # point index -> its row
+        self._changed_rows: set[int] = set()  # rows to draw again
+        self._to_redo: set[int] = set()  # Redo pressed, the point not yet taken again
 
         plots = QGridLayout()
         plots.addWidget(self.map_plot, 0, 0)
         plots.addWidget(self.raw_plot, 0, 1)
         plots.addWidget(self.corr_plot, 1, 0, 1, 2)
-        plots.addWidget(self.table, 0, 2, 2, 1)
+        plots.addWidget(self.table, 0, 2)
+        plots.addWidget(self.points_table, 1, 2)
         plots.setColumnStretch(0, 2)
         plots.setColumnStretch(1, 2)
         plots.setColumnStretch(2, 2)
@@ -291,6 +340,7 @@ class RunView(QWidget):
             raise SessionError(f"session {out} already exists: type another file name for "
                                "the new session, or press Resume session... to continue "
                                "recording into that one.")
+        check_devices(setup)  # before any file is made
         self._launch(setup, Path(out), lambda: create_session(setup, out), 0)
 
     def resume_session(self, path: Path) -> None:
@@ -315,18 +365,23 @@ class RunView(QWidget):
         self.review = None
         self.banner.hide()
         self.latencies_ms.clear()
-        self.message.setText("")
+        self._redoing = None
+        self.say("")
         self.eta.setText("")
         self._paused, self._captured_point, self._current = False, None, None
         self.procedure = None  # until the worker has built it (ready)
         self._ranges = ()
         self._first_count = stored
-        self._draw_grid(None)
-        self.progress.setMaximum(len(setup.grid.points) * setup.repetitions)
+        self._to_redo = set()
+        expected = windows_per_point(setup)
+        self._show_states([PointState(p.index, 0, expected) for p in setup.grid.points])
+        self._draw_grid()
+        self.progress.setMaximum(len(setup.grid.points) * expected)
         self.progress.setValue(self._first_count)
         self.instruction.setText("Starting: setting up the device...")
         worker = Worker(setup, open_store, self._confirm, self.manual.isChecked(), make_driver)
-        worker.happened.connect(self._on_event, Qt.ConnectionType.QueuedConnection)
+        self._updates = worker.updates
+        self._drain.start()
         worker.ready.connect(self._on_ready, Qt.ConnectionType.QueuedConnection)
         worker.done.connect(self._on_done, Qt.ConnectionType.QueuedConnection)
         self._worker = worker
@@ -343,8 +398,10 @@ class RunView(QWidget):
 
     _worker: Worker | None = None
 
-    def _on_ready(self, procedure: GridProcedure) -> None:
+    def _on_ready(self, ready: tuple[GridProcedure, list[PointState]]) -> None:
+        procedure, states = ready
         self.procedure = procedure
+        self._show_states(states)  # a resumed session's points as stored
         self._started = time.monotonic()  # the pace of the captures, not of the set-up
         self._refresh_controls()
 
@@ -383,8 +440,19 @@ class RunView(QWidget):
         return True
 
     def _space(self) -> None:
-        if self.isVisible():
-            self.capture()
+        """Space presses the focused button or check box; elsewhere it captures."""
+        focus = QApplication.focusWidget()
+        if isinstance(focus, QAbstractButton) and self.isAncestorOf(focus):
+            if focus.isEnabled():
+                focus.click()
+            return
+        self.capture()
+
+    def _pause_or_resume(self) -> None:
+        if self._paused:
+            self.resume()
+        else:
+            self.pause()
 
     def capture(self) -> None:
         if self._active and not self._paused:
@@ -401,10 +469,18 @@ class RunView(QWidget):
 
     def redo(self) -> None:
         if self.procedure is not None and self._captured_point is not None:
-            self.procedure.redo(self._captured_point.index)
-            self.message.setText(f"Point {self._captured_point.index} will be taken again "
-                                 "after the current one; its earlier windows are kept, "
-                                 "marked superseded.")
+            index = self._captured_point.index
+            self.procedure.redo(index)
+            self._redoing = index
+            self._to_redo.add(index)
+            self.say(f"Point {point_number(index)} will be taken again after the current "
+                     "one; its earlier windows are kept, marked superseded.")
+
+    _redoing: int | None = None  # the point a Redo's message is about, until it is taken
+
+    def say(self, text: str, error: bool = False) -> None:
+        """The message line (theme.say)."""
+        theme.say(self.message, text, error)
 
     def pause(self) -> None:
         if self.procedure is None or self._paused:
@@ -426,6 +502,18 @@ class RunView(QWidget):
             self.instruction.setText(instruction(self._waiting))
         self._refresh_controls()
 
+    def confirm_abort(self) -> None:
+        """Abort once the operator says so (No is the default: a stray Enter goes on)."""
+        if not self._active:
+            return
+        answer = QMessageBox.question(
+            self, "Abort the run?", "Stop recording now? Every window recorded so far is "
+            "kept; the session can be resumed later.",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.No)
+        if answer == QMessageBox.StandardButton.Yes:
+            self.abort()
+
     def abort(self) -> None:
         if self._worker is not None:
             self._worker.abort_early.set()
@@ -444,26 +532,31 @@ class RunView(QWidget):
     _current: Any = None
 
     def _on_event(self, update: Update) -> None:
-        event, profile = update.event, update.profile
+        event = update.event
         if isinstance(event, PointStarted):
             self._current = event.point
             where = f"({event.point.x:.2f}, {event.point.y:.2f}, {event.point.z:.2f}) m"
-            text = instruction(event.point) if self._manual() else (
-                f"Point {event.position} of {event.total}: " + (
+            if event.point.index == self._redoing:  # the redo is under way: said
+                self._redoing = None
+                self.say("")
+            if event.point.index in self._to_redo:  # its earlier windows: superseded
+                self._to_redo.discard(event.point.index)
+                self._update_state(event.point.index, PointState.redone)
+            number = point_number(event.point.index)
+            text = f"Point {number}: {instruction(event.point)}" if self._manual() else (
+                f"Point {number} (visit {event.position} of {event.total}): " + (
                     f"the windows recorded at {where}" if self.review is not None else
                     f"the virtual microphone moves to {where}"))
             if not self._paused:
                 self.instruction.setText(text)
-            self._draw_grid(event.point)
+            self._here.setData([event.point.x], [event.point.y])
         elif isinstance(event, CaptureDone):
             self._captured_point = event.point
+            self._update_state(event.point.index, PointState.captured)
             self.progress.setValue(event.captured)
             self.eta.setText(self._eta_text(event.captured, event.total))
-            # the plots and the table follow at most ten times a second: captures may come
-            # faster than anyone reads them, and drawing each would keep the GUI busy
-            self._latest = (event, profile)
-            if not self._redraw.isActive():
-                self._redraw.start()
+        elif isinstance(event, PointDone) and event.skipped:
+            self._update_state(event.point.index, PointState.skipped)
         elif isinstance(event, Paused):
             self._paused = True
             self.instruction.setText(PAUSED)
@@ -471,11 +564,30 @@ class RunView(QWidget):
             if not self._paused:
                 self.instruction.setText("Running.")
         elif isinstance(event, Failed):
-            self.message.setText(f"Stopped: {event.reason} The session is kept and can be "
-                                 "resumed.")
+            self.instruction.setText("Stopped.")
+            self.say(f"Stopped: {event.reason} The session is kept and can be resumed.",
+                     error=True)
         elif isinstance(event, Finished):
             self.instruction.setText(f"Session {event.status}: {event.captured} captures.")
         self._refresh_controls()
+
+    def _take_updates(self) -> None:
+        """Every update the worker has queued since the last time, in order."""
+        updates = self._updates
+        while updates:
+            update = updates.popleft()
+            if update.estimated:
+                self._on_estimated(update)
+            else:
+                self._on_event(update)
+
+    def _on_estimated(self, update: Update) -> None:
+        """A capture's estimates: the plots and the table follow at most ten times a
+        second (captures come faster than anyone reads them; drawing each would keep the
+        GUI busy)."""
+        self._latest = (update.event, update.profile)  # type: ignore[assignment]
+        if not self._redraw.isActive():
+            self._redraw.start()
 
     def _on_awaiting(self) -> None:
         self._refresh_controls()
@@ -483,7 +595,43 @@ class RunView(QWidget):
     def _manual(self) -> bool:
         return self.procedure is not None and self.procedure.positioner.manual
 
+    def _show_states(self, states: list[PointState]) -> None:
+        """The point list, one row per grid point."""
+        self._states = {st.index: st for st in states}
+        self._rows = {st.index: row for row, st in enumerate(states)}
+        self._changed_rows = set(self._rows.values())
+        self.points_table.setRowCount(len(states))
+        xyz = {p.index: p for p in self.setup.grid.points} if self.setup is not None else {}
+        for row, st in enumerate(states):
+            p = xyz.get(st.index)
+            where = "" if p is None else f"{p.x:.2f}, {p.y:.2f}"
+            self.points_table.setItem(row, 0, QTableWidgetItem(str(point_number(st.index))))
+            self.points_table.setItem(row, 1, QTableWidgetItem(where))
+        self._fill_states()
+
+    def _update_state(self, index: int, change: Callable[[PointState], PointState]) -> None:
+        if index in self._states:
+            self._states[index] = change(self._states[index])
+            self._changed_rows.add(self._rows[index])
+            if not self._redraw.isActive():
+                self._redraw.start()
+
+    def _fill_states(self) -> None:
+        """The rows whose point changed since last drawn (at most ten times a second)."""
+        for index, row in self._rows.items():
+            if row in self._changed_rows:
+                self.points_table.setItem(row, 2, QTableWidgetItem(self._states[index].text()))
+        self._changed_rows = set()
+
+    def point_list(self) -> list[str]:
+        """The point list as shown: 'number: state' per row."""
+        def cell(row: int, column: int) -> str:
+            item = self.points_table.item(row, column)
+            return "" if item is None else item.text()
+        return [f"{cell(r, 0)}: {cell(r, 2)}" for r in range(self.points_table.rowCount())]
+
     def _draw_latest(self) -> None:
+        self._fill_states()
         if self._latest is not None:
             event, profile = self._latest
             self._latest = None
@@ -491,6 +639,10 @@ class RunView(QWidget):
             self.latencies_ms.append(1e3 * (time.time() - event.record.finished_at))
 
     def _show_capture(self, event: CaptureDone, profile: Any) -> None:
+        title = self.window_title(event)
+        if title != self._raw_title:
+            self._raw_title = title
+            self.raw_plot.setTitle(title, color=theme.TEXT, size=f"{theme.TITLE_PT}pt")
         samples = event.record.samples_v
         t = np.arange(samples.size) / event.record.ai_rate_hz
         self._raw.setData(t, samples)
@@ -513,21 +665,30 @@ class RunView(QWidget):
             item.setData([value], [height]) if np.isfinite(value) else item.setData([], [])
         self.table.setRowCount(len(event.estimates_m))
         for row, (label, value) in enumerate(event.estimates_m.items()):
-            for col, text in enumerate((label, f"{value:.4f}", f"{value - truth:+.4f}")):
+            for col, text in enumerate((label, theme.plain(value),
+                                        theme.plain(value - truth, signed=True))):
                 self.table.setItem(row, col, QTableWidgetItem(text))
         self.table.resizeColumnsToContents()
 
-    def _draw_grid(self, current: Any) -> None:
+    _raw_title = RAW_TITLE
+
+    def window_title(self, event: CaptureDone) -> str:
+        """The receive window's title: with several speakers, which one played."""
+        if self.setup is None or len(self.setup.played) < 2:
+            return RAW_TITLE
+        return f"{RAW_TITLE}: S{event.speaker + 1} played"
+
+    def _draw_grid(self) -> None:
+        """The room, the grid and every speaker (the current point follows each visit)."""
         if self.setup is None:
             return
         lx, ly, _ = self.setup.room.size_m
         self._room.setData([0, lx, lx, 0, 0], [0, 0, ly, ly, 0])
         xyz = self.setup.grid.xyz()
         self._grid.setData(xyz[:, 0], xyz[:, 1])
-        sx, sy, _ = self.setup.speaker.position_m
-        self._speaker.setData([sx], [sy])
-        if current is not None:
-            self._here.setData([current.x], [current.y])
+        self._speaker_labels = draw_speakers(self.map_plot, self._speaker,
+                                             self._speaker_labels, self.setup)
+        self._here.setData([], [])
 
     def _eta_text(self, captured: int, total: int) -> str:
         """n of N captured and, in an automatic run, the time left at this run's own pace
@@ -540,16 +701,17 @@ class RunView(QWidget):
         return f"{text}, about {(total - captured) / rate:.0f} s left"
 
     def _on_done(self, state: str) -> None:
+        self._drain.stop()
+        self._take_updates()  # the worker's last words, then its end
         self._redraw.stop()
         self._draw_latest()  # the last capture is on screen at the end
         self._active = self._paused = False
         self._worker = None
+        if self._redoing is not None:  # stopped before the redo: nothing will be taken
+            self._redoing = None
+            self.say("")
         total = self.procedure.total() if self.procedure is not None else 0
         text = f"{self.progress.value()} of {total} captured; session {state}"
-        if self.latencies_ms:
-            lat = np.array(self.latencies_ms)
-            text += (f"  |  window to plot: median {np.median(lat):.1f} ms, "
-                     f"max {lat.max():.1f} ms")
         self.eta.setText(text)
         self._refresh_controls()
         if self.review is not None:  # its scratch copy goes; the recording stays as it was
@@ -570,11 +732,17 @@ class RunView(QWidget):
                "Pause": running and not self._paused,
                "Resume": running and self._paused,
                "Abort": self._active}
+        focus = QApplication.focusWidget()
         for name, button in self.buttons.items():
             button.setEnabled(can[name])
         self.manual.setEnabled(not self._active)
         self.start_button.setEnabled(not self._active and self.can_start)
         self.review_button.setEnabled(not self._active)
+        if isinstance(focus, QAbstractButton) and not focus.isEnabled() \
+                and self.isAncestorOf(focus):
+            # Qt would hand the focus to the next control (Capture's to Skip: a second
+            # Space would skip); it goes to the tab, where Space captures
+            self.setFocus(Qt.FocusReason.OtherFocusReason)
 
     can_start = False  # the window says whether the set-up is valid
 
@@ -586,5 +754,4 @@ class RunView(QWidget):
         """Before a run, the grid map shows the set-up that Start would record."""
         if not self._active:
             self.setup = setup
-            self._here.setData([], [])
-            self._draw_grid(None)
+            self._draw_grid()

@@ -24,7 +24,7 @@ from typing import Any, Union, get_args, get_origin
 import numpy as np
 import pyqtgraph as pg
 import tomli_w
-from pyqtgraph.parametertree import Parameter, ParameterTree, registerParameterType
+from pyqtgraph.parametertree import Parameter, registerParameterType
 from pyqtgraph.parametertree.parameterTypes import SimpleParameter, StrParameterItem
 from PySide6.QtCore import QSettings, Signal
 from PySide6.QtGui import QBrush, QColor
@@ -44,6 +44,8 @@ from labapp.defaults import DEFAULT_CONFIG
 from labapp.errors import UserError
 from labapp.geometry import true_distances
 from labapp.gui import theme
+from labapp.gui.keep_comments import rewrite
+from labapp.gui.keys import LeavingParameterTree
 from labapp.schema import choices, default, describe, hints
 from labapp.setup import SessionSetup, SetupFile, setup_from_dict
 from labapp.userdirs import settings_path
@@ -56,7 +58,8 @@ def _settings() -> QSettings:
 
 
 SETTINGS_KEY = "setup/last_toml"
-SECTION_ORDER = ("device", "ranging", "room", "speaker", "grid", "session", "mock")
+SECTION_ORDER = ("device", "ranging", "room", "speaker", "extra_speakers", "grid", "session",
+                 "mock")
 UNITS = {"hz": "Hz", "s": "s", "m": "m", "v": "V", "c": "°C", "pct": "%", "kpa": "kPa",
          "mps": "m/s", "ah": "Ah"}
 # words of field names as an operator says them (a vocabulary, not per-field text)
@@ -64,7 +67,9 @@ WORDS = {"ai": "AI", "ao": "AO", "adc": "ADC", "rx": "RX", "pfi": "PFI", "tau": 
          "csv": "CSV", "min": "minimum", "max": "maximum"}
 TIMING_TITLE = "Timing: chirp frequency, wake-up (red), window (green)"
 MAP_TITLE = "Top view: room, speakers (stars, numbered in playing order), grid"
-SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)"}
+SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)",
+                  "extra_speakers": "Extra speakers"}
+EXTRA = "extra_speakers.position_m"  # one row for the [[extra_speakers]] tables' positions
 
 
 # --- the schema as a tree ------------------------------------------------------------------
@@ -84,6 +89,10 @@ class Field:
         return unit_of(self.name)
 
     @property
+    def title(self) -> str:
+        return label_of(self.name)
+
+    @property
     def kind(self) -> str:
         """The parameter type: a drop-down (choices), a check box (bool), else typed text."""
         if choices(SetupFile, self.path) is not None:
@@ -94,6 +103,24 @@ class Field:
     def takes_text(self) -> bool:
         """A text field (the typed text is the value; no TOML quoting needed)."""
         return all(h in (str, type(None)) for h in _alternatives(self.hint))
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionsField(Field):
+    """[[extra_speakers]] as one typed row: their positions, [[x, y, z], ...] in playing
+    order after [speaker]; each table's other keys (aim, directivity) stay as in the file."""
+
+    @property
+    def title(self) -> str:
+        return "Positions (m): S2, S3, ..."
+
+    @property
+    def kind(self) -> str:
+        return "str"
+
+    @property
+    def takes_text(self) -> bool:
+        return False
 
 
 def _alternatives(hint: Any) -> tuple[Any, ...]:
@@ -119,6 +146,22 @@ def label_of(name: str) -> str:
     if text[0].isascii():
         text = text[0].upper() + text[1:]
     return f"{text} ({unit})" if unit else text
+
+
+def in_words(message: str, shown: dict[str, str]) -> str:
+    """A message with each key of `shown` it names (a whole key, the longest first)
+    replaced by what the screen calls it."""
+    for key in sorted(shown, key=len, reverse=True):
+        if key in message:
+            message = re.sub(rf"(?<![\w.]){re.escape(key)}(?!\w)", shown[key], message)
+    return message
+
+
+def breadcrumb(path: str) -> str:
+    """A field's place in the tree: 'Signal > Acquisition > AI rate (Hz)'."""
+    parts = path.split(".")
+    sections = [section_title(".".join(parts[:k + 1])) for k in range(len(parts) - 1)]
+    return " > ".join([*sections, label_of(parts[-1])])
 
 
 def section_title(path: str) -> str:
@@ -192,6 +235,15 @@ def documented(text: str) -> dict[str, str]:
     return {k: re.sub(r"\s+", " ", " ".join(v)).strip() for k, v in notes.items() if v}
 
 
+def captures_text(setup: SessionSetup) -> str:
+    """'63 points x 3 repetitions x 3 speakers = 567 captures' (no speakers with one)."""
+    n, reps, speakers = len(setup.grid.points), setup.repetitions, len(setup.played)
+    text = f"{n} points x {reps} repetition{'s' if reps > 1 else ''}"
+    if speakers > 1:
+        text += f" x {speakers} speakers"
+    return f"{text} = {n * reps * speakers} captures"
+
+
 # --- values in and out -----------------------------------------------------------------------
 
 def _get(data: dict[str, Any], path: str) -> Any:
@@ -229,6 +281,22 @@ def _show(value: Any) -> str:
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_show(v) for v in value) + "]"
     return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+
+
+def draw_speakers(plot: pg.PlotWidget, stars: pg.PlotDataItem, labels: list[pg.TextItem],
+                  setup: SessionSetup) -> list[pg.TextItem]:
+    """Every speaker of the set-up as a star, numbered S1, S2, ... in playing order, on a
+    top view; returns the new labels (the old ones are removed)."""
+    xy = np.array([s.position_m[:2] for s in setup.played])
+    stars.setData(xy[:, 0], xy[:, 1])
+    for label in labels:
+        plot.removeItem(label)
+    labels = [pg.TextItem(f"S{k + 1}", color=theme.TEXT, anchor=(-0.2, 1.0))
+              for k in range(len(xy))]
+    for label, (x, y) in zip(labels, xy, strict=True):
+        label.setPos(x, y)
+        plot.addItem(label)
+    return labels
 
 
 class TypedItem(StrParameterItem):
@@ -271,20 +339,26 @@ class SetupView(QWidget):
         self.base: dict[str, Any] = {}
         self.setup: SessionSetup | None = None
         self.notes = documented(Path(DEFAULT_CONFIG).read_text())
+        self.notes.setdefault(EXTRA, "[[x, y, z], ...]: the speakers played after [speaker], "
+                                     "in turn (the mock only); empty: one speaker.")
         self.error = QLabel()
         self.error.setWordWrap(True)
         self.error.setStyleSheet(f"color: {theme.ERROR}; font-weight: bold")
         self.summary = QLabel()
         self.summary.setWordWrap(True)
 
-        top = sorted(schema_tree(), key=_section_rank)
+        extra = ("extra_speakers", [PositionsField(EXTRA, tuple[tuple[float, float, float], ...],
+                                                   None)])
+        top = sorted([*schema_tree(), extra], key=_section_rank)
         self.root = Parameter.create(name="setup", type="group",
                                      children=[self._spec(item) for item in top])
         for param in self.params.values():
             param.sigValueChanging.connect(self._typed)
             param.sigValueChanged.connect(self._typed)
-        self.tree = ParameterTree(showHeader=True)
+        self.tree = LeavingParameterTree(showHeader=True)
         self.tree.setParameters(self.root, showTop=False)
+        for path in self.params:  # hovering any part of a row shows what it is
+            self._show_tip(path, self._tip(self.fields[path]))
         self.tree.setHeaderLabels(["field", "value"])
         header = self.tree.header()
         header.setSectionResizeMode(0, QHeaderView.ResizeMode.ResizeToContents)
@@ -351,7 +425,7 @@ class SetupView(QWidget):
                     "type": "group", "children": [self._spec(c) for c in children]}
         f: Field = item
         self.fields[f.path] = f
-        spec: dict[str, Any] = {"name": f.name, "title": label_of(f.name), "type": f.kind,
+        spec: dict[str, Any] = {"name": f.name, "title": f.title, "type": f.kind,
                                 "tip": self._tip(f), "default": None}  # no reset buttons
         if f.kind == "list":
             spec["limits"] = choices(SetupFile, f.path)
@@ -418,7 +492,8 @@ class SetupView(QWidget):
         self._loading = True
         try:
             for path, param in self.params.items():
-                value = _get(data, path)
+                value = _get(data, path) if path != EXTRA else [
+                    table.get("position_m") for table in data.get("extra_speakers", ())]
                 kind = self.fields[path].kind
                 shown: Any
                 if kind == "list":
@@ -434,7 +509,16 @@ class SetupView(QWidget):
         self.validate()
 
     def load_file(self, path: Path) -> None:
-        self.load_dict(tomllib.loads(Path(path).read_text()))
+        text = Path(path).read_text()
+        self.load_dict(tomllib.loads(text))
+        self.template = text  # Save keeps its comments
+
+    template = DEFAULT_CONFIG.read_text()  # the layout and comments a saved set-up keeps
+
+    def saved_text(self) -> str:
+        """The set-up as Save set-up... writes it: laid out as the file it was loaded from
+        (else the documented default), its comments kept (labapp.gui.keep_comments)."""
+        return rewrite(self.template, self.form_dict())
 
     def form_dict(self) -> dict[str, Any]:
         data = copy.deepcopy(self.base)
@@ -445,6 +529,9 @@ class SetupView(QWidget):
                 grid.pop(key, None)
         for path, f in self.fields.items():
             text = self._texts[path]
+            if path == EXTRA:
+                self._put_extra(data, _parse(str(text)))
+                continue
             if f.kind == "bool":
                 value: Any = bool(text)
             elif f.takes_text:
@@ -460,6 +547,21 @@ class SetupView(QWidget):
                 _put(data, path, value)
         return data
 
+    @staticmethod
+    def _put_extra(data: dict[str, Any], positions: Any) -> None:
+        """The positions row into [[extra_speakers]] tables, each keeping its other keys;
+        anything but a list of positions goes to the validator as typed, for its sentence."""
+        if positions is None or positions == []:
+            data.pop("extra_speakers", None)
+            return
+        if not isinstance(positions, list):
+            data["extra_speakers"] = positions
+            return
+        tables = list(data.get("extra_speakers") or [])
+        data["extra_speakers"] = [
+            {**(tables[k] if k < len(tables) and isinstance(tables[k], dict) else {}),
+             "position_m": p} for k, p in enumerate(positions)]
+
     def toml_text(self) -> str:
         return tomli_w.dumps(self.form_dict())
 
@@ -471,7 +573,7 @@ class SetupView(QWidget):
             setup = setup_from_dict(self.form_dict()).check_recordable()
         except UserError as exc:
             self.setup = None
-            message = str(exc)
+            message = self.on_screen(str(exc))
             self.error.setText(message)
             self._mark(self._fields_of(exc), message)
             self.summary.setText("")
@@ -486,21 +588,40 @@ class SetupView(QWidget):
         self.changed.emit(setup)
         return setup
 
+    def on_screen(self, message: str) -> str:
+        """A set-up error in the tree's words: each TOML key it names becomes the row's
+        place and label, 'Signal > Acquisition > AI rate (Hz)' for
+        ranging.acquisition.ai_rate_hz."""
+        message = re.sub(r"(?<![\w.])extra_speakers\[(\d+)\]\.(\w+)",
+                         lambda m: f"Extra speakers > {label_of(m[2])} of S{int(m[1]) + 2}",
+                         message)
+        return in_words(message, {path: breadcrumb(path) for path in self.fields})
+
     def _mark(self, paths: list[str], message: str) -> None:
         """Rows with the error: red, the message as their tooltip (others as documented)."""
         for path in set(self._marked) | set(paths):
             bad = path in paths
             param = self.params[path]
+            self._show_tip(path, message if bad else self._tip(self.fields[path]))
             for item in list(param.items):
                 brush = QBrush(QColor(theme.ERROR_FILL)) if bad else QBrush()
                 for column in (0, 1):
                     item.setBackground(column, brush)
-                    item.setToolTip(column, message if bad else self._tip(self.fields[path]))
                 widget = getattr(item, "widget", None)
                 if widget is not None and self.fields[path].kind == "str":
                     widget.setStyleSheet(f"border: 0px; background: {theme.ERROR_FILL}"
                                          if bad else "border: 0px")
         self._marked = list(paths)
+
+    def _show_tip(self, path: str, tip: str) -> None:
+        """The row's tooltip on its label, its shown value and its editor alike."""
+        for item in list(self.params[path].items):
+            for column in (0, 1):
+                item.setToolTip(column, tip)
+            for part in ("displayLabel", "widget"):
+                widget = getattr(item, part, None)
+                if widget is not None:
+                    widget.setToolTip(tip)
 
     def _fields_of(self, exc: UserError) -> list[str]:
         """The rows an error is about, from its `field` (a dotted TOML path; a grid point's
@@ -531,9 +652,8 @@ class SetupView(QWidget):
         self.summary.setText(
             f"Sound speed {c:.1f} m/s. Coverage {cov.min_m:.2f} .. {cov.max_m:.2f} m "
             f"(wake-up at {1e3 * r.wake_delay_s:.2f} ms, {r.window_samples}-sample window). "
-            f"{len(setup.grid.points)} points x {setup.repetitions} = "
-            f"{len(setup.grid.points) * setup.repetitions} captures, "
-            f"{d.min():.2f} .. {d.max():.2f} m from the speaker.")
+            f"{captures_text(setup)}, {d.min():.2f} .. {d.max():.2f} m from the speaker"
+            f"{' S1' if len(setup.played) > 1 else ''}.")
         self._draw_timing(setup)
         self._draw_map(setup)
 
@@ -551,15 +671,8 @@ class SetupView(QWidget):
         self._room.setData([0, lx, lx, 0, 0], [0, 0, ly, ly, 0])
         xyz = setup.grid.xyz()
         self._points.setData(xyz[:, 0], xyz[:, 1])
-        xy = np.array([s.position_m[:2] for s in setup.played])
-        self._speaker.setData(xy[:, 0], xy[:, 1])
-        for label in self.speaker_labels:
-            self.map_plot.removeItem(label)
-        self.speaker_labels = [pg.TextItem(f"S{k + 1}", color=theme.TEXT, anchor=(-0.2, 1.0))
-                               for k in range(len(xy))]
-        for label, (x, y) in zip(self.speaker_labels, xy, strict=True):
-            label.setPos(x, y)
-            self.map_plot.addItem(label)
+        self.speaker_labels = draw_speakers(self.map_plot, self._speaker, self.speaker_labels,
+                                            setup)
 
     # --- files -------------------------------------------------------------------------
 
@@ -572,7 +685,7 @@ class SetupView(QWidget):
         path, _ = QFileDialog.getSaveFileName(self, "Save set-up", "setup.toml",
                                               "Set-up (*.toml)")
         if path:
-            Path(path).write_text(self.toml_text())
+            Path(path).write_text(self.saved_text())
 
     def restore_last(self, default: Path) -> None:
         """The last valid set-up of a previous run, else the default TOML."""
