@@ -130,7 +130,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     from labapp.replay import (
+        CALIBRATED,
         CapturesCsv,
+        check_output_names,
         replay_runs,
         replay_session,
         statistics,
@@ -162,11 +164,17 @@ def _replay(args: argparse.Namespace) -> int:
     point_tables: dict[str, Any] = {}
     provenances: dict[str, str] = {}
     origins: dict[str, dict[str, Any]] = {}
-    for path in args.sessions:
-        session = Session.load(path, windows=False)  # streamed: any size in bounded memory
+    sessions = [Session.load(path, windows=False)  # streamed: any size in bounded memory
+                for path in args.sessions]
+    for path, session in zip(args.sessions, sessions, strict=True):
         if session.count == 0:
             raise SessionError(f"{path} holds no capture yet ({session.status.status}): there "
                                "is nothing to replay; resume it with labapp record --resume.")
+        if args.out is not None:
+            suffixes = ("",) if args.calibration is None else ("", CALIBRATED)
+            check_output_names(session, [r.label + x for x in suffixes for r in runs],
+                               args.out)
+    for session in sessions:
         table = CapturesCsv(session, args.out) if args.out is not None else None
         try:
             replayed = replay_session(session, runs, cal, args.adc_bits, args.sound_speed,

@@ -7,6 +7,7 @@ stored windows are never changed.
 
 from __future__ import annotations
 
+import os
 import re
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -241,6 +242,24 @@ def writable_folder(out: Path, what: str = "--out") -> None:
         raise SessionError(f"{what} {out} is not allowed: no file can be written in it "
                            f"({exc.strerror or exc}); give a folder you can write to."
                            ) from None
+
+
+def check_output_names(session: Session, labels: Sequence[str], out: Path) -> None:
+    """Refuse, before any work, a session whose name makes one of replay's file names longer
+    than a file name can be (NAME_MAX bytes): its figures would fail after the replay."""
+    from labapp.session.store import NAME_MAX
+
+    name = session.name
+    tails = [f"_predicted_{safe_name(label)}.png" for label in labels]
+    tails += [f"_heatmap_fused{speaker and '_' + speaker}_{safe_name(label)}.png"
+              for _, speaker, _ in heatmap_speakers(session.setup) for label in labels]
+    longest = max([*tails, "_predicted_statistics.csv"], key=lambda t: len(os.fsencode(t)))
+    room = NAME_MAX - len(os.fsencode(longest))
+    if len(os.fsencode(name)) > room:
+        raise SessionError(
+            f"session name {name[:24]}... ({len(name)} characters) is too long for replay: "
+            f"its file {name[:8]}...{longest} in {out} would pass the {NAME_MAX} bytes a file "
+            f"name can hold; copy the session to a name of at most {room} characters.")
 
 
 def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,

@@ -12,6 +12,7 @@ earlier windows are marked superseded and kept.
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import socket
@@ -160,7 +161,7 @@ class SessionStore:
                                f"({exc.strerror or exc}).") from None
         try:
             _remove_leftovers(path)  # of creations killed before they finished
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.creating")
+            tmp = path.with_name(f"{_creating_prefix(path)}.{os.getpid()}.creating")
             try:
                 _build(tmp, meta, points, fill)
                 try:
@@ -199,13 +200,16 @@ class SessionStore:
             with open(path, "rb") as fh:
                 head = fh.read(100)
         except FileNotFoundError:
-            if any(path.parent.glob(f".{path.name}.*.creating")):
+            if any(path.parent.glob(f"{_creating_prefix(path)}.*.creating")):
                 raise SessionError(f"session {path} does not exist: its recording was stopped "
                                    "while the file was being created, before any capture; "
                                    "run the same record command again.") from None
             raise SessionError(f"session {path} does not exist.") from None
         except IsADirectoryError:
             raise SessionError(f"session {path} is a folder, not a session file.") from None
+        except OSError as exc:  # a symlink loop, a name too long, no permission
+            raise SessionError(f"session {path} cannot be read ({exc.strerror or exc})."
+                               ) from None
         if not head.startswith(SQLITE_MAGIC):
             raise SessionError(f"{path} is not a labapp session: it is not an SQLite file.")
         if len(head) < 100:
@@ -527,10 +531,27 @@ def _build(path: Path, meta: dict[str, Any], points: Iterable[PointRow],
         conn.close()
 
 
+NAME_MAX = 255  # bytes in one file name (Linux, macOS, NTFS and FAT long names)
+_CREATING_TAIL = len(".4194304.creating-journal")  # the largest pid, SQLite's journal
+
+
+def _creating_prefix(path: Path) -> str:
+    """The start of the temporary names a creation of `path` uses (as a glob pattern): a dot
+    and the session's name, or, when that would make a temporary name longer than a file
+    name can be, the name's first 150 bytes and a checksum of the whole (so a legal session
+    name is never refused for the sake of its temporary one)."""
+    name = path.name
+    encoded = os.fsencode(name)
+    if 1 + len(encoded) + _CREATING_TAIL > NAME_MAX:
+        name = (encoded[:150].decode(errors="ignore") +
+                f"~{zlib.crc32(encoded):08x}")
+    return "." + glob.escape(name)
+
+
 def _remove_leftovers(path: Path) -> None:
     """Temporary files of earlier creations of this session that were killed (only the holder
     of the recorder lock calls this, so none of them is still being written)."""
-    for leftover in path.parent.glob(f".{path.name}.*.creating*"):
+    for leftover in path.parent.glob(f"{_creating_prefix(path)}.*.creating*"):
         with suppress(OSError):
             leftover.unlink()
 

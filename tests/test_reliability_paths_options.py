@@ -1,0 +1,89 @@
+"""A careless operator's paths, options and inputs: each works, or is one sentence (exit 2)
+that names the option or file, the value and what is allowed, and leaves no file behind."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labapp.cli import main
+
+
+def one_sentence(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("labapp: ") and "Traceback" not in err[0], err
+    return err[0]
+
+
+def option_error(capsys, argv) -> str:
+    """An option refused while the arguments are parsed: nothing else ran."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0].startswith("usage: ") and "Traceback" not in "".join(err)
+    return err[-1]
+
+
+def bundle(path: Path, n: int = 4, **extra) -> Path:
+    """A small NPZ bundle (the keys docs/formats.md lists), `extra` added or replacing."""
+    rng = np.random.default_rng(0)
+    keys = dict(samples=rng.standard_normal((n, 196)) * 0.01, fs_hz=196_000.0,
+                mic_xyz=np.column_stack([1.0 + 0.3 * np.arange(n), np.ones(n), np.ones(n)]),
+                speaker_xyz=[3.05, 2.2, 1.0], chirp_f_start_hz=45_000.0,
+                chirp_f_stop_hz=25_000.0, chirp_duration_s=0.03, wake_delay_s=0.029,
+                sound_speed_mps=340.0, room_xyz=[6.0, 4.27, 3.41])
+    keys.update(extra)
+    np.savez(path, **{k: v for k, v in keys.items() if v is not None})
+    return path
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("session")
+    assert main(["import", str(bundle(folder / "b.npz")), "--out", str(folder / "s.labapp")]) == 0
+    return folder / "s.labapp"
+
+
+# paths -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv", [["info", "{s}"], ["replay", "{s}", "--out", "{d}/o"],
+                                  ["record", "--resume", "{s}"],
+                                  ["calibrate", "{s}", "--out", "{d}/c.json"],
+                                  ["export", "{s}", "--format", "csv"], ["locate", "{s}"]])
+def test_a_symlink_loop_is_one_sentence(tmp_path, capsys, argv):
+    loop = tmp_path / "loop.labapp"
+    loop.symlink_to(loop.name)
+    code = main([a.format(s=loop, d=tmp_path) for a in argv])
+    assert code == 2
+    assert f"session {loop} cannot be read" in one_sentence(capsys)
+
+
+def test_a_legal_240_character_name_makes_a_session(tmp_path, capsys):
+    out = tmp_path / ("n" * 233 + ".labapp")
+    assert len(out.name) == 240
+    assert main(["import", str(bundle(tmp_path / "b.npz")), "--out", str(out)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.npz", out.name]
+    assert main(["info", str(out)]) == 0
+
+
+def test_a_session_name_too_long_for_the_figures_is_one_sentence_before_the_work(
+        tmp_path, capsys):
+    src = bundle(tmp_path / "b.npz")
+    long = tmp_path / ("n" * 233 + ".labapp")
+    assert main(["import", str(src), "--out", str(long)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "o"
+    assert main(["replay", str(long), "--estimators", "maximum", "--out", str(out)]) == 2
+    sentence = one_sentence(capsys)
+    assert "too long for replay" in sentence and "at most" in sentence
+    assert list(out.iterdir()) == []
+    room = int(sentence.split("at most ")[1].split()[0])  # the name it allows works
+    fits = tmp_path / ("n" * room + ".labapp")
+    assert main(["import", str(src), "--out", str(fits)]) == 0
+    assert main(["replay", str(fits), "--estimators", "maximum", "--out", str(out)]) == 0
+    assert any(p.name.endswith("_heatmap_fused_maximum.png") for p in out.iterdir())
+    assert max(len(os.fsencode(p.name)) for p in out.iterdir()) <= 255
