@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -38,3 +39,12 @@ sound_speed = _checked(float, lambda v: 250.0 <= v <= 400.0,
                        "give a speed of sound from 250 to 400 m/s")
 absorption = _checked(float, lambda v: 0.0 <= v < 1.0,
                       "give an absorption coefficient from 0 up to (not including) 1")
+nonnegative_int = _checked(int, lambda v: v >= 0, "give a whole number >= 0")
+# worker processes beyond the cores only queue for them (1,000 took 37 s for 63 windows)
+CORES = os.cpu_count() or 1
+worker_count = _checked(int, lambda v: 1 <= v <= CORES,
+                        f"give a number of worker processes from 1 to {CORES} (this machine's "
+                        "cores)")
+# 10 ** (SNR / 10) overflows above about 3,000 dB; beyond 300 dB the noise is below a
+# float's resolution of the signal, and below -100 dB nothing is left to estimate
+snr_db = _checked(float, lambda v: -100.0 <= v <= 300.0, "give an SNR from -100 to 300 dB")

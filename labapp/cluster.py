@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
+from labapp.argtypes import CORES
 from labapp.errors import UserError
 from labapp.jobs import Batch, CancelToken, Processing, Results, process, running_on
 
@@ -89,9 +90,10 @@ def _client(scheduler: str, timeout_s: float = 10.0) -> Any:
         raise UserError("--scheduler needs Dask: pip install 'labapp[cluster]'.") from None
     if scheduler.startswith("local:"):
         count = scheduler.removeprefix("local:")
-        if not (count.isdigit() and int(count) >= 1):
+        if not (count.isdigit() and 1 <= int(count) <= CORES):
             raise UserError(f"--scheduler {scheduler!r} is not allowed: give local:N with N "
-                            "worker processes >= 1, or a scheduler address (tcp://host:8786).")
+                            f"worker processes from 1 to {CORES} (this machine's cores), or "
+                            "a scheduler address (tcp://host:8786).")
         with dask.config.set({"distributed.nanny.pre-spawn-environ": WORKER_ENVIRON}):
             cluster = LocalCluster(n_workers=int(count), threads_per_worker=1, processes=True,
                                    dashboard_address=None)

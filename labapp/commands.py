@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from labapp.argtypes import absorption, adc_bits, positive_int, sound_speed
+from labapp.argtypes import absorption, adc_bits, sound_speed, worker_count
 from labapp.defaults import DEFAULT_CONFIG, DEFAULT_REPLAY_OUT
 from labapp.session.store import RunStatus, SessionError, SessionStore
 
@@ -43,7 +43,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--svg", action="store_true", help="also write every figure as SVG")
     p.add_argument("--json", action="store_true",
                    help="statistics as JSON on stdout (the tables and figures only with --out)")
-    p.add_argument("--workers", type=positive_int,
+    p.add_argument("--workers", type=worker_count,
                    help="processes sharing the windows (default: this one alone below 2,000 "
                         "windows, else 2 or the core count)")
     p.add_argument("--scheduler", metavar="ADDRESS",

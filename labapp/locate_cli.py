@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from labapp.argtypes import positive_int
+from labapp.argtypes import worker_count
 from labapp.defaults import DEFAULT_REPLAY_OUT
 
 # Building this parser imports nothing heavy (labapp.cli's start-up): the sessions, replay
@@ -26,19 +26,42 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=DEFAULT_REPLAY_OUT,
                    help="folder for the CSV tables and PNG figures (default: out/)")
     p.add_argument("--json", action="store_true", help="statistics as JSON on stdout")
-    p.add_argument("--workers", type=positive_int,
+    p.add_argument("--workers", type=worker_count,
                    help="processes sharing each session's windows (as replay)")
     p.set_defaults(func=cmd_locate)
 
 
 def cmd_locate(args: argparse.Namespace) -> int:
-    from labapp.locate import locate_sessions, to_json, write_outputs
-    from labapp.replay import replay_runs
+    from labapp.locate import (
+        MATCH_M,
+        LocateError,
+        locate_sessions,
+        points_heard_too_rarely,
+        to_json,
+        write_outputs,
+    )
+    from labapp.positioning.solver import minimum_ranges
+    from labapp.replay import replay_runs, writable_folder
     from labapp.session.session import Session
 
     runs = replay_runs(args.estimators)
+    writable_folder(Path(args.out))
+    seen: dict[Path, Path] = {}
+    for path in args.sessions:
+        same = seen.setdefault(Path(path).resolve(), path)
+        if same is not path:
+            also = "" if str(same) == str(path) else f" (also as {same})"
+            raise LocateError(f"session {path} is given twice{also}: its ranges would count "
+                              "twice; give each session once.")
     sessions = [Session.load(path, windows=False) for path in args.sessions]
     result = locate_sessions(sessions, runs, args.solve_sound_speed, args.workers)
+    lost = points_heard_too_rarely(result.obs, result.dims, args.solve_sound_speed)
+    if lost:
+        print(f"labapp: warning: {lost} of the {len(result.obs.points)} points (matched "
+              f"within {MATCH_M * 1000:g} mm) were measured from fewer than the "
+              f"{minimum_ranges(result.dims, args.solve_sound_speed)} speakers a "
+              f"{result.dims}-D fix needs: the sessions' grids match in part, and those "
+              "points count as n_failed.", file=sys.stderr)
     for path in write_outputs(result, Path(args.out), sessions[0].setup.room.size_m[:2]):
         print(f"wrote {path}", file=sys.stderr)
     if args.json:

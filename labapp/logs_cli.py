@@ -149,7 +149,10 @@ def cmd_power(args: argparse.Namespace) -> int:
     budget = budget_from(args)
     summary = budget.summary()
     if args.out:
+        from labapp.replay import writable_folder
         from labapp.report import figures
+
+        writable_folder(args.out)
 
         grid = LifeGrid()
         fig = figures.battery_life_figure(grid.rates_hz, grid.years(budget),

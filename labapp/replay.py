@@ -352,6 +352,12 @@ def write_logs(session: Session, out: Path) -> list[Path]:
 
 
 def replay_runs(ids: Sequence[str] | None) -> tuple[EstimatorRun, ...]:
+    """The runs of --estimators IDS (every estimator without): each id once, as a run named
+    twice would be two columns of one label."""
+    twice = sorted({i for i in ids if list(ids).count(i) > 1}) if ids else []
+    if twice:
+        raise SessionError(f"--estimators {' '.join(ids or ())} is not allowed: "
+                           f"{', '.join(twice)} is given twice; name each estimator once.")
     return default_runs(tuple(ids) if ids else ())
 
 

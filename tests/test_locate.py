@@ -123,3 +123,40 @@ def test_points_are_matched_within_a_millimetre(tmp_path, capsys):
                   "--estimators", "adaptive", "--out", tmp_path / "p")
     assert data["points"] == 2 and data["estimators"]["adaptive"]["n"] == 2
     assert np.isfinite(data["estimators"]["adaptive"]["p50"])
+
+
+def test_a_session_given_twice_is_one_sentence(four, tmp_path, capsys):
+    capsys.readouterr()
+    again = tmp_path / "again.labapp"
+    again.symlink_to(four[0])
+    for twice in (four[0], again):
+        assert main(["locate", *map(str, four[:3]), str(twice), "--out",
+                     str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"session {twice} is given twice" in err[0], err
+    assert not (tmp_path / "o" / "locate_statistics.csv").exists()
+
+
+def test_points_of_grids_that_match_in_part_are_said(tmp_path, capsys):
+    a = record(tmp_path, "a", SPEAKERS[0], xs=[2.6, 2.0])
+    b = record(tmp_path, "b", SPEAKERS[1], xs=[2.6])
+    c = record(tmp_path, "c", SPEAKERS[2], xs=[2.6])
+    capsys.readouterr()
+    assert main(["locate", str(a), str(b), str(c), "--estimators", "adaptive", "--json",
+                 "--out", str(tmp_path / "o")]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["estimators"]["adaptive"]["n_failed"] == 2
+    warning = [line for line in captured.err.splitlines() if "warning" in line]
+    assert len(warning) == 1 and "2 of the 4 points" in warning[0], captured.err
+    assert "count as n_failed" in warning[0]
+
+
+def test_an_output_folder_that_is_a_file_is_refused_before_the_replays(four, tmp_path,
+                                                                         capsys):
+    taken = tmp_path / "taken"
+    taken.write_text("mine")
+    capsys.readouterr()
+    assert main(["locate", *map(str, four), "--out", str(taken)]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "is an existing file" in err and "replay" not in err
+    assert taken.read_text() == "mine"

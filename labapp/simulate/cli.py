@@ -10,7 +10,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from labapp.argtypes import positive_int
+from labapp.argtypes import nonnegative_int, positive_int, snr_db, worker_count
+from labapp.errors import UserError
 
 if TYPE_CHECKING:
     from labapp.simulate.studies import StudyOptions, StudyResult
@@ -116,7 +117,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, help="write CSV tables and PNG figures here")
     p.add_argument("--json", action="store_true", help="machine-readable results on stdout")
-    p.add_argument("--workers", type=positive_int, help="processes (default: 2 or the core count)")
+    p.add_argument("--workers", type=worker_count, help="processes (default: 2 or the core count)")
     p.add_argument("--snr-reference", choices=["window", "paper"], default="window",
                    help="window: signal power of the window (default); paper: the authors' "
                         "awgn convention, for comparison only")
@@ -124,14 +125,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="node ADC resolution, or 'none' (default: none in paper mode, 12)")
     p.add_argument("--refine", action="store_true", help="sub-sample refinement of every pick")
     p.add_argument("--alpha", type=float, nargs="+", help="wall absorption(s), in [0, 1)")
-    p.add_argument("--snr", type=float, nargs="+", help="SNR values in dB")
+    p.add_argument("--snr", type=snr_db, nargs="+", help="SNR values in dB (-100 to 300)")
     p.add_argument("--room", type=float, nargs=3, metavar=("LX", "LY", "LZ"))
     p.add_argument("--source", type=float, nargs=3, metavar=("X", "Y", "Z"))
     p.add_argument("--grid", type=float, nargs=6,
                    metavar=("X0", "Y0", "Z", "PITCH", "COLS", "ROWS"))
     p.add_argument("--receiver", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="montecarlo receiver (default: 1.553 m from the source)")
-    p.add_argument("--max-reflections", type=int,
+    p.add_argument("--max-reflections", type=nonnegative_int,
                    help="diagnostic: cap the reflection order (default: every audible path)")
     p.add_argument("--draws", type=positive_int, default=10_000, help="montecarlo noise draws")
     pos = p.add_argument_group("positioning")
@@ -195,6 +196,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from labapp.replay import replay_runs, writable_folder
+
+    if args.estimators:
+        if args.study != "positioning":
+            raise UserError(f"--estimators is not allowed with simulate {args.study}: it "
+                            "chooses the estimators of simulate positioning alone (the other "
+                            "studies run their own).")
+        replay_runs(args.estimators)  # known ids, each once, before any work
+    if args.out or args.study in ("report", "calibration", "estimators-report"):
+        writable_folder(Path(args.out or "docs"))
     if args.study == "report":
         from labapp.simulate.report import write_report
 

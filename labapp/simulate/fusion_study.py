@@ -194,6 +194,11 @@ def fusion_study(options: StudyOptions, windows: int = FUSION_WINDOWS,
     scene = options.scene(alpha, **({"window_s": window_s} if window_s else {}))
     receivers = options.grid.xyz()
     scene.channel().room.check_inside("grid point", receivers)
+    if calibration_points >= len(receivers):
+        raise ConfigError(f"--calibration-points {calibration_points} is not allowed: the "
+                          f"grid has {len(receivers)} points and the calibration's are left "
+                          f"out, so give 1 to {len(receivers) - 1}.", "calibration_points",
+                          calibration_points, (1, len(receivers) - 1))
     runs = fusion_runs()
     got = repeated_estimates(scene, receivers, runs, options, windows, snr, jitter_samples,
                              options.seed, f"fusion {windows} windows", cancel,

@@ -35,6 +35,7 @@ from labapp.simulate.studies import ROWS_PER_BATCH, StudyOptions, StudyResult, d
 # around the paper's grid (x 3.0 .. 5.9, y 2.0 .. 3.9; it reaches the other two walls)
 WALL_SPEAKERS: tuple[tuple[float, float, float], ...] = (
     (3.0, 0.4, 1.0), (4.5, 0.4, 1.5), (5.6, 1.0, 1.0), (2.5, 3.6, 1.2))
+COLLINEAR_M = 1e-3  # speakers within a millimetre of one line (x, y) are on it
 ESTIMATORS = ("adaptive", "multipath", "dechirp-phase", "peak-prominence", "maximum")
 
 
@@ -54,6 +55,13 @@ class PositioningOptions:
             raise ConfigError(f"--speakers gives {len(self.speakers)} speaker(s): a 2-D fix "
                               "needs at least 3 (X Y Z each).", field="speakers",
                               value=self.speakers, allowed="3 or more positions")
+        xy = np.array(self.speakers, dtype=float)[:, :2]
+        if np.linalg.matrix_rank(xy[1:] - xy[0], tol=COLLINEAR_M) < 2:
+            raise ConfigError(f"--speakers {self.speakers} is not allowed: seen from above they "
+                              "lie on one line, and ranges to speakers on a line cannot tell "
+                              "a point from its mirror image; move one of them off the line.",
+                              field="speakers", value=self.speakers,
+                              allowed="3 or more positions not on one line (x, y)")
         if not (1 <= self.repeats <= 1000):
             raise ConfigError(f"--repeats = {self.repeats} is not allowed: give 1 .. 1000.",
                               field="repeats", value=self.repeats, allowed="1 .. 1000")
