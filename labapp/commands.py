@@ -297,6 +297,8 @@ def cmd_gui(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
     from labapp.session.provenance import provenance
 
     with SessionStore.open(args.session) as store:
@@ -311,6 +313,12 @@ def cmd_info(args: argparse.Namespace) -> int:
                 "repetitions": meta.get("setup", {}).get("session", {}).get("repetitions"),
                 "events": len(store.events()), "software": meta.get("software"),
                 "recorded_with": provenance(meta).as_meta(), "setup": meta.get("setup")}
+    ranging = (info["setup"] or {}).get("ranging")
+    if isinstance(ranging, dict):  # the four climate values even of a session older than one
+        from labapp.config import EnvironmentConfig
+
+        ranging["environment"] = {**asdict(EnvironmentConfig()),
+                                  **(ranging.get("environment") or {})}
     if args.json:
         print(json.dumps(info, indent=1))
         return 0

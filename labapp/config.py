@@ -111,6 +111,7 @@ class EnvironmentConfig:
     temperature_c: float = 20.0
     relative_humidity_pct: float = 50.0
     pressure_kpa: float = 101.325
+    co2_ppm: float = 400.0  # carbon dioxide, for the speed of sound (outdoor air: about 420)
     sound_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
@@ -125,6 +126,11 @@ class EnvironmentConfig:
             "it must be from 0 to 100 %",
         )
         _positive("ranging.environment.pressure_kpa", self.pressure_kpa)
+        _require(
+            math.isfinite(self.co2_ppm) and 0.0 <= self.co2_ppm <= 10_000.0,
+            "ranging.environment.co2_ppm", self.co2_ppm,
+            "it must be from 0 to 10,000 ppm (1 %, the most a speed-of-sound formula covers)",
+        )
         if self.sound_speed_mps is not None:
             _require(
                 math.isfinite(self.sound_speed_mps) and 250.0 <= self.sound_speed_mps <= 400.0,

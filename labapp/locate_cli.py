@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -46,9 +47,9 @@ def cmd_locate(args: argparse.Namespace) -> int:
 
     runs = replay_runs(args.estimators)
     writable_folder(Path(args.out))
-    seen: dict[Path, Path] = {}
+    seen: dict[str, Path] = {}
     for path in args.sessions:
-        same = seen.setdefault(Path(path).resolve(), path)
+        same = seen.setdefault(os.path.realpath(path), path)  # a link loop: said on loading
         if same is not path:
             also = "" if str(same) == str(path) else f" (also as {same})"
             raise LocateError(f"session {path} is given twice{also}: its ranges would count "

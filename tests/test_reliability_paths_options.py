@@ -87,3 +87,76 @@ def test_a_session_name_too_long_for_the_figures_is_one_sentence_before_the_work
     assert main(["replay", str(fits), "--estimators", "maximum", "--out", str(out)]) == 0
     assert any(p.name.endswith("_heatmap_fused_maximum.png") for p in out.iterdir())
     assert max(len(os.fsencode(p.name)) for p in out.iterdir()) <= 255
+
+
+# options ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv, words", [
+    (["replay", "{s}", "--workers", "{many}"], "--workers: '{many}' is not allowed"),
+    (["locate", "{s}", "--workers", "{many}"], "--workers: '{many}' is not allowed"),
+    (["simulate", "room", "--workers", "{many}"], "--workers: '{many}' is not allowed"),
+    (["simulate", "snr-sweep", "--snr", "1e308"], "--snr: '1e308' is not allowed"),
+    (["simulate", "room", "--max-reflections", "-1"], "--max-reflections: '-1' is not allowed"),
+])
+def test_options_beyond_what_the_machine_or_the_model_allows_are_refused_when_parsed(
+        session, capsys, argv, words):
+    many = str((os.cpu_count() or 1) + 1)
+    err = option_error(capsys, [a.format(s=session, many=many) for a in argv])
+    assert words.format(many=many) in err
+    if "--workers" in err:
+        assert f"from 1 to {os.cpu_count()}" in err
+
+
+def test_a_local_cluster_larger_than_the_machine_is_one_sentence(session, tmp_path, capsys):
+    many = (os.cpu_count() or 1) + 1
+    assert main(["replay", str(session), "--scheduler", f"local:{many}", "--out",
+                 str(tmp_path)]) == 2
+    assert f"--scheduler 'local:{many}' is not allowed" in one_sentence(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_estimator_named_twice_is_refused_before_any_file(session, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["replay", str(session), "--estimators", "adaptive", "adaptive", "--out",
+                 str(out)]) == 2
+    assert "adaptive is given twice" in one_sentence(capsys)
+    assert not out.exists() or list(out.iterdir()) == []
+    assert main(["simulate", "positioning", "--estimators", "maximum", "maximum"]) == 2
+    assert "maximum is given twice" in one_sentence(capsys)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["simulate", "room", "--estimators", "bogus"], "--estimators is not allowed with simulate"),
+    (["simulate", "positioning", "--estimators", "bogus"], "estimator = 'bogus' is not allowed"),
+    (["simulate", "positioning", "--speakers", "1.03", "1.07", "2.1", "2.03", "2.07", "2.1",
+      "3.03", "3.07", "2.1"], "lie on one line"),
+    (["simulate", "fusion", "--calibration-points", "100000"],
+     "--calibration-points 100000 is not allowed"),
+])
+def test_study_options_that_cannot_work_are_one_sentence(capsys, argv, words):
+    assert main(argv) == 2
+    assert words in one_sentence(capsys)
+
+
+@pytest.mark.parametrize("argv", [["power", "--out", "{f}"],
+                                  ["simulate", "room", "--out", "{f}"],
+                                  ["locate", "{s}", "--out", "{f}"]])
+def test_an_output_folder_that_is_a_file_is_one_sentence(session, tmp_path, capsys, argv):
+    taken = tmp_path / "taken"
+    taken.write_text("mine")
+    assert main([a.format(f=taken, s=session) for a in argv]) == 2
+    assert f"--out {taken} is not allowed" in one_sentence(capsys)
+    assert taken.read_text() == "mine"
+
+
+def test_an_npz_export_of_a_session_without_captures_is_one_sentence(tmp_path, capsys):
+    from labapp.defaults import DEFAULT_CONFIG
+    from labapp.session.session import create_session
+    from labapp.setup import load_setup
+
+    empty = tmp_path / "empty.labapp"
+    create_session(load_setup(DEFAULT_CONFIG), empty).close()
+    out = tmp_path / "e.npz"
+    assert main(["export", str(empty), "--format", "npz", "--out", str(out)]) == 2
+    assert "holds no capture" in one_sentence(capsys)
+    assert not out.exists()

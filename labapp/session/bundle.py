@@ -8,11 +8,14 @@ naming the key; a session is only created once the whole bundle has passed.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import struct
+import sys
 import tomllib
 import zipfile
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +35,17 @@ MAT_UNREADABLE = (*UNREADABLE, TypeError, IndexError, struct.error, MatReadError
 REQUIRED = ("samples", "fs_hz", "mic_xyz", "speaker_xyz", "chirp_f_start_hz", "chirp_f_stop_hz",
             "chirp_duration_s", "wake_delay_s")
 UNKNOWN_ROOM_MARGIN_M = 1.0
+CLIMATE = ("temperature_c", "relative_humidity_pct", "pressure_kpa", "co2_ppm")
+# optional keys: the set-up's nominal AI rate and receive window (fs_hz is the true rate and
+# the window's length follows from the samples, so these only keep an export's set-up as it
+# was); the climate; the rest of docs/formats.md's table
+OPTIONAL = ("setup", "ai_rate_hz", "tau_rx_s", "sound_speed_mps", *CLIMATE, "point_index",
+            "speaker_index", "room_xyz", "adc_bits", "simulated", "front_end_band_hz")
+
+
+def print_warning(message: str) -> None:
+    """An import's note that is no error (the command line's: one line on stderr)."""
+    print(f"labapp: warning: {message}", file=sys.stderr)
 
 
 def _refuse_existing(path: Path) -> None:
@@ -82,9 +96,21 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
     if missing:
         raise SessionError(f"bundle is missing key(s) {', '.join(missing)}: a bundle needs "
                            f"{', '.join(REQUIRED)} and sound_speed_mps or temperature_c.")
+    # refused rather than dropped: a misspelt optional key (room_xyz, sound_speed_mps) would
+    # otherwise change the session without a word
+    unknown = sorted(set(bundle) - {*REQUIRED, *OPTIONAL})
+    if unknown:
+        raise SessionError(f"bundle key(s) {', '.join(map(repr, unknown))} are not allowed: a "
+                           "bundle holds only the keys of docs/formats.md (also optional: "
+                           f"{', '.join(OPTIONAL)}); rename or remove them.")
     if "sound_speed_mps" not in bundle and "temperature_c" not in bundle:
         raise SessionError("bundle is missing key sound_speed_mps or temperature_c: one of them "
                            "sets the speed of sound.")
+    kind = np.asarray(bundle["samples"]).dtype
+    if kind.kind in "iu":  # ADC codes: their volts depend on a full scale the bundle lacks
+        raise SessionError(f"bundle key 'samples' holds {kind} values (ADC codes): it must "
+                           "hold volts as floats; convert them with your ADC's full scale "
+                           "first (volts = code / 2**(bits - 1) x full-scale volts).")
     samples = _numbers(bundle, "samples")
     if samples.ndim != 2 or samples.shape[0] < 1 or samples.shape[1] < 8:
         raise SessionError(f"bundle key 'samples' has shape {samples.shape}: it must be "
@@ -116,12 +142,19 @@ def check_bundle(bundle: dict[str, np.ndarray]) -> None:
         if not np.all(np.isfinite(value)):
             raise SessionError(f"bundle key {key!r} holds NaN or infinite values.")
     for key in ("fs_hz", "chirp_f_start_hz", "chirp_f_stop_hz", "chirp_duration_s",
-                "wake_delay_s", *(k for k in ("sound_speed_mps", "temperature_c", "adc_bits")
-                                  if k in bundle)):
+                "wake_delay_s", *(k for k in ("sound_speed_mps", *CLIMATE, "adc_bits",
+                                              "ai_rate_hz", "tau_rx_s") if k in bundle)):
         _scalar(bundle, key)
-    if not _scalar(bundle, "fs_hz") > 0:  # the window's duration divides by it
-        raise SessionError(f"bundle key 'fs_hz' = {_scalar(bundle, 'fs_hz')!r} is not allowed: "
-                           "the sample rate must be positive.")
+    for key in ("fs_hz", "ai_rate_hz"):
+        if key in bundle and not _scalar(bundle, key) > 0:  # the window's duration divides
+            raise SessionError(f"bundle key {key!r} = {_scalar(bundle, key)!r} is not "
+                               "allowed: the sample rate must be positive.")
+    if "tau_rx_s" in bundle:
+        tau, fs = _scalar(bundle, "tau_rx_s"), _scalar(bundle, "fs_hz")
+        if round(tau * fs) != samples.shape[1]:
+            raise SessionError(f"bundle key 'tau_rx_s' = {tau!r} is not allowed: at fs_hz = "
+                               f"{fs:g} it holds {round(tau * fs)} samples, and 'samples' has "
+                               f"{samples.shape[1]} per window.")
     for key in ("point_index", "adc_bits", "speaker_index"):
         if key in bundle:  # all are read as int
             whole = _numbers(bundle, key)
@@ -150,12 +183,10 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
     points: dict[int, list[Any]] = {}
     for i, xyz in zip(index, mic, strict=True):
         points.setdefault(int(i), [int(i), *map(float, xyz), f"p{int(i)}"])
-    environment: dict[str, Any] = {}
-    if "sound_speed_mps" in bundle:
-        environment["sound_speed_mps"] = _scalar(bundle, "sound_speed_mps")
-    if "temperature_c" in bundle:
-        environment["temperature_c"] = _scalar(bundle, "temperature_c")
-    acquisition: dict[str, Any] = {"ai_rate_hz": fs}
+    environment = {k: _scalar(bundle, k) for k in ("sound_speed_mps", *CLIMATE)
+                   if k in bundle}
+    acquisition: dict[str, Any] = {"ai_rate_hz": _scalar(bundle, "ai_rate_hz")
+                                   if "ai_rate_hz" in bundle else fs}
     if "adc_bits" in bundle:
         acquisition["adc_bits"] = int(_scalar(bundle, "adc_bits"))
     if "front_end_band_hz" in bundle:
@@ -165,12 +196,13 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
     else:
         corner = np.maximum(mic.max(axis=0), speaker) + UNKNOWN_ROOM_MARGIN_M
         room_size, notes = corner.tolist(), "room size unknown (bundle had no room_xyz)"
-    return {
+    implied = {
         "ranging": {
             "chirp": {"f_start_hz": _scalar(bundle, "chirp_f_start_hz"),
                       "f_stop_hz": _scalar(bundle, "chirp_f_stop_hz"),
                       "duration_s": _scalar(bundle, "chirp_duration_s")},
-            "timing": {"tau_rx_s": samples.shape[1] / fs,
+            "timing": {"tau_rx_s": _scalar(bundle, "tau_rx_s") if "tau_rx_s" in bundle
+                       else samples.shape[1] / fs,
                        "wake_delay_s": _scalar(bundle, "wake_delay_s")},
             "acquisition": acquisition, "environment": environment},
         "room": {"size_m": room_size, "absorption": 0.3},
@@ -183,6 +215,39 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
                     "notes": notes},
         "device": {"kind": "mock", "name": "import"},
     }
+    if "setup" not in bundle:
+        return implied
+    # an export's own set-up, for what the keys do not say (device, mock, walls, notes);
+    # the keys win wherever they say something, the grid and speakers are theirs whole
+    exported = _exported_setup(bundle)
+    for section in ("grid", "speaker", "extra_speakers"):
+        exported.pop(section, None)
+    del implied["device"], implied["room"]["absorption"]
+    implied["speaker"].pop("directivity")
+    return _merged(exported, implied)
+
+
+def _exported_setup(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The bundle's `setup` key: the JSON text of a set-up, as export writes it."""
+    value = np.asarray(bundle["setup"])
+    try:
+        data = json.loads(str(value)) if value.dtype.kind == "U" and value.ndim == 0 else None
+    except json.JSONDecodeError:
+        data = None
+    if not isinstance(data, dict):
+        raise SessionError("bundle key 'setup' is not allowed: it must be the JSON text of a "
+                           "set-up (as labapp export writes it), or left out.")
+    return data
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """base with over's values, tables merged key by key."""
+    out = dict(base)
+    for key, value in over.items():
+        mine = out.get(key)
+        out[key] = (_merged(mine, value) if isinstance(value, dict) and isinstance(mine, dict)
+                    else value)
+    return out
 
 
 def _speaker_index(bundle: dict[str, np.ndarray]) -> np.ndarray:
@@ -198,7 +263,8 @@ def _index_by_position(mic: np.ndarray) -> np.ndarray:
     return index.ravel()
 
 
-def import_npz(source: Path, out: Path) -> SessionStore:
+def import_npz(source: Path, out: Path, warn: Callable[[str], None] = print_warning
+               ) -> SessionStore:
     _refuse_existing(out)
     try:
         loaded = np.load(source, allow_pickle=False)
@@ -212,7 +278,7 @@ def import_npz(source: Path, out: Path) -> SessionStore:
             raise
         raise SessionError(f"{source} is not a readable NPZ bundle ({exc}).") from None
     check_bundle(bundle)
-    return _store_bundle(bundle, out, f"imported from {source}")
+    return _store_bundle(bundle, out, f"imported from {source}", warn)
 
 
 def _simulated(bundle: dict[str, np.ndarray]) -> bool | None:
@@ -226,9 +292,15 @@ def _simulated(bundle: dict[str, np.ndarray]) -> bool | None:
     return bool(flag)
 
 
-def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str) -> SessionStore:
+def _store_bundle(bundle: dict[str, np.ndarray], out: Path, origin: str,
+                  warn: Callable[[str], None]) -> SessionStore:
     from labapp.setup import setup_from_dict
 
+    if "sound_speed_mps" in bundle and "temperature_c" in bundle:
+        warn(f"the bundle gives both sound_speed_mps = {_scalar(bundle, 'sound_speed_mps'):g} "
+             f"m/s and temperature_c = {_scalar(bundle, 'temperature_c'):g} C: the speed of "
+             "sound is sound_speed_mps (as a set-up's override is), and the climate is kept "
+             "as recorded.")
     data = setup_dict_from_bundle(bundle)
     try:
         setup = setup_from_dict(data)
@@ -262,6 +334,9 @@ def export_npz(session: Session, out: Path) -> Path:
     out = _new_file(out)
     r = session.setup.ranging
     cap = session.captures
+    if not cap.ids.size:
+        raise SessionError(f"session {session.name} holds no capture: an NPZ bundle needs at "
+                           "least one window (--format csv or hdf5 writes its empty tables).")
     rates = np.unique(cap.ai_rate_hz)
     instants = np.unique(cap.trigger_instant_s)
     if rates.size > 1 or instants.size > 1:
@@ -277,8 +352,7 @@ def export_npz(session: Session, out: Path) -> Path:
         env["speaker_index"] = cap.speaker
     if r.environment.sound_speed_mps is not None:
         env["sound_speed_mps"] = r.environment.sound_speed_mps
-    else:
-        env["temperature_c"] = r.environment.temperature_c
+    env.update({k: getattr(r.environment, k) for k in CLIMATE})
     with open(out, "xb") as fh:  # a file object: numpy adds no ".npz" to another suffix
         np.savez(fh, samples=cap.windows, fs_hz=rates[0],
                  mic_xyz=pts[["x", "y", "z"]].to_numpy(),
@@ -288,7 +362,9 @@ def export_npz(session: Session, out: Path) -> Path:
                  chirp_f_start_hz=r.chirp.f_start_hz, chirp_f_stop_hz=r.chirp.f_stop_hz,
                  chirp_duration_s=r.chirp.duration_s, wake_delay_s=instants[0],
                  point_index=cap.point_idx, room_xyz=np.asarray(session.setup.room.size_m),
-                 adc_bits=r.acquisition.adc_bits, **env)  # optional keys last
+                 adc_bits=r.acquisition.adc_bits, ai_rate_hz=r.acquisition.ai_rate_hz,
+                 tau_rx_s=r.timing.tau_rx_s, setup=json.dumps(session.setup.to_dict()),
+                 **env)  # optional keys last
     return Path(out)
 
 
@@ -316,8 +392,6 @@ def export_csv(session: Session, out: Path) -> Path:
 
 
 def export_hdf5(session: Session, out: Path) -> Path:
-    import json
-
     import h5py
 
     out = _new_file(out)
@@ -335,7 +409,8 @@ def export_hdf5(session: Session, out: Path) -> Path:
     return Path(out)
 
 
-def import_mat_folder(folder: Path, out: Path) -> SessionStore:
+def import_mat_folder(folder: Path, out: Path,
+                      warn: Callable[[str], None] = print_warning) -> SessionStore:
     """A folder of .mat files (one 196-sample window each), points.csv and setup.toml.
 
     points.csv: columns file, x, y, z (metres) and optionally point. setup.toml: fs_hz,
@@ -374,12 +449,16 @@ def import_mat_folder(folder: Path, out: Path) -> SessionStore:
             arrays = [v for k, v in loadmat(path).items() if not k.startswith("__")]
         except MAT_UNREADABLE as exc:
             raise SessionError(f"{path} could not be read as a .mat file ({exc}).") from None
-        vectors = [np.asarray(a, dtype=float).ravel() for a in arrays
+        vectors = [np.asarray(a) for a in arrays
                    if np.asarray(a).size >= 8 and np.asarray(a).dtype.kind in "iuf"]
         if len(vectors) != 1:
             raise SessionError(f"{path} holds {len(vectors)} real numeric arrays of 8 or more "
                                "values: it must hold exactly one window.")
-        windows.append(vectors[0])
+        if vectors[0].dtype.kind in "iu":
+            raise SessionError(f"{path} holds {vectors[0].dtype} values (ADC codes): a window "
+                               "must be volts as floats; convert it with your ADC's full scale "
+                               "first (volts = code / 2**(bits - 1) x full-scale volts).")
+        windows.append(vectors[0].astype(float).ravel())
         mic.append(xyz)
         index.append(point)
     if len({w.size for w in windows}) > 1:
@@ -394,4 +473,4 @@ def import_mat_folder(folder: Path, out: Path) -> SessionStore:
     bundle.update(samples=np.array(windows), mic_xyz=np.array(mic),
                   point_index=np.array(index))
     check_bundle(bundle)
-    return _store_bundle(bundle, out, f"imported from {folder}")
+    return _store_bundle(bundle, out, f"imported from {folder}", warn)
