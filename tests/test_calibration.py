@@ -300,6 +300,8 @@ def test_a_file_written_before_gains_corrects_the_phase_alone(butter8_session, t
     del doc["correction"]["log_gain_slope_per_hz"]
     for sample in doc["samples"]:
         del sample["log_gain"]
+    del doc["hash"]  # as version 1 wrote it: its hash covered the hardware alone
+    doc.update(version=1, hardware_hash=calibration.hardware_hash(doc["hardware"]))
     (tmp_path / "old.json").write_text(json.dumps(doc))
     old = calibration.load(tmp_path / "old.json")
     assert old.correction == replace(made.correction, log_gain_slope_per_hz=0.0)
@@ -336,7 +338,7 @@ def test_bad_inputs(butter8_session, tmp_path):
         calibration.load(bad)
     edited = {**doc, "hardware": {**doc["hardware"], "mock.receiver": "model"}}
     bad.write_text(json.dumps(edited))
-    with pytest.raises(ConfigError, match="hardware_hash"):
+    with pytest.raises(ConfigError, match=r"hash = .*\(the file was edited"):
         calibration.load(bad)
     del doc["correction"]
     bad.write_text(json.dumps(doc))
@@ -514,3 +516,31 @@ def test_second_room_rows_name_the_command_that_prints_them():
     rows = [line for line in lines if line.startswith("| `bessel4`")]
     assert len(rows) == 2
     assert rows[1].endswith(" --json " + " ".join(study.SECOND_ROOM_ARGS) + "` |")
+
+
+def test_an_edited_correction_is_refused_and_an_old_file_still_loads(butter8_session, tmp_path):
+    """The hash covers the whole file (the correction included), as docs/formats.md says;
+    a version 1 file, whose hash covered its hardware alone, loads as before."""
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    made = calibration.make_calibration(Session.load(butter8_session, windows=False), [1])
+    doc = json.loads(calibration.save(made, tmp_path / "g.json").read_text())
+    bad = tmp_path / "bad.json"
+    for edit in (lambda d: d["correction"]["coefficients"].__setitem__(0, 1.5),
+                 lambda d: d["samples"][0].update(phase_rad=0.25),
+                 lambda d: d["source"].update(points=[2])):
+        edited = json.loads(json.dumps(doc))
+        edit(edited)
+        bad.write_text(json.dumps(edited))
+        with pytest.raises(ConfigError, match=r"hash = .*\(the file was edited"):
+            calibration.load(bad)
+    old = json.loads(json.dumps(doc))
+    del old["hash"]
+    old.update(version=1, hardware_hash=calibration.hardware_hash(old["hardware"]))
+    bad.write_text(json.dumps(old))
+    assert calibration.load(bad) == made
+    bad.write_text(json.dumps({**doc, "version": 3}))
+    with pytest.raises(ConfigError, match="version = 3 is not allowed: this labapp reads "
+                                          "versions 1 and 2"):
+        calibration.load(bad)

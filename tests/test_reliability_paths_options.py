@@ -160,3 +160,92 @@ def test_an_npz_export_of_a_session_without_captures_is_one_sentence(tmp_path, c
     assert main(["export", str(empty), "--format", "npz", "--out", str(out)]) == 2
     assert "holds no capture" in one_sentence(capsys)
     assert not out.exists()
+
+
+# bundles: nothing dropped or taken silently ---------------------------------------------------
+
+CLIMATE = {"temperature_c": 25.0, "relative_humidity_pct": 30.0, "pressure_kpa": 99.0,
+           "co2_ppm": 800.0}
+
+
+def test_a_bundles_climate_is_stored_and_shown(tmp_path, capsys):
+    src = bundle(tmp_path / "b.npz", sound_speed_mps=None, **CLIMATE)
+    out = tmp_path / "s.labapp"
+    assert main(["import", str(src), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["info", str(out), "--json"]) == 0
+    import json
+
+    env = json.loads(capsys.readouterr().out)["setup"]["ranging"]["environment"]
+    assert {k: env[k] for k in CLIMATE} == CLIMATE
+    assert main(["info", str(out)]) == 0
+    assert "'co2_ppm': 800.0" in capsys.readouterr().out
+
+
+def test_a_matlab_folders_climate_is_stored(tmp_path):
+    from scipy.io import savemat
+
+    from labapp.session.session import Session
+
+    folder = tmp_path / "mat"
+    folder.mkdir()
+    rows = ["file,x,y,z"]
+    for k in range(3):
+        savemat(folder / f"w{k}.mat", {"w": np.random.default_rng(k).standard_normal(196)})
+        rows.append(f"w{k}.mat,{1 + 0.3 * k},1,1")
+    (folder / "points.csv").write_text("\n".join(rows) + "\n")
+    (folder / "setup.toml").write_text(
+        "fs_hz = 196000.0\nchirp_f_start_hz = 45000.0\nchirp_f_stop_hz = 25000.0\n"
+        "chirp_duration_s = 0.03\nwake_delay_s = 0.029\nspeaker_xyz = [3.05, 2.2, 1.0]\n"
+        + "".join(f"{k} = {v}\n" for k, v in CLIMATE.items()))
+    assert main(["import", str(folder), "--out", str(tmp_path / "s.labapp")]) == 0
+    env = Session.load(tmp_path / "s.labapp").setup.ranging.environment
+    assert {k: getattr(env, k) for k in CLIMATE} == CLIMATE
+
+
+@pytest.mark.parametrize("extra, words", [
+    ({"relative_humidity": 30.0}, "bundle key(s) 'relative_humidity' are not allowed"),
+    ({"samples": (np.ones((4, 196)) * 100).astype(np.int16)},
+     "'samples' holds int16 values (ADC codes)"),
+    ({"co2_ppm": 20_000.0}, "co2_ppm = 20000.0 is not allowed"),
+    ({"tau_rx_s": 0.002}, "'tau_rx_s' = 0.002 is not allowed"),
+])
+def test_a_bundle_key_that_would_be_dropped_or_misread_is_one_sentence(tmp_path, capsys,
+                                                                      extra, words):
+    out = tmp_path / "s.labapp"
+    assert main(["import", str(bundle(tmp_path / "b.npz", **extra)), "--out", str(out)]) == 2
+    assert words in one_sentence(capsys)
+    assert list(tmp_path.iterdir()) == [tmp_path / "b.npz"]
+
+
+def test_both_speed_keys_say_which_one_is_used(tmp_path, capsys):
+    from labapp.session.session import Session
+
+    out = tmp_path / "s.labapp"
+    assert main(["import", str(bundle(tmp_path / "b.npz", temperature_c=30.0)), "--out",
+                 str(out)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("labapp: warning: ") and (
+        "the speed of sound is sound_speed_mps" in err[0]), err
+    r = Session.load(out).setup.ranging
+    assert r.sound_speed_mps == 340.0 and r.environment.temperature_c == 30.0
+
+
+def test_an_exported_session_takes_its_own_calibration(tmp_path, capsys):
+    """Export, import: the set-up a calibration holds for (tau_rx_s, the nominal AI rate, the
+    device) comes back unchanged, so the copy is not refused by its original's calibration."""
+    from labapp.session import calibration
+    from labapp.session.session import Session
+
+    demo = Path(__file__).resolve().parents[1] / "sessions" / "demo.labapp"
+    assert main(["export", str(demo), "--format", "npz", "--out", str(tmp_path / "d.npz")]) == 0
+    copy = tmp_path / "copy.labapp"
+    assert main(["import", str(tmp_path / "d.npz"), "--out", str(copy)]) == 0
+    original, imported = Session.load(demo, windows=False), Session.load(copy, windows=False)
+    assert calibration.hardware(imported.setup) == calibration.hardware(original.setup)
+    assert imported.setup.ranging.environment == original.setup.ranging.environment
+    cal = tmp_path / "cal.json"
+    assert main(["calibrate", str(demo), "--points", "0", "30", "--out", str(cal)]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(copy), "--calibration", str(cal), "--estimators", "maximum",
+                 "--json"]) == 0

@@ -38,7 +38,7 @@ from labapp.session.store import SessionStore
 from labapp.setup import SessionSetup
 
 FORMAT = "labapp-calibration"
-VERSION = 1
+VERSION = 2  # 2: `hash` covers the whole file; 1: `hardware_hash` its hardware block alone
 
 
 def hardware(setup: SessionSetup) -> dict[str, Any]:
@@ -58,7 +58,14 @@ def hardware(setup: SessionSetup) -> dict[str, Any]:
 
 
 def hardware_hash(fields: dict[str, Any]) -> str:
+    """What a version 1 file's `hardware_hash` holds (and `content_hash` of a whole file)."""
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def content_hash(doc: dict[str, Any]) -> str:
+    """A calibration file's `hash`: of everything in it but the hash itself, so that an
+    edited coefficient is refused as an edited hardware field is."""
+    return hardware_hash({k: v for k, v in doc.items() if k != "hash"})
 
 
 @dataclass(frozen=True)
@@ -184,9 +191,9 @@ def heard_band_hz(session: Session) -> tuple[float, float]:
 def save(cal: Calibration, path: Path) -> Path:
     doc = {"format": FORMAT, "version": VERSION, "labapp_version": cal.labapp_version,
            "created_at": cal.created_at, "hardware": cal.hardware,
-           "hardware_hash": hardware_hash(cal.hardware), "source": asdict(cal.source),
-           "correction": asdict(cal.correction), "phase_sigma_rad": cal.phase_sigma_rad,
-           "samples": [asdict(s) for s in cal.samples]}
+           "source": asdict(cal.source), "correction": asdict(cal.correction),
+           "phase_sigma_rad": cal.phase_sigma_rad, "samples": [asdict(s) for s in cal.samples]}
+    doc["hash"] = content_hash(doc)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.partial")
@@ -252,8 +259,9 @@ def load(path: Path) -> Calibration:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         value = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise _bad(path, "format", value, f"it must be {FORMAT!r}")
-    if doc.get("version") != VERSION:
-        raise _bad(path, "version", doc.get("version"), f"this labapp reads version {VERSION}")
+    if isinstance(doc.get("version"), bool) or doc.get("version") not in (1, VERSION):
+        raise _bad(path, "version", doc.get("version"), f"this labapp reads versions 1 and "
+                   f"{VERSION}")
     read = _Reader(path)
     c = read.part(doc.get("correction"), "correction")
     # gains were added later: a file without them corrects the phase alone
@@ -290,7 +298,10 @@ def load(path: Path) -> Calibration:
     cal = Calibration(correction, tuple(samples), source, dict(fields), doc["labapp_version"],
                       read.field(doc, "", "created_at"),
                       read.field(doc, "", "phase_sigma_rad", 0.0, minimum=0.0))
-    if doc.get("hardware_hash") != hardware_hash(fields):
+    if doc["version"] == 1 and doc.get("hardware_hash") != hardware_hash(fields):
         raise _bad(path, "hardware_hash", doc.get("hardware_hash"),
                    "it must be the hash of its hardware fields (the file was edited)")
+    if doc["version"] > 1 and doc.get("hash") != content_hash(doc):
+        raise _bad(path, "hash", doc.get("hash"), "it must be the hash of the rest of the "
+                   "file (the file was edited; make it again with 'labapp calibrate')")
     return cal
