@@ -21,7 +21,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     dev = p.add_mutually_exclusive_group()
     dev.add_argument("--mock", action="store_true", help="the mock DAQ in a simulated room")
     dev.add_argument("--device", help="NI device name, e.g. Dev1")
-    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+    p.add_argument("--config", type=Path,
                    help="set-up TOML (default: the paper's, packaged as "
                         "labapp/data/paper-room.toml; sessions/paper-room.toml is a copy to edit)")
     p.add_argument("--out", type=Path, help="new session file")
@@ -94,11 +94,19 @@ def cmd_record(args: argparse.Namespace) -> int:
     from labapp.setup import load_setup
 
     if args.resume:
+        given = [option for option, value in (("--out", args.out), ("--config", args.config),
+                                              ("--device", args.device), ("--mock", args.mock))
+                 if value]
+        if given:
+            raise SessionError(f"{' and '.join(given)} cannot be given with --resume: a "
+                               f"session is resumed with the set-up and device it was started "
+                               f"with (leave {'it' if len(given) == 1 else 'them'} out, or "
+                               "record a new session with --out).")
         store, setup = resume_session(args.resume)
     else:
         if args.out is None:
             raise SessionError("record needs --out SESSION (a new file) or --resume SESSION.")
-        setup = load_setup(args.config)
+        setup = load_setup(args.config or DEFAULT_CONFIG)
         if args.device:
             setup = replace(setup, device=replace(setup.device, kind="nidaq", name=args.device))
         elif args.mock:
@@ -192,6 +200,12 @@ def _replay(args: argparse.Namespace) -> int:
             print(f"{session.name}: points {', '.join(map(str, excluded))} made the "
                   "calibration and are left out of the statistics and figures",
                   file=sys.stderr)
+        partial = session.status.status != RunStatus.COMPLETED
+        if partial:
+            reason = f" ({session.status.reason})" if session.status.reason else ""
+            print(f"labapp: warning: session {session.name} is {session.status.status}"
+                  f"{reason}: its statistics are partial, of the {session.count} captures "
+                  "recorded so far.", file=sys.stderr)
         stats = statistics(frame, labels)
         point_stats = statistics(points, labels)
         point_tables[session.name] = point_stats
@@ -202,6 +216,7 @@ def _replay(args: argparse.Namespace) -> int:
         if args.predict_alpha is not None:
             _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,
+                        "partial": partial,
                         "recorded_with": session.provenance.as_meta(),
                         "estimators": _stats_json(stats),
                         "points": {label: {k: v[k] for k in ("p50", "p95", "n")}

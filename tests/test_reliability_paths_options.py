@@ -249,3 +249,46 @@ def test_an_exported_session_takes_its_own_calibration(tmp_path, capsys):
     capsys.readouterr()
     assert main(["replay", str(copy), "--calibration", str(cal), "--estimators", "maximum",
                  "--json"]) == 0
+
+
+# a resume and a partial session say what they do -------------------------------------------
+
+@pytest.mark.parametrize("extra, words", [
+    (["--device", "Dev2"], "--device cannot be given with --resume"),
+    (["--config", "other.toml"], "--config cannot be given with --resume"),
+    (["--out", "{d}/new.labapp"], "--out cannot be given with --resume"),
+    (["--mock", "--out", "{d}/new.labapp"], "--out and --mock cannot be given with --resume"),
+])
+def test_a_resume_refuses_options_it_would_ignore(tmp_path, capsys, extra, words):
+    from labapp.session.store import RunStatus, SessionStore
+
+    session = tmp_path / "s.labapp"
+    assert main(["import", str(bundle(tmp_path / "b.npz")), "--out", str(session)]) == 0
+    with SessionStore.open(session, writable=True) as store:
+        store.set_status(RunStatus.ABORTED, "stopped")
+    before = session.read_bytes()
+    capsys.readouterr()
+    assert main(["record", "--resume", str(session), *(a.format(d=tmp_path) for a in extra)]
+                ) == 2
+    assert words in one_sentence(capsys)
+    assert session.read_bytes() == before and not (tmp_path / "new.labapp").exists()
+
+
+def test_replay_of_an_unfinished_session_says_its_statistics_are_partial(tmp_path, capsys):
+    import json
+
+    from labapp.session.store import RunStatus, SessionStore
+
+    session = tmp_path / "s.labapp"
+    assert main(["import", str(bundle(tmp_path / "b.npz")), "--out", str(session)]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(session), "--estimators", "maximum", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["partial"] is False
+    with SessionStore.open(session, writable=True) as store:
+        store.set_status(RunStatus.FAILED, "the DAQ timed out")
+    assert main(["replay", str(session), "--estimators", "maximum", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["partial"] is True
+    warning = [line for line in captured.err.splitlines() if "warning" in line]
+    assert warning == ["labapp: warning: session s is failed (the DAQ timed out): its "
+                       "statistics are partial, of the 4 captures recorded so far."]
