@@ -301,9 +301,9 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_gui(args: argparse.Namespace) -> int:
     import os
 
-    from labapp.doctor import no_display
+    from labapp.doctor import gui_start_problem
 
-    reason = no_display(os.environ)
+    reason = gui_start_problem(os.environ)
     if reason is not None:  # Qt would abort the process with its own messages
         raise SessionError(f"the GUI cannot start: {reason}.")
     from labapp.gui.app import main

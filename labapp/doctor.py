@@ -45,6 +45,15 @@ app.processEvents()
 print(app.platformName())
 """
 
+# what the GUI's QApplication does first: load the platform plugin and connect to the
+# display, where Qt aborts the process (SIGABRT, a core file) when it cannot
+START_PROBE = """\
+import sys
+from PySide6.QtGui import QGuiApplication
+app = QGuiApplication(sys.argv[:1])
+print(app.platformName())
+"""
+
 Run = Callable[..., "subprocess.CompletedProcess[str]"]
 
 
@@ -178,6 +187,58 @@ def no_display(env: Mapping[str, str], system: str = sys.platform) -> str | None
     return None
 
 
+def _requested_platforms(env: Mapping[str, str]) -> list[str]:
+    """The platform plugins QT_QPA_PLATFORM asks for, in order ("xcb;offscreen", "vnc:size=")."""
+    requested = env.get("QT_QPA_PLATFORM", "").strip()
+    return [part.split(":")[0].strip() for part in requested.split(";") if part.strip()]
+
+
+def unknown_platform(env: Mapping[str, str], plugin_dir: Path | None) -> str | None:
+    """Why QT_QPA_PLATFORM cannot work (it names no platform plugin this Qt has), or None."""
+    folder = plugin_dir / "platforms" if plugin_dir else None
+    if folder is None or not folder.is_dir():
+        return None
+    have = sorted({re.sub(r"^(lib)?q", "", f.name.split(".")[0]) for f in folder.iterdir()
+                   if f.suffix in (".so", ".dylib", ".dll")})
+    names = _requested_platforms(env)
+    if not names or set(names) & set(have):
+        return None
+    return (f"QT_QPA_PLATFORM={env.get('QT_QPA_PLATFORM', '').strip()} is not allowed: this "
+            f"Qt has the platforms {', '.join(have)} (unset it for the default, or "
+            "QT_QPA_PLATFORM=offscreen runs the GUI without a screen)")
+
+
+def gui_start_problem(env: Mapping[str, str], run: Run = subprocess.run,
+                      system: str = sys.platform) -> str | None:
+    """Why the GUI cannot start here, or None: checked before this process starts Qt,
+    which aborts it (with advice to reinstall) when the platform or the display fails."""
+    plugin_dir = qt_plugin_dir()
+    if plugin_dir is None:
+        return "PySide6 is not installed (pip install PySide6-Essentials)"
+    reason = unknown_platform(env, plugin_dir) or no_display(env, system)
+    if reason is not None or not system.startswith("linux"):
+        return reason
+    names = _requested_platforms(env)
+    if names and set(names) <= NO_DISPLAY_NEEDED:
+        return None
+    try:
+        out = run([sys.executable, "-c", START_PROBE], env=dict(env), capture_output=True,
+                  text=True, timeout=PROBE_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        return f"Qt did not start within {PROBE_TIMEOUT_S:.0f} s"
+    except OSError as exc:
+        return f"the Qt start-up probe could not run ({exc})"
+    if out.returncode == 0:
+        return None
+    missing = xcb_missing(plugin_dir, run) if not names or "xcb" in names else None
+    if missing:
+        return (f"the xcb platform plugin cannot load: {', '.join(missing)} missing (apt-get "
+                f"install {' '.join(debian_package(name) for name in missing)})")
+    display = env.get("WAYLAND_DISPLAY") or env.get("DISPLAY")
+    return (f"Qt cannot start on display {display} ({_qt_failure(out.stderr, out.returncode)}); "
+            "check that the display is running and open to you")
+
+
 def check_qt(env: Mapping[str, str] | None = None, run: Run = subprocess.run,
              system: str = sys.platform) -> dict[str, Any]:
     """Can Qt open a window with the platform in effect (QT_QPA_PLATFORM, else Qt's
@@ -198,7 +259,7 @@ def check_qt(env: Mapping[str, str] | None = None, run: Run = subprocess.run,
     if plugin_dir is None:
         result.update(window=False, message="PySide6 is not installed "
                                              "(pip install PySide6-Essentials)")
-    elif (reason := no_display(env, system)) is not None:
+    elif (reason := unknown_platform(env, plugin_dir) or no_display(env, system)) is not None:
         result.update(window=False, message=reason)
     else:
         result.update(_probe(env, run))

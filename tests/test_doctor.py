@@ -53,7 +53,8 @@ class FakeRun:
 def fake_xcb_plugin(tmp_path, monkeypatch):
     """A PySide6 plugins folder holding an xcb plugin, and an ldd on the PATH."""
     (tmp_path / "platforms").mkdir()
-    (tmp_path / "platforms" / "libqxcb.so").touch()
+    for name in ("xcb", "wayland", "offscreen"):
+        (tmp_path / "platforms" / f"libq{name}.so").touch()
     monkeypatch.setattr(doctor, "qt_plugin_dir", lambda: tmp_path)
     monkeypatch.setattr(doctor.shutil, "which", lambda name: f"/usr/bin/{name}")
 
@@ -154,3 +155,44 @@ def test_importing_doctor_loads_nothing_heavy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=Path(__file__).resolve().parent.parent)
     assert out.stdout.strip() == "[]"
+
+
+def test_a_platform_qt_lacks_is_named_not_blamed_on_the_display(fake_xcb_plugin):
+    run = FakeRun()
+    qt = doctor.check_qt(env={"QT_QPA_PLATFORM": "bogus"}, run=run, system="linux")
+    assert not run.probed and qt["window"] is False
+    assert qt["message"].startswith("QT_QPA_PLATFORM=bogus is not allowed: this Qt has the "
+                                    "platforms offscreen, wayland, xcb")
+    assert doctor.gui_start_problem({"QT_QPA_PLATFORM": "bogus"}, run, "linux") == qt["message"]
+    assert doctor.unknown_platform({"QT_QPA_PLATFORM": "bogus;xcb"}, doctor.qt_plugin_dir()) is None
+
+
+def test_the_gui_start_is_probed_in_a_child_before_qt_can_abort_it(fake_xcb_plugin):
+    """A display that is set but cannot be opened: the probe's failure is the sentence (with
+    the missing libraries, when ldd names some), and no Qt starts in this process."""
+    aborted = FakeRun(probe_err="qt.qpa.xcb: could not connect to display :99\n"
+                                "This application failed to start because no Qt platform "
+                                "plugin could be initialized. Reinstalling the application "
+                                "may fix this problem.\n")
+    reason = doctor.gui_start_problem({"DISPLAY": ":99"}, aborted, "linux")
+    assert aborted.probed and "libxcb-cursor.so.0, libxcb-icccm.so.4, libEGL.so.1 missing" in (
+        reason)
+    doctor.shutil.which = lambda name: None  # no ldd: the display is named
+    reason = doctor.gui_start_problem({"DISPLAY": ":99"}, aborted, "linux")
+    assert reason.startswith("Qt cannot start on display :99 (qt.qpa.xcb: could not connect "
+                             "to display :99 (exit code -6))")
+    assert "Reinstall" not in reason
+    assert doctor.gui_start_problem({"DISPLAY": ":0"}, FakeRun(0, "xcb\n", ""), "linux") is None
+
+
+def test_labapp_gui_on_a_display_that_is_not_there_is_one_sentence(tmp_path):
+    """A real process: exit 2 and one sentence, not Qt's abort (exit 134 and a core file)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("QT_QPA_PLATFORM",
+                                                            "WAYLAND_DISPLAY")}
+    env.update(DISPLAY=":99", PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    out = subprocess.run([sys.executable, "-m", "labapp.cli", "gui", "--mock"], env=env,
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    err = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(err) == 1, out.stderr
+    assert err[0].startswith("labapp: the GUI cannot start: ") and "Traceback" not in err[0]
+    assert list(tmp_path.iterdir()) == []  # no core file
