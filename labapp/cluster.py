@@ -87,7 +87,8 @@ def _client(scheduler: str, timeout_s: float = 10.0) -> Any:
         import dask
         from distributed import Client, LocalCluster
     except ImportError:
-        raise UserError("--scheduler needs Dask: pip install 'labapp[cluster]'.") from None
+        raise UserError("--scheduler needs Dask: pip install -e '.[cluster]' in a checkout, "
+                        "or pip install 'labapp[cluster]' (docs/cluster.md).") from None
     if scheduler.startswith("local:"):
         count = scheduler.removeprefix("local:")
         if not (count.isdigit() and 1 <= int(count) <= CORES):

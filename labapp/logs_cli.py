@@ -69,6 +69,9 @@ def cmd_rt60(args: argparse.Namespace) -> int:
     from labapp.acoustics import rt60
 
     data, fs = rt60.read_wav(args.file, _warn)
+    if not data.size:  # not a band's fault: there is nothing to analyse
+        raise rt60.RT60Error(f"{args.file} holds no samples: give the recording of an impulse "
+                             "response (or of the sweep, with --sweep).")
     if args.sweep:
         sweep, fs_sweep = rt60.read_wav(args.sweep, _warn)
         if fs_sweep != fs:

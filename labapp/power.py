@@ -121,21 +121,44 @@ class PowerBudget:
                 "battery_life_years": self.battery_life_years, "components": self.rows()}
 
 
+TABLE_COLUMNS = ("name", "active_current_ua", "passive_current_ua")
+
+
+def _short(value: object, limit: int = 40) -> str:
+    """A cell as a message quotes it: a wrong file's cell can be a whole page long."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def components_from_csv(path: Path) -> tuple[Component, ...]:
     """CSV columns: name, active_current_ua, passive_current_ua (microamperes)."""
     try:
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
     except OSError as exc:
         raise PowerError(f"power table {path} could not be read: {exc.strerror}.") from None
+    except UnicodeDecodeError:
+        raise PowerError(f"power table {path} is not UTF-8 text: give a CSV file with the "
+                         f"columns {', '.join(TABLE_COLUMNS)}.") from None
+    except csv.Error as exc:
+        raise PowerError(f"power table {path} is not a readable CSV file ({exc}): give one "
+                         f"with the columns {', '.join(TABLE_COLUMNS)}.") from None
+    missing = [c for c in TABLE_COLUMNS if c not in (reader.fieldnames or [])]
+    if missing:
+        raise PowerError(f"power table {path} has no column {', '.join(missing)}: its first "
+                         f"line must name the columns {', '.join(TABLE_COLUMNS)}.")
     out = []
     for i, row in enumerate(rows):
-        try:
-            out.append(Component(row["name"], float(row["active_current_ua"]) * 1e-6,
-                                 float(row["passive_current_ua"]) * 1e-6))
-        except (KeyError, TypeError, ValueError):
-            raise PowerError(f"{path} row {i + 2} = {row!r} is not allowed: it needs name, "
-                             "active_current_ua and passive_current_ua (numbers).") from None
+        for column in TABLE_COLUMNS[1:]:
+            try:
+                float(row[column])
+            except (TypeError, ValueError):
+                raise PowerError(f"power table {path} row {i + 2}: {column} = "
+                                 f"{_short(row[column])} is not allowed: it must be a number "
+                                 "(microamperes).") from None
+        out.append(Component(row["name"], float(row["active_current_ua"]) * 1e-6,
+                             float(row["passive_current_ua"]) * 1e-6))
     return tuple(out)
 
 

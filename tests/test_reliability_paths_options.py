@@ -292,3 +292,80 @@ def test_replay_of_an_unfinished_session_says_its_statistics_are_partial(tmp_pat
     warning = [line for line in captured.err.splitlines() if "warning" in line]
     assert warning == ["labapp: warning: session s is failed (the DAQ timed out): its "
                        "statistics are partial, of the 4 captures recorded so far."]
+
+
+# words that say what is wrong ---------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("content", [b"hello, a text file\n",
+                                     b"\x89PNG\r\n\x1a\n" + bytes(200), b""])
+def test_a_file_that_is_no_bundle_is_named_without_numpys_pickle_advice(tmp_path, capsys,
+                                                                         content):
+    fake = tmp_path / "fake.npz"
+    fake.write_bytes(content)
+    assert main(["import", str(fake), "--out", str(tmp_path / "s.labapp")]) == 2
+    sentence = one_sentence(capsys)
+    assert f"{fake} is not an NPZ bundle: it is not a zip archive" in sentence
+    assert "pickle" not in sentence
+
+
+def test_record_onto_a_file_that_is_not_a_session_does_not_offer_to_resume_it(tmp_path,
+                                                                               capsys):
+    mine = tmp_path / "notes.txt"
+    mine.write_text("mine")
+    assert main(["record", "--mock", "--out", str(mine)]) == 2
+    sentence = one_sentence(capsys)
+    assert "is not a labapp session" in sentence and "resume" not in sentence
+    assert mine.read_text() == "mine"
+    assert main(["record", "--mock", "--out", str(tmp_path)]) == 2
+    assert f"{tmp_path} is a folder" in one_sentence(capsys)
+
+
+def test_a_wav_without_samples_is_not_blamed_on_a_band(tmp_path, capsys):
+    from scipy.io import wavfile
+
+    wavfile.write(tmp_path / "empty.wav", 48_000, np.zeros(0, dtype=np.float32))
+    assert main(["rt60", str(tmp_path / "empty.wav")]) == 2
+    sentence = one_sentence(capsys)
+    assert "holds no samples" in sentence and "band" not in sentence
+
+
+@pytest.mark.parametrize("content, words", [
+    (b"a,b\n1,2\n", "has no column name, active_current_ua, passive_current_ua"),
+    (b"name,active_current_ua,passive_current_ua\nmcu," + b"x" * 5000 + b",1\n",
+     "row 2: active_current_ua = 'xxxx"),
+    (bytes(range(256)) * 20, "is not UTF-8 text"),
+])
+def test_a_wrong_power_table_is_a_short_sentence(tmp_path, capsys, content, words):
+    table = tmp_path / "wrong.csv"
+    table.write_bytes(content)
+    assert main(["power", "--table", str(table)]) == 2
+    sentence = one_sentence(capsys)
+    assert words in sentence and len(sentence) < 300
+
+
+def test_the_scheduler_install_hint_is_the_readmes(monkeypatch, session, capsys):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_dask(name, *args, **kwargs):
+        if name.split(".")[0] in ("dask", "distributed"):
+            raise ImportError(name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    assert main(["replay", str(session), "--scheduler", "local:1", "--json"]) == 2
+    sentence = one_sentence(capsys)
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for hint in ("pip install -e '.[cluster]'", "pip install 'labapp[cluster]'"):
+        assert hint in sentence and f"`{hint}`" in readme
+
+
+def test_the_formats_doc_gives_the_schema_version_new_sessions_write():
+    from labapp.session.store import SCHEMA_VERSION
+
+    text = (ROOT / "docs" / "formats.md").read_text(encoding="utf-8")
+    assert f"`PRAGMA user_version` = schema version ({SCHEMA_VERSION}:" in text

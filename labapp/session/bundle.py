@@ -263,9 +263,27 @@ def _index_by_position(mic: np.ndarray) -> np.ndarray:
     return index.ravel()
 
 
+NPZ_MAGIC = (b"PK\x03\x04", b"PK\x05\x06", b"\x93NUMPY")  # a zip (empty or not), an .npy
+
+
+def _refuse_foreign(source: Path) -> None:
+    """A file that is neither a zip nor an .npy (a text, a PNG named .npz): named as such,
+    before numpy takes it for a pickle and advises loading it unsafely."""
+    try:
+        with open(source, "rb") as fh:
+            head = fh.read(6)
+    except OSError as exc:
+        raise SessionError(f"{source} cannot be read ({exc.strerror or exc}).") from None
+    if not head.startswith(NPZ_MAGIC):
+        raise SessionError(f"{source} is not an NPZ bundle: it is not a zip archive of arrays "
+                           "(a bundle is what numpy.savez writes, with the keys of "
+                           "docs/formats.md).")
+
+
 def import_npz(source: Path, out: Path, warn: Callable[[str], None] = print_warning
                ) -> SessionStore:
     _refuse_existing(out)
+    _refuse_foreign(source)
     try:
         loaded = np.load(source, allow_pickle=False)
         if not isinstance(loaded, np.lib.npyio.NpzFile):

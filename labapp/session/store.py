@@ -151,7 +151,7 @@ class SessionStore:
         exists = SessionError(f"session {path} already exists: choose another file name, or "
                               "resume it.")
         if path.exists():
-            raise exists
+            raise _taken(path) or exists
         lock = RecorderLock(path)
         try:
             if not lock.acquire():
@@ -529,6 +529,21 @@ def _build(path: Path, meta: dict[str, Any], points: Iterable[PointRow],
             fill(store)
     finally:
         conn.close()
+
+
+def _taken(path: Path) -> SessionError | None:
+    """Why an existing `path` that is not a session cannot be one (None: it is one)."""
+    if path.is_dir():
+        return SessionError(f"{path} is a folder: give a new file name for the session.")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(SQLITE_MAGIC))
+    except OSError:
+        head = b""
+    if head == SQLITE_MAGIC:
+        return None
+    return SessionError(f"{path} already exists and is not a labapp session: choose another "
+                        "file name (nothing is overwritten).")
 
 
 NAME_MAX = 255  # bytes in one file name (Linux, macOS, NTFS and FAT long names)
