@@ -300,7 +300,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("content", [b"hello, a text file\n",
-                                     b"\x89PNG\r\n\x1a\n" + bytes(200), b""])
+                                     b"\x89PNG\r\n\x1a\n" + bytes(200), b""],
+                         ids=["text", "png", "empty"])
 def test_a_file_that_is_no_bundle_is_named_without_numpys_pickle_advice(tmp_path, capsys,
                                                                          content):
     fake = tmp_path / "fake.npz"
@@ -337,7 +338,7 @@ def test_a_wav_without_samples_is_not_blamed_on_a_band(tmp_path, capsys):
     (b"name,active_current_ua,passive_current_ua\nmcu," + b"x" * 5000 + b",1\n",
      "row 2: active_current_ua = 'xxxx"),
     (bytes(range(256)) * 20, "is not UTF-8 text"),
-])
+], ids=["other columns", "a long cell", "binary"])
 def test_a_wrong_power_table_is_a_short_sentence(tmp_path, capsys, content, words):
     table = tmp_path / "wrong.csv"
     table.write_bytes(content)
