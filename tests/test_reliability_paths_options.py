@@ -96,6 +96,7 @@ def test_a_session_name_too_long_for_the_figures_is_one_sentence_before_the_work
     (["locate", "{s}", "--workers", "{many}"], "--workers: '{many}' is not allowed"),
     (["simulate", "room", "--workers", "{many}"], "--workers: '{many}' is not allowed"),
     (["simulate", "snr-sweep", "--snr", "1e308"], "--snr: '1e308' is not allowed"),
+    (["simulate", "snr-sweep", "--snr", "nan"], "--snr: 'nan' is not allowed"),
     (["simulate", "room", "--max-reflections", "-1"], "--max-reflections: '-1' is not allowed"),
 ])
 def test_options_beyond_what_the_machine_or_the_model_allows_are_refused_when_parsed(

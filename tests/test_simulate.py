@@ -99,7 +99,6 @@ def test_outputs_are_written(tmp_path, capsys):
     [
         (["room", "--alpha", "1.2"], "alpha = 1.2 is not allowed: it must be in [0, 1)."),
         (["montecarlo", "--receiver", "9", "1", "1"], "receiver at (9, 1, 1) m is not allowed"),
-        (["snr-sweep", "--snr", "nan"], "snr_db = nan is not allowed"),
         (["room", "--grid", "5", "3", "1", "0.5", "6", "2"], "grid point at (6, 3, 1) m"),
         (["room", "--source", "2", "5", "1"], "source at (2, 5, 1) m is not allowed"),
     ],
