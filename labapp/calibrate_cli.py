@@ -31,9 +31,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    from labapp.errors import UserError
     from labapp.session import calibration
     from labapp.session.session import Session
 
+    if args.out.is_dir():  # before the work; saving would fail on it, a partial file left
+        raise UserError(f"--out {args.out} is a folder: give the calibration file to write "
+                        f"(e.g. {args.out / 'cal.json'}).")
     session = Session.load(args.session, windows=False)
     cal = calibration.make_calibration(session, args.points)
     path = calibration.save(cal, args.out)

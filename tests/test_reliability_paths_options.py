@@ -371,3 +371,12 @@ def test_the_formats_doc_gives_the_schema_version_new_sessions_write():
 
     text = (ROOT / "docs" / "formats.md").read_text(encoding="utf-8")
     assert f"`PRAGMA user_version` = schema version ({SCHEMA_VERSION}:" in text
+
+
+def test_calibrate_into_a_folder_is_one_sentence_and_leaves_nothing(tmp_path, capsys):
+    demo = ROOT / "sessions" / "demo.labapp"
+    folder = tmp_path / "cals"
+    folder.mkdir()
+    assert main(["calibrate", str(demo), "--points", "0", "30", "--out", str(folder)]) == 2
+    assert f"--out {folder} is a folder" in one_sentence(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cals"] and not any(folder.iterdir())
