@@ -196,7 +196,7 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
     else:
         corner = np.maximum(mic.max(axis=0), speaker) + UNKNOWN_ROOM_MARGIN_M
         room_size, notes = corner.tolist(), "room size unknown (bundle had no room_xyz)"
-    implied = {
+    implied: dict[str, Any] = {
         "ranging": {
             "chirp": {"f_start_hz": _scalar(bundle, "chirp_f_start_hz"),
                       "f_stop_hz": _scalar(bundle, "chirp_f_stop_hz"),
