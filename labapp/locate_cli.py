@@ -41,8 +41,9 @@ def cmd_locate(args: argparse.Namespace) -> int:
         to_json,
         write_outputs,
     )
+    from labapp.outputs import writable_folder
     from labapp.positioning.solver import minimum_ranges
-    from labapp.replay import replay_runs, writable_folder
+    from labapp.replay import replay_runs
     from labapp.session.session import Session
 
     runs = replay_runs(args.estimators)

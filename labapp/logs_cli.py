@@ -152,7 +152,7 @@ def cmd_power(args: argparse.Namespace) -> int:
     budget = budget_from(args)
     summary = budget.summary()
     if args.out:
-        from labapp.replay import writable_folder
+        from labapp.outputs import writable_folder
         from labapp.report import figures
 
         writable_folder(args.out)

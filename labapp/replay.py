@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from itertools import groupby
@@ -29,6 +28,7 @@ from labapp.jobs import (
     map_streamed,
     run_jobs,
 )
+from labapp.outputs import writable_folder as writable_folder  # the commands' and GUI's
 from labapp.ranging import PulseCompressor, error_table, estimate_distances
 from labapp.ranging.calibration import PhaseCorrection, calibrated
 from labapp.ranging.compression import CompressorLayout
@@ -222,28 +222,6 @@ def _origin(session: Session) -> dict[str, object]:
             "simulated": session.provenance.simulated}
 
 
-def writable_folder(out: Path, what: str = "--out") -> None:
-    """Make the tables' and figures' folder (`what`, as the user named it), before any work:
-    one that cannot be made or written fails now, in one sentence, not after the replay."""
-    folder = Path(out)
-    while not folder.exists() and folder != folder.parent:  # the part that exists already
-        folder = folder.parent
-    if not folder.is_dir():
-        raise SessionError(f"{what} {out} is not allowed: {folder} is an existing file; "
-                           "give a folder (new or existing) for the tables and figures.")
-    try:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SessionError(f"{what} {out} cannot be made ({exc.strerror or exc}).") from None
-    try:
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise SessionError(f"{what} {out} is not allowed: no file can be written in it "
-                           f"({exc.strerror or exc}); give a folder you can write to."
-                           ) from None
-
-
 def check_output_names(session: Session, labels: Sequence[str], out: Path) -> None:
     """Refuse, before any work, a session whose name makes one of replay's file names longer
     than a file name can be (NAME_MAX bytes): its figures would fail after the replay."""
@@ -352,12 +330,6 @@ def write_logs(session: Session, out: Path) -> list[Path]:
 
 
 def replay_runs(ids: Sequence[str] | None) -> tuple[EstimatorRun, ...]:
-    """The runs of --estimators IDS (every estimator without): each id once, as a run named
-    twice would be two columns of one label."""
-    twice = sorted({i for i in ids if list(ids).count(i) > 1}) if ids else []
-    if twice:
-        raise SessionError(f"--estimators {' '.join(ids or ())} is not allowed: "
-                           f"{', '.join(twice)} is given twice; name each estimator once.")
     return default_runs(tuple(ids) if ids else ())
 
 

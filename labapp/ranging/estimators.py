@@ -396,6 +396,11 @@ def paper_highlights(ppf: float = 0.65) -> tuple[str, ...]:
 def default_runs(ids: tuple[str, ...] = ()) -> tuple[EstimatorRun, ...]:
     """'Every estimator': each registered id (or those given) with each default parameter set;
     the recommended estimator comes first, so tables and the GUI show it first."""
+    twice = sorted({i for i in ids if ids.count(i) > 1})
+    if twice:  # a run named twice would be two columns of one label
+        raise ConfigError(f"estimators = {' '.join(ids)} is not allowed: {', '.join(twice)} "
+                          "is given twice; name each estimator once.", "estimators", ids,
+                          "each estimator id once")
     chosen = [get(i) for i in ids] if ids else sorted(REGISTRY.values(),
                                                          key=lambda e: not e.recommended)
     return tuple(EstimatorRun(e, p) for e in chosen for p in e.default_params)

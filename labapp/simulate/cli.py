@@ -196,14 +196,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from labapp.replay import replay_runs, writable_folder
+    from labapp.outputs import writable_folder
+    from labapp.ranging.estimators import default_runs
 
     if args.estimators:
         if args.study != "positioning":
             raise UserError(f"--estimators is not allowed with simulate {args.study}: it "
                             "chooses the estimators of simulate positioning alone (the other "
                             "studies run their own).")
-        replay_runs(args.estimators)  # known ids, each once, before any work
+        default_runs(tuple(args.estimators))  # known ids, each once, before any work
     if args.out or args.study in ("report", "calibration", "estimators-report"):
         writable_folder(Path(args.out or "docs"))
     if args.study == "report":
