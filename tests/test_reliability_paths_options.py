@@ -245,6 +245,8 @@ def test_an_exported_session_takes_its_own_calibration(tmp_path, capsys):
     original, imported = Session.load(demo, windows=False), Session.load(copy, windows=False)
     assert calibration.hardware(imported.setup) == calibration.hardware(original.setup)
     assert imported.setup.ranging.environment == original.setup.ranging.environment
+    assert (imported.setup.room, imported.setup.notes) == (original.setup.room,
+                                                           original.setup.notes)
     cal = tmp_path / "cal.json"
     assert main(["calibrate", str(demo), "--points", "0", "30", "--out", str(cal)]) == 0
     capsys.readouterr()

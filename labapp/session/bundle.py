@@ -224,6 +224,8 @@ def setup_dict_from_bundle(bundle: dict[str, np.ndarray]) -> dict[str, Any]:
         exported.pop(section, None)
     del implied["device"], implied["room"]["absorption"]
     implied["speaker"].pop("directivity")
+    if not implied["session"]["notes"]:
+        del implied["session"]["notes"]
     return _merged(exported, implied)
 
 
