@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from labapp.argtypes import absorption, adc_bits, positive_int, sound_speed
+from labapp.argtypes import absorption, adc_bits, sound_speed, worker_count
 from labapp.defaults import DEFAULT_CONFIG, DEFAULT_REPLAY_OUT
 from labapp.errors import Stopped
 from labapp.session.store import RunStatus, SessionError, SessionStore
@@ -22,7 +22,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     dev = p.add_mutually_exclusive_group()
     dev.add_argument("--mock", action="store_true", help="the mock DAQ in a simulated room")
     dev.add_argument("--device", help="NI device name, e.g. Dev1")
-    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+    p.add_argument("--config", type=Path,
                    help="set-up TOML (default: the paper's, packaged as "
                         "labapp/data/paper-room.toml; sessions/paper-room.toml is a copy to edit)")
     p.add_argument("--out", type=Path, help="new session file")
@@ -44,7 +44,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--svg", action="store_true", help="also write every figure as SVG")
     p.add_argument("--json", action="store_true",
                    help="statistics as JSON on stdout (the tables and figures only with --out)")
-    p.add_argument("--workers", type=positive_int,
+    p.add_argument("--workers", type=worker_count,
                    help="processes sharing the windows (default: this one alone below 2,000 "
                         "windows, else 2 or the core count)")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -116,11 +116,19 @@ def _record(args: argparse.Namespace) -> int:
     from labapp.setup import load_setup
 
     if args.resume:
+        given = [option for option, value in (("--out", args.out), ("--config", args.config),
+                                              ("--device", args.device), ("--mock", args.mock))
+                 if value]
+        if given:
+            raise SessionError(f"{' and '.join(given)} cannot be given with --resume: a "
+                               f"session is resumed with the set-up and device it was started "
+                               f"with (leave {'it' if len(given) == 1 else 'them'} out, or "
+                               "record a new session with --out).")
         store, setup = resume_session(args.resume)
     else:
         if args.out is None:
             raise SessionError("record needs --out SESSION (a new file) or --resume SESSION.")
-        setup = load_setup(args.config)
+        setup = load_setup(args.config or DEFAULT_CONFIG)
         if args.device:
             setup = replace(setup, device=replace(setup.device, kind="nidaq", name=args.device))
         elif args.mock:
@@ -152,12 +160,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from labapp.outfiles import writable_folder
     from labapp.replay import (
+        CALIBRATED,
         CapturesCsv,
+        check_output_names,
         replay_runs,
         replay_session,
         statistics,
-        writable_folder,
         write_outputs,
     )
     from labapp.session.session import Session
@@ -185,11 +195,17 @@ def _replay(args: argparse.Namespace) -> int:
     point_tables: dict[str, Any] = {}
     provenances: dict[str, str] = {}
     origins: dict[str, dict[str, Any]] = {}
-    for path in args.sessions:
-        session = Session.load(path, windows=False)  # streamed: any size in bounded memory
+    sessions = [Session.load(path, windows=False)  # streamed: any size in bounded memory
+                for path in args.sessions]
+    for path, session in zip(args.sessions, sessions, strict=True):
         if session.count == 0:
             raise SessionError(f"{path} holds no capture yet ({session.status.status}): there "
                                "is nothing to replay; resume it with labapp record --resume.")
+        if args.out is not None:
+            suffixes = ("",) if args.calibration is None else ("", CALIBRATED)
+            check_output_names(session, [r.label + x for x in suffixes for r in runs],
+                               args.out)
+    for session in sessions:
         table = CapturesCsv(session, args.out) if args.out is not None else None
         try:
             replayed = replay_session(session, runs, cal, args.adc_bits, args.sound_speed,
@@ -207,6 +223,12 @@ def _replay(args: argparse.Namespace) -> int:
             print(f"{session.name}: points {', '.join(map(str, excluded))} made the "
                   "calibration and are left out of the statistics and figures",
                   file=sys.stderr)
+        partial = session.status.status != RunStatus.COMPLETED
+        if partial:
+            reason = f" ({session.status.reason})" if session.status.reason else ""
+            print(f"labapp: warning: session {session.name} is {session.status.status}"
+                  f"{reason}: its statistics are partial, of the {session.count} captures "
+                  "recorded so far.", file=sys.stderr)
         stats = statistics(frame, labels)
         point_stats = statistics(points, labels)
         point_tables[session.name] = point_stats
@@ -217,6 +239,7 @@ def _replay(args: argparse.Namespace) -> int:
         if args.predict_alpha is not None:
             _write_prediction(session, frame, runs, args.predict_alpha, args.out)
         results.append({"session": session.name, "status": session.status.status,
+                        "partial": partial,
                         "recorded_with": session.provenance.as_meta(),
                         "estimators": _stats_json(stats),
                         "points": {label: {k: v[k] for k in ("p50", "p95", "n")}
@@ -310,12 +333,12 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_gui(args: argparse.Namespace) -> int:
     import os
 
-    from labapp.doctor import GUI_INSTALL, gui_missing, no_display
+    from labapp.doctor import GUI_INSTALL, gui_missing, gui_start_problem
 
     if missing := gui_missing():
         raise SessionError(f"the GUI needs {' and '.join(missing)}, which this installation "
                            f"lacks: {GUI_INSTALL}.")
-    reason = no_display(os.environ)
+    reason = gui_start_problem(os.environ)
     if reason is not None:  # Qt would abort the process with its own messages
         raise SessionError(f"the GUI cannot start: {reason}.")
     from labapp.gui.app import main
@@ -324,6 +347,8 @@ def cmd_gui(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
     from labapp.session.points import point_states, states_summary, stored_windows_per_point
     from labapp.session.provenance import provenance
 
@@ -345,6 +370,12 @@ def cmd_info(args: argparse.Namespace) -> int:
                                   "windows": st.windows, "skips": st.skips,
                                   "redos": st.redos} for st in states],
                 "logs": logs}
+    ranging = (info["setup"] or {}).get("ranging")
+    if isinstance(ranging, dict):  # the four climate values even of a session older than one
+        from labapp.config import EnvironmentConfig
+
+        ranging["environment"] = {**asdict(EnvironmentConfig()),
+                                  **(ranging.get("environment") or {})}
     if args.json:
         print(json.dumps(info, indent=1))
         return 0

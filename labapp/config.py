@@ -116,7 +116,7 @@ class EnvironmentConfig:
     temperature_c: float = 20.0
     relative_humidity_pct: float = 50.0
     pressure_kpa: float = 101.325
-    co2_ppm: float = 400.0
+    co2_ppm: float = 400.0  # carbon dioxide, for the speed of sound (outdoor air: about 420)
     sound_speed_mps: float | None = None
 
     def __post_init__(self) -> None:

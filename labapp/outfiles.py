@@ -1,4 +1,4 @@
-"""Output files written whole or not at all.
+"""Output files written whole or not at all, and output folders checked before the work.
 
 A file is written under a temporary name beside it and given its own only once complete; a
 write that fails (a full or read-only disk, a stop) removes what it had written, and an
@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import os
 import re
+import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -109,3 +110,24 @@ def write_csv(table: pd.DataFrame, path: Path, **options: Any) -> Path:
     with written(path) as partial:
         table.to_csv(partial, **options)
     return path
+
+
+def writable_folder(out: Path, what: str = "--out") -> None:
+    """Make the tables' and figures' folder (`what`, as the user named it), before any work:
+    one that cannot be made or written fails now, in one sentence, not after the replay."""
+    folder = Path(out)
+    while not folder.exists() and folder != folder.parent:  # the part that exists already
+        folder = folder.parent
+    if not folder.is_dir():
+        raise UserError(f"{what} {out} is not allowed: {folder} is an existing file; "
+                        "give a folder (new or existing) for the tables and figures.")
+    try:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{what} {out} cannot be made ({exc.strerror or exc}).") from None
+    try:
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise UserError(f"{what} {out} is not allowed: no file can be written in it "
+                        f"({exc.strerror or exc}); give a folder you can write to.") from None

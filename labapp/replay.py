@@ -7,8 +7,8 @@ stored windows are never changed.
 
 from __future__ import annotations
 
+import os
 import re
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import suppress
 from dataclasses import dataclass, replace
@@ -235,26 +235,22 @@ def _origin(session: Session) -> dict[str, object]:
             "simulated": session.provenance.simulated}
 
 
-def writable_folder(out: Path, what: str = "--out") -> None:
-    """Make the tables' and figures' folder (`what`, as the user named it), before any work:
-    one that cannot be made or written fails now, in one sentence, not after the replay."""
-    folder = Path(out)
-    while not folder.exists() and folder != folder.parent:  # the part that exists already
-        folder = folder.parent
-    if not folder.is_dir():
-        raise SessionError(f"{what} {out} is not allowed: {folder} is an existing file; "
-                           "give a folder (new or existing) for the tables and figures.")
-    try:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SessionError(f"{what} {out} cannot be made ({exc.strerror or exc}).") from None
-    try:
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise SessionError(f"{what} {out} is not allowed: no file can be written in it "
-                           f"({exc.strerror or exc}); give a folder you can write to."
-                           ) from None
+def check_output_names(session: Session, labels: Sequence[str], out: Path) -> None:
+    """Refuse, before any work, a session whose name makes one of replay's file names longer
+    than a file name can be (NAME_MAX bytes): its figures would fail after the replay."""
+    from labapp.session.store import NAME_MAX
+
+    name = session.name
+    tails = [f"_predicted_{safe_name(label)}.png" for label in labels]
+    tails += [f"_heatmap_fused{speaker and '_' + speaker}_{safe_name(label)}.png"
+              for _, speaker, _ in heatmap_speakers(session.setup) for label in labels]
+    longest = max([*tails, "_predicted_statistics.csv"], key=lambda t: len(os.fsencode(t)))
+    room = NAME_MAX - len(os.fsencode(longest))
+    if len(os.fsencode(name)) > room:
+        raise SessionError(
+            f"session name {name[:24]}... ({len(name)} characters) is too long for replay: "
+            f"its file {name[:8]}...{longest} in {out} would pass the {NAME_MAX} bytes a file "
+            f"name can hold; copy the session to a name of at most {room} characters.")
 
 
 def write_outputs(session: Session, frame: pd.DataFrame, stats: pd.DataFrame,

@@ -47,6 +47,7 @@ from labapp.gui.points_view import CalibrationControls, StatisticsPanel
 from labapp.gui.render import Plot
 from labapp.gui.threads import JobView
 from labapp.jobs import Cancelled, CancelToken
+from labapp.outfiles import writable_folder
 from labapp.ranging import PulseCompressor
 from labapp.ranging.estimators import EstimatorRun, paper_highlights
 from labapp.ranging.stats import STAT_COLUMNS, absolute_errors
@@ -58,7 +59,6 @@ from labapp.replay import (
     predicted_frame,
     replay_runs,
     statistics,
-    writable_folder,
 )
 from labapp.session.calibration import Calibration
 from labapp.session.session import Session

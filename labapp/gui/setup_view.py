@@ -61,10 +61,10 @@ SETTINGS_KEY = "setup/last_toml"
 SECTION_ORDER = ("device", "ranging", "room", "speaker", "extra_speakers", "grid", "session",
                  "mock")
 UNITS = {"hz": "Hz", "s": "s", "m": "m", "v": "V", "c": "°C", "pct": "%", "kpa": "kPa",
-         "mps": "m/s", "ah": "Ah"}
+         "mps": "m/s", "ah": "Ah", "ppm": "ppm"}
 # words of field names as an operator says them (a vocabulary, not per-field text)
 WORDS = {"ai": "AI", "ao": "AO", "adc": "ADC", "rx": "RX", "pfi": "PFI", "tau": "τ",
-         "csv": "CSV", "min": "minimum", "max": "maximum"}
+         "csv": "CSV", "min": "minimum", "max": "maximum", "co2": "CO2", "mic": "microphone"}
 TIMING_TITLE = "Timing: chirp frequency, wake-up (red), window (green)"
 MAP_TITLE = "Top view: room, speakers (stars, numbered in playing order), grid"
 SECTION_TITLES = {"ranging": "Signal", "mock": "Mock room (simulated DAQ)",
