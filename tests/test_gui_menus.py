@@ -129,7 +129,8 @@ def test_rt60_writes_the_sweep_and_measures_a_recording_of_it(qtbot, window, tmp
     cli = {b["band_hz"]: b for b in json.loads(capsys.readouterr().out)["bands"]}
     assert f"{cli[1000.0]['t30_s']:.3f}" == view.table.item(2, 1).text()
     view.write_sweep(sweep_wav)  # it exists now: the command's sentence, in red
-    assert view.error.text() == f"{sweep_wav} already exists: choose another file."
+    assert view.error.text() == (f"{sweep_wav} already exists: choose another file (nothing is "
+                                 "overwritten).")
     assert theme.ERROR in view.error.styleSheet()
 
 

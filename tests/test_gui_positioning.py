@@ -36,6 +36,7 @@ z_m = 1.0
 repetitions = 2
 [mock]
 noise_v = 0.002
+receiver = "model"  # labapp's own front end: this checks the view against the command
 {extra}
 """
 SPEAKERS = [[3.05, 2.2, 1.0], [0.5, 0.5, 1.5], [5.5, 0.6, 1.2], [0.6, 3.7, 2.0]]
