@@ -56,6 +56,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     needed = calibration.heard_band_hz(session) if args.points else None
     for warning in cal.warnings(needed):
         print(f"warning: {warning}", file=sys.stderr)
+    if session.setup.wake_steps > 1:
+        print(f"warning: {session.name} was recorded at {session.setup.wake_steps} wake-up "
+              "instants: a calibration of the whole band this way still bends at the band's "
+              "lower edge and can slip the nearest points a crest (docs/acoustics.md); check "
+              "it on a session of known distances before measuring with it.", file=sys.stderr)
     if args.json:
         print(path.read_text(encoding="utf-8"))
         return 0

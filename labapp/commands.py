@@ -366,7 +366,7 @@ def cmd_info(args: argparse.Namespace) -> int:
                 "repetitions": meta.get("setup", {}).get("session", {}).get("repetitions"),
                 "events": len(store.events()), "software": meta.get("software"),
                 "recorded_with": provenance(meta).as_meta(), "setup": meta.get("setup"),
-                "point_states": [{"point": st.index + 1, "state": st.state,
+                "point_states": [{"point": st.index, "state": st.state,
                                   "windows": st.windows, "skips": st.skips,
                                   "redos": st.redos} for st in states],
                 "logs": logs}
@@ -382,9 +382,13 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"{info['session']}: {status.status}" + (f" ({status.reason})" if status.reason
                                                      else ""))
     print(f"  {provenance(meta).label}")
+    steps = int((info["setup"] or {}).get("session", {}).get("wake_steps", 1))
     print(f"  {info['captures']} captures at {info['points']} points, "
-          f"{info['repetitions']} repetition(s) each; {info['superseded']} superseded")
-    print(f"  points (numbered from 1): {states_summary(states)}")
+          f"{info['repetitions']} repetition(s) each"
+          + (f" at {steps} wake-up instants" if steps > 1 else "")
+          + f"; {info['superseded']} superseded")
+    print(f"  points (grid index, as --points and the tables give it; the GUI's Point N is "
+          f"index N - 1): {states_summary(states)}")
     print(f"  logged: {len(logs['rt60'])} RT60 record(s), {len(logs['power'])} power "
           "budget(s)")
     setup = info["setup"] or {}
@@ -392,5 +396,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"  chirp {r.get('chirp')}\n  timing {r.get('timing')}\n  acquisition "
           f"{r.get('acquisition')}\n  environment {r.get('environment')}")
     print(f"  room {setup.get('room')}\n  speaker {setup.get('speaker')}\n  device "
-          f"{setup.get('device')}")
+          f"{setup.get('device')}\n  session {setup.get('session')}")
+    if (setup.get("device") or {}).get("kind") == "mock":
+        print(f"  mock {setup.get('mock')}")
     return 0

@@ -9,6 +9,7 @@ that it is identical to labapp/data/paper-room.toml.
 from __future__ import annotations
 
 import atexit
+import json
 from contextlib import ExitStack
 from importlib.resources import as_file, files
 from pathlib import Path
@@ -29,3 +30,21 @@ def data_file(name: str) -> Path:
 # The paper's set-up: `labapp record` without --config, the GUI's first start, `bench --sessions`.
 DEFAULT_CONFIG: Path = data_file(DEFAULT_CONFIG_NAME)
 DEFAULT_REPLAY_OUT = Path("out")  # replay's tables and figures, relative to the current folder
+
+
+def source_checkout() -> Path | None:
+    """The folder labapp was installed from, when pip recorded a local one (`pip install -e
+    .` or `pip install .` in a checkout): where README.md and docs/ are, which no wheel
+    carries. None for a wheel from an index, or a folder that is gone."""
+    from importlib.metadata import distributions
+    from urllib.parse import unquote, urlparse
+
+    # every record of labapp on the path (a checkout's own labapp.egg-info holds no
+    # direct_url.json; the installed dist-info does)
+    for dist in distributions(name="labapp"):
+        record = dist.read_text("direct_url.json")
+        url = urlparse(json.loads(record).get("url", "")) if record else None
+        if url is not None and url.scheme == "file":
+            folder = Path(unquote(url.path))
+            return folder if (folder / "README.md").is_file() else None
+    return None

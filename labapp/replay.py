@@ -236,8 +236,9 @@ def _origin(session: Session) -> dict[str, object]:
 
 
 def check_output_names(session: Session, labels: Sequence[str], out: Path) -> None:
-    """Refuse, before any work, a session whose name makes one of replay's file names longer
-    than a file name can be (NAME_MAX bytes): its figures would fail after the replay."""
+    """Refuse, before any work, a session whose name makes one of replay's file names, or
+    the temporary name it is written under (outfiles.partial_path), longer than a file name
+    can be (NAME_MAX bytes): its figures would fail after the replay."""
     from labapp.session.store import NAME_MAX
 
     name = session.name
@@ -245,7 +246,8 @@ def check_output_names(session: Session, labels: Sequence[str], out: Path) -> No
     tails += [f"_heatmap_fused{speaker and '_' + speaker}_{safe_name(label)}.png"
               for _, speaker, _ in heatmap_speakers(session.setup) for label in labels]
     longest = max([*tails, "_predicted_statistics.csv"], key=lambda t: len(os.fsencode(t)))
-    room = NAME_MAX - len(os.fsencode(longest))
+    temporary = len(os.fsencode(partial_path(Path("n")).name)) - 1  # what it adds to a name
+    room = NAME_MAX - len(os.fsencode(longest)) - temporary
     if len(os.fsencode(name)) > room:
         raise SessionError(
             f"session name {name[:24]}... ({len(name)} characters) is too long for replay: "

@@ -123,7 +123,7 @@ def test_info_lists_the_points_as_the_run_tab_numbers_them(small_setup, tmp_path
         store.log_event("skip", "2")
     capsys.readouterr()
     assert main(["info", str(out)]) == 0
-    assert "  points (numbered from 1): captured 1-2, 4-6; skipped 3; redone 3 (1x)" in \
+    assert "index N - 1): captured 0-1, 3-5; skipped 2; redone 2 (1x)" in \
         capsys.readouterr().out
 
 

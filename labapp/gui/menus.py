@@ -17,10 +17,11 @@ from PySide6.QtCore import QTimer, QUrl
 from PySide6.QtGui import QDesktopServices
 from PySide6.QtWidgets import QFileDialog, QInputDialog, QMainWindow, QMessageBox, QWidget
 
+from labapp.defaults import source_checkout
 from labapp.errors import UserError
 from labapp.gui.run_view import KEYS
 
-ROOT = Path(__file__).resolve().parents[2]  # the project: README.md and docs/
+ROOT = source_checkout()  # the project's README.md and docs/, where it was installed from
 DOCS = {"The operator application (README)": "README.md",
         "Session file formats": "docs/formats.md", "Calibration": "docs/calibration.md",
         "Estimators": "docs/estimators.md", "Architecture": "docs/architecture.md"}
@@ -86,8 +87,8 @@ class Menus:
     def open_doc(self, doc: str) -> bool:
         """Open a page of the documentation in the system's viewer; says so if it is not
         there (an installed wheel carries no docs)."""
-        path = ROOT / doc
-        if not path.exists():
+        path = None if ROOT is None else ROOT / doc
+        if path is None or not path.exists():
             self.say(f"{doc} is not installed with this copy of labapp: read it in the "
                      "project's repository.", True)
             return False

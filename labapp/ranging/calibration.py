@@ -421,7 +421,8 @@ def delay_warning(sigma_s: float, frequencies: int) -> str | None:
     return (f"calibration group-delay uncertainty = {sigma_s * 1e6:.1f} us exceeds the "
             f"{CREST_TOLERANCE_S * 1e6:g} us the crest choice tolerates, so the calibrated "
             "estimates may slip a crest: add points at other distances (these points hear "
-            f"{frequencies} parts of the band; more windows per point do not reduce the "
+            f"{frequencies} {'part' if frequencies == 1 else 'parts'} of the band; more "
+            "windows per point do not reduce the "
             "echoes' part).")
 
 

@@ -8,6 +8,7 @@ smallest error, so a carrier-phase estimator's sub-millimetre estimates are not 
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -225,6 +226,7 @@ def save_heatmaps(maps: Sequence[Heatmaps], points_xy: np.ndarray,
 
 
 _LEGEND_INSIDE_MAX = 8  # more curves than this and the legend moves beside the axes
+_LEGEND_ROWS_MAX = 20  # legend entries a column holds beside a 4.5 inch tall axes
 _LINE_STYLES = ("-", "--", ":")
 
 
@@ -244,8 +246,11 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
     axis hides no estimate (log_error_range): a curve that starts above 0 at its left end
     has estimates that small, not clipped ones."""
     many = len(errors) > _LEGEND_INSIDE_MAX
+    # beside the axes, in as many columns as keep each one within the axes' height (a
+    # calibrated replay has twice the estimators: a single column would crush the axes)
+    columns = math.ceil(len(errors) / _LEGEND_ROWS_MAX)
     lo, hi = log_error_range(errors)
-    fig = Figure(figsize=(9.5 if many else 7.0, 4.5), layout="constrained")
+    fig = Figure(figsize=(7.0 + 2.5 * columns if many else 7.0, 4.5), layout="constrained")
     ax = fig.subplots()
     for k, (label, err) in enumerate(errors.items()):
         x, f = cdf_points(err)
@@ -265,7 +270,7 @@ def cdf_figure(errors: Mapping[str, np.ndarray], title: str) -> Figure:
     ax.set_ylabel("fraction of estimates")
     ax.grid(True, which="both", alpha=0.3)
     if many:
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), ncols=columns)
     else:
         ax.legend(fontsize=7, loc="lower right")  # the corner a CDF leaves empty
     ax.set_title(title)

@@ -152,6 +152,11 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
     """The calibration from the session's captures at the given points (None: all of them),
     each window processed on its own capture's clock, truth from the set-up's geometry."""
     known = set(int(p) for p in session.points.index)
+    if points and len(set(points)) < len(points):
+        twice = next(p for p in points if points.count(p) > 1)
+        raise ConfigError(f"--points {twice} is given twice, which is not allowed: name each "
+                          "point once.", field="--points", value=twice,
+                          allowed="distinct grid points")
     if points:
         unknown = sorted(set(points) - known)
         if unknown:
@@ -185,7 +190,11 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
         used.append((comp, np.array(windows), lag))
         owners.append((point, layout))
     correction, samples = _fit(used)
-    cross = _cross_validation(used, owners)
+    # judged where the measurements will be: at the set-up's own wake-up instant (a
+    # calibration recorded at stepped instants hears other parts of the band elsewhere)
+    standard = [abs(layout.wake_delay_s - config.wake_delay_s) * layout.fs_hz < 1.0
+                for _, layout in owners]
+    cross = _cross_validation(used, owners, standard)
     with SessionStore.open(session.path) as store:
         created = float(store.meta("created_at") or 0.0)
     fields = hardware(session.setup)
@@ -211,14 +220,17 @@ def _fit(used: list[tuple[PulseCompressor, np.ndarray, float]]
 
 
 def _cross_validation(used: list[tuple[PulseCompressor, np.ndarray, float]],
-                      owners: list[tuple[int, CompressorLayout]]) -> CrossValidation | None:
-    """Leave one point out: the correction fitted on the other points, the recommended
-    estimator on the left-out point's fused windows with and without it, against the point's
-    known distance. Only the points between the nearest and the farthest are left out: each
-    hears its own part of the band, and without an end point the others would have to
-    extrapolate the phase to it, which the whole calibration never does for its own band.
-    None with fewer than three points."""
-    lags = {point: lag for (_, _, lag), (point, _) in zip(used, owners, strict=True)}
+                      owners: list[tuple[int, CompressorLayout]], judged: list[bool]
+                      ) -> CrossValidation | None:
+    """Leave one point out: the correction fitted on the other points (every window they
+    recorded), the recommended estimator on the left-out point's fused windows with and
+    without it, against the point's known distance, on the windows `judged` alone (those
+    at the set-up's wake-up instant, as the measurements are). Only the points between the
+    nearest and the farthest are left out: each hears its own part of the band, and without
+    an end point the others would have to extrapolate the phase to it, which the whole
+    calibration never does for its own band. None with fewer than three such points."""
+    lags = {point: lag for (_, _, lag), (point, _), j in zip(used, owners, judged, strict=True)
+            if j}
     points = sorted(lags, key=lags.__getitem__)[1:-1]
     if not points:
         return None
@@ -229,8 +241,9 @@ def _cross_validation(used: list[tuple[PulseCompressor, np.ndarray, float]],
         correction, _ = _fit([u for u, (p, _) in zip(used, owners, strict=True)
                               if p != left_out])
         errors: tuple[list[float], list[float]] = ([], [])
-        for (comp, windows, lag), (point, layout) in zip(used, owners, strict=True):
-            if point != left_out:
+        for (comp, windows, lag), (point, layout), j in zip(used, owners, judged,
+                                                            strict=True):
+            if point != left_out or not j:
                 continue
             window, fused_lag, _ = point_window(comp, windows, lag)
             truth_m = fused_lag * comp.sound_speed_mps / comp.fs_hz

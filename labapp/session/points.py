@@ -59,7 +59,7 @@ def point_states(store: SessionStore, expected: int) -> list[PointState]:
 
 
 def _ranges(numbers: list[int]) -> str:
-    """[1, 2, 3, 5, 7, 8] -> '1-3, 5, 7-8'."""
+    """[0, 1, 2, 4, 6, 7] -> '0-2, 4, 6-7'."""
     runs: list[list[int]] = []
     for n in numbers:
         if runs and n == runs[-1][-1] + 1:
@@ -70,14 +70,15 @@ def _ranges(numbers: list[int]) -> str:
 
 
 def states_summary(states: list[PointState]) -> str:
-    """The points by state, numbered from 1 as the GUI shows them: 'captured 1-5, 7;
-    skipped 6; pending 8-9; redone 3 (1x)'."""
+    """The points by state, by grid index as the command line and the tables number them
+    (--points, the CSVs' `point`; the GUI's "Point N" is index N - 1): 'captured 0-4, 6;
+    skipped 5; pending 7-8; redone 2 (1x)'."""
     parts = []
     for state in ("captured", "partial", "skipped", "pending"):
-        numbers = [st.index + 1 for st in states if st.state == state]
+        numbers = [st.index for st in states if st.state == state]
         if numbers:
             parts.append(f"{state} {_ranges(numbers)}")
-    redone = [f"{st.index + 1} ({st.redos}x)" for st in states if st.redos]
+    redone = [f"{st.index} ({st.redos}x)" for st in states if st.redos]
     if redone:
         parts.append(f"redone {', '.join(redone)}")
     return "; ".join(parts) or "no points"

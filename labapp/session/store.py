@@ -148,8 +148,8 @@ class SessionStore:
         except OSError as exc:
             raise SessionError(f"session {path} cannot be created: its folder {path.parent} "
                                f"cannot be made ({exc.strerror or exc}).") from None
-        exists = SessionError(f"session {path} already exists: choose another file name, or "
-                              "resume it.")
+        exists = SessionError(f"session {path} already exists: choose another file name (or, "
+                              "if it is unfinished, continue it with labapp record --resume).")
         if path.exists():
             raise _taken(path) or exists
         lock = RecorderLock(path)
