@@ -133,3 +133,22 @@ def no_run_left_behind(request, monkeypatch):
 
     monkeypatch.setattr(QMessageBox, "question",
                         lambda *args, **kwargs: QMessageBox.StandardButton.Yes)
+
+
+def one_sentence(capsys) -> str:
+    """The one line a refused command printed: 'labapp: ...', no traceback."""
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("labapp: ") and "Traceback" not in err[0], err
+    return err[0]
+
+
+def option_error(capsys, argv) -> str:
+    """An option refused while the arguments are parsed: nothing else ran."""
+    from labapp.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0].startswith("usage: ") and "Traceback" not in "".join(err)
+    return err[-1]

@@ -11,28 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import one_sentence, option_error  # tests/ is on the path
 from scipy.io import wavfile
 
 from labapp.acoustics import rt60
 from labapp.cli import build_parser, main
 
 FS = 48_000
-
-
-def one_sentence(capsys) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("labapp: ") and "Traceback" not in err[0], err
-    return err[0]
-
-
-def option_error(capsys, argv) -> str:
-    """An option refused while the arguments are parsed: nothing else ran."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err[0].startswith("usage: ") and "Traceback" not in "".join(err)
-    return err[-1]
 
 
 @pytest.fixture(scope="module")
