@@ -27,6 +27,8 @@ from labapp.acoustics.noise import add_noise
 from labapp.acoustics.receivers import RECEIVERS, ForeignReceiver
 from labapp.jobs import Batch, Processing, run_jobs
 from labapp.ranging.calibration import (
+    CREST_TOLERANCE_RAD,
+    CREST_TOLERANCE_S,
     PhaseCorrection,
     calibrated,
     fit_correction,
@@ -452,8 +454,9 @@ def render(results: Sequence[ReceiverResult],
         "true extra response (scipy's analog response over labapp's model, plus the "
         "latency), and the fit's own standard error (noise only; the echoes' bias of each "
         "point's phase, about 0.1 rad, is what repetitions do not remove). `adaptive` "
-        "tolerates about 0.4 rad of phase and 5 us of group delay at 20 to 25 dB "
-        "(`labapp/ranging/calibration.py`, CREST_TOLERANCE_RAD).",
+        f"tolerates about {CREST_TOLERANCE_RAD:g} rad of phase and "
+        f"{CREST_TOLERANCE_S * 1e6:g} us of group delay at 20 to 25 dB "
+        "(`labapp/ranging/calibration.py`, CREST_TOLERANCE_RAD and CREST_TOLERANCE_S).",
         "",
         "| receiver | " + " | ".join(f"{c} per point: phase / group delay / sigma"
                                      for c in counts) + " |",
