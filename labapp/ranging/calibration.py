@@ -154,24 +154,50 @@ def noise_ratio(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, float]
     return float(np.median(ratios)) if ratios else None
 
 
-def phase_samples(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, float]]
-                  ) -> list[PhaseSample]:
-    """One PhaseSample per frequency measured, from (compressor, windows, true lag) per
-    point: windows (R, n_rx) are fused first (point_window), a 1-D window is one. Points
-    whose windows are centred within MERGE_HZ of each other are averaged (their unit complex
-    gains weighted by 1 / sigma^2, their median slope), in order of frequency."""
-    rows = []
+@dataclass(frozen=True)
+class PointMeasure:
+    """One known-distance point's windows fused (point_window) and measured (_measure):
+    its row of the phase fit (None when it heard nothing), the fused window and the true
+    lag on that window's clock."""
+
+    row: tuple[float, complex, float, int, float, float, float] | None
+    window: np.ndarray
+    fused_lag: float
+
+
+def point_measures(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, float]]
+                   ) -> list[PointMeasure]:
+    """Each (compressor, windows, true lag) fused and measured once, so that fits on subsets
+    of the points (a cross-validation) reuse them."""
+    out = []
     for comp, windows, lag in comp_windows:
         count = int(np.atleast_2d(windows).shape[0])
         window, fused_lag, lag_sigma = point_window(comp, windows, lag)
         f, a, b, phase_sigma, slope_sigma = _measure(comp, window, fused_lag)
-        if abs(a) == 0.0:
-            continue
-        hz_per_sample = comp.chirp.rate_hz_per_s / comp.fs_hz
-        jitter = 2 * math.pi * f * lag_sigma / comp.fs_hz
-        rows.append((f, a / abs(a), (b / a).imag / hz_per_sample, count,
-                     math.hypot(phase_sigma, jitter), slope_sigma / abs(hz_per_sample),
-                     _log_gain(abs(a), f, fused_lag * comp.sound_speed_mps / comp.fs_hz)))
+        row = None
+        if abs(a) != 0.0:
+            hz_per_sample = comp.chirp.rate_hz_per_s / comp.fs_hz
+            jitter = 2 * math.pi * f * lag_sigma / comp.fs_hz
+            row = (f, a / abs(a), (b / a).imag / hz_per_sample, count,
+                   math.hypot(phase_sigma, jitter), slope_sigma / abs(hz_per_sample),
+                   _log_gain(abs(a), f, fused_lag * comp.sound_speed_mps / comp.fs_hz))
+        out.append(PointMeasure(row, window, fused_lag))
+    return out
+
+
+def phase_samples(comp_windows: Sequence[tuple[PulseCompressor, np.ndarray, float]]
+                  ) -> list[PhaseSample]:
+    """One PhaseSample per frequency measured, from (compressor, windows, true lag) per
+    point: windows (R, n_rx) are fused first (point_window), a 1-D window is one (see
+    merged_samples)."""
+    return merged_samples(point_measures(comp_windows))
+
+
+def merged_samples(measures: Sequence[PointMeasure]) -> list[PhaseSample]:
+    """The points' measurements as PhaseSamples: points whose windows are centred within
+    MERGE_HZ of each other are averaged (their unit complex gains weighted by 1 / sigma^2,
+    their median slope), in order of frequency."""
+    rows = [m.row for m in measures if m.row is not None]
     if not rows:
         raise UserError("calibration windows = 0 usable is not allowed: every window was "
                         "silent; record at least one capture that hears the chirp.")

@@ -13,6 +13,7 @@ import hashlib
 import json
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -26,16 +27,17 @@ from labapp.outfiles import new_file, written
 from labapp.ranging.calibration import (
     PhaseCorrection,
     PhaseSample,
+    PointMeasure,
     accuracy_warning,
     calibrated,
     coverage_warning,
     delay_sigma,
     delay_warning,
     fit_correction,
+    merged_samples,
     noise_ratio,
-    phase_samples,
     phase_sigma,
-    point_window,
+    point_measures,
 )
 from labapp.ranging.compression import CompressorLayout, PulseCompressor
 from labapp.ranging.estimate import estimate_distances
@@ -189,12 +191,14 @@ def make_calibration(session: Session, points: list[int] | None = None) -> Calib
         lag = float(truth.loc[point]) * comp.fs_hz / comp.sound_speed_mps
         used.append((comp, np.array(windows), lag))
         owners.append((point, layout))
-    correction, samples = _fit(used)
+    measures = point_measures(used)
+    ratio = noise_ratio(used) or 1.0
+    correction, samples = _fit(measures, _half_band(used[0][0]), ratio)
     # judged where the measurements will be: at the set-up's own wake-up instant (a
     # calibration recorded at stepped instants hears other parts of the band elsewhere)
     standard = [abs(layout.wake_delay_s - config.wake_delay_s) * layout.fs_hz < 1.0
                 for _, layout in owners]
-    cross = _cross_validation(used, owners, standard)
+    cross = _cross_validation(used, measures, owners, standard, ratio)
     with SessionStore.open(session.path) as store:
         created = float(store.meta("created_at") or 0.0)
     fields = hardware(session.setup)
@@ -209,26 +213,27 @@ def _half_band(comp: PulseCompressor) -> float:
     return 0.5 * abs(comp.chirp.rate_hz_per_s) * comp.n_rx / comp.fs_hz
 
 
-def _fit(used: list[tuple[PulseCompressor, np.ndarray, float]]
+def _fit(measures: Sequence[PointMeasure], half_band_hz: float, ratio: float
          ) -> tuple[PhaseCorrection, list[PhaseSample]]:
-    """The correction (with the chain's noise ratio) and its samples, from (compressor,
-    windows, true lag) per point."""
-    samples = phase_samples(used)
-    ratio = noise_ratio(used)
-    correction = fit_correction(samples, _half_band(used[0][0]))
-    return replace(correction, noise_ratio=ratio or 1.0), samples
+    """The correction, with the chain's noise ratio, and its samples, from the points'
+    measurements."""
+    samples = merged_samples(measures)
+    correction = fit_correction(samples, half_band_hz)
+    return replace(correction, noise_ratio=ratio), samples
 
 
 def _cross_validation(used: list[tuple[PulseCompressor, np.ndarray, float]],
-                      owners: list[tuple[int, CompressorLayout]], judged: list[bool]
-                      ) -> CrossValidation | None:
+                      measures: list[PointMeasure], owners: list[tuple[int, CompressorLayout]],
+                      judged: list[bool], ratio: float) -> CrossValidation | None:
     """Leave one point out: the correction fitted on the other points (every window they
-    recorded), the recommended estimator on the left-out point's fused windows with and
-    without it, against the point's known distance, on the windows `judged` alone (those
-    at the set-up's wake-up instant, as the measurements are). Only the points between the
-    nearest and the farthest are left out: each hears its own part of the band, and without
-    an end point the others would have to extrapolate the phase to it, which the whole
-    calibration never does for its own band. None with fewer than three such points."""
+    recorded, measured once for all the fits), the recommended estimator on the left-out
+    point's fused windows with and without it, against the point's known distance, on the
+    windows `judged` alone (those at the set-up's wake-up instant, as the measurements are).
+    Only the points between the nearest and the farthest are left out: each hears its own
+    part of the band, and without an end point the others would have to extrapolate the
+    phase to it, which the whole calibration never does for its own band. The noise ratio
+    is the whole calibration's (a property of the chain). None with fewer than three such
+    points."""
     lags = {point: lag for (_, _, lag), (point, _), j in zip(used, owners, judged, strict=True)
             if j}
     points = sorted(lags, key=lags.__getitem__)[1:-1]
@@ -236,20 +241,20 @@ def _cross_validation(used: list[tuple[PulseCompressor, np.ndarray, float]],
         return None
     runs = default_runs((RECOMMENDED,))
     label = runs[0].label
+    half_band = _half_band(used[0][0])
     without, with_ = [], []
     for left_out in points:
-        correction, _ = _fit([u for u, (p, _) in zip(used, owners, strict=True)
-                              if p != left_out])
+        correction, _ = _fit([m for m, (p, _) in zip(measures, owners, strict=True)
+                              if p != left_out], half_band, ratio)
         errors: tuple[list[float], list[float]] = ([], [])
-        for (comp, windows, lag), (point, layout), j in zip(used, owners, judged,
-                                                            strict=True):
+        for (comp, _, _), m, (point, layout), j in zip(used, measures, owners, judged,
+                                                       strict=True):
             if point != left_out or not j:
                 continue
-            window, fused_lag, _ = point_window(comp, windows, lag)
-            truth_m = fused_lag * comp.sound_speed_mps / comp.fs_hz
+            truth_m = m.fused_lag * comp.sound_speed_mps / comp.fs_hz
             corrected = replace(layout, front_end=calibrated(layout.front_end, correction))
             for errs, one in zip(errors, (layout, corrected), strict=True):
-                got = estimate_distances(PulseCompressor.from_layout(one), window, runs)
+                got = estimate_distances(PulseCompressor.from_layout(one), m.window, runs)
                 errs.append(abs(float(got[label][0]) - truth_m))
         without.append(float(np.nanmedian(errors[0])))
         with_.append(float(np.nanmedian(errors[1])))
@@ -272,7 +277,9 @@ class CrossValidation:
 
     def sentence(self) -> str:
         verdict = "no better than" if not self.helps else "better than or as good as"
-        return (f"left out of the fit one at a time, points {', '.join(map(str, self.points))}"
+        named = (f"points {', '.join(map(str, self.points))}" if len(self.points) <= 6 else
+                 f"the {len(self.points)} points between the nearest and the farthest")
+        return (f"left out of the fit one at a time, {named}"
                 f" are {1e3 * float(np.median(self.calibrated_m)):.1f} mm off (median) "
                 f"calibrated against {1e3 * float(np.median(self.uncalibrated_m)):.1f} mm "
                 f"without: this calibration is {verdict} none")
