@@ -181,3 +181,14 @@ def test_enter_in_the_close_and_abort_dialogs_keeps_the_run_going(qtbot, window,
     answer_with(Qt.Key.Key_Y)  # Yes, said on purpose
     press(Qt.Key.Key_Space)
     qtbot.waitUntil(lambda: not view.is_running(), timeout=30_000)
+
+
+def test_from_the_tab_bar_one_tab_reaches_the_run_tabs_start(qtbot, window):
+    """No invisible stop: the Run view itself takes the focus only when a control under it
+    is disabled, never from Tab (an operator pressed Escape, Tab, Return and nothing
+    started)."""
+    window.tabs.setCurrentWidget(window.run_view)
+    press(Qt.Key.Key_Escape)
+    assert isinstance(focused(), type(window.tabs.tabBar()))
+    press(Qt.Key.Key_Tab)
+    assert focused() is window.run_view.start_button

@@ -247,7 +247,8 @@ class RunView(QWidget):
             shortcut = QShortcut(QKeySequence(key), self)
             shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
             shortcut.activated.connect(handler)
-        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
+        # the focus to hand on when a control under it is disabled (setFocus), not a Tab stop
+        self.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
         bar = QHBoxLayout()
         bar.addWidget(self.start_button)
         bar.addWidget(self.review_button)
