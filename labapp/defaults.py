@@ -9,6 +9,7 @@ that it is identical to labapp/data/paper-room.toml.
 from __future__ import annotations
 
 import atexit
+import functools
 import json
 from contextlib import ExitStack
 from importlib.resources import as_file, files
@@ -32,6 +33,7 @@ DEFAULT_CONFIG: Path = data_file(DEFAULT_CONFIG_NAME)
 DEFAULT_REPLAY_OUT = Path("out")  # replay's tables and figures, relative to the current folder
 
 
+@functools.cache
 def source_checkout() -> Path | None:
     """The folder labapp was installed from, when pip recorded a local one (`pip install -e
     .` or `pip install .` in a checkout): where README.md and docs/ are, which no wheel

@@ -10,6 +10,7 @@ pytest.importorskip("PySide6")
 from PySide6.QtGui import QDesktopServices
 
 from labapp.cli import main
+from labapp.defaults import source_checkout
 from labapp.gui import menus, theme
 from labapp.gui.app import MainWindow
 from labapp.session.store import SessionStore
@@ -87,10 +88,10 @@ def test_help_opens_the_docs_and_says_when_they_are_missing(qtbot, window, monke
     titles = [a.text() for a in window.menuBar().actions()]
     assert titles == ["&File", "&Help"]
     assert window.menus.open_doc("README.md")
-    assert Path(opened[0].toLocalFile()) == menus.ROOT / "README.md"
+    assert Path(opened[0].toLocalFile()) == source_checkout() / "README.md"
     assert not window.menus.open_doc("docs/none.md")
     assert window.said.text().startswith("docs/none.md is not installed with this copy")
-    assert all((menus.ROOT / doc).exists() for doc in menus.DOCS.values())
+    assert all((source_checkout() / doc).exists() for doc in menus.DOCS.values())
     assert "S: Skip" in menus.KEYS_TEXT and "Ctrl+Tab" in menus.KEYS_TEXT
 
 

@@ -21,7 +21,6 @@ from labapp.defaults import source_checkout
 from labapp.errors import UserError
 from labapp.gui.run_view import KEYS
 
-ROOT = source_checkout()  # the project's README.md and docs/, where it was installed from
 DOCS = {"The operator application (README)": "README.md",
         "Session file formats": "docs/formats.md", "Calibration": "docs/calibration.md",
         "Estimators": "docs/estimators.md", "Architecture": "docs/architecture.md"}
@@ -87,7 +86,8 @@ class Menus:
     def open_doc(self, doc: str) -> bool:
         """Open a page of the documentation in the system's viewer; says so if it is not
         there (an installed wheel carries no docs)."""
-        path = None if ROOT is None else ROOT / doc
+        root = source_checkout()  # where README.md and docs/ were installed from, if anywhere
+        path = None if root is None else root / doc
         if path is None or not path.exists():
             self.say(f"{doc} is not installed with this copy of labapp: read it in the "
                      "project's repository.", True)
